@@ -1,0 +1,190 @@
+//! The Zenoh implementation of `Bus`: peer mode by default, endpoints, multicast scouting and
+//! the transport lease configurable, or a whole Zenoh JSON5 file passed through for router or
+//! client deployments.
+
+use std::path::PathBuf;
+
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Subscriber as ZSubscriber;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+
+use super::{Bus, BusError, Liveliness, LivelinessWatcher, Sample, Subscriber};
+
+/// Zenoh's own default link lease, in milliseconds.
+pub const ZENOH_DEFAULT_LEASE_MS: u64 = 10_000;
+
+/// How to open a Zenoh session.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ZenohConfig {
+    /// A Zenoh JSON5 configuration file to start from (router or client deployments, TLS…).
+    /// The fields below, where set, override it.
+    pub config_file: Option<PathBuf>,
+    /// `peer`, `client` or `router`; peer when neither this nor the file says otherwise.
+    pub mode: Option<String>,
+    /// Endpoints to listen on, such as `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Multicast scouting on or off; left as the file (or Zenoh) says when `None`.
+    pub multicast_scouting: Option<bool>,
+    /// The link lease in milliseconds: how long a silent peer (frozen, or off the network
+    /// without closing its sockets) stays "alive". Zenoh's default is 10 s.
+    pub lease_ms: Option<u64>,
+}
+
+impl ZenohConfig {
+    /// A peer on loopback that listens on `listen` and connects to `connect`, with multicast
+    /// scouting off: the set-up of the multi-process tests.
+    pub fn loopback(listen: &[String], connect: &[String]) -> Self {
+        ZenohConfig {
+            listen: listen.to_vec(),
+            connect: connect.to_vec(),
+            multicast_scouting: Some(false),
+            ..Self::default()
+        }
+    }
+
+    fn to_zenoh(&self) -> Result<zenoh::Config, BusError> {
+        let mut config = match &self.config_file {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|err| BusError::Config(format!("cannot load Zenoh config {}: {err}", path.display())))?,
+            None => {
+                let mut config = zenoh::Config::default();
+                insert(&mut config, "mode", &quote("peer"))?;
+                config
+            }
+        };
+        if let Some(mode) = &self.mode {
+            insert(&mut config, "mode", &quote(mode))?;
+        }
+        if !self.listen.is_empty() {
+            insert(&mut config, "listen/endpoints", &json_list(&self.listen))?;
+        }
+        if !self.connect.is_empty() {
+            insert(&mut config, "connect/endpoints", &json_list(&self.connect))?;
+        }
+        if let Some(enabled) = self.multicast_scouting {
+            insert(&mut config, "scouting/multicast/enabled", if enabled { "true" } else { "false" })?;
+        }
+        if let Some(lease_ms) = self.lease_ms {
+            insert(&mut config, "transport/link/tx/lease", &lease_ms.to_string())?;
+        }
+        Ok(config)
+    }
+}
+
+fn quote(text: &str) -> String {
+    serde_json::Value::from(text).to_string()
+}
+
+fn json_list(items: &[String]) -> String {
+    serde_json::Value::from(items.to_vec()).to_string()
+}
+
+fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {
+    config
+        .insert_json5(key, value)
+        .map_err(|err| BusError::Config(format!("cannot set {key} = {value}: {err}")))
+}
+
+fn transport(operation: &'static str, key: &str, err: impl std::fmt::Display) -> BusError {
+    BusError::Transport { operation, key: key.to_owned(), detail: err.to_string() }
+}
+
+/// A bus over one Zenoh session.
+#[derive(Clone)]
+pub struct ZenohBus {
+    session: zenoh::Session,
+}
+
+impl ZenohBus {
+    /// Opens a session.
+    pub async fn open(config: &ZenohConfig) -> Result<Self, BusError> {
+        let zenoh_config = config.to_zenoh()?;
+        let session = zenoh::open(zenoh_config).await.map_err(|err| BusError::Transport {
+            operation: "open session",
+            key: format!("listen {:?} connect {:?}", config.listen, config.connect),
+            detail: err.to_string(),
+        })?;
+        Ok(Self { session })
+    }
+
+    /// The session's Zenoh id, for logs.
+    pub fn id(&self) -> String {
+        self.session.zid().to_string()
+    }
+
+    /// Closes the session, flushing what it can.
+    pub async fn close(&self) -> Result<(), BusError> {
+        self.session.close().await.map_err(|err| transport("close", "session", err))
+    }
+}
+
+/// A Zenoh subscription. Its bounded queue blocks Zenoh's receiver when full, so a slow
+/// consumer slows the publisher (congestion control Block) instead of losing samples.
+pub struct ZenohSubscriber(ZSubscriber<FifoChannelHandler<zenoh::sample::Sample>>);
+
+impl Subscriber for ZenohSubscriber {
+    async fn recv(&mut self) -> Option<Sample> {
+        let sample = self.0.recv_async().await.ok()?;
+        Some(Sample { key: sample.key_expr().as_str().to_owned(), payload: sample.payload().to_bytes().into_owned() })
+    }
+}
+
+/// A Zenoh liveliness watch.
+pub struct ZenohWatcher(ZSubscriber<FifoChannelHandler<zenoh::sample::Sample>>);
+
+impl LivelinessWatcher for ZenohWatcher {
+    async fn recv(&mut self) -> Option<Liveliness> {
+        let sample = self.0.recv_async().await.ok()?;
+        let key = sample.key_expr().as_str().to_owned();
+        Some(match sample.kind() {
+            SampleKind::Put => Liveliness::Alive(key),
+            SampleKind::Delete => Liveliness::Gone(key),
+        })
+    }
+}
+
+impl Bus for ZenohBus {
+    type Subscriber = ZenohSubscriber;
+    type Token = LivelinessToken;
+    type Watcher = ZenohWatcher;
+
+    async fn publish(&self, key: &str, payload: Vec<u8>) -> Result<(), BusError> {
+        self.session
+            .put(key, payload)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|err| transport("publish", key, err))
+    }
+
+    async fn subscribe(&self, key_expr: &str) -> Result<ZenohSubscriber, BusError> {
+        let subscriber = self
+            .session
+            .declare_subscriber(key_expr.to_owned())
+            .await
+            .map_err(|err| transport("subscribe", key_expr, err))?;
+        Ok(ZenohSubscriber(subscriber))
+    }
+
+    async fn declare_liveliness(&self, key: &str) -> Result<LivelinessToken, BusError> {
+        self.session
+            .liveliness()
+            .declare_token(key.to_owned())
+            .await
+            .map_err(|err| transport("declare liveliness token", key, err))
+    }
+
+    async fn watch_liveliness(&self, key_expr: &str) -> Result<ZenohWatcher, BusError> {
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(key_expr.to_owned())
+            .history(true)
+            .await
+            .map_err(|err| transport("watch liveliness", key_expr, err))?;
+        Ok(ZenohWatcher(subscriber))
+    }
+}

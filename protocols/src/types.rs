@@ -1,0 +1,342 @@
+//! The value types every message is made of: robot ids, stamps, planar poses and covariances.
+
+use std::fmt;
+
+use serde_json::Value;
+
+use crate::error::DecodeError;
+use crate::wire::{wire_struct, wrong_type, FieldPath, Validate, Wire};
+
+/// A robot's number in the swarm, as in its keys (`swarm/lab/robot/3/probe`) and its marker map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct RobotId(pub u32);
+
+impl fmt::Display for RobotId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl Wire for RobotId {
+    fn write(&self, path: &FieldPath<'_>) -> Result<Value, DecodeError> {
+        self.0.write(path)
+    }
+    fn read(value: &Value, path: &FieldPath<'_>) -> Result<Self, DecodeError> {
+        u32::read(value, path).map(RobotId)
+    }
+}
+
+/// A point in time: nanoseconds since the UNIX epoch, on the swarm's synchronised clock (or the
+/// simulator's clock in sim mode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct Stamp(pub u64);
+
+impl Stamp {
+    /// The stamp `nanos` nanoseconds after the epoch.
+    pub const fn from_nanos(nanos: u64) -> Self {
+        Stamp(nanos)
+    }
+
+    /// Nanoseconds since the epoch.
+    pub const fn as_nanos(self) -> u64 {
+        self.0
+    }
+
+    /// Seconds since the epoch, as a float (loses sub-microsecond precision for today's dates).
+    pub fn as_secs_f64(self) -> f64 {
+        self.0 as f64 * 1e-9
+    }
+
+    /// Signed seconds from `earlier` to `self`.
+    pub fn seconds_since(self, earlier: Stamp) -> f64 {
+        if self.0 >= earlier.0 {
+            (self.0 - earlier.0) as f64 * 1e-9
+        } else {
+            -((earlier.0 - self.0) as f64 * 1e-9)
+        }
+    }
+
+    /// The wall clock now. For runtimes only: sans-IO cores take time as an argument.
+    pub fn now_wall_clock() -> Self {
+        let since_epoch = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        Stamp(u64::try_from(since_epoch.as_nanos()).unwrap_or(u64::MAX))
+    }
+}
+
+impl Wire for Stamp {
+    fn write(&self, path: &FieldPath<'_>) -> Result<Value, DecodeError> {
+        self.0.write(path)
+    }
+    fn read(value: &Value, path: &FieldPath<'_>) -> Result<Self, DecodeError> {
+        u64::read(value, path).map(Stamp)
+    }
+}
+
+wire_struct! {
+    /// A planar pose: position in metres, heading in radians, counter-clockwise from x (REP-103).
+    #[derive(Copy, Default)]
+    pub struct Pose2 {
+        /// x in metres.
+        pub x: f64,
+        /// y in metres.
+        pub y: f64,
+        /// Heading in radians.
+        pub theta: f64,
+    }
+}
+
+impl Validate for Pose2 {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+impl Pose2 {
+    /// The pose (x, y, theta).
+    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+        Pose2 { x, y, theta }
+    }
+}
+
+wire_struct! {
+    /// A planar point in metres.
+    #[derive(Copy, Default)]
+    pub struct Point2 {
+        /// x in metres.
+        pub x: f64,
+        /// y in metres.
+        pub y: f64,
+    }
+}
+
+impl Validate for Point2 {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+impl Point2 {
+    /// The point (x, y).
+    pub const fn new(x: f64, y: f64) -> Self {
+        Point2 { x, y }
+    }
+}
+
+/// A symmetric, positive semi-definite N×N covariance, stored row-major and sent as nested
+/// arrays. Symmetry is exact: producers symmetrise (`(P + Pᵀ) / 2` is exactly symmetric in
+/// floating point).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Covariance<const N: usize>([[f64; N]; N]);
+
+/// Covariance of (x, y, theta): m², m·rad, rad².
+pub type Covariance3 = Covariance<3>;
+/// Covariance of (x, y): m².
+pub type Covariance2 = Covariance<2>;
+
+/// Principal minors may dip this far below zero, relative to the product of their diagonal,
+/// before the matrix counts as indefinite: round-off in a valid filter stays well inside it.
+const PSD_RELATIVE_TOLERANCE: f64 = 1e-9;
+
+impl<const N: usize> Covariance<N> {
+    /// A validated covariance, or the rule `rows` breaks.
+    pub fn new(rows: [[f64; N]; N]) -> Result<Self, DecodeError> {
+        let out = Covariance(rows);
+        out.check(&FieldPath::ROOT.field("covariance"))?;
+        Ok(out)
+    }
+
+    /// A diagonal covariance from variances (each must be finite and non-negative).
+    pub fn from_diagonal(variances: [f64; N]) -> Result<Self, DecodeError> {
+        let mut rows = [[0.0; N]; N];
+        for (i, variance) in variances.iter().enumerate() {
+            rows[i][i] = *variance;
+        }
+        Self::new(rows)
+    }
+
+    /// `(m + mᵀ) / 2`, validated: the way to send a filter's covariance that round-off made
+    /// slightly asymmetric.
+    pub fn symmetrized(m: [[f64; N]; N]) -> Result<Self, DecodeError> {
+        let mut rows = m;
+        for i in 0..N {
+            for j in (i + 1)..N {
+                let mean = 0.5 * (m[i][j] + m[j][i]);
+                rows[i][j] = mean;
+                rows[j][i] = mean;
+            }
+        }
+        Self::new(rows)
+    }
+
+    /// The entry at row `i`, column `j`.
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        self.0[i][j]
+    }
+
+    /// The rows.
+    pub fn rows(&self) -> &[[f64; N]; N] {
+        &self.0
+    }
+
+    /// The variances on the diagonal.
+    pub fn diagonal(&self) -> [f64; N] {
+        let mut out = [0.0; N];
+        for (i, value) in out.iter_mut().enumerate() {
+            *value = self.0[i][i];
+        }
+        out
+    }
+
+    fn check(&self, path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        for (i, row) in self.0.iter().enumerate() {
+            let row_path = path.index(i);
+            for (j, value) in row.iter().enumerate() {
+                crate::wire::check_finite(*value, &row_path.index(j))?;
+            }
+        }
+        for i in 0..N {
+            let variance = self.0[i][i];
+            if variance < 0.0 {
+                return Err(DecodeError::NegativeVariance { field: path.index(i).index(i).render(), value: variance });
+            }
+        }
+        for i in 0..N {
+            for j in (i + 1)..N {
+                if self.0[i][j] != self.0[j][i] {
+                    return Err(DecodeError::NotSymmetric {
+                        field: path.render(),
+                        row: i,
+                        col: j,
+                        upper: self.0[i][j],
+                        lower: self.0[j][i],
+                    });
+                }
+            }
+        }
+        // Sylvester's criterion for semi-definiteness: every principal minor (not only the
+        // leading ones) must be non-negative.
+        for subset in 1u32..(1u32 << N) {
+            let indices: Vec<usize> = (0..N).filter(|i| subset & (1 << i) != 0).collect();
+            if indices.len() < 2 {
+                continue;
+            }
+            let minor = determinant(&indices.iter().map(|&i| indices.iter().map(|&j| self.0[i][j]).collect()).collect::<Vec<Vec<f64>>>());
+            let scale: f64 = indices.iter().map(|&i| self.0[i][i]).product();
+            if minor < -PSD_RELATIVE_TOLERANCE * scale.max(f64::MIN_POSITIVE) {
+                return Err(DecodeError::NotPositiveSemiDefinite { field: path.render(), minor });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Determinant by Gaussian elimination with partial pivoting (matrices here are at most 3×3).
+fn determinant(m: &[Vec<f64>]) -> f64 {
+    let n = m.len();
+    let mut a: Vec<Vec<f64>> = m.to_vec();
+    let mut det = 1.0;
+    for col in 0..n {
+        let pivot = (col..n)
+            .max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs()))
+            .unwrap_or(col);
+        if a[pivot][col] == 0.0 {
+            return 0.0;
+        }
+        if pivot != col {
+            a.swap(pivot, col);
+            det = -det;
+        }
+        det *= a[col][col];
+        for row in (col + 1)..n {
+            let factor = a[row][col] / a[col][col];
+            for k in col..n {
+                a[row][k] -= factor * a[col][k];
+            }
+        }
+    }
+    det
+}
+
+impl<const N: usize> Wire for Covariance<N> {
+    fn write(&self, path: &FieldPath<'_>) -> Result<Value, DecodeError> {
+        self.check(path)?;
+        let mut rows = Vec::with_capacity(N);
+        for (i, row) in self.0.iter().enumerate() {
+            let row_path = path.index(i);
+            let mut values = Vec::with_capacity(N);
+            for (j, value) in row.iter().enumerate() {
+                values.push(value.write(&row_path.index(j))?);
+            }
+            rows.push(Value::Array(values));
+        }
+        Ok(Value::Array(rows))
+    }
+
+    fn read(value: &Value, path: &FieldPath<'_>) -> Result<Self, DecodeError> {
+        let rows = value.as_array().ok_or_else(|| wrong_type(path, "a square array of arrays of numbers"))?;
+        if rows.len() != N {
+            return Err(DecodeError::OutOfRange {
+                field: path.render(),
+                value: format!("{} rows", rows.len()),
+                expected: if N == 3 { "exactly 3 rows" } else { "exactly 2 rows" },
+            });
+        }
+        let mut out = [[0.0; N]; N];
+        for (i, row) in rows.iter().enumerate() {
+            let row_path = path.index(i);
+            let values = row.as_array().ok_or_else(|| wrong_type(&row_path, "an array of numbers"))?;
+            if values.len() != N {
+                return Err(DecodeError::OutOfRange {
+                    field: row_path.render(),
+                    value: format!("{} columns", values.len()),
+                    expected: if N == 3 { "exactly 3 columns" } else { "exactly 2 columns" },
+                });
+            }
+            for (j, value) in values.iter().enumerate() {
+                out[i][j] = f64::read(value, &row_path.index(j))?;
+            }
+        }
+        let out = Covariance(out);
+        out.check(path)?;
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diagonal_covariance_is_accepted() {
+        let c = Covariance3::from_diagonal([0.01, 0.02, 0.001]).expect("valid");
+        assert_eq!(c.diagonal(), [0.01, 0.02, 0.001]);
+    }
+
+    #[test]
+    fn indefinite_matrix_with_positive_diagonal_is_refused() {
+        // Correlation above one between x and y: positive diagonal, negative 2x2 minor.
+        let err = Covariance3::new([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).unwrap_err();
+        assert_eq!(err.kind(), crate::DecodeErrorKind::NotPositiveSemiDefinite);
+    }
+
+    #[test]
+    fn non_leading_minor_is_checked_too() {
+        // Leading minors are fine (1, 1·0−0, 0) but the (x, theta) minor is negative.
+        let err = Covariance3::new([[1.0, 0.0, 2.0], [0.0, 0.0, 0.0], [2.0, 0.0, 1.0]]).unwrap_err();
+        assert_eq!(err.kind(), crate::DecodeErrorKind::NotPositiveSemiDefinite);
+    }
+
+    #[test]
+    fn symmetrized_fixes_round_off() {
+        let c = Covariance3::symmetrized([[1.0, 0.1 + 1e-17, 0.0], [0.1, 1.0, 0.0], [0.0, 0.0, 1.0]]).expect("valid");
+        assert_eq!(c.get(0, 1), c.get(1, 0));
+    }
+
+    #[test]
+    fn stamp_difference_is_signed() {
+        assert_eq!(Stamp(2_000_000_000).seconds_since(Stamp(1_000_000_000)), 1.0);
+        assert_eq!(Stamp(1_000_000_000).seconds_since(Stamp(2_000_000_000)), -1.0);
+    }
+}

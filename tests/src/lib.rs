@@ -1,0 +1,1 @@
+//! Multi-process integration tests that start the real binaries on loopback Zenoh.
