@@ -27,6 +27,7 @@
 pub mod bus;
 mod codec;
 pub mod error;
+pub mod examples;
 pub mod keys;
 pub mod messages;
 mod receive;

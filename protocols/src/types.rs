@@ -128,7 +128,7 @@ impl Point2 {
 /// arrays. Symmetry is exact: producers symmetrise (`(P + Pᵀ) / 2` is exactly symmetric in
 /// floating point).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Covariance<const N: usize>([[f64; N]; N]);
+pub struct Covariance<const N: usize>(pub(crate) [[f64; N]; N]);
 
 /// Covariance of (x, y, theta): m², m·rad, rad².
 pub type Covariance3 = Covariance<3>;
