@@ -1,0 +1,276 @@
+//! A Zenoh peer for multi-process bus tests and measurements: a probe sink that checks order
+//! and loss per publisher, a probe source, a liveliness holder, and a liveliness-detection
+//! measurement that freezes or kills a peer and times how long until it is seen gone.
+//!
+//! Every command prints JSON lines on stdout: `{"event":"ready",…}` once set up, then its result.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use serde_json::json;
+use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig, ZENOH_DEFAULT_LEASE_MS};
+use swarm_protocols::{
+    decode_on_key, Bus, Covariance3, Liveliness, LivelinessWatcher, Pattern, Pose2, PoseSource, Probe, Received,
+    RobotId, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
+};
+use swarm_tests::net::free_loopback_endpoint;
+use swarm_tests::process::TestChild;
+use swarm_tests::zenoh_args::ZenohArgs;
+
+#[derive(Parser)]
+#[command(about = "Zenoh peer for the swarm's multi-process bus tests and measurements")]
+struct Cli {
+    /// Swarm name used in every key.
+    #[arg(long, default_value = "bustest", global = true)]
+    swarm: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Receive probes and report, per publisher, how many arrived, were lost or out of order.
+    Sink {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Stop after this many valid probes.
+        #[arg(long)]
+        expect: u64,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 120)]
+        timeout_s: u64,
+        /// Robot id of this peer's liveliness token (sources wait for it).
+        #[arg(long, default_value_t = 900)]
+        id: u32,
+    },
+    /// Publish probes as fast as congestion control Block lets them go.
+    Source {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Probes to publish in all.
+        #[arg(long)]
+        count: u64,
+        /// Publish as this many robots (ids 1..=N), round robin.
+        #[arg(long, default_value_t = 1)]
+        robots: u32,
+        /// Wait for this robot's liveliness token before publishing, and until it goes after.
+        #[arg(long, default_value_t = 900)]
+        wait_for: u32,
+        /// Give up after this many seconds.
+        #[arg(long, default_value_t = 120)]
+        timeout_s: u64,
+    },
+    /// Hold a liveliness token until killed.
+    Alive {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Robot id of the token.
+        #[arg(long)]
+        id: u32,
+    },
+    /// Start an `alive` peer, signal it, and time how long until its token is seen gone.
+    LivelinessDetect {
+        /// What to do to the peer.
+        #[arg(long, value_enum)]
+        signal: PeerSignal,
+        /// Link lease in milliseconds for both peers (Zenoh's default when absent).
+        #[arg(long)]
+        lease_ms: Option<u64>,
+        /// Give up waiting for the token to go after this many seconds.
+        #[arg(long, default_value_t = 60)]
+        timeout_s: u64,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum PeerSignal {
+    /// SIGKILL: the process dies and its kernel closes its sockets.
+    Kill,
+    /// SIGSTOP: the process freezes with its sockets open, as a robot that drops off the network.
+    Stop,
+}
+
+#[tokio::main]
+async fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let swarm = SwarmName::new(&cli.swarm)?;
+    match cli.command {
+        Command::Sink { zenoh, expect, timeout_s, id } => sink(&swarm, &zenoh.to_config(), expect, timeout_s, RobotId(id)).await,
+        Command::Source { zenoh, count, robots, wait_for, timeout_s } => {
+            source(&swarm, &zenoh.to_config(), count, robots, RobotId(wait_for), timeout_s).await
+        }
+        Command::Alive { zenoh, id } => alive(&swarm, &zenoh.to_config(), RobotId(id)).await,
+        Command::LivelinessDetect { signal, lease_ms, timeout_s } => detect(&swarm, signal, lease_ms, timeout_s).await,
+    }
+}
+
+fn print(value: serde_json::Value) {
+    println!("{value}");
+}
+
+#[derive(Default)]
+struct PublisherStats {
+    received: u64,
+    next_id: u64,
+    lost: u64,
+    reordered: u64,
+}
+
+async fn sink(swarm: &SwarmName, config: &ZenohConfig, expect: u64, timeout_s: u64, id: RobotId) -> Result<()> {
+    let bus = ZenohBus::open(config).await?;
+    let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(swarm)).await?;
+    let _token = bus.declare_liveliness(&Topic::Alive(id).key(swarm)).await?;
+    print(json!({"event": "ready", "zid": bus.id()}));
+    let mut stats: HashMap<(RobotId, u64), PublisherStats> = HashMap::new();
+    let (mut valid, mut decode_errors) = (0u64, 0u64);
+    let started = Instant::now();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(timeout_s);
+    let mut first_arrival: Option<Instant> = None;
+    while valid < expect {
+        let Ok(Some(sample)) = tokio::time::timeout_at(deadline, probes.recv()).await else { break };
+        first_arrival.get_or_insert_with(Instant::now);
+        match decode_on_key(swarm, &sample.key, &sample.payload) {
+            Ok((_, Received::Swarm(SwarmMessage::Probe(probe)))) => {
+                valid += 1;
+                let entry = stats.entry((probe.robot_id, probe.incarnation)).or_default();
+                entry.received += 1;
+                if probe.message_id >= entry.next_id {
+                    entry.lost += probe.message_id - entry.next_id;
+                    entry.next_id = probe.message_id + 1;
+                } else {
+                    // An older id after a newer one: it arrived out of order (and was counted
+                    // lost when the newer one skipped it).
+                    entry.reordered += 1;
+                }
+            }
+            _ => decode_errors += 1,
+        }
+    }
+    let elapsed_s = first_arrival.map(|t| t.elapsed().as_secs_f64()).unwrap_or(0.0);
+    let publishers: Vec<_> = stats
+        .iter()
+        .map(|((robot, incarnation), s)| {
+            json!({"robot_id": robot.0, "incarnation": incarnation, "received": s.received, "lost": s.lost,
+                   "reordered": s.reordered, "last_id": s.next_id.saturating_sub(1)})
+        })
+        .collect();
+    print(json!({
+        "event": "result",
+        "received": valid,
+        "expected": expect,
+        "lost": stats.values().map(|s| s.lost).sum::<u64>(),
+        "reordered": stats.values().map(|s| s.reordered).sum::<u64>(),
+        "decode_errors": decode_errors,
+        "publishers": publishers,
+        "elapsed_s": elapsed_s,
+        "rate_per_s": if elapsed_s > 0.0 { valid as f64 / elapsed_s } else { 0.0 },
+        "timed_out": valid < expect,
+        "wall_s": started.elapsed().as_secs_f64(),
+    }));
+    bus.close().await?;
+    if valid < expect {
+        bail!("received {valid} of {expect} probes within {timeout_s} s");
+    }
+    Ok(())
+}
+
+async fn wait_liveliness<W: LivelinessWatcher>(watch: &mut W, key: &str, alive: bool, timeout: Duration) -> Result<()> {
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        match tokio::time::timeout_at(deadline, watch.recv()).await {
+            Ok(Some(Liveliness::Alive(k))) if alive && k == key => return Ok(()),
+            Ok(Some(Liveliness::Gone(k))) if !alive && k == key => return Ok(()),
+            Ok(Some(_)) => continue,
+            Ok(None) => bail!("liveliness watch closed while waiting for {key}"),
+            Err(_) => bail!("{key} not {} within {timeout:?}", if alive { "alive" } else { "gone" }),
+        }
+    }
+}
+
+async fn source(swarm: &SwarmName, config: &ZenohConfig, count: u64, robots: u32, wait_for: RobotId, timeout_s: u64) -> Result<()> {
+    if robots == 0 {
+        bail!("--robots must be at least 1");
+    }
+    let bus = ZenohBus::open(config).await?;
+    let sink_key = Topic::Alive(wait_for).key(swarm);
+    let mut watch = bus.watch_liveliness(&sink_key).await?;
+    print(json!({"event": "ready", "zid": bus.id()}));
+    let timeout = Duration::from_secs(timeout_s);
+    // The sink declares its subscriber before its token, on the same link: once the token is
+    // here, so is the subscription.
+    wait_liveliness(&mut watch, &sink_key, true, timeout).await?;
+    let incarnation = Stamp::now_wall_clock().as_nanos() / 1_000_000_000;
+    let covariance = Covariance3::from_diagonal([1e-4, 1e-4, 1e-3])?;
+    let keys: Vec<String> = (1..=robots).map(|r| Topic::Probe(RobotId(r)).key(swarm)).collect();
+    let started = Instant::now();
+    for i in 0..count {
+        let robot = (i % u64::from(robots)) as u32;
+        let probe = Probe {
+            robot_id: RobotId(robot + 1),
+            incarnation,
+            message_id: i / u64::from(robots),
+            stamp_ns: Stamp::now_wall_clock(),
+            pose: Pose2::new(i as f64 * 1e-3, -(i as f64) * 1e-3, 0.1),
+            covariance,
+            source: PoseSource::Fused,
+        };
+        let payload = SwarmMessage::from(probe).encode()?;
+        bus.publish(&keys[robot as usize], payload).await?;
+    }
+    let sent_s = started.elapsed().as_secs_f64();
+    print(json!({"event": "sent", "sent": count, "elapsed_s": sent_s}));
+    // Stay until the sink has everything (it then drops its token), so no queued sample is
+    // lost by closing early.
+    wait_liveliness(&mut watch, &sink_key, false, timeout).await?;
+    bus.close().await?;
+    Ok(())
+}
+
+async fn alive(swarm: &SwarmName, config: &ZenohConfig, id: RobotId) -> Result<()> {
+    let bus = ZenohBus::open(config).await?;
+    let _token = bus.declare_liveliness(&Topic::Alive(id).key(swarm)).await?;
+    print(json!({"event": "ready", "zid": bus.id()}));
+    std::future::pending::<()>().await;
+    Ok(())
+}
+
+async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, timeout_s: u64) -> Result<()> {
+    let endpoint = free_loopback_endpoint()?;
+    let exe = std::env::current_exe().context("cannot find this executable to start the peer")?;
+    let mut command = std::process::Command::new(exe);
+    command.args(["--swarm", swarm.as_str(), "alive", "--id", "7", "--listen", &endpoint]);
+    if let Some(lease) = lease_ms {
+        command.args(["--lease-ms", &lease.to_string()]);
+    }
+    let mut peer = TestChild::spawn("alive peer", command)?;
+    peer.wait_line(Duration::from_secs(20), |l| l.contains("\"ready\"")).map_err(|e| anyhow!(e))?;
+
+    let config = ZenohConfig { lease_ms, ..ZenohConfig::loopback(&[], &[endpoint]) };
+    let bus = ZenohBus::open(&config).await?;
+    let key = Topic::Alive(RobotId(7)).key(swarm);
+    let mut watch = bus.watch_liveliness(&key).await?;
+    wait_liveliness(&mut watch, &key, true, Duration::from_secs(20)).await?;
+    // Let the link settle into its keep-alive rhythm before acting.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    let signal_number = match signal {
+        PeerSignal::Kill => libc::SIGKILL,
+        PeerSignal::Stop => libc::SIGSTOP,
+    };
+    let started = Instant::now();
+    peer.signal(signal_number).map_err(|e| anyhow!(e))?;
+    let outcome = wait_liveliness(&mut watch, &key, false, Duration::from_secs(timeout_s)).await;
+    let detection_ms = started.elapsed().as_secs_f64() * 1e3;
+    peer.kill();
+    print(json!({
+        "event": "result",
+        "signal": match signal { PeerSignal::Kill => "SIGKILL", PeerSignal::Stop => "SIGSTOP" },
+        "lease_ms": lease_ms.unwrap_or(ZENOH_DEFAULT_LEASE_MS),
+        "detected": outcome.is_ok(),
+        "detection_ms": detection_ms,
+    }));
+    bus.close().await?;
+    outcome
+}
