@@ -41,6 +41,41 @@ fn bench_probe(c: &mut Criterion) {
     group.finish();
 }
 
+/// The same probe as a plain serde-derived struct with no validation at all: the reference our
+/// strict codec is measured against.
+mod reference {
+    #[derive(serde::Serialize, serde::Deserialize)]
+    pub struct Pose {
+        pub x: f64,
+        pub y: f64,
+        pub theta: f64,
+    }
+    #[derive(serde::Serialize, serde::Deserialize)]
+    pub struct Probe {
+        pub v: u64,
+        pub kind: String,
+        pub robot_id: u32,
+        pub incarnation: u64,
+        pub message_id: u64,
+        pub stamp_ns: u64,
+        pub pose: Pose,
+        pub covariance: [[f64; 3]; 3],
+        pub source: String,
+    }
+}
+
+fn bench_reference(c: &mut Criterion) {
+    let bytes = probe().encode().expect("valid");
+    let message: reference::Probe = serde_json::from_slice(&bytes).expect("same layout");
+    let mut group = c.benchmark_group("probe_serde_derive_reference");
+    group.throughput(Throughput::Bytes(bytes.len() as u64));
+    group.bench_function("encode", |b| b.iter(|| serde_json::to_vec(black_box(&message)).expect("valid")));
+    group.bench_function("decode", |b| {
+        b.iter(|| serde_json::from_slice::<reference::Probe>(black_box(&bytes)).expect("valid"))
+    });
+    group.finish();
+}
+
 fn bench_scan(c: &mut Criterion) {
     let message = scan(3_200);
     let bytes = message.encode().expect("valid");
@@ -51,5 +86,5 @@ fn bench_scan(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_probe, bench_scan);
+criterion_group!(benches, bench_probe, bench_reference, bench_scan);
 criterion_main!(benches);

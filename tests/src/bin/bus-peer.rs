@@ -81,6 +81,9 @@ enum Command {
         /// Give up waiting for the token to go after this many seconds.
         #[arg(long, default_value_t = 60)]
         timeout_s: u64,
+        /// Measure this many times (a fresh peer each time) and add a summary line.
+        #[arg(long, default_value_t = 1)]
+        repeat: u32,
     },
 }
 
@@ -102,7 +105,9 @@ async fn main() -> Result<()> {
             source(&swarm, &zenoh.to_config(), count, robots, RobotId(wait_for), timeout_s).await
         }
         Command::Alive { zenoh, id } => alive(&swarm, &zenoh.to_config(), RobotId(id)).await,
-        Command::LivelinessDetect { signal, lease_ms, timeout_s } => detect(&swarm, signal, lease_ms, timeout_s).await,
+        Command::LivelinessDetect { signal, lease_ms, timeout_s, repeat } => {
+            detect_repeatedly(&swarm, signal, lease_ms, timeout_s, repeat).await
+        }
     }
 }
 
@@ -236,7 +241,35 @@ async fn alive(swarm: &SwarmName, config: &ZenohConfig, id: RobotId) -> Result<(
     Ok(())
 }
 
-async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, timeout_s: u64) -> Result<()> {
+async fn detect_repeatedly(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, timeout_s: u64, repeat: u32) -> Result<()> {
+    let mut times_ms = Vec::new();
+    for _ in 0..repeat.max(1) {
+        times_ms.push(detect(swarm, signal, lease_ms, timeout_s).await?);
+    }
+    if times_ms.len() > 1 {
+        times_ms.sort_by(f64::total_cmp);
+        print(json!({
+            "event": "summary",
+            "signal": signal_name(signal),
+            "lease_ms": lease_ms.unwrap_or(ZENOH_DEFAULT_LEASE_MS),
+            "runs": times_ms.len(),
+            "min_ms": times_ms[0],
+            "median_ms": times_ms[times_ms.len() / 2],
+            "max_ms": times_ms[times_ms.len() - 1],
+        }));
+    }
+    Ok(())
+}
+
+fn signal_name(signal: PeerSignal) -> &'static str {
+    match signal {
+        PeerSignal::Kill => "SIGKILL",
+        PeerSignal::Stop => "SIGSTOP",
+    }
+}
+
+/// One measurement: the time from the signal until the peer's token is reported gone.
+async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, timeout_s: u64) -> Result<f64> {
     let endpoint = free_loopback_endpoint()?;
     let exe = std::env::current_exe().context("cannot find this executable to start the peer")?;
     let mut command = std::process::Command::new(exe);
@@ -266,11 +299,11 @@ async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, ti
     peer.kill();
     print(json!({
         "event": "result",
-        "signal": match signal { PeerSignal::Kill => "SIGKILL", PeerSignal::Stop => "SIGSTOP" },
+        "signal": signal_name(signal),
         "lease_ms": lease_ms.unwrap_or(ZENOH_DEFAULT_LEASE_MS),
         "detected": outcome.is_ok(),
         "detection_ms": detection_ms,
     }));
     bus.close().await?;
-    outcome
+    outcome.map(|()| detection_ms)
 }

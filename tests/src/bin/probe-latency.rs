@@ -36,9 +36,24 @@ struct Cli {
     /// Swarm name of the keys used.
     #[arg(long, default_value = "latency")]
     swarm: String,
+    /// Send raw bytes of a probe's size instead of probes, skipping our codec on both sides:
+    /// Zenoh's own round trip, the floor under ours.
+    #[arg(long)]
+    raw: bool,
     /// Run as the pong side, listening on this endpoint (ping starts it so).
     #[arg(long, hide = true)]
     pong_listen: Option<String>,
+}
+
+/// A raw request or reply: the message id in 8 little-endian bytes, padded to a probe's size.
+fn raw_payload(message_id: u64, len: usize) -> Vec<u8> {
+    let mut bytes = vec![b' '; len.max(8)];
+    bytes[..8].copy_from_slice(&message_id.to_le_bytes());
+    bytes
+}
+
+fn raw_id(payload: &[u8]) -> Option<u64> {
+    payload.get(..8).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes)
 }
 
 fn probe(robot_id: RobotId, message_id: u64, covariance: Covariance3) -> Probe {
@@ -59,18 +74,22 @@ async fn main() -> Result<()> {
     let swarm = SwarmName::new(&cli.swarm)?;
     let covariance = Covariance3::from_diagonal([1e-4, 1e-4, 1e-3])?;
     match &cli.pong_listen {
-        Some(endpoint) => pong(&swarm, endpoint, covariance).await,
+        Some(endpoint) => pong(&swarm, endpoint, covariance, cli.raw).await,
         None => ping(&cli, &swarm, covariance).await,
     }
 }
 
-async fn pong(swarm: &SwarmName, endpoint: &str, covariance: Covariance3) -> Result<()> {
+async fn pong(swarm: &SwarmName, endpoint: &str, covariance: Covariance3, raw: bool) -> Result<()> {
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[endpoint.to_owned()], &[])).await?;
     let mut requests = bus.subscribe(&Topic::Probe(PING).key(swarm)).await?;
     let _token = bus.declare_liveliness(&Topic::Alive(PONG).key(swarm)).await?;
     println!("{}", json!({"event": "ready"}));
     let reply_key = Topic::Probe(PONG).key(swarm);
     while let Some(sample) = requests.recv().await {
+        if raw {
+            bus.publish(&reply_key, sample.payload).await?;
+            continue;
+        }
         let Ok((_, Received::Swarm(SwarmMessage::Probe(request)))) = decode_on_key(swarm, &sample.key, &sample.payload) else {
             continue;
         };
@@ -88,6 +107,9 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
     let exe = std::env::current_exe().context("cannot find this executable to start the pong")?;
     let mut command = std::process::Command::new(exe);
     command.args(["--swarm", swarm.as_str(), "--pong-listen", &endpoint]);
+    if cli.raw {
+        command.arg("--raw");
+    }
     let _pong = TestChild::spawn("pong", command)?;
     _pong.wait_line(Duration::from_secs(20), |l| l.contains("\"ready\"")).map_err(|e| anyhow!(e))?;
 
@@ -103,6 +125,7 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
         }
     }
     let request_key = Topic::Probe(PING).key(swarm);
+    let probe_len = SwarmMessage::from(probe(PING, u64::MAX, covariance)).encode()?.len();
     let reply_timeout = Duration::from_millis(cli.reply_timeout_ms);
     let mut samples_us = Vec::with_capacity(cli.count as usize);
     let mut lost = 0u64;
@@ -111,10 +134,19 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
     while samples_us.len() < cli.count as usize {
         message_id += 1;
         let started = Instant::now();
-        let payload = SwarmMessage::from(probe(PING, message_id, covariance)).encode()?;
+        let payload = if cli.raw {
+            raw_payload(message_id, probe_len)
+        } else {
+            SwarmMessage::from(probe(PING, message_id, covariance)).encode()?
+        };
         bus.publish(&request_key, payload).await?;
         let answered = loop {
             match tokio::time::timeout_at(tokio::time::Instant::from_std(started + reply_timeout), replies.recv()).await {
+                Ok(Some(sample)) if cli.raw => {
+                    if raw_id(&sample.payload) == Some(message_id) {
+                        break true;
+                    }
+                }
                 Ok(Some(sample)) => match decode_on_key(swarm, &sample.key, &sample.payload) {
                     Ok((_, Received::Swarm(SwarmMessage::Probe(reply)))) if reply.message_id == message_id => break true,
                     _ => continue, // a late answer to an earlier, timed-out request
@@ -151,6 +183,8 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
             "min_us": quantile(0.0).round(),
             "mean_us": mean.round(),
             "lost": lost,
+            "payload": if cli.raw { "raw bytes" } else { "probe, encoded and decoded on both sides" },
+            "payload_bytes": probe_len,
         })
     );
     bus.close().await?;
