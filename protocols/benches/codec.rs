@@ -22,8 +22,16 @@ fn scan(points: u32) -> SimMessage {
             intensity: 40,
         })
         .collect();
-    Scan { robot_id: RobotId(1), incarnation: 1, message_id: 1, stamp_ns: Stamp(1), range_min_m: 0.05, range_max_m: 40.0, points: ScanPoints(points) }
-        .into()
+    Scan {
+        robot_id: RobotId(1),
+        incarnation: 1,
+        message_id: 1,
+        stamp_ns: Stamp(1),
+        range_min_m: 0.05,
+        range_max_m: 40.0,
+        points: ScanPoints(points),
+    }
+    .into()
 }
 
 fn bench_probe(c: &mut Criterion) {

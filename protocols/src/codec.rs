@@ -60,7 +60,11 @@ pub(crate) fn decode_body<T: WireStruct>(value: &Value) -> Result<T, DecodeError
 }
 
 /// Writes `message` in an envelope of `kind`, refusing it if it breaks a rule or the limit.
-pub(crate) fn encode_body<T: WireStruct>(kind: &'static str, message: &T, limit: usize) -> Result<Vec<u8>, EncodeError> {
+pub(crate) fn encode_body<T: WireStruct>(
+    kind: &'static str,
+    message: &T,
+    limit: usize,
+) -> Result<Vec<u8>, EncodeError> {
     let root = FieldPath::ROOT;
     let mut envelope = Map::new();
     envelope.insert("v".to_owned(), Value::from(PROTOCOL_VERSION));

@@ -3,8 +3,7 @@
 
 use crate::keys::{SwarmName, Topic};
 use crate::messages::sim::{
-    RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading,
-    WheelReadings,
+    RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
 use crate::messages::swarm::{
     GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
@@ -29,7 +28,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_765_000_000,
                 message_id: 1_042,
                 stamp_ns: Stamp(T0),
-                pose: Pose2::new(0.742, -0.311, 1.5707963267948966),
+                pose: Pose2::new(0.742, -0.311, std::f64::consts::FRAC_PI_2),
                 covariance: covariance3(),
                 source: PoseSource::Fused,
             }
@@ -184,7 +183,7 @@ pub fn sim_examples() -> Vec<(Topic, SimMessage)> {
                 stamp_ns: Stamp(T0),
                 robots: vec![
                     RobotPose { robot_id: RobotId(1), pose: Pose2::new(0.3, 0.3, 0.0) },
-                    RobotPose { robot_id: r3, pose: Pose2::new(0.742, -0.311, 1.5707963267948966) },
+                    RobotPose { robot_id: r3, pose: Pose2::new(0.742, -0.311, std::f64::consts::FRAC_PI_2) },
                 ],
             }
             .into(),

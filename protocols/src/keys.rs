@@ -220,16 +220,28 @@ mod tests {
 
     #[test]
     fn non_canonical_robot_ids_are_refused() {
-        for key in ["swarm/lab/robot/03/probe", "swarm/lab/robot/-1/probe", "swarm/lab/robot/+1/probe",
-                    "swarm/lab/robot//probe", "swarm/lab/robot/4294967296/probe", "swarm/lab/robot/*/probe"] {
+        for key in [
+            "swarm/lab/robot/03/probe",
+            "swarm/lab/robot/-1/probe",
+            "swarm/lab/robot/+1/probe",
+            "swarm/lab/robot//probe",
+            "swarm/lab/robot/4294967296/probe",
+            "swarm/lab/robot/*/probe",
+        ] {
             assert!(matches!(Topic::parse(&lab(), key), Err(KeyError::BadRobotId { .. })), "{key}");
         }
     }
 
     #[test]
     fn other_swarms_and_unknown_keys_are_refused() {
-        for key in ["swarm/other/robot/1/probe", "swarm/lab/robot/1/pose", "swarm/lab", "", "sim/lab/clock/x",
-                    "swarm/lab/robot/1/probe/extra"] {
+        for key in [
+            "swarm/other/robot/1/probe",
+            "swarm/lab/robot/1/pose",
+            "swarm/lab",
+            "",
+            "sim/lab/clock/x",
+            "swarm/lab/robot/1/probe/extra",
+        ] {
             assert!(matches!(Topic::parse(&lab(), key), Err(KeyError::Unrecognised { .. })), "{key}");
         }
     }

@@ -31,6 +31,7 @@ pub mod examples;
 pub mod keys;
 pub mod messages;
 mod receive;
+pub mod sequence;
 pub mod types;
 mod wire;
 
@@ -39,12 +40,12 @@ pub use codec::{PROTOCOL_VERSION, SIM_PAYLOAD_LIMIT_BYTES, SWARM_PAYLOAD_LIMIT_B
 pub use error::{DecodeError, DecodeErrorKind, EncodeError, KeyError};
 pub use keys::{Pattern, SwarmName, Topic};
 pub use messages::sim::{
-    RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading,
-    WheelReadings,
+    RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
 pub use messages::swarm::{
     GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
     TaskSuccessful, MAX_PATH_WAYPOINTS, MAX_SWARM_ROBOTS,
 };
 pub use receive::{allowed_kinds, decode_on_key, Received};
+pub use sequence::{incarnation_at, Arrival, MessageCounter, SequenceTracker};
 pub use types::{Covariance, Covariance2, Covariance3, Point2, Pose2, RobotId, Stamp};

@@ -58,9 +58,7 @@ impl Stamp {
 
     /// The wall clock now. For runtimes only: sans-IO cores take time as an argument.
     pub fn now_wall_clock() -> Self {
-        let since_epoch = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap_or_default();
+        let since_epoch = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
         Stamp(u64::try_from(since_epoch.as_nanos()).unwrap_or(u64::MAX))
     }
 }
@@ -222,7 +220,9 @@ impl<const N: usize> Covariance<N> {
             if indices.len() < 2 {
                 continue;
             }
-            let minor = determinant(&indices.iter().map(|&i| indices.iter().map(|&j| self.0[i][j]).collect()).collect::<Vec<Vec<f64>>>());
+            let minor = determinant(
+                &indices.iter().map(|&i| indices.iter().map(|&j| self.0[i][j]).collect()).collect::<Vec<Vec<f64>>>(),
+            );
             let scale: f64 = indices.iter().map(|&i| self.0[i][i]).product();
             if minor < -PSD_RELATIVE_TOLERANCE * scale.max(f64::MIN_POSITIVE) {
                 return Err(DecodeError::NotPositiveSemiDefinite { field: path.render(), minor });
@@ -238,9 +238,7 @@ fn determinant(m: &[Vec<f64>]) -> f64 {
     let mut a: Vec<Vec<f64>> = m.to_vec();
     let mut det = 1.0;
     for col in 0..n {
-        let pivot = (col..n)
-            .max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs()))
-            .unwrap_or(col);
+        let pivot = (col..n).max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs())).unwrap_or(col);
         if a[pivot][col] == 0.0 {
             return 0.0;
         }
@@ -249,10 +247,11 @@ fn determinant(m: &[Vec<f64>]) -> f64 {
             det = -det;
         }
         det *= a[col][col];
-        for row in (col + 1)..n {
-            let factor = a[row][col] / a[col][col];
-            for k in col..n {
-                a[row][k] -= factor * a[col][k];
+        let pivot_row = a[col].clone();
+        for row in a.iter_mut().skip(col + 1) {
+            let factor = row[col] / pivot_row[col];
+            for (cell, above) in row.iter_mut().zip(&pivot_row).skip(col) {
+                *cell -= factor * above;
             }
         }
     }

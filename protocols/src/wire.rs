@@ -364,7 +364,8 @@ pub(crate) fn find_non_finite_token(text: &[u8]) -> Option<String> {
             }
             b'N' | b'I' | b'-' | b'+' | b'0'..=b'9' => {
                 let start = i;
-                while i < text.len() && matches!(text[i], b'a'..=b'z' | b'A'..=b'Z' | b'0'..=b'9' | b'.' | b'-' | b'+') {
+                while i < text.len() && matches!(text[i], b'a'..=b'z' | b'A'..=b'Z' | b'0'..=b'9' | b'.' | b'-' | b'+')
+                {
                     i += 1;
                 }
                 let token = std::str::from_utf8(&text[start..i]).unwrap_or("");
@@ -373,10 +374,8 @@ pub(crate) fn find_non_finite_token(text: &[u8]) -> Option<String> {
                     _ => token.parse::<f64>().map(|v| v.is_infinite()).unwrap_or(false),
                 };
                 if non_finite {
-                    let key = last_key
-                        .and_then(|(s, e)| std::str::from_utf8(&text[s..e]).ok())
-                        .unwrap_or("")
-                        .to_owned();
+                    let key =
+                        last_key.and_then(|(s, e)| std::str::from_utf8(&text[s..e]).ok()).unwrap_or("").to_owned();
                     return Some(key);
                 }
             }

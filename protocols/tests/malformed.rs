@@ -15,7 +15,9 @@ fn example_json(kind: &str) -> Value {
         .map(|(_, m)| m)
         .find(|m| m.kind() == kind)
         .map(|m| m.encode().expect("example encodes"))
-        .or_else(|| sim_examples().into_iter().map(|(_, m)| m).find(|m| m.kind() == kind).map(|m| m.encode().expect("encodes")))
+        .or_else(|| {
+            sim_examples().into_iter().map(|(_, m)| m).find(|m| m.kind() == kind).map(|m| m.encode().expect("encodes"))
+        })
         .expect("an example of this kind");
     serde_json::from_slice(&bytes).expect("valid JSON")
 }
@@ -58,8 +60,17 @@ fn swarm_payload_over_256_kib_is_refused_before_parsing() {
 fn sim_payload_over_1_mib_is_refused_but_a_large_scan_under_it_is_accepted() {
     assert_sim_error(&vec![b' '; SIM_PAYLOAD_LIMIT_BYTES + 1], K::TooLarge, None);
     // 20,000 points ≈ 350 KB: too big for a swarm payload, fine for a sim stream.
-    let points = (0..20_000u32).map(|i| ScanPoint { angle_rad: 0.0, range_m: 1.0, offset_ns: i, intensity: 0 }).collect();
-    let scan = Scan { robot_id: RobotId(1), incarnation: 1, message_id: 1, stamp_ns: Stamp(1), range_min_m: 0.0, range_max_m: 1.0, points: ScanPoints(points) };
+    let points =
+        (0..20_000u32).map(|i| ScanPoint { angle_rad: 0.0, range_m: 1.0, offset_ns: i, intensity: 0 }).collect();
+    let scan = Scan {
+        robot_id: RobotId(1),
+        incarnation: 1,
+        message_id: 1,
+        stamp_ns: Stamp(1),
+        range_min_m: 0.0,
+        range_max_m: 1.0,
+        points: ScanPoints(points),
+    };
     let bytes = SimMessage::from(scan).encode().expect("under the sim limit");
     assert!(bytes.len() > SWARM_PAYLOAD_LIMIT_BYTES);
     assert!(SimMessage::decode(&bytes).is_ok());
@@ -96,7 +107,13 @@ fn array_and_string_payloads_are_not_objects() {
 
 #[test]
 fn missing_version_is_named() {
-    assert_swarm_error(&probe_with(|v| { v.as_object_mut().unwrap().remove("v"); }), K::MissingField, Some("v"));
+    assert_swarm_error(
+        &probe_with(|v| {
+            v.as_object_mut().unwrap().remove("v");
+        }),
+        K::MissingField,
+        Some("v"),
+    );
 }
 
 #[test]
@@ -111,7 +128,13 @@ fn version_as_string_is_unsupported() {
 
 #[test]
 fn missing_kind_is_named() {
-    assert_swarm_error(&probe_with(|v| { v.as_object_mut().unwrap().remove("kind"); }), K::MissingField, Some("kind"));
+    assert_swarm_error(
+        &probe_with(|v| {
+            v.as_object_mut().unwrap().remove("kind");
+        }),
+        K::MissingField,
+        Some("kind"),
+    );
 }
 
 #[test]
@@ -132,12 +155,24 @@ fn sim_kind_is_unknown_to_the_swarm_decoder_and_back() {
 
 #[test]
 fn missing_pose_is_named() {
-    assert_swarm_error(&probe_with(|v| { v.as_object_mut().unwrap().remove("pose"); }), K::MissingField, Some("pose"));
+    assert_swarm_error(
+        &probe_with(|v| {
+            v.as_object_mut().unwrap().remove("pose");
+        }),
+        K::MissingField,
+        Some("pose"),
+    );
 }
 
 #[test]
 fn missing_nested_field_is_named_with_its_path() {
-    assert_swarm_error(&probe_with(|v| { v["pose"].as_object_mut().unwrap().remove("theta"); }), K::MissingField, Some("pose.theta"));
+    assert_swarm_error(
+        &probe_with(|v| {
+            v["pose"].as_object_mut().unwrap().remove("theta");
+        }),
+        K::MissingField,
+        Some("pose.theta"),
+    );
 }
 
 #[test]
@@ -158,7 +193,8 @@ fn nan_token_as_python_writes_it_is_non_finite() {
 
 #[test]
 fn infinity_token_is_non_finite() {
-    let text = String::from_utf8(probe_with(|_| {})).unwrap().replace("\"theta\":1.5707963267948966", "\"theta\":-Infinity");
+    let text =
+        String::from_utf8(probe_with(|_| {})).unwrap().replace("\"theta\":1.5707963267948966", "\"theta\":-Infinity");
     assert_swarm_error(text.as_bytes(), K::NonFinite, Some("theta"));
 }
 
@@ -180,7 +216,11 @@ fn nan_inside_a_covariance_is_non_finite() {
 
 #[test]
 fn negative_variance_is_named_by_its_cell() {
-    assert_swarm_error(&probe_with(|v| v["covariance"][1][1] = json!(-1e-4)), K::NegativeVariance, Some("covariance[1][1]"));
+    assert_swarm_error(
+        &probe_with(|v| v["covariance"][1][1] = json!(-1e-4)),
+        K::NegativeVariance,
+        Some("covariance[1][1]"),
+    );
 }
 
 #[test]
@@ -199,7 +239,11 @@ fn indefinite_covariance_is_refused() {
 
 #[test]
 fn covariance_with_two_rows_is_out_of_range() {
-    assert_swarm_error(&probe_with(|v| v["covariance"] = json!([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])), K::OutOfRange, Some("covariance"));
+    assert_swarm_error(
+        &probe_with(|v| v["covariance"] = json!([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])),
+        K::OutOfRange,
+        Some("covariance"),
+    );
 }
 
 #[test]
@@ -245,7 +289,8 @@ fn pose_as_array_is_wrong_type() {
 #[test]
 fn path_over_1000_waypoints_is_refused() {
     let payload = with("path_following", |v| {
-        v["paths"][1]["waypoints"] = Value::Array(vec![json!({"x": 0.0, "y": 0.0, "theta": 0.0}); MAX_PATH_WAYPOINTS + 1]);
+        v["paths"][1]["waypoints"] =
+            Value::Array(vec![json!({"x": 0.0, "y": 0.0, "theta": 0.0}); MAX_PATH_WAYPOINTS + 1]);
     });
     assert_swarm_error(&payload, K::TooManyItems, Some("paths[1].waypoints"));
 }
@@ -277,7 +322,11 @@ fn negative_radius_is_out_of_range() {
 
 #[test]
 fn negative_radius_variance_is_refused() {
-    assert_swarm_error(&with("object_detected", |v| v["radius_variance_m2"] = json!(-1e-6)), K::NegativeVariance, Some("radius_variance_m2"));
+    assert_swarm_error(
+        &with("object_detected", |v| v["radius_variance_m2"] = json!(-1e-6)),
+        K::NegativeVariance,
+        Some("radius_variance_m2"),
+    );
 }
 
 #[test]
@@ -313,32 +362,56 @@ fn packed(points: &[(f32, f32, u32)]) -> String {
 
 #[test]
 fn nan_range_inside_packed_scan_is_named() {
-    assert_sim_error(&with("scan", |v| v["points"] = json!(packed(&[(0.0, f32::NAN, 0)]))), K::NonFinite, Some("points[0].range_m"));
+    assert_sim_error(
+        &with("scan", |v| v["points"] = json!(packed(&[(0.0, f32::NAN, 0)]))),
+        K::NonFinite,
+        Some("points[0].range_m"),
+    );
 }
 
 #[test]
 fn negative_range_inside_packed_scan_is_out_of_range() {
-    assert_sim_error(&with("scan", |v| v["points"] = json!(packed(&[(0.0, 1.0, 0), (0.1, -1.0, 5)]))), K::OutOfRange, Some("points[1].range_m"));
+    assert_sim_error(
+        &with("scan", |v| v["points"] = json!(packed(&[(0.0, 1.0, 0), (0.1, -1.0, 5)]))),
+        K::OutOfRange,
+        Some("points[1].range_m"),
+    );
 }
 
 #[test]
 fn scan_time_running_backwards_is_refused() {
-    assert_sim_error(&with("scan", |v| v["points"] = json!(packed(&[(0.0, 1.0, 10), (0.1, 1.0, 5)]))), K::OutOfRange, Some("points[1].offset_ns"));
+    assert_sim_error(
+        &with("scan", |v| v["points"] = json!(packed(&[(0.0, 1.0, 10), (0.1, 1.0, 5)]))),
+        K::OutOfRange,
+        Some("points[1].offset_ns"),
+    );
 }
 
 #[test]
 fn ax12_position_beyond_1023_is_refused() {
-    assert_sim_error(&with("wheel_readings", |v| v["wheels"][2]["position_raw"] = json!(1024)), K::OutOfRange, Some("wheels[2].position_raw"));
+    assert_sim_error(
+        &with("wheel_readings", |v| v["wheels"][2]["position_raw"] = json!(1024)),
+        K::OutOfRange,
+        Some("wheels[2].position_raw"),
+    );
 }
 
 #[test]
 fn more_than_eight_wheel_commands_are_refused() {
-    assert_sim_error(&with("wheel_commands", |v| v["moving_speed_raw"] = json!([0, 0, 0, 0, 0, 0, 0, 0, 0])), K::TooManyItems, Some("moving_speed_raw"));
+    assert_sim_error(
+        &with("wheel_commands", |v| v["moving_speed_raw"] = json!([0, 0, 0, 0, 0, 0, 0, 0, 0])),
+        K::TooManyItems,
+        Some("moving_speed_raw"),
+    );
 }
 
 #[test]
 fn moving_speed_word_beyond_2047_is_refused() {
-    assert_sim_error(&with("wheel_commands", |v| v["moving_speed_raw"][3] = json!(2048)), K::OutOfRange, Some("moving_speed_raw[3]"));
+    assert_sim_error(
+        &with("wheel_commands", |v| v["moving_speed_raw"][3] = json!(2048)),
+        K::OutOfRange,
+        Some("moving_speed_raw[3]"),
+    );
 }
 
 #[test]
@@ -397,7 +470,9 @@ mod encoder {
     use super::*;
 
     fn probe() -> Probe {
-        let Some((_, SwarmMessage::Probe(p))) = swarm_examples().into_iter().next() else { panic!("first example is a probe") };
+        let Some((_, SwarmMessage::Probe(p))) = swarm_examples().into_iter().next() else {
+            panic!("first example is a probe")
+        };
         p
     }
 
@@ -411,7 +486,9 @@ mod encoder {
 
     #[test]
     fn infinite_radius_is_refused() {
-        let Some((_, SwarmMessage::ObjectDetected(mut m))) = swarm_examples().into_iter().nth(2) else { panic!("third example") };
+        let Some((_, SwarmMessage::ObjectDetected(mut m))) = swarm_examples().into_iter().nth(2) else {
+            panic!("third example")
+        };
         m.radius_m = f64::INFINITY;
         let EncodeError::Invalid(err) = SwarmMessage::from(m).encode().unwrap_err();
         assert_eq!((err.kind(), err.field()), (K::NonFinite, Some("radius_m")));

@@ -35,8 +35,8 @@ fn every_example_in_the_protocol_doc_decodes_on_its_key() {
     assert!(!examples.is_empty());
     let mut kinds = Vec::new();
     for (key, json) in &examples {
-        let (_, received) =
-            decode_on_key(&swarm, key, json.as_bytes()).unwrap_or_else(|e| panic!("example on {key} is refused: {e}\n{json}"));
+        let (_, received) = decode_on_key(&swarm, key, json.as_bytes())
+            .unwrap_or_else(|e| panic!("example on {key} is refused: {e}\n{json}"));
         kinds.push(match received {
             Received::Swarm(m) => m.kind(),
             Received::Sim(m) => m.kind(),

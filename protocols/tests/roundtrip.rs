@@ -104,19 +104,35 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             radius_variance_m2: rng.any_finite().abs(),
         }
         .into(),
-        3 => Task { robot_id, incarnation, message_id, term, stamp_ns, object: Point2::new(rng.any_finite(), rng.any_finite()) }
-            .into(),
+        3 => Task {
+            robot_id,
+            incarnation,
+            message_id,
+            term,
+            stamp_ns,
+            object: Point2::new(rng.any_finite(), rng.any_finite()),
+        }
+        .into(),
         4 => TaskConflict {
             robot_id,
             incarnation,
             message_id,
             term,
             stamp_ns,
-            priority_queue: (0..rng.below(MAX_SWARM_ROBOTS as u64 + 1)).map(|_| RobotId(rng.next_u64() as u32)).collect(),
+            priority_queue: (0..rng.below(MAX_SWARM_ROBOTS as u64 + 1))
+                .map(|_| RobotId(rng.next_u64() as u32))
+                .collect(),
         }
         .into(),
-        5 => TaskSuccessful { robot_id, incarnation, message_id, term, stamp_ns, task_master: RobotId(rng.next_u64() as u32) }
-            .into(),
+        5 => TaskSuccessful {
+            robot_id,
+            incarnation,
+            message_id,
+            term,
+            stamp_ns,
+            task_master: RobotId(rng.next_u64() as u32),
+        }
+        .into(),
         _ => PathFollowing {
             robot_id,
             incarnation,
@@ -145,7 +161,12 @@ fn random_sim_message(rng: &mut Rng) -> SimMessage {
             let points = (0..rng.below(500))
                 .map(|_| {
                     offset = offset.saturating_add(rng.below(100_000) as u32);
-                    ScanPoint { angle_rad: rng.any_f32(), range_m: rng.any_f32().abs(), offset_ns: offset, intensity: rng.next_u64() as u8 }
+                    ScanPoint {
+                        angle_rad: rng.any_f32(),
+                        range_m: rng.any_f32().abs(),
+                        offset_ns: offset,
+                        intensity: rng.next_u64() as u8,
+                    }
                 })
                 .collect();
             let range_min_m = rng.moderate().abs();
@@ -188,7 +209,9 @@ fn random_sim_message(rng: &mut Rng) -> SimMessage {
             incarnation,
             message_id,
             stamp_ns,
-            robots: (0..rng.below(10)).map(|_| RobotPose { robot_id: RobotId(rng.next_u64() as u32), pose: random_pose(rng) }).collect(),
+            robots: (0..rng.below(10))
+                .map(|_| RobotPose { robot_id: RobotId(rng.next_u64() as u32), pose: random_pose(rng) })
+                .collect(),
         }
         .into(),
     }
@@ -219,7 +242,8 @@ fn random_swarm_messages_round_trip_bit_exactly() {
     for _ in 0..5_000 {
         let message = random_swarm_message(&mut rng);
         let bytes = message.encode().expect("valid message encodes");
-        let decoded = SwarmMessage::decode(&bytes).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&bytes)));
+        let decoded =
+            SwarmMessage::decode(&bytes).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&bytes)));
         assert_eq!(decoded, message);
         assert_eq!(decoded.encode().expect("re-encodes"), bytes, "same bytes again, so every float bit survived");
     }

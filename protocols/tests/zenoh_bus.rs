@@ -15,7 +15,7 @@ fn free_endpoint() -> String {
 
 async fn pair() -> (ZenohBus, ZenohBus) {
     let endpoint = free_endpoint();
-    let a = ZenohBus::open(&ZenohConfig::loopback(&[endpoint.clone()], &[])).await.expect("listener opens");
+    let a = ZenohBus::open(&ZenohConfig::loopback(std::slice::from_ref(&endpoint), &[])).await.expect("listener opens");
     let b = ZenohBus::open(&ZenohConfig::loopback(&[], &[endpoint])).await.expect("connector opens");
     (a, b)
 }

@@ -18,10 +18,8 @@ impl TestChild {
     pub fn spawn(name: &str, mut command: Command) -> std::io::Result<Self> {
         command.stdout(Stdio::piped()).stderr(Stdio::inherit()).stdin(Stdio::null());
         let mut child = command.spawn()?;
-        let stdout = child
-            .stdout
-            .take()
-            .ok_or_else(|| std::io::Error::other(format!("{name}: stdout was not captured")))?;
+        let stdout =
+            child.stdout.take().ok_or_else(|| std::io::Error::other(format!("{name}: stdout was not captured")))?;
         let (tx, lines) = mpsc::channel();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {

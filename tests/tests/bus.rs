@@ -33,7 +33,19 @@ fn hundred_thousand_probes_cross_processes_without_loss_or_reordering() {
     sink.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("sink ready");
     let mut source = TestChild::spawn(
         "source",
-        bus_peer(&["--swarm", swarm, "source", "--connect", &endpoint, "--count", "100000", "--robots", "2", "--timeout-s", "240"]),
+        bus_peer(&[
+            "--swarm",
+            swarm,
+            "source",
+            "--connect",
+            &endpoint,
+            "--count",
+            "100000",
+            "--robots",
+            "2",
+            "--timeout-s",
+            "240",
+        ]),
     )
     .expect("source starts");
 
@@ -53,8 +65,15 @@ fn hundred_thousand_probes_cross_processes_without_loss_or_reordering() {
 }
 
 fn detect(signal: &str, lease_ms: Option<u64>) -> f64 {
-    let mut args = vec!["--swarm".to_owned(), format!("live{signal}{}", lease_ms.unwrap_or(0)), "liveliness-detect".to_owned(),
-                        "--signal".to_owned(), signal.to_owned(), "--timeout-s".to_owned(), "40".to_owned()];
+    let mut args = vec![
+        "--swarm".to_owned(),
+        format!("live{signal}{}", lease_ms.unwrap_or(0)),
+        "liveliness-detect".to_owned(),
+        "--signal".to_owned(),
+        signal.to_owned(),
+        "--timeout-s".to_owned(),
+        "40".to_owned(),
+    ];
     if let Some(lease) = lease_ms {
         args.extend(["--lease-ms".to_owned(), lease.to_string()]);
     }

@@ -84,9 +84,7 @@ fn json_list(items: &[String]) -> String {
 }
 
 fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {
-    config
-        .insert_json5(key, value)
-        .map_err(|err| BusError::Config(format!("cannot set {key} = {value}: {err}")))
+    config.insert_json5(key, value).map_err(|err| BusError::Config(format!("cannot set {key} = {value}: {err}")))
 }
 
 fn transport(operation: &'static str, key: &str, err: impl std::fmt::Display) -> BusError {

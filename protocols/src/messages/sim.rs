@@ -84,9 +84,10 @@ impl Wire for ScanPoints {
 
     fn read(value: &Value, path: &FieldPath<'_>) -> Result<Self, DecodeError> {
         let text = value.as_str().ok_or_else(|| wrong_type(path, "a base64 string of packed scan points"))?;
-        let bytes = base64::engine::general_purpose::STANDARD
-            .decode(text)
-            .map_err(|err| DecodeError::BadEncoding { field: path.render(), detail: format!("invalid base64: {err}") })?;
+        let bytes = base64::engine::general_purpose::STANDARD.decode(text).map_err(|err| DecodeError::BadEncoding {
+            field: path.render(),
+            detail: format!("invalid base64: {err}"),
+        })?;
         if bytes.len() % SCAN_POINT_BYTES != 0 {
             return Err(DecodeError::BadEncoding {
                 field: path.render(),

@@ -12,8 +12,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig, ZENOH_DEFAULT_LEASE_MS};
 use swarm_protocols::{
-    decode_on_key, Bus, Covariance3, Liveliness, LivelinessWatcher, Pattern, Pose2, PoseSource, Probe, Received,
-    RobotId, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
+    decode_on_key, Arrival, Bus, Covariance3, Liveliness, LivelinessWatcher, Pattern, Pose2, PoseSource, Probe,
+    Received, RobotId, SequenceTracker, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
 };
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
@@ -100,7 +100,9 @@ async fn main() -> Result<()> {
     let cli = Cli::parse();
     let swarm = SwarmName::new(&cli.swarm)?;
     match cli.command {
-        Command::Sink { zenoh, expect, timeout_s, id } => sink(&swarm, &zenoh.to_config(), expect, timeout_s, RobotId(id)).await,
+        Command::Sink { zenoh, expect, timeout_s, id } => {
+            sink(&swarm, &zenoh.to_config(), expect, timeout_s, RobotId(id)).await
+        }
         Command::Source { zenoh, count, robots, wait_for, timeout_s } => {
             source(&swarm, &zenoh.to_config(), count, robots, RobotId(wait_for), timeout_s).await
         }
@@ -118,7 +120,7 @@ fn print(value: serde_json::Value) {
 #[derive(Default)]
 struct PublisherStats {
     received: u64,
-    next_id: u64,
+    last_id: u64,
     lost: u64,
     reordered: u64,
 }
@@ -129,6 +131,7 @@ async fn sink(swarm: &SwarmName, config: &ZenohConfig, expect: u64, timeout_s: u
     let _token = bus.declare_liveliness(&Topic::Alive(id).key(swarm)).await?;
     print(json!({"event": "ready", "zid": bus.id()}));
     let mut stats: HashMap<(RobotId, u64), PublisherStats> = HashMap::new();
+    let mut sequence = SequenceTracker::new();
     let (mut valid, mut decode_errors) = (0u64, 0u64);
     let started = Instant::now();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(timeout_s);
@@ -141,14 +144,15 @@ async fn sink(swarm: &SwarmName, config: &ZenohConfig, expect: u64, timeout_s: u
                 valid += 1;
                 let entry = stats.entry((probe.robot_id, probe.incarnation)).or_default();
                 entry.received += 1;
-                if probe.message_id >= entry.next_id {
-                    entry.lost += probe.message_id - entry.next_id;
-                    entry.next_id = probe.message_id + 1;
-                } else {
-                    // An older id after a newer one: it arrived out of order (and was counted
-                    // lost when the newer one skipped it).
-                    entry.reordered += 1;
+                match sequence.observe((probe.robot_id, probe.incarnation), probe.incarnation, probe.message_id) {
+                    // Ids count from 0: a first message above 0 means the ones before were lost.
+                    Arrival::First => entry.lost += probe.message_id,
+                    Arrival::Newer { skipped } => entry.lost += skipped,
+                    // An id at or below one already seen: a duplicate, or one that arrived out
+                    // of order (and was counted lost when the newer one skipped it).
+                    Arrival::Old | Arrival::StaleIncarnation | Arrival::Restarted => entry.reordered += 1,
                 }
+                entry.last_id = entry.last_id.max(probe.message_id);
             }
             _ => decode_errors += 1,
         }
@@ -158,7 +162,7 @@ async fn sink(swarm: &SwarmName, config: &ZenohConfig, expect: u64, timeout_s: u
         .iter()
         .map(|((robot, incarnation), s)| {
             json!({"robot_id": robot.0, "incarnation": incarnation, "received": s.received, "lost": s.lost,
-                   "reordered": s.reordered, "last_id": s.next_id.saturating_sub(1)})
+                   "reordered": s.reordered, "last_id": s.last_id})
         })
         .collect();
     print(json!({
@@ -194,7 +198,14 @@ async fn wait_liveliness<W: LivelinessWatcher>(watch: &mut W, key: &str, alive: 
     }
 }
 
-async fn source(swarm: &SwarmName, config: &ZenohConfig, count: u64, robots: u32, wait_for: RobotId, timeout_s: u64) -> Result<()> {
+async fn source(
+    swarm: &SwarmName,
+    config: &ZenohConfig,
+    count: u64,
+    robots: u32,
+    wait_for: RobotId,
+    timeout_s: u64,
+) -> Result<()> {
     if robots == 0 {
         bail!("--robots must be at least 1");
     }
@@ -206,7 +217,7 @@ async fn source(swarm: &SwarmName, config: &ZenohConfig, count: u64, robots: u32
     // The sink declares its subscriber before its token, on the same link: once the token is
     // here, so is the subscription.
     wait_liveliness(&mut watch, &sink_key, true, timeout).await?;
-    let incarnation = Stamp::now_wall_clock().as_nanos() / 1_000_000_000;
+    let incarnation = swarm_protocols::incarnation_at(Stamp::now_wall_clock());
     let covariance = Covariance3::from_diagonal([1e-4, 1e-4, 1e-3])?;
     let keys: Vec<String> = (1..=robots).map(|r| Topic::Probe(RobotId(r)).key(swarm)).collect();
     let started = Instant::now();
@@ -241,7 +252,13 @@ async fn alive(swarm: &SwarmName, config: &ZenohConfig, id: RobotId) -> Result<(
     Ok(())
 }
 
-async fn detect_repeatedly(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, timeout_s: u64, repeat: u32) -> Result<()> {
+async fn detect_repeatedly(
+    swarm: &SwarmName,
+    signal: PeerSignal,
+    lease_ms: Option<u64>,
+    timeout_s: u64,
+    repeat: u32,
+) -> Result<()> {
     let mut times_ms = Vec::new();
     for _ in 0..repeat.max(1) {
         times_ms.push(detect(swarm, signal, lease_ms, timeout_s).await?);

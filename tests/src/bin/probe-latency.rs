@@ -90,7 +90,8 @@ async fn pong(swarm: &SwarmName, endpoint: &str, covariance: Covariance3, raw: b
             bus.publish(&reply_key, sample.payload).await?;
             continue;
         }
-        let Ok((_, Received::Swarm(SwarmMessage::Probe(request)))) = decode_on_key(swarm, &sample.key, &sample.payload) else {
+        let Ok((_, Received::Swarm(SwarmMessage::Probe(request)))) = decode_on_key(swarm, &sample.key, &sample.payload)
+        else {
             continue;
         };
         let reply = SwarmMessage::from(probe(PONG, request.message_id, covariance)).encode()?;
@@ -141,14 +142,17 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
         };
         bus.publish(&request_key, payload).await?;
         let answered = loop {
-            match tokio::time::timeout_at(tokio::time::Instant::from_std(started + reply_timeout), replies.recv()).await {
+            match tokio::time::timeout_at(tokio::time::Instant::from_std(started + reply_timeout), replies.recv()).await
+            {
                 Ok(Some(sample)) if cli.raw => {
                     if raw_id(&sample.payload) == Some(message_id) {
                         break true;
                     }
                 }
                 Ok(Some(sample)) => match decode_on_key(swarm, &sample.key, &sample.payload) {
-                    Ok((_, Received::Swarm(SwarmMessage::Probe(reply)))) if reply.message_id == message_id => break true,
+                    Ok((_, Received::Swarm(SwarmMessage::Probe(reply)))) if reply.message_id == message_id => {
+                        break true
+                    }
                     _ => continue, // a late answer to an earlier, timed-out request
                 },
                 Ok(None) => bail!("reply subscription closed"),
