@@ -1,5 +1,10 @@
-//! The per-robot agent: it will own omni-wheel kinematics, encoder handling, LiDAR odometry, EKF
-//! fusion, the RPLidar and Dynamixel drivers and the agent runtime (issues 3, 4 and 8).
+//! The per-robot agent: omni-wheel kinematics, encoder handling, LiDAR odometry, EKF fusion,
+//! the RPLidar and Dynamixel drivers and the agent runtime.
 //!
-//! Nothing lives here yet; the crate exists so the workspace has its final shape.
+//! Here so far: [`kinematics`] and [`se2`] (issue 3) and [`encoders`]. Odometry, fusion, the
+//! drivers and the runtime come with issues 4 and 8.
 #![warn(missing_docs)]
+
+pub mod encoders;
+pub mod kinematics;
+pub mod se2;

@@ -1,0 +1,399 @@
+//! The AX-12W in wheel mode as a wheel encoder. Its present position (0..=1023 over 0..300°) is
+//! absolute within a turn but says nothing valid in the 300–360° blind zone, where the servo
+//! reports unreliable values. A two-state Kalman filter (angle, speed) unwraps the readings into
+//! an accumulated angle, gates out readings that disagree with the prediction, bridges the blind
+//! zone on the speed estimate with a variance that grows while it does, and re-acquires from
+//! readings that agree with each other if it ever loses track.
+
+use swarm_protocols::Stamp;
+
+use crate::se2::wrap_angle;
+
+/// Degrees covered by the 1,024 position values: 0 ↔ 0°, 1023 ↔ 300°.
+pub const AX12_RANGE_DEG: f64 = 300.0;
+/// The largest position value.
+pub const AX12_POSITION_MAX: u16 = 1023;
+/// Present speed, in rpm per unit of the register (AX-12W manual).
+pub const AX12_SPEED_UNIT_RPM: f64 = 0.111;
+
+/// One read of a servo's registers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ax12Reading {
+    /// When the servo answered.
+    pub stamp: Stamp,
+    /// Present position register.
+    pub position_raw: u16,
+    /// Present speed register: magnitude in bits 0–9, bit 10 set for clockwise.
+    pub speed_raw: u16,
+}
+
+/// Tuning of the unwrapper.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ax12Config {
+    /// Standard deviation of a valid position reading, radians (quantisation is 0.29°).
+    pub position_sigma_rad: f64,
+    /// Readings within this of 0° or 300° are not trusted (the edges of the blind zone).
+    pub edge_guard_rad: f64,
+    /// How fast the wheel speed may change, as the standard deviation of its acceleration in
+    /// rad/s² (the filter's process noise).
+    pub accel_sigma_rad_s2: f64,
+    /// Present-speed unit in rad/s per register unit.
+    pub speed_unit_rad_s: f64,
+    /// Standard deviation of the present-speed register, rad/s.
+    pub speed_sigma_rad_s: f64,
+    /// Speed readings at or above this magnitude are saturated and ignored.
+    pub speed_saturation_raw: u16,
+    /// Use the present-speed register at all.
+    pub use_present_speed: bool,
+    /// Innovation gate in standard deviations.
+    pub gate_sigmas: f64,
+    /// The gate is never narrower than this, radians.
+    pub min_gate_rad: f64,
+    /// Nor wider than this: a reading further from the prediction is never taken on its own.
+    pub max_gate_rad: f64,
+    /// Leaving the blind zone takes this many consecutive in-gate readings that agree.
+    pub confirm_after_bridging: usize,
+    /// Re-acquire after this many consecutive valid-window readings that fit a constant speed.
+    pub reacquire_after: usize,
+    /// Fastest plausible wheel speed, rad/s: readings implying more are not a wheel turning.
+    pub max_speed_rad_s: f64,
+}
+
+impl Default for Ax12Config {
+    fn default() -> Self {
+        Self {
+            position_sigma_rad: 0.3f64.to_radians(),
+            edge_guard_rad: 3.0f64.to_radians(),
+            accel_sigma_rad_s2: 10.0,
+            speed_unit_rad_s: AX12_SPEED_UNIT_RPM * std::f64::consts::TAU / 60.0,
+            speed_sigma_rad_s: 0.5,
+            speed_saturation_raw: 1000,
+            use_present_speed: true,
+            gate_sigmas: 4.0,
+            min_gate_rad: 6.0f64.to_radians(),
+            max_gate_rad: 12.0f64.to_radians(),
+            confirm_after_bridging: 3,
+            reacquire_after: 4,
+            max_speed_rad_s: 5.0 * std::f64::consts::TAU,
+        }
+    }
+}
+
+/// The wheel's state after a reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelAngle {
+    /// Accumulated angle since the first valid reading's turn, radians, counter-clockwise
+    /// positive (the servo's own sense).
+    pub angle_rad: f64,
+    /// Angular speed, rad/s.
+    pub speed_rad_s: f64,
+    /// Variance of the angle, rad².
+    pub angle_variance_rad2: f64,
+    /// Variance of the speed, (rad/s)².
+    pub speed_variance: f64,
+    /// True while the angle rests on the speed estimate (blind zone or rejected readings).
+    pub bridging: bool,
+}
+
+/// What the unwrapper did with a reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReadingOutcome {
+    /// No valid reading yet; nothing to report.
+    Waiting,
+    /// The first valid reading started the track.
+    Started(WheelAngle),
+    /// The reading was used.
+    Accepted(WheelAngle),
+    /// The reading was not trusted (blind zone, edge, or inconsistent); the angle is bridged.
+    Bridged(WheelAngle),
+    /// Rejected readings agreed with each other: the track was restarted from them.
+    Reacquired(WheelAngle),
+    /// The reading is older than the previous one, or out of the register's range: ignored.
+    Ignored,
+}
+
+/// Counters of what happened to readings, for logs and health reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Ax12Counters {
+    /// Readings used.
+    pub accepted: u64,
+    /// Readings bridged over (blind zone, edges, gated out).
+    pub bridged: u64,
+    /// Times the track was re-acquired.
+    pub reacquired: u64,
+    /// Readings ignored (out of order, out of range).
+    pub ignored: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    angle: f64,
+    speed: f64,
+    p: [[f64; 2]; 2],
+    stamp: Stamp,
+    bridging: bool,
+    /// While bridging: the unwrapped angle where the blind zone ends in the direction of travel;
+    /// the wheel cannot be past it without a valid reading saying so.
+    zone_limit: Option<f64>,
+}
+
+/// Turns AX-12W readings into an accumulated wheel angle. One per wheel.
+#[derive(Debug, Clone)]
+pub struct Ax12Unwrapper {
+    config: Ax12Config,
+    track: Option<Track>,
+    /// Recent valid-window readings not taken (for re-acquisition).
+    rejected: Vec<(Stamp, f64)>,
+    /// While bridging: in-gate readings waiting for confirmation, with the speed they imply.
+    pending: Vec<(Stamp, f64)>,
+    counters: Ax12Counters,
+}
+
+/// The position reading as an angle in [0, 300°].
+fn position_angle(raw: u16) -> f64 {
+    f64::from(raw) * (AX12_RANGE_DEG / f64::from(AX12_POSITION_MAX)).to_radians()
+}
+
+impl Ax12Unwrapper {
+    /// An unwrapper with this tuning.
+    pub fn new(config: Ax12Config) -> Self {
+        Self { config, track: None, rejected: Vec::new(), pending: Vec::new(), counters: Ax12Counters::default() }
+    }
+
+    /// What happened to the readings so far.
+    pub fn counters(&self) -> Ax12Counters {
+        self.counters
+    }
+
+    /// The current state, if tracking.
+    pub fn state(&self) -> Option<WheelAngle> {
+        self.track.map(|t| t.report())
+    }
+
+    fn in_valid_window(&self, angle: f64) -> bool {
+        angle >= self.config.edge_guard_rad && angle <= AX12_RANGE_DEG.to_radians() - self.config.edge_guard_rad
+    }
+
+    fn signed_speed(&self, raw: u16) -> Option<f64> {
+        let magnitude = raw & 0x3ff;
+        if !self.config.use_present_speed || raw > 2047 || magnitude >= self.config.speed_saturation_raw {
+            return None;
+        }
+        let sign = if raw & 0x400 != 0 { -1.0 } else { 1.0 };
+        Some(sign * f64::from(magnitude) * self.config.speed_unit_rad_s)
+    }
+
+    /// Takes one reading.
+    pub fn step(&mut self, reading: &Ax12Reading) -> ReadingOutcome {
+        if reading.position_raw > AX12_POSITION_MAX || reading.speed_raw > 2047 {
+            self.counters.ignored += 1;
+            return ReadingOutcome::Ignored;
+        }
+        let measured = position_angle(reading.position_raw);
+        let valid_window = self.in_valid_window(measured);
+        let Some(mut track) = self.track else {
+            if !valid_window {
+                return ReadingOutcome::Waiting;
+            }
+            let speed = self.signed_speed(reading.speed_raw).unwrap_or(0.0);
+            let speed_variance = if self.signed_speed(reading.speed_raw).is_some() {
+                self.config.speed_sigma_rad_s.powi(2)
+            } else {
+                100.0
+            };
+            let track = Track {
+                angle: measured,
+                speed,
+                p: [[self.config.position_sigma_rad.powi(2), 0.0], [0.0, speed_variance]],
+                stamp: reading.stamp,
+                bridging: false,
+                zone_limit: None,
+            };
+            self.track = Some(track);
+            self.counters.accepted += 1;
+            return ReadingOutcome::Started(track.report());
+        };
+        if reading.stamp <= track.stamp {
+            self.counters.ignored += 1;
+            return ReadingOutcome::Ignored;
+        }
+        let dt = reading.stamp.seconds_since(track.stamp);
+        let before = track;
+        track.predict(dt, self.config.accel_sigma_rad_s2);
+        track.stamp = reading.stamp;
+
+        let predicted_wrapped = track.angle.rem_euclid(std::f64::consts::TAU);
+        let innovation = wrap_angle(measured - predicted_wrapped);
+        let gate = (self.config.gate_sigmas * (track.p[0][0] + self.config.position_sigma_rad.powi(2)).sqrt())
+            .clamp(self.config.min_gate_rad, self.config.max_gate_rad);
+        let in_gate = valid_window && innovation.abs() <= gate;
+
+        if in_gate && track.bridging {
+            // Coming out of the blind zone: one reading might be garbage that happens to fall
+            // near the prediction; take it only when the next ones agree.
+            self.pending.push((reading.stamp, measured));
+            if self.pending.len() >= self.config.confirm_after_bridging && self.pending_agrees(track.speed) {
+                self.pending.clear();
+                return self.accept(track, innovation, reading.speed_raw);
+            }
+        } else if in_gate {
+            return self.accept(track, innovation, reading.speed_raw);
+        } else {
+            self.pending.clear();
+        }
+
+        // Not taken: bridge on the prediction, never past the end of the blind zone.
+        if !track.bridging {
+            track.bridging = true;
+            track.zone_limit = zone_limit(before.angle, before.speed);
+        }
+        // (Not while in-gate readings past the zone's end await confirmation: they say the
+        // wheel has probably left it.)
+        if let (Some(limit), true) = (track.zone_limit, self.pending.is_empty()) {
+            let past = if track.speed >= 0.0 { track.angle > limit } else { track.angle < limit };
+            if past {
+                // Hold at the zone's end; keep the speed, which says where the wheel will
+                // reappear once it leaves the zone.
+                track.angle = limit;
+                track.p[0][0] = track.p[0][0].max(self.config.min_gate_rad.powi(2));
+            }
+        }
+        self.counters.bridged += 1;
+        if valid_window {
+            self.rejected.push((reading.stamp, measured));
+            if self.rejected.len() > self.config.reacquire_after {
+                self.rejected.remove(0);
+            }
+            if let Some(restarted) = self.try_reacquire(&track) {
+                self.rejected.clear();
+                self.pending.clear();
+                self.counters.reacquired += 1;
+                self.track = Some(restarted);
+                return ReadingOutcome::Reacquired(restarted.report());
+            }
+        } else {
+            self.rejected.clear();
+        }
+        self.track = Some(track);
+        ReadingOutcome::Bridged(track.report())
+    }
+
+    fn accept(&mut self, mut track: Track, innovation: f64, speed_raw: u16) -> ReadingOutcome {
+        track.update(innovation, 0, self.config.position_sigma_rad.powi(2));
+        if let Some(speed) = self.signed_speed(speed_raw) {
+            let speed_innovation = speed - track.speed;
+            track.update(speed_innovation, 1, self.config.speed_sigma_rad_s.powi(2));
+        }
+        track.bridging = false;
+        track.zone_limit = None;
+        self.rejected.clear();
+        self.counters.accepted += 1;
+        self.track = Some(track);
+        ReadingOutcome::Accepted(track.report())
+    }
+
+    /// Whether the pending readings step like a wheel at about `speed` would.
+    fn pending_agrees(&self, speed: f64) -> bool {
+        let tolerance = 4.0 * self.config.position_sigma_rad + 2.0f64.to_radians();
+        self.pending.windows(2).all(|w| {
+            let dt = w[1].0.seconds_since(w[0].0);
+            let step = wrap_angle(w[1].1 - w[0].1);
+            dt > 0.0 && (step - speed * dt).abs() <= tolerance + 0.5 * speed.abs() * dt
+        })
+    }
+
+    /// Rejected valid-window readings that fit a constant speed are the truth the filter lost:
+    /// restart from the last one, on the turn nearest the prediction.
+    fn try_reacquire(&self, track: &Track) -> Option<Track> {
+        let n = self.rejected.len();
+        if n < self.config.reacquire_after.max(3) {
+            return None;
+        }
+        let window = &self.rejected[n - self.config.reacquire_after.max(3)..];
+        let steps: Vec<(f64, f64)> =
+            window.windows(2).map(|w| (w[1].0.seconds_since(w[0].0), wrap_angle(w[1].1 - w[0].1))).collect();
+        if steps.iter().any(|&(dt, step)| dt <= 0.0 || (step / dt).abs() > self.config.max_speed_rad_s) {
+            return None;
+        }
+        let tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
+        let consistent = steps.windows(2).all(|pair| {
+            let ((dt0, step0), (dt1, step1)) = (pair[0], pair[1]);
+            (step1 - step0 * dt1 / dt0).abs() <= tolerance
+        });
+        if !consistent {
+            return None;
+        }
+        let &(last_stamp, last_angle) = window.last()?;
+        let &(dt, step) = steps.last()?;
+        let predicted_wrapped = track.angle.rem_euclid(std::f64::consts::TAU);
+        Some(Track {
+            angle: track.angle + wrap_angle(last_angle - predicted_wrapped),
+            speed: step / dt,
+            p: [[self.config.position_sigma_rad.powi(2) * 4.0, 0.0], [0.0, (2.0 * tolerance / dt).powi(2)]],
+            stamp: last_stamp,
+            bridging: false,
+            zone_limit: None,
+        })
+    }
+}
+
+/// The unwrapped angle at which the blind zone ends, travelling from `angle` at `speed`, if
+/// `angle` is inside the zone (or about to enter it).
+fn zone_limit(angle: f64, speed: f64) -> Option<f64> {
+    let wrapped = angle.rem_euclid(std::f64::consts::TAU);
+    let zone_start = AX12_RANGE_DEG.to_radians();
+    let turn_start = angle - wrapped;
+    if speed >= 0.0 {
+        // Forward: the zone is [300°, 360°) of this turn, or ahead if we are just before it.
+        if wrapped >= zone_start - 0.5 {
+            Some(turn_start + std::f64::consts::TAU)
+        } else {
+            None
+        }
+    } else if wrapped >= zone_start || wrapped <= 0.5 {
+        // Backward: the zone ends at 300° of the turn we are in (or the previous one).
+        let base = if wrapped <= 0.5 { turn_start - std::f64::consts::TAU } else { turn_start };
+        Some(base + zone_start)
+    } else {
+        None
+    }
+}
+
+impl Track {
+    fn predict(&mut self, dt: f64, accel_sigma: f64) {
+        self.angle += self.speed * dt;
+        let [[p00, p01], [p10, p11]] = self.p;
+        let q = accel_sigma * accel_sigma;
+        let n00 = p00 + dt * (p10 + p01) + dt * dt * p11 + q * dt.powi(3) / 3.0;
+        let n01 = p01 + dt * p11 + q * dt * dt / 2.0;
+        let n11 = p11 + q * dt;
+        self.p = [[n00, n01], [n01, n11]];
+    }
+
+    /// Scalar update of state component `index` with `innovation` and measurement variance.
+    fn update(&mut self, innovation: f64, index: usize, variance: f64) {
+        let s = self.p[index][index] + variance;
+        let k = [self.p[0][index] / s, self.p[1][index] / s];
+        self.angle += k[0] * innovation;
+        self.speed += k[1] * innovation;
+        let p = self.p;
+        for (i, row) in self.p.iter_mut().enumerate() {
+            for (j, cell) in row.iter_mut().enumerate() {
+                *cell = p[i][j] - k[i] * p[index][j];
+            }
+        }
+        let off = 0.5 * (self.p[0][1] + self.p[1][0]);
+        self.p[0][1] = off;
+        self.p[1][0] = off;
+    }
+
+    fn report(&self) -> WheelAngle {
+        WheelAngle {
+            angle_rad: self.angle,
+            speed_rad_s: self.speed,
+            angle_variance_rad2: self.p[0][0],
+            speed_variance: self.p[1][1],
+            bridging: self.bridging,
+        }
+    }
+}
