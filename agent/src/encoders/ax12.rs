@@ -11,8 +11,8 @@ use crate::se2::wrap_angle;
 
 /// Degrees covered by the 1,024 position values: 0 ↔ 0°, 1023 ↔ 300°.
 pub const AX12_RANGE_DEG: f64 = 300.0;
-/// The largest position value.
-pub const AX12_POSITION_MAX: u16 = 1023;
+/// The largest position value (shared with the wire format's validation).
+pub use swarm_protocols::messages::sim::AX12_POSITION_MAX;
 /// Present speed, in rpm per unit of the register (AX-12W manual).
 pub const AX12_SPEED_UNIT_RPM: f64 = 0.111;
 
