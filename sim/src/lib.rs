@@ -1,5 +1,14 @@
-//! The simulated arena: it will own the world file, robot motion, the LiDAR and encoder models,
-//! overhead frame rendering, the world server and the demo launcher (issues 3 and 7).
+//! The simulated arena: the world file, robot motion, the LiDAR and encoder models, overhead
+//! frame rendering, the world server and the demo launcher.
 //!
-//! Nothing lives here yet; the crate exists so the workspace has its final shape.
+//! Here so far (issue 3, in progress): [`world`] (TOML world files), [`geometry`] (ray
+//! casting), [`lidar`] (the RPLidar S3 model), [`motor`] and [`encoder`] (the AX-12W in wheel
+//! mode) and [`rng`] (seeded randomness).
 #![warn(missing_docs)]
+
+pub mod encoder;
+pub mod geometry;
+pub mod lidar;
+pub mod motor;
+pub mod rng;
+pub mod world;

@@ -57,6 +57,8 @@ pub struct Ax12Config {
     pub reacquire_after: usize,
     /// Fastest plausible wheel speed, rad/s: readings implying more are not a wheel turning.
     pub max_speed_rad_s: f64,
+    /// Largest plausible wheel acceleration, rad/s², allowed for when re-acquiring.
+    pub max_accel_rad_s2: f64,
 }
 
 impl Default for Ax12Config {
@@ -64,7 +66,7 @@ impl Default for Ax12Config {
         Self {
             position_sigma_rad: 0.3f64.to_radians(),
             edge_guard_rad: 3.0f64.to_radians(),
-            accel_sigma_rad_s2: 10.0,
+            accel_sigma_rad_s2: 40.0,
             speed_unit_rad_s: AX12_SPEED_UNIT_RPM * std::f64::consts::TAU / 60.0,
             speed_sigma_rad_s: 0.5,
             speed_saturation_raw: 1000,
@@ -75,6 +77,7 @@ impl Default for Ax12Config {
             confirm_after_bridging: 3,
             reacquire_after: 4,
             max_speed_rad_s: 5.0 * std::f64::consts::TAU,
+            max_accel_rad_s2: 60.0,
         }
     }
 }
@@ -315,11 +318,13 @@ impl Ax12Unwrapper {
         if steps.iter().any(|&(dt, step)| dt <= 0.0 || (step / dt).abs() > self.config.max_speed_rad_s) {
             return None;
         }
-        let tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
+        let base_tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
         let consistent = steps.windows(2).all(|pair| {
             let ((dt0, step0), (dt1, step1)) = (pair[0], pair[1]);
-            (step1 - step0 * dt1 / dt0).abs() <= tolerance
+            let accel_allowance = self.config.max_accel_rad_s2 * dt1 * 0.5 * (dt0 + dt1);
+            (step1 - step0 * dt1 / dt0).abs() <= base_tolerance + accel_allowance
         });
+        let tolerance = base_tolerance;
         if !consistent {
             return None;
         }

@@ -1,0 +1,74 @@
+//! The AX-12W's position and speed registers as the servo reports them in wheel mode: position
+//! 0..=1023 over 0..300° with read noise, nothing valid in the 300–360° blind zone, and a
+//! present-speed register in 0.111 rpm units that saturates at 1023.
+
+use swarm_protocols::{Stamp, WheelReading};
+
+use crate::rng::SimRng;
+
+/// What the position register holds while the wheel is in the blind zone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlindZoneValue {
+    /// Any value, each read (the worst case, and the default).
+    Random,
+    /// The last value read before the zone.
+    Hold,
+    /// 1023.
+    Maximum,
+}
+
+/// How the simulated registers behave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncoderConfig {
+    /// Standard deviation of the position read noise, in ticks (before rounding).
+    pub position_noise_ticks: f64,
+    /// Standard deviation of the speed register noise, in register units.
+    pub speed_noise_units: f64,
+    /// Blind-zone behaviour.
+    pub blind_zone: BlindZoneValue,
+}
+
+impl Default for EncoderConfig {
+    fn default() -> Self {
+        Self { position_noise_ticks: 0.4, speed_noise_units: 3.0, blind_zone: BlindZoneValue::Random }
+    }
+}
+
+/// Speed register unit in rad/s (0.111 rpm).
+const SPEED_UNIT_RAD_S: f64 = 0.111 * std::f64::consts::TAU / 60.0;
+
+/// One servo's registers.
+#[derive(Debug, Clone)]
+pub struct Encoder {
+    config: EncoderConfig,
+    rng: SimRng,
+    last_position: u16,
+}
+
+impl Encoder {
+    /// Registers with their own random stream.
+    pub fn new(config: EncoderConfig, rng: SimRng) -> Self {
+        Self { config, rng, last_position: 0 }
+    }
+
+    /// What a read at `stamp` returns for a wheel at accumulated `angle_rad` turning at
+    /// `speed_rad_s` (counter-clockwise positive).
+    pub fn read(&mut self, stamp: Stamp, angle_rad: f64, speed_rad_s: f64) -> WheelReading {
+        let degrees = angle_rad.rem_euclid(std::f64::consts::TAU).to_degrees();
+        let position_raw = if degrees <= 300.0 {
+            let ticks = degrees / 300.0 * 1023.0 + self.config.position_noise_ticks * self.rng.gaussian();
+            ticks.round().clamp(0.0, 1023.0) as u16
+        } else {
+            match self.config.blind_zone {
+                BlindZoneValue::Random => (self.rng.uniform() * 1024.0).floor().min(1023.0) as u16,
+                BlindZoneValue::Hold => self.last_position,
+                BlindZoneValue::Maximum => 1023,
+            }
+        };
+        self.last_position = position_raw;
+        let units = speed_rad_s.abs() / SPEED_UNIT_RAD_S + self.config.speed_noise_units * self.rng.gaussian();
+        let magnitude = units.round().clamp(0.0, 1023.0) as u16;
+        let speed_raw = if speed_rad_s < 0.0 && magnitude > 0 { magnitude | 0x400 } else { magnitude };
+        WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
+    }
+}

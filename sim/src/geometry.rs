@@ -1,0 +1,85 @@
+//! Ray casting against the arena: segments (walls, obstacle edges) and circles (cylinders,
+//! other robots), in the world frame.
+
+use swarm_protocols::Point2;
+
+/// A wall or an obstacle edge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// One end.
+    pub a: Point2,
+    /// The other end.
+    pub b: Point2,
+}
+
+/// A cylinder or a robot body seen from above.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Circle {
+    /// Centre.
+    pub center: Point2,
+    /// Radius in metres.
+    pub radius_m: f64,
+}
+
+/// The distance along a ray from `origin` in direction `angle_rad` to `segment`, if it hits.
+pub fn ray_segment(origin: Point2, angle_rad: f64, segment: &Segment) -> Option<f64> {
+    let (dy, dx) = angle_rad.sin_cos();
+    let (ex, ey) = (segment.b.x - segment.a.x, segment.b.y - segment.a.y);
+    let denominator = dx * ey - dy * ex;
+    if denominator.abs() < 1e-15 {
+        return None;
+    }
+    let (wx, wy) = (segment.a.x - origin.x, segment.a.y - origin.y);
+    let t = (wx * ey - wy * ex) / denominator;
+    let s = (wx * dy - wy * dx) / denominator;
+    (t >= 0.0 && (0.0..=1.0).contains(&s)).then_some(t)
+}
+
+/// The distance along a ray from `origin` in direction `angle_rad` to the outside of `circle`,
+/// if it hits (a ray starting inside a circle sees nothing of it).
+pub fn ray_circle(origin: Point2, angle_rad: f64, circle: &Circle) -> Option<f64> {
+    let (dy, dx) = angle_rad.sin_cos();
+    let (fx, fy) = (origin.x - circle.center.x, origin.y - circle.center.y);
+    let b = fx * dx + fy * dy;
+    let c = fx * fx + fy * fy - circle.radius_m * circle.radius_m;
+    if c <= 0.0 {
+        return None;
+    }
+    let discriminant = b * b - c;
+    if discriminant < 0.0 {
+        return None;
+    }
+    let t = -b - discriminant.sqrt();
+    (t >= 0.0).then_some(t)
+}
+
+/// Distance from `p` to `segment`.
+pub fn point_segment_distance(p: Point2, segment: &Segment) -> f64 {
+    let (ex, ey) = (segment.b.x - segment.a.x, segment.b.y - segment.a.y);
+    let length2 = ex * ex + ey * ey;
+    let t = if length2 > 0.0 { (((p.x - segment.a.x) * ex + (p.y - segment.a.y) * ey) / length2).clamp(0.0, 1.0) } else { 0.0 };
+    let (cx, cy) = (segment.a.x + t * ex, segment.a.y + t * ey);
+    ((p.x - cx).powi(2) + (p.y - cy).powi(2)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ray_hits_a_wall_ahead_and_misses_behind() {
+        let wall = Segment { a: Point2::new(2.0, -3.0), b: Point2::new(2.0, 3.0) };
+        assert!((ray_segment(Point2::new(0.0, 0.0), 0.0, &wall).expect("hit") - 2.0).abs() < 1e-12);
+        assert!(ray_segment(Point2::new(0.0, 0.0), std::f64::consts::PI, &wall).is_none());
+        let diagonal = ray_segment(Point2::new(0.0, 0.0), std::f64::consts::FRAC_PI_4, &wall).expect("hit");
+        assert!((diagonal - 2.0 * 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ray_hits_the_near_side_of_a_circle() {
+        let circle = Circle { center: Point2::new(3.0, 0.0), radius_m: 0.5 };
+        assert!((ray_circle(Point2::new(0.0, 0.0), 0.0, &circle).expect("hit") - 2.5).abs() < 1e-12);
+        assert!(ray_circle(Point2::new(0.0, 0.0), 0.5, &circle).is_none());
+        assert!(ray_circle(Point2::new(3.0, 0.0), 0.0, &circle).is_none(), "from inside");
+    }
+}

@@ -1,0 +1,177 @@
+//! The RPLidar S3 model: 360° scans at 10 Hz, a time per point (the robot moves during a
+//! revolution), Gaussian range noise, range limits, dropouts, millimetre resolution, and
+//! circles for cylinders and other robots. Angles are reported in REP-103 (counter-clockwise
+//! from x forward), in the order the device measures them: it spins clockwise, so the angle
+//! decreases through a scan.
+
+use swarm_protocols::{Point2, Pose2, RobotId, Scan, ScanPoint, ScanPoints, Stamp};
+
+use swarm_agent::se2::{compose, wrap_angle};
+
+use crate::geometry::{ray_circle, ray_segment, Circle, Segment};
+use crate::rng::SimRng;
+
+/// The S3's range resolution as reported: whole millimetres.
+const RANGE_RESOLUTION_M: f64 = 0.001;
+
+/// How the simulated LiDAR behaves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LidarConfig {
+    /// Samples per revolution (the S3 gives 3,200 at 10 Hz in DenseBoost mode).
+    pub samples_per_rev: u32,
+    /// Revolutions per second.
+    pub scan_rate_hz: f64,
+    /// Standard deviation of the range noise.
+    pub range_sigma_m: f64,
+    /// Shorter returns are reported as none.
+    pub range_min_m: f64,
+    /// Longer returns are reported as none.
+    pub range_max_m: f64,
+    /// Probability that a point has no return although something is in range.
+    pub dropout_probability: f64,
+    /// Where the LiDAR sits on the robot.
+    pub base_from_laser: Pose2,
+}
+
+impl Default for LidarConfig {
+    fn default() -> Self {
+        Self {
+            samples_per_rev: 3_200,
+            scan_rate_hz: 10.0,
+            range_sigma_m: 0.01,
+            range_min_m: 0.05,
+            range_max_m: 40.0,
+            dropout_probability: 0.01,
+            base_from_laser: Pose2::default(),
+        }
+    }
+}
+
+/// What a ray can hit at one instant.
+#[derive(Debug, Clone, Default)]
+pub struct Scene {
+    /// Walls and obstacle edges.
+    pub segments: Vec<Segment>,
+    /// Cylinders and other robots' bodies.
+    pub circles: Vec<Circle>,
+}
+
+impl Scene {
+    /// The true distance along a ray, if anything is hit.
+    pub fn cast(&self, origin: Point2, angle_rad: f64) -> Option<f64> {
+        let walls = self.segments.iter().filter_map(|s| ray_segment(origin, angle_rad, s));
+        let circles = self.circles.iter().filter_map(|c| ray_circle(origin, angle_rad, c));
+        walls.chain(circles).min_by(f64::total_cmp)
+    }
+}
+
+/// The simulated LiDAR of one robot.
+#[derive(Debug, Clone)]
+pub struct Lidar {
+    config: LidarConfig,
+    rng: SimRng,
+}
+
+impl Lidar {
+    /// A LiDAR with its own random stream.
+    pub fn new(config: LidarConfig, rng: SimRng) -> Self {
+        Self { config, rng }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LidarConfig {
+        &self.config
+    }
+
+    /// Time of one revolution in nanoseconds.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.config.scan_rate_hz).round() as u64
+    }
+
+    /// One revolution starting at `stamp`. `world_from_base_at(offset_s)` gives the robot's
+    /// true pose that many seconds into the scan, so motion during the scan shows in it.
+    pub fn scan(
+        &mut self,
+        robot_id: RobotId,
+        incarnation: u64,
+        message_id: u64,
+        stamp: Stamp,
+        scene: &Scene,
+        world_from_base_at: impl Fn(f64) -> Pose2,
+    ) -> Scan {
+        let n = self.config.samples_per_rev.max(1);
+        let period_s = 1.0 / self.config.scan_rate_hz;
+        let step_rad = std::f64::consts::TAU / f64::from(n);
+        let mut points = Vec::with_capacity(n as usize);
+        for k in 0..n {
+            let offset_s = period_s * f64::from(k) / f64::from(n);
+            // The device turns clockwise: in REP-103 the bearing decreases.
+            let bearing = wrap_angle(-(f64::from(k) * step_rad));
+            let world_from_laser = compose(&world_from_base_at(offset_s), &self.config.base_from_laser);
+            let origin = Point2::new(world_from_laser.x, world_from_laser.y);
+            let truth = scene.cast(origin, world_from_laser.theta + bearing);
+            let range_m = match truth {
+                Some(d) if !self.rng.chance(self.config.dropout_probability) => {
+                    let noisy = d + self.config.range_sigma_m * self.rng.gaussian();
+                    let quantised = (noisy / RANGE_RESOLUTION_M).round() * RANGE_RESOLUTION_M;
+                    if quantised >= self.config.range_min_m && quantised <= self.config.range_max_m {
+                        quantised
+                    } else {
+                        0.0
+                    }
+                }
+                _ => 0.0,
+            };
+            points.push(ScanPoint {
+                angle_rad: bearing as f32,
+                range_m: range_m as f32,
+                offset_ns: (offset_s * 1e9).round() as u32,
+                intensity: if range_m > 0.0 { 47 } else { 0 },
+            });
+        }
+        Scan {
+            robot_id,
+            incarnation,
+            message_id,
+            stamp_ns: stamp,
+            range_min_m: self.config.range_min_m,
+            range_max_m: self.config.range_max_m,
+            points: ScanPoints(points),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::World;
+
+    fn arena_scene() -> Scene {
+        let world = World::default_arena().expect("valid");
+        Scene { segments: world.segments(), circles: vec![] }
+    }
+
+    #[test]
+    fn a_noiseless_scan_from_the_centre_sees_the_walls() {
+        let config = LidarConfig { range_sigma_m: 0.0, dropout_probability: 0.0, samples_per_rev: 360, ..LidarConfig::default() };
+        let mut lidar = Lidar::new(config, SimRng::new(1));
+        let scan = lidar.scan(RobotId(1), 1, 0, Stamp(0), &arena_scene(), |_| Pose2::default());
+        assert_eq!(scan.points.0.len(), 360);
+        // First point looks forward (+x): the wall at 1.05 m. A quarter turn later (clockwise)
+        // it looks to −y: the wall at 0.7 m.
+        assert!((scan.points.0[0].range_m - 1.05).abs() < 1e-3);
+        assert!((scan.points.0[90].range_m - 0.7).abs() < 1e-3);
+        assert!((scan.points.0[90].angle_rad + std::f32::consts::FRAC_PI_2).abs() < 1e-5);
+        assert!(scan.points.0.windows(2).all(|w| w[1].offset_ns > w[0].offset_ns));
+    }
+
+    #[test]
+    fn motion_during_the_scan_shows_in_the_ranges() {
+        let config = LidarConfig { range_sigma_m: 0.0, dropout_probability: 0.0, samples_per_rev: 4, ..LidarConfig::default() };
+        let mut lidar = Lidar::new(config, SimRng::new(1));
+        // Driving +x at 1 m/s: the point looking backwards (k = 2, half a revolution = 50 ms
+        // later) is 5 cm further from the back wall.
+        let scan = lidar.scan(RobotId(1), 1, 0, Stamp(0), &arena_scene(), |t| Pose2::new(t, 0.0, 0.0));
+        assert!((scan.points.0[2].range_m - 1.10).abs() < 1e-3, "{:?}", scan.points.0[2]);
+    }
+}
