@@ -57,7 +57,11 @@ pub fn ray_circle(origin: Point2, angle_rad: f64, circle: &Circle) -> Option<f64
 pub fn point_segment_distance(p: Point2, segment: &Segment) -> f64 {
     let (ex, ey) = (segment.b.x - segment.a.x, segment.b.y - segment.a.y);
     let length2 = ex * ex + ey * ey;
-    let t = if length2 > 0.0 { (((p.x - segment.a.x) * ex + (p.y - segment.a.y) * ey) / length2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if length2 > 0.0 {
+        (((p.x - segment.a.x) * ex + (p.y - segment.a.y) * ey) / length2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let (cx, cy) = (segment.a.x + t * ex, segment.a.y + t * ey);
     ((p.x - cx).powi(2) + (p.y - cy).powi(2)).sqrt()
 }

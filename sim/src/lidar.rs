@@ -153,7 +153,12 @@ mod tests {
 
     #[test]
     fn a_noiseless_scan_from_the_centre_sees_the_walls() {
-        let config = LidarConfig { range_sigma_m: 0.0, dropout_probability: 0.0, samples_per_rev: 360, ..LidarConfig::default() };
+        let config = LidarConfig {
+            range_sigma_m: 0.0,
+            dropout_probability: 0.0,
+            samples_per_rev: 360,
+            ..LidarConfig::default()
+        };
         let mut lidar = Lidar::new(config, SimRng::new(1));
         let scan = lidar.scan(RobotId(1), 1, 0, Stamp(0), &arena_scene(), |_| Pose2::default());
         assert_eq!(scan.points.0.len(), 360);
@@ -167,7 +172,8 @@ mod tests {
 
     #[test]
     fn motion_during_the_scan_shows_in_the_ranges() {
-        let config = LidarConfig { range_sigma_m: 0.0, dropout_probability: 0.0, samples_per_rev: 4, ..LidarConfig::default() };
+        let config =
+            LidarConfig { range_sigma_m: 0.0, dropout_probability: 0.0, samples_per_rev: 4, ..LidarConfig::default() };
         let mut lidar = Lidar::new(config, SimRng::new(1));
         // Driving +x at 1 m/s: the point looking backwards (k = 2, half a revolution = 50 ms
         // later) is 5 cm further from the back wall.

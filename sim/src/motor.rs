@@ -70,7 +70,8 @@ impl Motor {
     /// Advances `dt_s` under `word`. A stalled wheel (its robot against a wall) stops.
     pub fn step(&mut self, word: u16, dt_s: f64, stalled: bool) -> f64 {
         let target = if stalled { 0.0 } else { self.steady_speed_rad_s(word) };
-        let blend = if self.config.time_constant_s > 0.0 { 1.0 - (-dt_s / self.config.time_constant_s).exp() } else { 1.0 };
+        let blend =
+            if self.config.time_constant_s > 0.0 { 1.0 - (-dt_s / self.config.time_constant_s).exp() } else { 1.0 };
         self.speed_rad_s += (target - self.speed_rad_s) * blend;
         if stalled {
             self.speed_rad_s = 0.0;

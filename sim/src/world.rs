@@ -168,8 +168,8 @@ impl World {
 
     /// Parses and validates world TOML; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, WorldError> {
-        let file: WorldFile =
-            toml::from_str(text).map_err(|err| WorldError::Parse { path: origin.to_owned(), detail: err.to_string() })?;
+        let file: WorldFile = toml::from_str(text)
+            .map_err(|err| WorldError::Parse { path: origin.to_owned(), detail: err.to_string() })?;
         let invalid = |detail: String| WorldError::Invalid { path: origin.to_owned(), detail };
         let ArenaFile { width_m, height_m } = file.arena;
         if !(finite(&[width_m, height_m]) && width_m > 0.0 && height_m > 0.0) {
@@ -181,12 +181,16 @@ impl World {
             if o.polygon.len() < 3 || !o.polygon.iter().all(|p| finite(p)) {
                 return Err(invalid(format!("obstacle {:?} needs at least 3 finite corners", o.name)));
             }
-            obstacles.push(Obstacle { name: o.name, polygon: o.polygon.iter().map(|p| Point2::new(p[0], p[1])).collect() });
+            obstacles
+                .push(Obstacle { name: o.name, polygon: o.polygon.iter().map(|p| Point2::new(p[0], p[1])).collect() });
         }
         let mut cylinders = Vec::new();
         for c in file.cylinders {
             if !(finite(&c.center) && c.radius_m.is_finite() && c.radius_m > 0.0 && inside(c.center[0], c.center[1])) {
-                return Err(invalid(format!("cylinder {:?} must have a positive radius and stand inside the arena", c.name)));
+                return Err(invalid(format!(
+                    "cylinder {:?} must have a positive radius and stand inside the arena",
+                    c.name
+                )));
             }
             cylinders.push(Cylinder {
                 name: c.name,
@@ -262,7 +266,8 @@ mod tests {
 
     #[test]
     fn an_unknown_key_is_refused() {
-        let err = World::from_toml("name = \"x\"\n[arena]\nwidth_m = 2.0\nheight_m = 1.0\ncolour = 3\n", "t").unwrap_err();
+        let err =
+            World::from_toml("name = \"x\"\n[arena]\nwidth_m = 2.0\nheight_m = 1.0\ncolour = 3\n", "t").unwrap_err();
         assert!(err.to_string().contains("colour"), "{err}");
     }
 
@@ -275,7 +280,11 @@ mod tests {
     #[test]
     fn duplicate_robot_ids_are_refused() {
         let robot = "[[robots]]\nid = 1\nmarker_id = {m}\nstart = [0.0, 0.0, 0.0]\n";
-        let text = format!("name = \"x\"\n[arena]\nwidth_m = 2.0\nheight_m = 1.0\n{}{}", robot.replace("{m}", "1"), robot.replace("{m}", "2"));
+        let text = format!(
+            "name = \"x\"\n[arena]\nwidth_m = 2.0\nheight_m = 1.0\n{}{}",
+            robot.replace("{m}", "1"),
+            robot.replace("{m}", "2")
+        );
         let err = World::from_toml(&text, "t").unwrap_err();
         assert!(err.to_string().contains("twice"), "{err}");
     }

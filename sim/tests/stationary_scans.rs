@@ -52,7 +52,8 @@ fn the_same_seed_gives_the_same_scan() {
     let world = World::default_arena().expect("valid");
     let scene = Scene { segments: world.segments(), circles: vec![] };
     let scan = |seed| {
-        Lidar::new(LidarConfig::default(), SimRng::new(seed)).scan(RobotId(1), 1, 0, Stamp(0), &scene, |_| Pose2::default())
+        Lidar::new(LidarConfig::default(), SimRng::new(seed))
+            .scan(RobotId(1), 1, 0, Stamp(0), &scene, |_| Pose2::default())
     };
     assert_eq!(scan(5), scan(5));
     assert_ne!(scan(5), scan(6));

@@ -28,8 +28,13 @@ fn run(motor_config: MotorConfig, target_rad_s: f64, closed: bool, seconds: f64)
         }
         let stamp = Stamp(1_000_000_000 + (k as u64 + 1) * 10_000_000);
         let reading = encoder.read(stamp, angle, motor.speed_rad_s());
-        let outcome = unwrapper.step(&Ax12Reading { stamp, position_raw: reading.position_raw, speed_raw: reading.speed_raw });
-        if let ReadingOutcome::Accepted(s) | ReadingOutcome::Bridged(s) | ReadingOutcome::Started(s) | ReadingOutcome::Reacquired(s) = outcome {
+        let outcome =
+            unwrapper.step(&Ax12Reading { stamp, position_raw: reading.position_raw, speed_raw: reading.speed_raw });
+        if let ReadingOutcome::Accepted(s)
+        | ReadingOutcome::Bridged(s)
+        | ReadingOutcome::Started(s)
+        | ReadingOutcome::Reacquired(s) = outcome
+        {
             measured = s.speed_rad_s;
         }
         word = if closed { controller.step(target_rad_s, measured, dt) } else { feed_forward_only };

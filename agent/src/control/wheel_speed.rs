@@ -23,7 +23,13 @@ pub struct WheelSpeedConfig {
 
 impl Default for WheelSpeedConfig {
     fn default() -> Self {
-        Self { nominal_full_speed_rad_s: 470.0 * std::f64::consts::TAU / 60.0, kp: 0.01, ki: 0.2, integral_limit: 0.5, direction: 1.0 }
+        Self {
+            nominal_full_speed_rad_s: 470.0 * std::f64::consts::TAU / 60.0,
+            kp: 0.01,
+            ki: 0.2,
+            integral_limit: 0.5,
+            direction: 1.0,
+        }
     }
 }
 

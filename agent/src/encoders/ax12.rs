@@ -34,9 +34,10 @@ pub struct Ax12Config {
     pub position_sigma_rad: f64,
     /// Readings within this of 0° or 300° are not trusted (the edges of the blind zone).
     pub edge_guard_rad: f64,
-    /// How fast the wheel speed may change, as the standard deviation of its acceleration in
-    /// rad/s² (the filter's process noise).
-    pub accel_sigma_rad_s2: f64,
+    /// How fast the wheel's acceleration may change, as the standard deviation of its jerk in
+    /// rad/s³ (the process noise of the constant-acceleration filter, which lets it dead-reckon
+    /// across the blind zone while the wheel speeds up or slows down).
+    pub jerk_sigma_rad_s3: f64,
     /// Present-speed unit in rad/s per register unit.
     pub speed_unit_rad_s: f64,
     /// Standard deviation of the present-speed register, rad/s.
@@ -51,14 +52,24 @@ pub struct Ax12Config {
     pub min_gate_rad: f64,
     /// Nor wider than this: a reading further from the prediction is never taken on its own.
     pub max_gate_rad: f64,
-    /// Leaving the blind zone takes this many consecutive in-gate readings that agree.
-    pub confirm_after_bridging: usize,
+    /// Near or leaving the blind zone, a reading is taken only once this many consecutive
+    /// in-gate readings agree, when the wheel moves less than `fast_step_rad` per reading
+    /// (a slow wheel spends many readings in the zone: more garbage to guard against)…
+    pub confirm_near_zone_slow: usize,
+    /// …and this many when it moves more (few readings fall in the zone, and waiting costs
+    /// dead reckoning while the wheel may be accelerating).
+    pub confirm_near_zone_fast: usize,
+    /// The step per reading above which a wheel counts as fast, radians.
+    pub fast_step_rad: f64,
     /// Re-acquire after this many consecutive valid-window readings that fit a constant speed.
     pub reacquire_after: usize,
     /// Fastest plausible wheel speed, rad/s: readings implying more are not a wheel turning.
     pub max_speed_rad_s: f64,
     /// Largest plausible wheel acceleration, rad/s², allowed for when re-acquiring.
     pub max_accel_rad_s2: f64,
+    /// Dead reckoning keeps the estimated acceleration this long, then holds the speed: speed
+    /// changes are brief, and an acceleration error grows with the square of time.
+    pub accel_horizon_s: f64,
 }
 
 impl Default for Ax12Config {
@@ -66,18 +77,21 @@ impl Default for Ax12Config {
         Self {
             position_sigma_rad: 0.3f64.to_radians(),
             edge_guard_rad: 3.0f64.to_radians(),
-            accel_sigma_rad_s2: 40.0,
+            jerk_sigma_rad_s3: 100.0,
             speed_unit_rad_s: AX12_SPEED_UNIT_RPM * std::f64::consts::TAU / 60.0,
-            speed_sigma_rad_s: 0.5,
+            speed_sigma_rad_s: 0.1,
             speed_saturation_raw: 1000,
             use_present_speed: true,
             gate_sigmas: 4.0,
             min_gate_rad: 6.0f64.to_radians(),
             max_gate_rad: 12.0f64.to_radians(),
-            confirm_after_bridging: 3,
+            confirm_near_zone_slow: 3,
+            confirm_near_zone_fast: 2,
+            fast_step_rad: 5.0f64.to_radians(),
             reacquire_after: 4,
             max_speed_rad_s: 5.0 * std::f64::consts::TAU,
             max_accel_rad_s2: 60.0,
+            accel_horizon_s: 0.2,
         }
     }
 }
@@ -132,7 +146,10 @@ pub struct Ax12Counters {
 struct Track {
     angle: f64,
     speed: f64,
-    p: [[f64; 2]; 2],
+    accel: f64,
+    p: [[f64; 3]; 3],
+    /// How long the current bridge has lasted.
+    bridged_s: f64,
     stamp: Stamp,
     bridging: bool,
     /// While bridging: the unwrapped angle where the blind zone ends in the direction of travel;
@@ -207,7 +224,13 @@ impl Ax12Unwrapper {
             let track = Track {
                 angle: measured,
                 speed,
-                p: [[self.config.position_sigma_rad.powi(2), 0.0], [0.0, speed_variance]],
+                accel: 0.0,
+                bridged_s: 0.0,
+                p: [
+                    [self.config.position_sigma_rad.powi(2), 0.0, 0.0],
+                    [0.0, speed_variance, 0.0],
+                    [0.0, 0.0, self.config.max_accel_rad_s2.powi(2)],
+                ],
                 stamp: reading.stamp,
                 bridging: false,
                 zone_limit: None,
@@ -222,7 +245,13 @@ impl Ax12Unwrapper {
         }
         let dt = reading.stamp.seconds_since(track.stamp);
         let before = track;
-        track.predict(dt, self.config.accel_sigma_rad_s2);
+        if track.bridging {
+            track.bridged_s += dt;
+            if track.bridged_s > self.config.accel_horizon_s {
+                track.accel = 0.0;
+            }
+        }
+        track.predict(dt, self.config.jerk_sigma_rad_s3, self.config.max_accel_rad_s2);
         track.stamp = reading.stamp;
 
         let predicted_wrapped = track.angle.rem_euclid(std::f64::consts::TAU);
@@ -231,11 +260,19 @@ impl Ax12Unwrapper {
             .clamp(self.config.min_gate_rad, self.config.max_gate_rad);
         let in_gate = valid_window && innovation.abs() <= gate;
 
-        if in_gate && track.bridging {
-            // Coming out of the blind zone: one reading might be garbage that happens to fall
-            // near the prediction; take it only when the next ones agree.
+        // Near the blind zone (or bridging it) a reading may be garbage that happens to fall
+        // near the prediction; there, take readings only when the next ones agree.
+        let margin = gate + track.speed.abs() * dt;
+        let zone_start = AX12_RANGE_DEG.to_radians();
+        let near_zone = predicted_wrapped > zone_start - margin || predicted_wrapped < margin;
+        if in_gate && (track.bridging || near_zone) {
             self.pending.push((reading.stamp, measured));
-            if self.pending.len() >= self.config.confirm_after_bridging && self.pending_agrees(track.speed) {
+            let needed = if track.speed.abs() * dt > self.config.fast_step_rad {
+                self.config.confirm_near_zone_fast
+            } else {
+                self.config.confirm_near_zone_slow
+            };
+            if self.pending.len() >= needed && self.pending_agrees(track.speed) {
                 self.pending.clear();
                 return self.accept(track, innovation, reading.speed_raw);
             }
@@ -288,6 +325,7 @@ impl Ax12Unwrapper {
             track.update(speed_innovation, 1, self.config.speed_sigma_rad_s.powi(2));
         }
         track.bridging = false;
+        track.bridged_s = 0.0;
         track.zone_limit = None;
         self.rejected.clear();
         self.counters.accepted += 1;
@@ -334,7 +372,13 @@ impl Ax12Unwrapper {
         Some(Track {
             angle: track.angle + wrap_angle(last_angle - predicted_wrapped),
             speed: step / dt,
-            p: [[self.config.position_sigma_rad.powi(2) * 4.0, 0.0], [0.0, (2.0 * tolerance / dt).powi(2)]],
+            accel: 0.0,
+            bridged_s: 0.0,
+            p: [
+                [self.config.position_sigma_rad.powi(2) * 4.0, 0.0, 0.0],
+                [0.0, (2.0 * tolerance / dt).powi(2), 0.0],
+                [0.0, 0.0, self.config.max_accel_rad_s2.powi(2)],
+            ],
             stamp: last_stamp,
             bridging: false,
             zone_limit: None,
@@ -365,31 +409,54 @@ fn zone_limit(angle: f64, speed: f64) -> Option<f64> {
 }
 
 impl Track {
-    fn predict(&mut self, dt: f64, accel_sigma: f64) {
-        self.angle += self.speed * dt;
-        let [[p00, p01], [p10, p11]] = self.p;
-        let q = accel_sigma * accel_sigma;
-        let n00 = p00 + dt * (p10 + p01) + dt * dt * p11 + q * dt.powi(3) / 3.0;
-        let n01 = p01 + dt * p11 + q * dt * dt / 2.0;
-        let n11 = p11 + q * dt;
-        self.p = [[n00, n01], [n01, n11]];
+    /// Constant-acceleration prediction over `dt` with white-jerk process noise; the
+    /// acceleration is kept within what a wheel can do.
+    fn predict(&mut self, dt: f64, jerk_sigma: f64, max_accel: f64) {
+        self.angle += self.speed * dt + 0.5 * self.accel * dt * dt;
+        self.speed += self.accel * dt;
+        self.accel = self.accel.clamp(-max_accel, max_accel);
+        let f = [[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]];
+        let q = jerk_sigma * jerk_sigma;
+        let (d2, d3, d4, d5) = (dt * dt, dt.powi(3), dt.powi(4), dt.powi(5));
+        let noise = [
+            [q * d5 / 20.0, q * d4 / 8.0, q * d3 / 6.0],
+            [q * d4 / 8.0, q * d3 / 3.0, q * d2 / 2.0],
+            [q * d3 / 6.0, q * d2 / 2.0, q * dt],
+        ];
+        let mut fp = [[0.0; 3]; 3];
+        for (i, row) in fp.iter_mut().enumerate() {
+            for (j, cell) in row.iter_mut().enumerate() {
+                *cell = (0..3).map(|k| f[i][k] * self.p[k][j]).sum();
+            }
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                self.p[i][j] = (0..3).map(|k| fp[i][k] * f[j][k]).sum::<f64>() + noise[i][j];
+            }
+        }
     }
 
-    /// Scalar update of state component `index` with `innovation` and measurement variance.
+    /// Scalar update of state component `index` (0 angle, 1 speed) with `innovation` and
+    /// measurement variance.
     fn update(&mut self, innovation: f64, index: usize, variance: f64) {
         let s = self.p[index][index] + variance;
-        let k = [self.p[0][index] / s, self.p[1][index] / s];
+        let k = [self.p[0][index] / s, self.p[1][index] / s, self.p[2][index] / s];
         self.angle += k[0] * innovation;
         self.speed += k[1] * innovation;
+        self.accel += k[2] * innovation;
         let p = self.p;
         for (i, row) in self.p.iter_mut().enumerate() {
             for (j, cell) in row.iter_mut().enumerate() {
                 *cell = p[i][j] - k[i] * p[index][j];
             }
         }
-        let off = 0.5 * (self.p[0][1] + self.p[1][0]);
-        self.p[0][1] = off;
-        self.p[1][0] = off;
+        for i in 0..3 {
+            for j in (i + 1)..3 {
+                let mean = 0.5 * (self.p[i][j] + self.p[j][i]);
+                self.p[i][j] = mean;
+                self.p[j][i] = mean;
+            }
+        }
     }
 
     fn report(&self) -> WheelAngle {
