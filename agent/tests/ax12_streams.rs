@@ -125,7 +125,7 @@ fn within_one_degree_at_up_to_two_revs_per_second_at_50_hz() {
 }
 
 #[test]
-#[ignore = "issue 3, in progress: at 2 rev/s sampled at 20 Hz the bridged estimate strays 79 deg (beyond the zone) before the exit is confirmed"]
+#[ignore = "issue 3, in progress: taken readings pass everywhere, but at -3 rev/s sampled at 20 Hz, during the start ramp, the bridged estimate is held at the zone end and strays 93 deg before re-acquisition"]
 fn within_one_degree_per_revolution_from_20_to_200_hz_and_up_to_3_revs_per_second() {
     let mut worst = (0.0f64, 0.0, 0.0);
     for (i, rate_hz) in [20.0, 50.0, 100.0, 200.0].into_iter().enumerate() {

@@ -91,7 +91,7 @@ impl Default for Ax12Config {
             reacquire_after: 4,
             max_speed_rad_s: 5.0 * std::f64::consts::TAU,
             max_accel_rad_s2: 60.0,
-            accel_horizon_s: 0.2,
+            accel_horizon_s: 0.15,
         }
     }
 }
@@ -229,7 +229,7 @@ impl Ax12Unwrapper {
                 p: [
                     [self.config.position_sigma_rad.powi(2), 0.0, 0.0],
                     [0.0, speed_variance, 0.0],
-                    [0.0, 0.0, self.config.max_accel_rad_s2.powi(2)],
+                    [0.0, 0.0, (self.config.max_accel_rad_s2 / 3.0).powi(2)],
                 ],
                 stamp: reading.stamp,
                 bridging: false,
@@ -247,7 +247,10 @@ impl Ax12Unwrapper {
         let before = track;
         if track.bridging {
             track.bridged_s += dt;
-            if track.bridged_s > self.config.accel_horizon_s {
+            // Dead-reckon on the acceleration only while it is clearly there (a wheel speeding
+            // up or slowing down) and only briefly; noise in it would grow with time squared.
+            let significant = track.accel.abs() > 3.0 * track.p[2][2].sqrt();
+            if track.bridged_s > self.config.accel_horizon_s || !significant {
                 track.accel = 0.0;
             }
         }
@@ -258,11 +261,18 @@ impl Ax12Unwrapper {
         let innovation = wrap_angle(measured - predicted_wrapped);
         let gate = (self.config.gate_sigmas * (track.p[0][0] + self.config.position_sigma_rad.powi(2)).sqrt())
             .clamp(self.config.min_gate_rad, self.config.max_gate_rad);
-        let in_gate = valid_window && innovation.abs() <= gate;
+        // A prediction well inside the blind zone means any reading now is garbage (or the
+        // prediction is wrong, which re-acquisition mends): take none.
+        let zone_margin = self.config.edge_guard_rad + 3.0 * track.p[0][0].sqrt();
+        let deep_in_zone = predicted_wrapped > AX12_RANGE_DEG.to_radians() + zone_margin
+            && predicted_wrapped < std::f64::consts::TAU - zone_margin;
+        let in_gate = valid_window && innovation.abs() <= gate && !deep_in_zone;
 
         // Near the blind zone (or bridging it) a reading may be garbage that happens to fall
         // near the prediction; there, take readings only when the next ones agree.
-        let margin = gate + track.speed.abs() * dt;
+        // (Whether *this* reading may be garbage depends on where the wheel may be now: the
+        // prediction and its uncertainty.)
+        let margin = zone_margin + self.config.min_gate_rad;
         let zone_start = AX12_RANGE_DEG.to_radians();
         let near_zone = predicted_wrapped > zone_start - margin || predicted_wrapped < margin;
         if in_gate && (track.bridging || near_zone) {
@@ -347,22 +357,45 @@ impl Ax12Unwrapper {
     /// restart from the last one, on the turn nearest the prediction.
     fn try_reacquire(&self, track: &Track) -> Option<Track> {
         let n = self.rejected.len();
-        if n < self.config.reacquire_after.max(3) {
-            return None;
+        // A fast wheel spends few readings in the zone (little garbage to fool us) and strays
+        // quickly: try three readings that step the way the filter thought it was going (judged
+        // by the filter's speed: garbage readings jump far, so their steps say nothing)…
+        if n >= 3 {
+            let interval = self.rejected[n - 1].0.seconds_since(self.rejected[n - 2].0);
+            if track.speed.abs() * interval > self.config.fast_step_rad {
+                if let Some(found) = self.fit(track, &self.rejected[n - 3..], Some(track.speed)) {
+                    return Some(found);
+                }
+            }
         }
-        let window = &self.rejected[n - self.config.reacquire_after.max(3)..];
+        // …and otherwise the configured number of readings that fit any plausible speed (the
+        // filter's own speed may be what went wrong).
+        let needed = self.config.reacquire_after.max(3);
+        if n >= needed {
+            return self.fit(track, &self.rejected[n - needed..], None);
+        }
+        None
+    }
+
+    /// A restarted track from `window` if its readings fit a constant, plausible speed (close to
+    /// `expected_speed` when given), on the turn nearest the current prediction.
+    fn fit(&self, track: &Track, window: &[(Stamp, f64)], expected_speed: Option<f64>) -> Option<Track> {
         let steps: Vec<(f64, f64)> =
             window.windows(2).map(|w| (w[1].0.seconds_since(w[0].0), wrap_angle(w[1].1 - w[0].1))).collect();
         if steps.iter().any(|&(dt, step)| dt <= 0.0 || (step / dt).abs() > self.config.max_speed_rad_s) {
             return None;
         }
-        let base_tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
+        if let Some(speed) = expected_speed {
+            if !steps.iter().all(|&(dt, step)| (0.5..=1.5).contains(&(step / (speed * dt)))) {
+                return None;
+            }
+        }
+        let tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
         let consistent = steps.windows(2).all(|pair| {
             let ((dt0, step0), (dt1, step1)) = (pair[0], pair[1]);
             let accel_allowance = self.config.max_accel_rad_s2 * dt1 * 0.5 * (dt0 + dt1);
-            (step1 - step0 * dt1 / dt0).abs() <= base_tolerance + accel_allowance
+            (step1 - step0 * dt1 / dt0).abs() <= tolerance + accel_allowance
         });
-        let tolerance = base_tolerance;
         if !consistent {
             return None;
         }
@@ -377,7 +410,7 @@ impl Ax12Unwrapper {
             p: [
                 [self.config.position_sigma_rad.powi(2) * 4.0, 0.0, 0.0],
                 [0.0, (2.0 * tolerance / dt).powi(2), 0.0],
-                [0.0, 0.0, self.config.max_accel_rad_s2.powi(2)],
+                [0.0, 0.0, (self.config.max_accel_rad_s2 / 3.0).powi(2)],
             ],
             stamp: last_stamp,
             bridging: false,
