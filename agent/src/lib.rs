@@ -6,6 +6,7 @@
 //! drivers and the runtime come with issues 4 and 8.
 #![warn(missing_docs)]
 
+pub mod ax12w;
 pub mod control;
 pub mod encoders;
 pub mod kinematics;

@@ -5,8 +5,8 @@
 
 use std::f64::consts::TAU;
 
-use swarm_agent::encoders::{Ax12Config, Ax12Reading, Ax12Unwrapper, ReadingOutcome};
-use swarm_protocols::Stamp;
+use swarm_agent::encoders::{Ax12Config, Ax12Unwrapper, ReadingOutcome};
+use swarm_protocols::{Stamp, WheelReading};
 
 struct Rng(u64);
 impl Rng {
@@ -19,7 +19,7 @@ impl Rng {
 }
 
 /// What the servo would report for a wheel at `angle` turning at `speed`.
-fn reading(rng: &mut Rng, stamp: Stamp, angle: f64, speed: f64) -> Ax12Reading {
+fn reading(rng: &mut Rng, stamp: Stamp, angle: f64, speed: f64) -> WheelReading {
     let wrapped_deg = angle.rem_euclid(TAU).to_degrees();
     let position_raw = if wrapped_deg <= 300.0 {
         let ideal = wrapped_deg / 300.0 * 1023.0;
@@ -43,7 +43,7 @@ fn reading(rng: &mut Rng, stamp: Stamp, angle: f64, speed: f64) -> Ax12Reading {
     let units = speed.abs() / unit + (rng.next() - 0.5) * 10.0;
     let magnitude = (units.round().max(0.0) as u16).min(1023);
     let speed_raw = if speed < 0.0 { magnitude | 0x400 } else { magnitude };
-    Ax12Reading { stamp, position_raw, speed_raw }
+    WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
 }
 
 /// The blind zone (300–360°) and the 3° guard bands either side of it.

@@ -3,7 +3,7 @@
 //! payload for the `decode_on_key` path).
 use swarm_protocols::{examples::encoded_examples, SwarmName};
 
-fn main() -> std::io::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let swarm = SwarmName::new("lab").expect("valid swarm name");
     let args: Vec<String> = std::env::args().collect();
     let corpus = match args.as_slice() {
@@ -14,7 +14,7 @@ fn main() -> std::io::Result<()> {
             std::process::exit(2);
         }
     };
-    let examples = encoded_examples(&swarm);
+    let examples = encoded_examples(&swarm)?;
     match corpus {
         None => {
             for (key, payload) in examples {

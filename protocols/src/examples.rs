@@ -1,6 +1,7 @@
 //! One valid message of every kind, with the key it travels on: the source of the examples in
 //! docs/protocol.md, the seeds of the fuzz corpus and the subjects of the round-trip tests.
 
+use crate::error::EncodeError;
 use crate::keys::{SwarmName, Topic};
 use crate::messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
@@ -191,18 +192,10 @@ pub fn sim_examples() -> Vec<(Topic, SimMessage)> {
     ]
 }
 
-/// Every example as (key in `swarm`, JSON payload).
-pub fn encoded_examples(swarm: &SwarmName) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    for (topic, message) in swarm_examples() {
-        if let Ok(bytes) = message.encode() {
-            out.push((topic.key(swarm), bytes));
-        }
-    }
-    for (topic, message) in sim_examples() {
-        if let Ok(bytes) = message.encode() {
-            out.push((topic.key(swarm), bytes));
-        }
-    }
-    out
+/// Every example as (key in `swarm`, JSON payload). The examples are valid by construction;
+/// an error here means one was edited into breaking a rule.
+pub fn encoded_examples(swarm: &SwarmName) -> Result<Vec<(String, Vec<u8>)>, EncodeError> {
+    let swarm_payloads = swarm_examples().into_iter().map(|(topic, m)| Ok((topic.key(swarm), m.encode()?)));
+    let sim_payloads = sim_examples().into_iter().map(|(topic, m)| Ok((topic.key(swarm), m.encode()?)));
+    swarm_payloads.chain(sim_payloads).collect()
 }

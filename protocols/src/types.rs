@@ -216,46 +216,56 @@ impl<const N: usize> Covariance<N> {
         // Sylvester's criterion for semi-definiteness: every principal minor (not only the
         // leading ones) must be non-negative.
         for subset in 1u32..(1u32 << N) {
-            let indices: Vec<usize> = (0..N).filter(|i| subset & (1 << i) != 0).collect();
-            if indices.len() < 2 {
+            if subset.count_ones() < 2 {
                 continue;
             }
-            let minor = determinant(
-                &indices.iter().map(|&i| indices.iter().map(|&j| self.0[i][j]).collect()).collect::<Vec<Vec<f64>>>(),
-            );
-            let scale: f64 = indices.iter().map(|&i| self.0[i][i]).product();
+            let (minor, scale) = self.principal_minor(subset);
             if minor < -PSD_RELATIVE_TOLERANCE * scale.max(f64::MIN_POSITIVE) {
                 return Err(DecodeError::NotPositiveSemiDefinite { field: path.render(), minor });
             }
         }
         Ok(())
     }
-}
 
-/// Determinant by Gaussian elimination with partial pivoting (matrices here are at most 3×3).
-fn determinant(m: &[Vec<f64>]) -> f64 {
-    let n = m.len();
-    let mut a: Vec<Vec<f64>> = m.to_vec();
-    let mut det = 1.0;
-    for col in 0..n {
-        let pivot = (col..n).max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs())).unwrap_or(col);
-        if a[pivot][col] == 0.0 {
-            return 0.0;
+    /// The determinant of the principal submatrix on the rows and columns in `subset` (a bit
+    /// mask), and the product of its diagonal. Gaussian elimination with partial pivoting on a
+    /// copy on the stack: this runs for every covariance decoded.
+    fn principal_minor(&self, subset: u32) -> (f64, f64) {
+        let mut indices = [0usize; N];
+        let mut k = 0;
+        for (i, slot) in (0..N).filter(|i| subset & (1 << i) != 0).zip(indices.iter_mut()) {
+            *slot = i;
+            k += 1;
         }
-        if pivot != col {
-            a.swap(pivot, col);
-            det = -det;
+        let mut a = [[0.0; N]; N];
+        let mut scale = 1.0;
+        for r in 0..k {
+            for c in 0..k {
+                a[r][c] = self.0[indices[r]][indices[c]];
+            }
+            scale *= a[r][r];
         }
-        det *= a[col][col];
-        let pivot_row = a[col].clone();
-        for row in a.iter_mut().skip(col + 1) {
-            let factor = row[col] / pivot_row[col];
-            for (cell, above) in row.iter_mut().zip(&pivot_row).skip(col) {
-                *cell -= factor * above;
+        let mut det = 1.0;
+        for col in 0..k {
+            let pivot = (col..k).max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs())).unwrap_or(col);
+            if a[pivot][col] == 0.0 {
+                return (0.0, scale);
+            }
+            if pivot != col {
+                a.swap(pivot, col);
+                det = -det;
+            }
+            det *= a[col][col];
+            let pivot_row = a[col];
+            for row in a.iter_mut().take(k).skip(col + 1) {
+                let factor = row[col] / pivot_row[col];
+                for (cell, above) in row.iter_mut().zip(&pivot_row).take(k).skip(col) {
+                    *cell -= factor * above;
+                }
             }
         }
+        (det, scale)
     }
-    det
 }
 
 impl<const N: usize> Wire for Covariance<N> {

@@ -71,14 +71,6 @@ pub(crate) trait Wire: Sized {
     fn write(&self, path: &FieldPath<'_>) -> Result<Value, DecodeError>;
     /// Parse and validate a value.
     fn read(value: &Value, path: &FieldPath<'_>) -> Result<Self, DecodeError>;
-    /// The value of an absent field: an error, unless the type is optional.
-    fn absent(path: &FieldPath<'_>) -> Result<Self, DecodeError> {
-        Err(DecodeError::MissingField { field: path.render() })
-    }
-    /// Whether the writer should leave the field out altogether.
-    fn omit(&self) -> bool {
-        false
-    }
 }
 
 /// Semantic rules of a whole struct that no single field can check (list lengths, ranges).
@@ -192,24 +184,6 @@ impl<T: Wire> Wire for Vec<T> {
     }
 }
 
-impl<T: Wire> Wire for Option<T> {
-    fn write(&self, path: &FieldPath<'_>) -> Result<Value, DecodeError> {
-        match self {
-            Some(inner) => inner.write(path),
-            None => Ok(Value::Null),
-        }
-    }
-    fn read(value: &Value, path: &FieldPath<'_>) -> Result<Self, DecodeError> {
-        T::read(value, path).map(Some)
-    }
-    fn absent(_path: &FieldPath<'_>) -> Result<Self, DecodeError> {
-        Ok(None)
-    }
-    fn omit(&self) -> bool {
-        self.is_none()
-    }
-}
-
 /// A struct whose JSON form is an object of its fields, declared with `wire_struct!`.
 pub(crate) trait WireStruct: Wire {
     /// The JSON field names, in order.
@@ -234,12 +208,12 @@ impl<'v, 'p> ObjectReader<'v, 'p> {
         }
     }
 
-    /// Reads field `name`, or its absent value.
+    /// Reads field `name`; every field of our messages is required.
     pub(crate) fn take<T: Wire>(&self, name: &'static str) -> Result<T, DecodeError> {
         let path = self.path.field(name);
         match self.map.get(name) {
             Some(value) => T::read(value, &path),
-            None => T::absent(&path),
+            None => Err(DecodeError::MissingField { field: path.render() }),
         }
     }
 
@@ -269,10 +243,8 @@ impl<'p> ObjectWriter<'p> {
     }
 
     pub(crate) fn put<T: Wire>(&mut self, name: &'static str, value: &T) -> Result<(), DecodeError> {
-        if !value.omit() {
-            let json = value.write(&self.path.field(name))?;
-            self.map.insert(name.to_owned(), json);
-        }
+        let json = value.write(&self.path.field(name))?;
+        self.map.insert(name.to_owned(), json);
         Ok(())
     }
 

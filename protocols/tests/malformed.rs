@@ -34,6 +34,15 @@ fn with(kind: &str, edit: impl FnOnce(&mut Value)) -> Vec<u8> {
     serde_json::to_vec(&value).expect("serialisable")
 }
 
+/// The probe example without the field at `path` (`["pose", "theta"]`).
+fn probe_without(path: &[&str]) -> Vec<u8> {
+    probe_with(|v| {
+        let (last, parents) = path.split_last().expect("a field path");
+        let parent = parents.iter().fold(v, |node, key| &mut node[*key]);
+        parent.as_object_mut().expect("an object").remove(*last);
+    })
+}
+
 #[track_caller]
 fn assert_swarm_error(payload: &[u8], kind: DecodeErrorKind, field: Option<&str>) {
     let err = SwarmMessage::decode(payload).expect_err("must be refused");
@@ -107,13 +116,7 @@ fn array_and_string_payloads_are_not_objects() {
 
 #[test]
 fn missing_version_is_named() {
-    assert_swarm_error(
-        &probe_with(|v| {
-            v.as_object_mut().unwrap().remove("v");
-        }),
-        K::MissingField,
-        Some("v"),
-    );
+    assert_swarm_error(&probe_without(&["v"]), K::MissingField, Some("v"));
 }
 
 #[test]
@@ -128,13 +131,7 @@ fn version_as_string_is_unsupported() {
 
 #[test]
 fn missing_kind_is_named() {
-    assert_swarm_error(
-        &probe_with(|v| {
-            v.as_object_mut().unwrap().remove("kind");
-        }),
-        K::MissingField,
-        Some("kind"),
-    );
+    assert_swarm_error(&probe_without(&["kind"]), K::MissingField, Some("kind"));
 }
 
 #[test]
@@ -155,24 +152,12 @@ fn sim_kind_is_unknown_to_the_swarm_decoder_and_back() {
 
 #[test]
 fn missing_pose_is_named() {
-    assert_swarm_error(
-        &probe_with(|v| {
-            v.as_object_mut().unwrap().remove("pose");
-        }),
-        K::MissingField,
-        Some("pose"),
-    );
+    assert_swarm_error(&probe_without(&["pose"]), K::MissingField, Some("pose"));
 }
 
 #[test]
 fn missing_nested_field_is_named_with_its_path() {
-    assert_swarm_error(
-        &probe_with(|v| {
-            v["pose"].as_object_mut().unwrap().remove("theta");
-        }),
-        K::MissingField,
-        Some("pose.theta"),
-    );
+    assert_swarm_error(&probe_without(&["pose", "theta"]), K::MissingField, Some("pose.theta"));
 }
 
 #[test]

@@ -52,7 +52,7 @@ fn every_example_in_the_protocol_doc_decodes_on_its_key() {
 fn documented_examples_equal_the_crate_examples() {
     let swarm = SwarmName::new("lab").expect("valid");
     let documented = documented_examples();
-    for (key, payload) in swarm_protocols::examples::encoded_examples(&swarm) {
+    for (key, payload) in swarm_protocols::examples::encoded_examples(&swarm).expect("examples are valid") {
         let ours = decode_on_key(&swarm, &key, &payload).expect("crate example is valid").1;
         let found = documented.iter().any(|(k, json)| {
             k == &key && decode_on_key(&swarm, k, json.as_bytes()).map(|(_, m)| m == ours).unwrap_or(false)

@@ -282,7 +282,7 @@ fn negative_zero_and_subnormals_keep_their_bits() {
 #[test]
 fn every_example_is_accepted_on_its_own_key() {
     let swarm = SwarmName::new("lab").expect("valid");
-    for (key, payload) in examples::encoded_examples(&swarm) {
+    for (key, payload) in examples::encoded_examples(&swarm).expect("examples are valid") {
         let (topic, _) = decode_on_key(&swarm, &key, &payload).unwrap_or_else(|e| panic!("{key}: {e}"));
         assert_eq!(topic.key(&swarm), key);
     }

@@ -2,6 +2,7 @@
 //! 0..=1023 over 0..300° with read noise, nothing valid in the 300–360° blind zone, and a
 //! present-speed register in 0.111 rpm units that saturates at 1023.
 
+use swarm_agent::ax12w::{position_ticks, signed_word, AX12_POSITION_MAX, RANGE_DEG, SPEED_UNIT_RAD_S};
 use swarm_protocols::{Stamp, WheelReading};
 
 use crate::rng::SimRng;
@@ -34,9 +35,6 @@ impl Default for EncoderConfig {
     }
 }
 
-/// Speed register unit in rad/s (0.111 rpm).
-const SPEED_UNIT_RAD_S: f64 = 0.111 * std::f64::consts::TAU / 60.0;
-
 /// One servo's registers.
 #[derive(Debug, Clone)]
 pub struct Encoder {
@@ -54,21 +52,22 @@ impl Encoder {
     /// What a read at `stamp` returns for a wheel at accumulated `angle_rad` turning at
     /// `speed_rad_s` (counter-clockwise positive).
     pub fn read(&mut self, stamp: Stamp, angle_rad: f64, speed_rad_s: f64) -> WheelReading {
-        let degrees = angle_rad.rem_euclid(std::f64::consts::TAU).to_degrees();
-        let position_raw = if degrees <= 300.0 {
-            let ticks = degrees / 300.0 * 1023.0 + self.config.position_noise_ticks * self.rng.gaussian();
-            ticks.round().clamp(0.0, 1023.0) as u16
+        let wrapped = angle_rad.rem_euclid(std::f64::consts::TAU);
+        let max = f64::from(AX12_POSITION_MAX);
+        let position_raw = if wrapped <= RANGE_DEG.to_radians() {
+            let ticks = position_ticks(wrapped) + self.config.position_noise_ticks * self.rng.gaussian();
+            ticks.round().clamp(0.0, max) as u16
         } else {
             match self.config.blind_zone {
-                BlindZoneValue::Random => (self.rng.uniform() * 1024.0).floor().min(1023.0) as u16,
+                BlindZoneValue::Random => (self.rng.uniform() * (max + 1.0)).floor().min(max) as u16,
                 BlindZoneValue::Hold => self.last_position,
-                BlindZoneValue::Maximum => 1023,
+                BlindZoneValue::Maximum => AX12_POSITION_MAX,
             }
         };
         self.last_position = position_raw;
         let units = speed_rad_s.abs() / SPEED_UNIT_RAD_S + self.config.speed_noise_units * self.rng.gaussian();
-        let magnitude = units.round().clamp(0.0, 1023.0) as u16;
-        let speed_raw = if speed_rad_s < 0.0 && magnitude > 0 { magnitude | 0x400 } else { magnitude };
+        let magnitude = units.round().max(0.0) as i32;
+        let speed_raw = signed_word(if speed_rad_s < 0.0 { -magnitude } else { magnitude });
         WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
     }
 }

@@ -2,6 +2,7 @@
 //! so the wheel's speed follows the ratio scaled by battery voltage and reduced by load, through
 //! a first-order lag, with a dead band where static friction holds the wheel.
 
+use swarm_agent::ax12w::NO_LOAD_SPEED_RAD_S;
 use swarm_agent::control::wheel_speed::output_ratio;
 
 /// How one simulated servo behaves.
@@ -24,7 +25,7 @@ pub struct MotorConfig {
 impl Default for MotorConfig {
     fn default() -> Self {
         Self {
-            no_load_speed_rad_s: 470.0 * std::f64::consts::TAU / 60.0,
+            no_load_speed_rad_s: NO_LOAD_SPEED_RAD_S,
             nominal_voltage_v: 12.0,
             battery_voltage_v: 11.1,
             load_fraction: 0.15,

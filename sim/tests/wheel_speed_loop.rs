@@ -4,7 +4,7 @@
 
 use swarm_agent::control::wheel_speed::moving_speed_word;
 use swarm_agent::control::{WheelSpeedConfig, WheelSpeedController};
-use swarm_agent::encoders::{Ax12Config, Ax12Reading, Ax12Unwrapper, ReadingOutcome};
+use swarm_agent::encoders::{Ax12Config, Ax12Unwrapper, ReadingOutcome};
 use swarm_protocols::Stamp;
 use swarm_sim::encoder::{Encoder, EncoderConfig};
 use swarm_sim::motor::{Motor, MotorConfig};
@@ -28,8 +28,7 @@ fn run(motor_config: MotorConfig, target_rad_s: f64, closed: bool, seconds: f64)
         }
         let stamp = Stamp(1_000_000_000 + (k as u64 + 1) * 10_000_000);
         let reading = encoder.read(stamp, angle, motor.speed_rad_s());
-        let outcome =
-            unwrapper.step(&Ax12Reading { stamp, position_raw: reading.position_raw, speed_raw: reading.speed_raw });
+        let outcome = unwrapper.step(&reading);
         if let ReadingOutcome::Accepted(s)
         | ReadingOutcome::Bridged(s)
         | ReadingOutcome::Started(s)

@@ -3,6 +3,7 @@
 //! Zenoh command-line flags of our test binaries.
 #![warn(missing_docs)]
 
+pub mod liveliness;
 pub mod net;
 pub mod process;
 pub mod zenoh_args;

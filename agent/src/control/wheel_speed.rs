@@ -4,6 +4,8 @@
 //! controller with feed-forward turns a target wheel speed and the encoder's speed estimate
 //! into that word.
 
+use crate::ax12w::{signed_word, word_value, MAGNITUDE_MAX, NO_LOAD_SPEED_RAD_S};
+
 /// Tuning of the controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WheelSpeedConfig {
@@ -23,13 +25,7 @@ pub struct WheelSpeedConfig {
 
 impl Default for WheelSpeedConfig {
     fn default() -> Self {
-        Self {
-            nominal_full_speed_rad_s: 470.0 * std::f64::consts::TAU / 60.0,
-            kp: 0.01,
-            ki: 0.2,
-            integral_limit: 0.5,
-            direction: 1.0,
-        }
+        Self { nominal_full_speed_rad_s: NO_LOAD_SPEED_RAD_S, kp: 0.01, ki: 0.2, integral_limit: 0.5, direction: 1.0 }
     }
 }
 
@@ -44,22 +40,12 @@ pub struct WheelSpeedController {
 /// positive, CW (bit 10 set) for negative.
 pub fn moving_speed_word(ratio: f64) -> u16 {
     let clamped = if ratio.is_finite() { ratio.clamp(-1.0, 1.0) } else { 0.0 };
-    let magnitude = (clamped.abs() * 1023.0).round() as u16;
-    if clamped < 0.0 && magnitude > 0 {
-        magnitude | 0x400
-    } else {
-        magnitude
-    }
+    signed_word((clamped * f64::from(MAGNITUDE_MAX)).round() as i32)
 }
 
 /// The signed output ratio a moving-speed word stands for.
 pub fn output_ratio(word: u16) -> f64 {
-    let magnitude = f64::from(word & 0x3ff) / 1023.0;
-    if word & 0x400 != 0 {
-        -magnitude
-    } else {
-        magnitude
-    }
+    f64::from(word_value(word)) / f64::from(MAGNITUDE_MAX)
 }
 
 impl WheelSpeedController {

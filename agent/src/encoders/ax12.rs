@@ -5,27 +5,12 @@
 //! zone on the speed estimate with a variance that grows while it does, and re-acquires from
 //! readings that agree with each other if it ever loses track.
 
-use swarm_protocols::Stamp;
+use swarm_protocols::{Stamp, WheelReading};
 
+use crate::ax12w::{
+    position_angle_rad, word_value, AX12_POSITION_MAX, AX12_SPEED_WORD_MAX, MAGNITUDE_MASK, RANGE_DEG, SPEED_UNIT_RAD_S,
+};
 use crate::se2::wrap_angle;
-
-/// Degrees covered by the 1,024 position values: 0 ↔ 0°, 1023 ↔ 300°.
-pub const AX12_RANGE_DEG: f64 = 300.0;
-/// The largest position value (shared with the wire format's validation).
-pub use swarm_protocols::messages::sim::AX12_POSITION_MAX;
-/// Present speed, in rpm per unit of the register (AX-12W manual).
-pub const AX12_SPEED_UNIT_RPM: f64 = 0.111;
-
-/// One read of a servo's registers.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Ax12Reading {
-    /// When the servo answered.
-    pub stamp: Stamp,
-    /// Present position register.
-    pub position_raw: u16,
-    /// Present speed register: magnitude in bits 0–9, bit 10 set for clockwise.
-    pub speed_raw: u16,
-}
 
 /// Tuning of the unwrapper.
 #[derive(Debug, Clone, PartialEq)]
@@ -78,7 +63,7 @@ impl Default for Ax12Config {
             position_sigma_rad: 0.3f64.to_radians(),
             edge_guard_rad: 3.0f64.to_radians(),
             jerk_sigma_rad_s3: 100.0,
-            speed_unit_rad_s: AX12_SPEED_UNIT_RPM * std::f64::consts::TAU / 60.0,
+            speed_unit_rad_s: SPEED_UNIT_RAD_S,
             speed_sigma_rad_s: 0.1,
             speed_saturation_raw: 1000,
             use_present_speed: true,
@@ -169,11 +154,6 @@ pub struct Ax12Unwrapper {
     counters: Ax12Counters,
 }
 
-/// The position reading as an angle in [0, 300°].
-fn position_angle(raw: u16) -> f64 {
-    f64::from(raw) * (AX12_RANGE_DEG / f64::from(AX12_POSITION_MAX)).to_radians()
-}
-
 impl Ax12Unwrapper {
     /// An unwrapper with this tuning.
     pub fn new(config: Ax12Config) -> Self {
@@ -191,35 +171,34 @@ impl Ax12Unwrapper {
     }
 
     fn in_valid_window(&self, angle: f64) -> bool {
-        angle >= self.config.edge_guard_rad && angle <= AX12_RANGE_DEG.to_radians() - self.config.edge_guard_rad
+        angle >= self.config.edge_guard_rad && angle <= RANGE_DEG.to_radians() - self.config.edge_guard_rad
     }
 
     fn signed_speed(&self, raw: u16) -> Option<f64> {
-        let magnitude = raw & 0x3ff;
-        if !self.config.use_present_speed || raw > 2047 || magnitude >= self.config.speed_saturation_raw {
+        if !self.config.use_present_speed
+            || raw > AX12_SPEED_WORD_MAX
+            || raw & MAGNITUDE_MASK >= self.config.speed_saturation_raw
+        {
             return None;
         }
-        let sign = if raw & 0x400 != 0 { -1.0 } else { 1.0 };
-        Some(sign * f64::from(magnitude) * self.config.speed_unit_rad_s)
+        Some(f64::from(word_value(raw)) * self.config.speed_unit_rad_s)
     }
 
     /// Takes one reading.
-    pub fn step(&mut self, reading: &Ax12Reading) -> ReadingOutcome {
-        if reading.position_raw > AX12_POSITION_MAX || reading.speed_raw > 2047 {
+    pub fn step(&mut self, reading: &WheelReading) -> ReadingOutcome {
+        if reading.position_raw > AX12_POSITION_MAX || reading.speed_raw > AX12_SPEED_WORD_MAX {
             self.counters.ignored += 1;
             return ReadingOutcome::Ignored;
         }
-        let measured = position_angle(reading.position_raw);
+        let measured = position_angle_rad(reading.position_raw);
         let valid_window = self.in_valid_window(measured);
         let Some(mut track) = self.track else {
             if !valid_window {
                 return ReadingOutcome::Waiting;
             }
-            let speed = self.signed_speed(reading.speed_raw).unwrap_or(0.0);
-            let speed_variance = if self.signed_speed(reading.speed_raw).is_some() {
-                self.config.speed_sigma_rad_s.powi(2)
-            } else {
-                100.0
+            let (speed, speed_variance) = match self.signed_speed(reading.speed_raw) {
+                Some(speed) => (speed, self.config.speed_sigma_rad_s.powi(2)),
+                None => (0.0, 100.0),
             };
             let track = Track {
                 angle: measured,
@@ -231,7 +210,7 @@ impl Ax12Unwrapper {
                     [0.0, speed_variance, 0.0],
                     [0.0, 0.0, (self.config.max_accel_rad_s2 / 3.0).powi(2)],
                 ],
-                stamp: reading.stamp,
+                stamp: reading.stamp_ns,
                 bridging: false,
                 zone_limit: None,
             };
@@ -239,11 +218,11 @@ impl Ax12Unwrapper {
             self.counters.accepted += 1;
             return ReadingOutcome::Started(track.report());
         };
-        if reading.stamp <= track.stamp {
+        if reading.stamp_ns <= track.stamp {
             self.counters.ignored += 1;
             return ReadingOutcome::Ignored;
         }
-        let dt = reading.stamp.seconds_since(track.stamp);
+        let dt = reading.stamp_ns.seconds_since(track.stamp);
         let before = track;
         if track.bridging {
             track.bridged_s += dt;
@@ -255,7 +234,7 @@ impl Ax12Unwrapper {
             }
         }
         track.predict(dt, self.config.jerk_sigma_rad_s3, self.config.max_accel_rad_s2);
-        track.stamp = reading.stamp;
+        track.stamp = reading.stamp_ns;
 
         let predicted_wrapped = track.angle.rem_euclid(std::f64::consts::TAU);
         let innovation = wrap_angle(measured - predicted_wrapped);
@@ -264,7 +243,7 @@ impl Ax12Unwrapper {
         // A prediction well inside the blind zone means any reading now is garbage (or the
         // prediction is wrong, which re-acquisition mends): take none.
         let zone_margin = self.config.edge_guard_rad + 3.0 * track.p[0][0].sqrt();
-        let deep_in_zone = predicted_wrapped > AX12_RANGE_DEG.to_radians() + zone_margin
+        let deep_in_zone = predicted_wrapped > RANGE_DEG.to_radians() + zone_margin
             && predicted_wrapped < std::f64::consts::TAU - zone_margin;
         let in_gate = valid_window && innovation.abs() <= gate && !deep_in_zone;
 
@@ -273,10 +252,10 @@ impl Ax12Unwrapper {
         // (Whether *this* reading may be garbage depends on where the wheel may be now: the
         // prediction and its uncertainty.)
         let margin = zone_margin + self.config.min_gate_rad;
-        let zone_start = AX12_RANGE_DEG.to_radians();
+        let zone_start = RANGE_DEG.to_radians();
         let near_zone = predicted_wrapped > zone_start - margin || predicted_wrapped < margin;
         if in_gate && (track.bridging || near_zone) {
-            self.pending.push((reading.stamp, measured));
+            self.pending.push((reading.stamp_ns, measured));
             let needed = if track.speed.abs() * dt > self.config.fast_step_rad {
                 self.config.confirm_near_zone_fast
             } else {
@@ -310,7 +289,7 @@ impl Ax12Unwrapper {
         }
         self.counters.bridged += 1;
         if valid_window {
-            self.rejected.push((reading.stamp, measured));
+            self.rejected.push((reading.stamp_ns, measured));
             if self.rejected.len() > self.config.reacquire_after {
                 self.rejected.remove(0);
             }
@@ -423,7 +402,7 @@ impl Ax12Unwrapper {
 /// `angle` is inside the zone (or about to enter it).
 fn zone_limit(angle: f64, speed: f64) -> Option<f64> {
     let wrapped = angle.rem_euclid(std::f64::consts::TAU);
-    let zone_start = AX12_RANGE_DEG.to_radians();
+    let zone_start = RANGE_DEG.to_radians();
     let turn_start = angle - wrapped;
     if speed >= 0.0 {
         // Forward: the zone is [300°, 360°) of this turn, or ahead if we are just before it.

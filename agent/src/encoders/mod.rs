@@ -4,5 +4,5 @@
 pub mod ax12;
 pub mod quadrature;
 
-pub use ax12::{Ax12Config, Ax12Reading, Ax12Unwrapper, ReadingOutcome, WheelAngle};
+pub use ax12::{Ax12Config, Ax12Unwrapper, ReadingOutcome, WheelAngle};
 pub use quadrature::{QuadratureCounter, QuadratureError};

@@ -12,9 +12,10 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig, ZENOH_DEFAULT_LEASE_MS};
 use swarm_protocols::{
-    decode_on_key, Arrival, Bus, Covariance3, Liveliness, LivelinessWatcher, Pattern, Pose2, PoseSource, Probe,
-    Received, RobotId, SequenceTracker, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
+    decode_on_key, Arrival, Bus, Covariance3, Pattern, Pose2, PoseSource, Probe, Received, RobotId, SequenceTracker,
+    Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
 };
+use swarm_tests::liveliness;
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 use swarm_tests::zenoh_args::ZenohArgs;
@@ -144,13 +145,14 @@ async fn sink(swarm: &SwarmName, config: &ZenohConfig, expect: u64, timeout_s: u
                 valid += 1;
                 let entry = stats.entry((probe.robot_id, probe.incarnation)).or_default();
                 entry.received += 1;
-                match sequence.observe((probe.robot_id, probe.incarnation), probe.incarnation, probe.message_id) {
-                    // Ids count from 0: a first message above 0 means the ones before were lost.
-                    Arrival::First => entry.lost += probe.message_id,
+                match sequence.observe(probe.robot_id, probe.incarnation, probe.message_id) {
+                    // Ids count from 0 in every incarnation: a first message above 0 means the
+                    // ones before it were lost.
+                    Arrival::First | Arrival::Restarted => entry.lost += probe.message_id,
                     Arrival::Newer { skipped } => entry.lost += skipped,
                     // An id at or below one already seen: a duplicate, or one that arrived out
                     // of order (and was counted lost when the newer one skipped it).
-                    Arrival::Old | Arrival::StaleIncarnation | Arrival::Restarted => entry.reordered += 1,
+                    Arrival::Old | Arrival::StaleIncarnation => entry.reordered += 1,
                 }
                 entry.last_id = entry.last_id.max(probe.message_id);
             }
@@ -185,19 +187,6 @@ async fn sink(swarm: &SwarmName, config: &ZenohConfig, expect: u64, timeout_s: u
     Ok(())
 }
 
-async fn wait_liveliness<W: LivelinessWatcher>(watch: &mut W, key: &str, alive: bool, timeout: Duration) -> Result<()> {
-    let deadline = tokio::time::Instant::now() + timeout;
-    loop {
-        match tokio::time::timeout_at(deadline, watch.recv()).await {
-            Ok(Some(Liveliness::Alive(k))) if alive && k == key => return Ok(()),
-            Ok(Some(Liveliness::Gone(k))) if !alive && k == key => return Ok(()),
-            Ok(Some(_)) => continue,
-            Ok(None) => bail!("liveliness watch closed while waiting for {key}"),
-            Err(_) => bail!("{key} not {} within {timeout:?}", if alive { "alive" } else { "gone" }),
-        }
-    }
-}
-
 async fn source(
     swarm: &SwarmName,
     config: &ZenohConfig,
@@ -216,7 +205,7 @@ async fn source(
     let timeout = Duration::from_secs(timeout_s);
     // The sink declares its subscriber before its token, on the same link: once the token is
     // here, so is the subscription.
-    wait_liveliness(&mut watch, &sink_key, true, timeout).await?;
+    liveliness::wait_for(&mut watch, &sink_key, true, timeout).await?;
     let incarnation = swarm_protocols::incarnation_at(Stamp::now_wall_clock());
     let covariance = Covariance3::from_diagonal([1e-4, 1e-4, 1e-3])?;
     let keys: Vec<String> = (1..=robots).map(|r| Topic::Probe(RobotId(r)).key(swarm)).collect();
@@ -239,7 +228,7 @@ async fn source(
     print(json!({"event": "sent", "sent": count, "elapsed_s": sent_s}));
     // Stay until the sink has everything (it then drops its token), so no queued sample is
     // lost by closing early.
-    wait_liveliness(&mut watch, &sink_key, false, timeout).await?;
+    liveliness::wait_for(&mut watch, &sink_key, false, timeout).await?;
     bus.close().await?;
     Ok(())
 }
@@ -301,7 +290,7 @@ async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, ti
     let bus = ZenohBus::open(&config).await?;
     let key = Topic::Alive(RobotId(7)).key(swarm);
     let mut watch = bus.watch_liveliness(&key).await?;
-    wait_liveliness(&mut watch, &key, true, Duration::from_secs(20)).await?;
+    liveliness::wait_for(&mut watch, &key, true, Duration::from_secs(20)).await?;
     // Let the link settle into its keep-alive rhythm before acting.
     tokio::time::sleep(Duration::from_millis(500)).await;
 
@@ -311,7 +300,7 @@ async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, ti
     };
     let started = Instant::now();
     peer.signal(signal_number).map_err(|e| anyhow!(e))?;
-    let outcome = wait_liveliness(&mut watch, &key, false, Duration::from_secs(timeout_s)).await;
+    let outcome = liveliness::wait_for(&mut watch, &key, false, Duration::from_secs(timeout_s)).await;
     let detection_ms = started.elapsed().as_secs_f64() * 1e3;
     peer.kill();
     print(json!({
@@ -322,5 +311,5 @@ async fn detect(swarm: &SwarmName, signal: PeerSignal, lease_ms: Option<u64>, ti
         "detection_ms": detection_ms,
     }));
     bus.close().await?;
-    outcome.map(|()| detection_ms)
+    Ok(outcome.map(|()| detection_ms)?)
 }

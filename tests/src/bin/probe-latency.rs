@@ -12,9 +12,10 @@ use clap::Parser;
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{
-    decode_on_key, Bus, Covariance3, Liveliness, LivelinessWatcher, Pose2, PoseSource, Probe, Received, RobotId, Stamp,
-    Subscriber, SwarmMessage, SwarmName, Topic,
+    decode_on_key, Bus, Covariance3, Pose2, PoseSource, Probe, Received, RobotId, Stamp, Subscriber, SwarmMessage,
+    SwarmName, Topic,
 };
+use swarm_tests::liveliness;
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
@@ -118,13 +119,7 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
     let mut replies = bus.subscribe(&Topic::Probe(PONG).key(swarm)).await?;
     let alive_key = Topic::Alive(PONG).key(swarm);
     let mut watch = bus.watch_liveliness(&alive_key).await?;
-    loop {
-        match tokio::time::timeout(Duration::from_secs(20), watch.recv()).await {
-            Ok(Some(Liveliness::Alive(k))) if k == alive_key => break,
-            Ok(Some(_)) => continue,
-            _ => bail!("pong never became alive"),
-        }
-    }
+    liveliness::wait_for(&mut watch, &alive_key, true, Duration::from_secs(20)).await?;
     let request_key = Topic::Probe(PING).key(swarm);
     let probe_len = SwarmMessage::from(probe(PING, u64::MAX, covariance)).encode()?.len();
     let reply_timeout = Duration::from_millis(cli.reply_timeout_ms);
