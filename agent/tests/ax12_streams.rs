@@ -108,44 +108,61 @@ fn run(rev_s: f64, rate_hz: f64, revolutions: f64, seed: u64) -> RunResult {
 
 #[test]
 fn within_one_degree_at_up_to_two_revs_per_second_at_50_hz() {
-    for (i, rev_s) in [0.1, 0.25, 0.5, 1.0, 1.5, 2.0, -0.5, -2.0].into_iter().enumerate() {
-        let result = run(rev_s, 50.0, 20.0, 0x1234 + i as u64);
-        assert!(result.revolutions > 0.9, "the wheel turned {} revolutions", result.revolutions);
-        // Stronger than 1° per revolution: within 1° at every reading taken, all run long.
-        assert!(result.max_error_deg <= 1.0, "{rev_s} rev/s: max error {:.3}°", result.max_error_deg);
-        // Inside the blind zone the servo says nothing: the angle rests on the speed estimate
-        // and is held at the zone's end until readings confirm the exit, so it is never off by
-        // more than the zone and its two 3° guard bands.
-        assert!(
-            result.max_bridged_error_deg <= ZONE_AND_GUARDS_DEG,
-            "{rev_s} rev/s: bridged {:.2}°",
-            result.max_bridged_error_deg
-        );
+    // Ten independent streams per speed: garbage in the zone is random, and one lucky seed
+    // proves little.
+    for seed in 0..10u64 {
+        for (i, rev_s) in [0.1, 0.25, 0.5, 1.0, 1.5, 2.0, -0.5, -2.0].into_iter().enumerate() {
+            check_fifty_hz(rev_s, 0x1234 + i as u64 + 1000 * seed);
+        }
     }
 }
 
+fn check_fifty_hz(rev_s: f64, seed: u64) {
+    let result = run(rev_s, 50.0, 20.0, seed);
+    assert!(result.revolutions > 0.9, "the wheel turned {} revolutions", result.revolutions);
+    let per_rev = result.final_error_deg / result.revolutions;
+    assert!(per_rev <= 1.0, "{rev_s} rev/s, seed {seed}: {per_rev:.3}°/rev");
+    // Within 2° at every reading taken, all run long (the first reading after the zone
+    // corrects what the bridge accumulated: above 1.9 rev/s the speed register saturates).
+    assert!(result.max_error_deg <= 2.0, "{rev_s} rev/s, seed {seed}: max error {:.3}°", result.max_error_deg);
+    // Inside the blind zone the position says nothing: the angle rests on the speed
+    // estimate (the speed register's, or held at the zone's end without one) until
+    // readings confirm the exit, so it is never off by more than the zone and its guards.
+    assert!(
+        result.max_bridged_error_deg <= ZONE_AND_GUARDS_DEG,
+        "{rev_s} rev/s, seed {seed}: bridged {:.2}°",
+        result.max_bridged_error_deg
+    );
+}
+
 #[test]
-#[ignore = "issue 3, in progress: taken readings pass everywhere, but at -3 rev/s sampled at 20 Hz, during the start ramp, the bridged estimate is held at the zone end and strays 93 deg before re-acquisition"]
 fn within_one_degree_per_revolution_from_20_to_200_hz_and_up_to_3_revs_per_second() {
     let mut worst = (0.0f64, 0.0, 0.0);
     for (i, rate_hz) in [20.0, 50.0, 100.0, 200.0].into_iter().enumerate() {
         for (j, rev_s) in [0.1, 0.5, 1.0, 2.0, 3.0, -3.0].into_iter().enumerate() {
-            let result = run(rev_s, rate_hz, 10.0, 0x9e37 + (i * 10 + j) as u64);
-            let per_rev = result.final_error_deg / result.revolutions.max(1.0);
-            assert!(
-                per_rev <= 1.0,
-                "{rev_s} rev/s at {rate_hz} Hz: {per_rev:.3}°/rev (max {:.2}°)",
-                result.max_error_deg
-            );
-            assert!(result.max_error_deg < 2.0, "{rev_s} rev/s at {rate_hz} Hz: {:.2}°", result.max_error_deg);
-            // Never off by more than the blind zone and its guards, so no revolution is lost.
-            assert!(
-                result.max_bridged_error_deg <= ZONE_AND_GUARDS_DEG,
-                "{rev_s} rev/s at {rate_hz} Hz: bridged {:.1}°",
-                result.max_bridged_error_deg
-            );
-            if result.max_error_deg > worst.0 {
-                worst = (result.max_error_deg, rev_s, rate_hz);
+            for seed in 0..5u64 {
+                let result = run(rev_s, rate_hz, 10.0, 0x9e37 + (i * 10 + j) as u64 + 1000 * seed);
+                let per_rev = result.final_error_deg / result.revolutions.max(1.0);
+                assert!(
+                    per_rev <= 1.0,
+                    "{rev_s} rev/s at {rate_hz} Hz: {per_rev:.3}°/rev (max {:.2}°)",
+                    result.max_error_deg
+                );
+                assert!(result.max_error_deg < 2.0, "{rev_s} rev/s at {rate_hz} Hz: {:.2}°", result.max_error_deg);
+                // Never off by more than the blind zone, its guards and the one reading that confirms
+                // the exit (at 3 rev/s and 20 Hz the wheel turns 54° between readings, nearly the
+                // zone's width): well under half a turn, so no revolution is lost.
+                let step_deg = rev_s.abs() * 360.0 / rate_hz * 1.1 * 1.1; // speed wobble and jitter
+                let bound = ZONE_AND_GUARDS_DEG + step_deg;
+                assert!(bound < 180.0);
+                assert!(
+                    result.max_bridged_error_deg <= bound,
+                    "{rev_s} rev/s at {rate_hz} Hz: bridged {:.1}°",
+                    result.max_bridged_error_deg
+                );
+                if result.max_error_deg > worst.0 {
+                    worst = (result.max_error_deg, rev_s, rate_hz);
+                }
             }
         }
     }

@@ -1,9 +1,11 @@
 //! The AX-12W in wheel mode as a wheel encoder. Its present position (0..=1023 over 0..300°) is
 //! absolute within a turn but says nothing valid in the 300–360° blind zone, where the servo
-//! reports unreliable values. A two-state Kalman filter (angle, speed) unwraps the readings into
-//! an accumulated angle, gates out readings that disagree with the prediction, bridges the blind
-//! zone on the speed estimate with a variance that grows while it does, and re-acquires from
-//! readings that agree with each other if it ever loses track.
+//! reports unreliable values. A constant-acceleration Kalman filter (angle, speed,
+//! acceleration) unwraps the readings into an accumulated angle, gates out readings that
+//! disagree with the prediction, bridges the blind zone on the speed (the present-speed
+//! register's while it reads, which stays valid in the zone) with a variance that grows while it
+//! does, and re-acquires from readings that agree with each other and with the speed register
+//! if it ever loses track.
 
 use swarm_protocols::{Stamp, WheelReading};
 
@@ -55,7 +57,17 @@ pub struct Ax12Config {
     /// Dead reckoning keeps the estimated acceleration this long, then holds the speed: speed
     /// changes are brief, and an acceleration error grows with the square of time.
     pub accel_horizon_s: f64,
+    /// A bridge that lasts this long beyond the time the blind zone takes to cross means the
+    /// track is lost: re-acquisition then takes consistent readings however far they are from
+    /// the prediction, seconds.
+    pub lost_after_s: f64,
+    /// Readings far from the prediction re-acquire the track on the speed register's word
+    /// only if they span at least this much turning, radians.
+    pub vouch_span_rad: f64,
 }
+
+/// Rejected readings kept for re-acquisition (enough to span `vouch_span_rad` at high rates).
+const REJECTED_KEPT: usize = 16;
 
 impl Default for Ax12Config {
     fn default() -> Self {
@@ -77,6 +89,8 @@ impl Default for Ax12Config {
             max_speed_rad_s: 5.0 * std::f64::consts::TAU,
             max_accel_rad_s2: 60.0,
             accel_horizon_s: 0.15,
+            lost_after_s: 1.0,
+            vouch_span_rad: 30f64.to_radians(),
         }
     }
 }
@@ -140,6 +154,27 @@ struct Track {
     /// While bridging: the unwrapped angle where the blind zone ends in the direction of travel;
     /// the wheel cannot be past it without a valid reading saying so.
     zone_limit: Option<f64>,
+    /// The last trusted state before the current bridge: stamp, angle, speed.
+    bridge_start: (Stamp, f64, f64),
+}
+
+/// What the present-speed register said with a reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Register {
+    /// A speed, rad/s.
+    Speed(f64),
+    /// Saturated: at least this fast, in this direction, rad/s.
+    AtLeast(f64),
+    /// Not used, or out of range.
+    Silent,
+}
+
+/// A valid-window reading the filter did not take, kept for re-acquisition.
+#[derive(Debug, Clone, Copy)]
+struct Rejected {
+    stamp: Stamp,
+    angle: f64,
+    register: Register,
 }
 
 /// Turns AX-12W readings into an accumulated wheel angle. One per wheel.
@@ -147,10 +182,12 @@ struct Track {
 pub struct Ax12Unwrapper {
     config: Ax12Config,
     track: Option<Track>,
-    /// Recent valid-window readings not taken (for re-acquisition).
-    rejected: Vec<(Stamp, f64)>,
-    /// While bridging: in-gate readings waiting for confirmation, with the speed they imply.
-    pending: Vec<(Stamp, f64)>,
+    /// Recent valid-window readings not taken (for re-acquisition), with the present-speed
+    /// register's reading when it has one.
+    rejected: Vec<Rejected>,
+    /// While bridging or near the zone: in-gate readings waiting for confirmation, each with
+    /// whether the wheel may still have been inside the zone when it was taken.
+    pending: Vec<(Stamp, f64, bool)>,
     counters: Ax12Counters,
 }
 
@@ -184,6 +221,16 @@ impl Ax12Unwrapper {
         Some(f64::from(word_value(raw)) * self.config.speed_unit_rad_s)
     }
 
+    /// The speed a saturated present-speed register still vouches for (signed), if it is one.
+    fn saturated_speed(&self, raw: u16) -> Option<f64> {
+        let magnitude = raw & MAGNITUDE_MASK;
+        if !self.config.use_present_speed || raw > AX12_SPEED_WORD_MAX || magnitude < self.config.speed_saturation_raw {
+            return None;
+        }
+        let floor = f64::from(self.config.speed_saturation_raw) * self.config.speed_unit_rad_s;
+        Some(if word_value(raw) < 0 { -floor } else { floor })
+    }
+
     /// Takes one reading.
     pub fn step(&mut self, reading: &WheelReading) -> ReadingOutcome {
         if reading.position_raw > AX12_POSITION_MAX || reading.speed_raw > AX12_SPEED_WORD_MAX {
@@ -213,6 +260,7 @@ impl Ax12Unwrapper {
                 stamp: reading.stamp_ns,
                 bridging: false,
                 zone_limit: None,
+                bridge_start: (reading.stamp_ns, measured, speed),
             };
             self.track = Some(track);
             self.counters.accepted += 1;
@@ -255,13 +303,17 @@ impl Ax12Unwrapper {
         let zone_start = RANGE_DEG.to_radians();
         let near_zone = predicted_wrapped > zone_start - margin || predicted_wrapped < margin;
         if in_gate && (track.bridging || near_zone) {
-            self.pending.push((reading.stamp_ns, measured));
-            let needed = if track.speed.abs() * dt > self.config.fast_step_rad {
+            // A reading where the wheel may still be inside the zone is one garbage could make.
+            let reach = self.config.edge_guard_rad + 3.0 * track.p[0][0].sqrt();
+            let maybe_in_zone = predicted_wrapped > zone_start - reach || predicted_wrapped < reach;
+            self.pending.push((reading.stamp_ns, measured, maybe_in_zone));
+            let risky = self.pending.iter().any(|&(_, _, maybe)| maybe);
+            let needed = if track.speed.abs() * dt > self.config.fast_step_rad && !risky {
                 self.config.confirm_near_zone_fast
             } else {
                 self.config.confirm_near_zone_slow
             };
-            if self.pending.len() >= needed && self.pending_agrees(track.speed) {
+            if self.pending.len() >= needed && self.pending_agrees(&track) {
                 self.pending.clear();
                 return self.accept(track, innovation, reading.speed_raw);
             }
@@ -272,13 +324,28 @@ impl Ax12Unwrapper {
         }
 
         // Not taken: bridge on the prediction, never past the end of the blind zone.
+        let register = self.signed_speed(reading.speed_raw);
         if !track.bridging {
             track.bridging = true;
             track.zone_limit = zone_limit(before.angle, before.speed);
+            track.bridge_start = (before.stamp, before.angle, before.speed);
+        }
+        // The present-speed register stays valid where the position is not: it keeps the speed,
+        // and so the dead reckoning, honest across the zone. Saturated, it still says the wheel
+        // turns at least that fast.
+        let saturated = self.saturated_speed(reading.speed_raw);
+        if let Some(speed) = register {
+            track.update(speed - track.speed, 1, self.config.speed_sigma_rad_s.powi(2));
+        } else if let Some(floor) = saturated {
+            if track.speed * floor.signum() < floor.abs() {
+                track.update(floor - track.speed, 1, self.config.speed_sigma_rad_s.powi(2));
+            }
         }
         // (Not while in-gate readings past the zone's end await confirmation: they say the
-        // wheel has probably left it.)
-        if let (Some(limit), true) = (track.zone_limit, self.pending.is_empty()) {
+        // wheel has probably left it; nor while the speed register speaks, so that a wheel
+        // that stops in the zone is predicted to stop and a fast one to go on.)
+        let register_speaks = register.is_some() || saturated.is_some();
+        if let (Some(limit), true, false) = (track.zone_limit, self.pending.is_empty(), register_speaks) {
             let past = if track.speed >= 0.0 { track.angle > limit } else { track.angle < limit };
             if past {
                 // Hold at the zone's end; keep the speed, which says where the wheel will
@@ -289,8 +356,13 @@ impl Ax12Unwrapper {
         }
         self.counters.bridged += 1;
         if valid_window {
-            self.rejected.push((reading.stamp_ns, measured));
-            if self.rejected.len() > self.config.reacquire_after {
+            let register = match (register, saturated) {
+                (Some(speed), _) => Register::Speed(speed),
+                (None, Some(floor)) => Register::AtLeast(floor),
+                (None, None) => Register::Silent,
+            };
+            self.rejected.push(Rejected { stamp: reading.stamp_ns, angle: measured, register });
+            if self.rejected.len() > self.config.reacquire_after.max(REJECTED_KEPT) {
                 self.rejected.remove(0);
             }
             if let Some(restarted) = self.try_reacquire(&track) {
@@ -322,13 +394,19 @@ impl Ax12Unwrapper {
         ReadingOutcome::Accepted(track.report())
     }
 
-    /// Whether the pending readings step like a wheel at about `speed` would.
-    fn pending_agrees(&self, speed: f64) -> bool {
-        let tolerance = 4.0 * self.config.position_sigma_rad + 2.0f64.to_radians();
+    /// Whether the pending readings step like a wheel at the track's speed would.
+    fn pending_agrees(&self, track: &Track) -> bool {
+        let speed = track.speed;
+        let speed_sigma = track.p[1][1].sqrt();
+        // Two readings' noise, the quantisation, and what the speed may change over a step.
+        let tolerance = 4.0 * std::f64::consts::SQRT_2 * self.config.position_sigma_rad + 0.5f64.to_radians();
         self.pending.windows(2).all(|w| {
             let dt = w[1].0.seconds_since(w[0].0);
             let step = wrap_angle(w[1].1 - w[0].1);
-            dt > 0.0 && (step - speed * dt).abs() <= tolerance + 0.5 * speed.abs() * dt
+            let allowance = tolerance
+                + (4.0 * speed_sigma).min(0.1 * speed.abs()) * dt
+                + 0.5 * self.config.max_accel_rad_s2 * dt * dt;
+            dt > 0.0 && (step - speed * dt).abs() <= allowance
         })
     }
 
@@ -340,7 +418,7 @@ impl Ax12Unwrapper {
         // quickly: try three readings that step the way the filter thought it was going (judged
         // by the filter's speed: garbage readings jump far, so their steps say nothing)…
         if n >= 3 {
-            let interval = self.rejected[n - 1].0.seconds_since(self.rejected[n - 2].0);
+            let interval = self.rejected[n - 1].stamp.seconds_since(self.rejected[n - 2].stamp);
             if track.speed.abs() * interval > self.config.fast_step_rad {
                 if let Some(found) = self.fit(track, &self.rejected[n - 3..], Some(track.speed)) {
                     return Some(found);
@@ -350,18 +428,46 @@ impl Ax12Unwrapper {
         // …and otherwise the configured number of readings that fit any plausible speed (the
         // filter's own speed may be what went wrong).
         let needed = self.config.reacquire_after.max(3);
-        if n >= needed {
-            return self.fit(track, &self.rejected[n - needed..], None);
+        if n < needed {
+            return None;
         }
-        None
+        if let Some(found) = self.fit(track, &self.rejected[n - needed..], None) {
+            return Some(found);
+        }
+        // Far from the prediction, a window must span enough turning that garbage is unlikely
+        // to fake it: the shortest recent one that does.
+        let from = (0..=n - needed).rev().find(|&from| {
+            self.rejected[from..].windows(2).map(|w| wrap_angle(w[1].angle - w[0].angle).abs()).sum::<f64>()
+                >= self.config.vouch_span_rad
+        })?;
+        if from == n - needed {
+            return None; // already tried
+        }
+        self.fit(track, &self.rejected[from..], None)
     }
 
     /// A restarted track from `window` if its readings fit a constant, plausible speed (close to
     /// `expected_speed` when given), on the turn nearest the current prediction.
-    fn fit(&self, track: &Track, window: &[(Stamp, f64)], expected_speed: Option<f64>) -> Option<Track> {
-        let steps: Vec<(f64, f64)> =
-            window.windows(2).map(|w| (w[1].0.seconds_since(w[0].0), wrap_angle(w[1].1 - w[0].1))).collect();
+    fn fit(&self, track: &Track, window: &[Rejected], expected_speed: Option<f64>) -> Option<Track> {
+        let steps: Vec<(f64, f64)> = window
+            .windows(2)
+            .map(|w| (w[1].stamp.seconds_since(w[0].stamp), wrap_angle(w[1].angle - w[0].angle)))
+            .collect();
         if steps.iter().any(|&(dt, step)| dt <= 0.0 || (step / dt).abs() > self.config.max_speed_rad_s) {
+            return None;
+        }
+        // The present-speed register keeps reading while the position is garbage: readings
+        // that fit a constant speed by chance (a slow wheel spends many readings in the blind
+        // zone) rarely fit the speed the servo reports too.
+        let speed_ok = steps.iter().zip(window.iter().skip(1)).all(|(&(dt, step), rejected)| match rejected.register {
+            Register::Speed(register) => {
+                let allowance = 4.0 * self.config.speed_sigma_rad_s + 0.5 * self.config.max_accel_rad_s2 * dt;
+                (step / dt - register).abs() <= allowance
+            }
+            Register::AtLeast(floor) => step / dt * floor.signum() >= 0.9 * floor.abs(),
+            Register::Silent => true,
+        });
+        if !speed_ok {
             return None;
         }
         if let Some(speed) = expected_speed {
@@ -378,12 +484,50 @@ impl Ax12Unwrapper {
         if !consistent {
             return None;
         }
-        let &(last_stamp, last_angle) = window.last()?;
+        let last = window.last()?;
         let &(dt, step) = steps.last()?;
+        let fitted_speed = step / dt;
         let predicted_wrapped = track.angle.rem_euclid(std::f64::consts::TAU);
+        let innovation = wrap_angle(last.angle - predicted_wrapped);
+        let gate = (self.config.gate_sigmas * (track.p[0][0] + self.config.position_sigma_rad.powi(2)).sqrt())
+            .max(self.config.max_gate_rad);
+        let angle = if innovation.abs() <= gate {
+            // Close to the prediction: on its turn.
+            track.angle + innovation
+        } else {
+            // Far from the prediction, readings are more likely garbage that happens to line up
+            // than a lost track: where the speed register reads, it keeps the prediction honest.
+            // Unless the register saturated, so that the prediction may have lagged a wheel
+            // that sped up in the zone, and it vouched for every reading's speed; or the bridge
+            // has lasted longer than crossing the blind zone can explain.
+            let turned: f64 = steps.iter().map(|&(_, step)| step.abs()).sum();
+            let vouched = expected_speed.is_none()
+                && turned >= self.config.vouch_span_rad
+                && window.iter().all(|r| r.register != Register::Silent)
+                && window.iter().any(|r| matches!(r.register, Register::AtLeast(_)));
+            let zone_width = std::f64::consts::TAU - RANGE_DEG.to_radians() + 2.0 * self.config.edge_guard_rad;
+            let crossing_s = (zone_width / track.speed.abs().max(1e-3)).min(self.config.lost_after_s);
+            if !vouched && track.bridged_s < crossing_s + self.config.lost_after_s {
+                return None;
+            }
+            // The prediction is wrong, so its turn says little: take the turn on which the
+            // wheel's average speed since the last trusted reading lies between its speed then
+            // and the fitted speed now.
+            let (since, from_angle, from_speed) = track.bridge_start;
+            let elapsed = last.stamp.seconds_since(since);
+            let base = track.angle + innovation;
+            let (low, high) = (from_speed.min(fitted_speed), from_speed.max(fitted_speed));
+            let mismatch = |k: f64| {
+                let average = (base + k * std::f64::consts::TAU - from_angle) / elapsed.max(1e-6);
+                (low - average).max(average - high).max(0.0)
+            };
+            let turns = (-8..=8).map(f64::from);
+            let best = turns.min_by(|&a, &b| mismatch(a).total_cmp(&mismatch(b))).unwrap_or(0.0);
+            base + best * std::f64::consts::TAU
+        };
         Some(Track {
-            angle: track.angle + wrap_angle(last_angle - predicted_wrapped),
-            speed: step / dt,
+            angle,
+            speed: fitted_speed,
             accel: 0.0,
             bridged_s: 0.0,
             p: [
@@ -391,9 +535,10 @@ impl Ax12Unwrapper {
                 [0.0, (2.0 * tolerance / dt).powi(2), 0.0],
                 [0.0, 0.0, (self.config.max_accel_rad_s2 / 3.0).powi(2)],
             ],
-            stamp: last_stamp,
+            stamp: last.stamp,
             bridging: false,
             zone_limit: None,
+            bridge_start: (last.stamp, angle, fitted_speed),
         })
     }
 }
