@@ -7,8 +7,10 @@
 #![warn(missing_docs)]
 
 pub mod encoder;
+pub mod engine;
 pub mod geometry;
 pub mod lidar;
 pub mod motor;
 pub mod rng;
+pub mod robot;
 pub mod world;

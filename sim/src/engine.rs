@@ -1,0 +1,433 @@
+//! The simulation engine, sans IO: the world's robots stepped at a fixed physics rate on sim
+//! time, and the messages their sensors produce (LiDAR scans, wheel readings), the clock and the
+//! true poses, in time order. Wheel commands go in; nothing here knows about Zenoh or files.
+
+use swarm_protocols::{
+    MessageCounter, Pose2, RobotId, RobotPose, Scan, SimClock, Stamp, TruePoses, WheelCommands, WheelReadings,
+};
+
+use crate::geometry::Circle;
+use crate::lidar::{Lidar, LidarConfig, Scene};
+use crate::rng::SimRng;
+use crate::robot::{Obstacles, RobotConfig, SimRobot};
+use crate::world::World;
+
+/// How the simulation runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Seed of every random stream: the same seed, world and commands give the same run.
+    pub seed: u64,
+    /// Physics step, nanoseconds.
+    pub physics_step_ns: u64,
+    /// Wheel readings per second, per robot.
+    pub wheel_rate_hz: f64,
+    /// True poses per second.
+    pub truth_rate_hz: f64,
+    /// Clock messages per second.
+    pub clock_rate_hz: f64,
+    /// Every robot's LiDAR.
+    pub lidar: LidarConfig,
+    /// Every robot's body.
+    pub robot: RobotConfig,
+    /// The incarnation stamped on every message (a server uses its start time).
+    pub incarnation: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            physics_step_ns: 1_000_000,
+            wheel_rate_hz: 50.0,
+            truth_rate_hz: 50.0,
+            clock_rate_hz: 100.0,
+            lidar: LidarConfig::default(),
+            robot: RobotConfig::default(),
+            incarnation: 1,
+        }
+    }
+}
+
+/// Why the engine refused something.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A rate or step that is zero, negative or not finite.
+    #[error("{name} must be positive and finite, got {value}")]
+    BadRate {
+        /// The setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The robot geometry is not a drive.
+    #[error("robot geometry: {0}")]
+    Geometry(#[from] swarm_agent::kinematics::KinematicsError),
+    /// A command for a robot the world does not have.
+    #[error("no robot {0} in this world")]
+    UnknownRobot(RobotId),
+    /// A command with the wrong number of wheels.
+    #[error("robot {robot} has {expected} wheels, the command has {got}")]
+    WheelCount {
+        /// The robot.
+        robot: RobotId,
+        /// Its wheels.
+        expected: usize,
+        /// The command's.
+        got: usize,
+    },
+}
+
+/// A message the simulation produced.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// One LiDAR revolution, published when it ends (its stamp is when it began).
+    Scan(Scan),
+    /// One robot's servo registers.
+    Wheels(WheelReadings),
+    /// Every robot's true pose.
+    Truth(TruePoses),
+    /// The sim time.
+    Clock(SimClock),
+}
+
+impl Output {
+    /// The sim time the message is published at.
+    pub fn stamp(&self) -> Stamp {
+        match self {
+            Output::Scan(s) => s.stamp_ns,
+            Output::Wheels(w) => w.stamp_ns,
+            Output::Truth(t) => t.stamp_ns,
+            Output::Clock(c) => c.stamp_ns,
+        }
+    }
+}
+
+struct RobotSlot {
+    robot: SimRobot,
+    lidar: Lidar,
+    /// Poses since the current scan began (at every physics step), for per-point times.
+    scan_poses: Vec<(Stamp, Pose2)>,
+    scan_counter: MessageCounter,
+    wheel_counter: MessageCounter,
+}
+
+/// The running simulation.
+pub struct Sim {
+    world: World,
+    config: SimConfig,
+    obstacles: Obstacles,
+    slots: Vec<RobotSlot>,
+    now: Stamp,
+    scan_start: Stamp,
+    scan_period_ns: u64,
+    wheel_period_ns: u64,
+    truth_period_ns: u64,
+    clock_period_ns: u64,
+    next_wheels: Stamp,
+    next_truth: Stamp,
+    next_clock: Stamp,
+    truth_counter: MessageCounter,
+    clock_counter: MessageCounter,
+}
+
+impl std::fmt::Debug for Sim {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sim").field("world", &self.world.name).field("now", &self.now).finish_non_exhaustive()
+    }
+}
+
+fn period_ns(name: &'static str, rate_hz: f64) -> Result<u64, SimError> {
+    if rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1e6 {
+        Ok((1e9 / rate_hz).round() as u64)
+    } else {
+        Err(SimError::BadRate { name, value: rate_hz })
+    }
+}
+
+impl Sim {
+    /// A simulation of `world` at sim time zero, every robot at its start pose and at rest.
+    pub fn new(world: World, config: SimConfig) -> Result<Self, SimError> {
+        if config.physics_step_ns == 0 {
+            return Err(SimError::BadRate { name: "physics_step_ns", value: 0.0 });
+        }
+        let scan_period_ns = period_ns("lidar.scan_rate_hz", config.lidar.scan_rate_hz)?;
+        let wheel_period_ns = period_ns("wheel_rate_hz", config.wheel_rate_hz)?;
+        let truth_period_ns = period_ns("truth_rate_hz", config.truth_rate_hz)?;
+        let clock_period_ns = period_ns("clock_rate_hz", config.clock_rate_hz)?;
+        let mut rng = SimRng::new(config.seed);
+        let mut slots = Vec::with_capacity(world.robots.len());
+        for spec in &world.robots {
+            let stream = u64::from(spec.id.0) * 1000;
+            let robot = SimRobot::new(spec.id, spec.start, spec.radius_m, &config.robot, rng.fork(stream + 1))?;
+            let lidar = Lidar::new(config.lidar.clone(), rng.fork(stream + 2));
+            slots.push(RobotSlot {
+                robot,
+                lidar,
+                scan_poses: vec![(Stamp(0), spec.start)],
+                scan_counter: MessageCounter::new(config.incarnation),
+                wheel_counter: MessageCounter::new(config.incarnation),
+            });
+        }
+        let obstacles =
+            Obstacles { segments: world.segments(), circles: world.cylinders.iter().map(|c| c.circle).collect() };
+        Ok(Self {
+            obstacles,
+            slots,
+            now: Stamp(0),
+            scan_start: Stamp(0),
+            scan_period_ns,
+            wheel_period_ns,
+            truth_period_ns,
+            clock_period_ns,
+            next_wheels: Stamp(wheel_period_ns),
+            next_truth: Stamp(0),
+            next_clock: Stamp(0),
+            truth_counter: MessageCounter::new(config.incarnation),
+            clock_counter: MessageCounter::new(config.incarnation),
+            world,
+            config,
+        })
+    }
+
+    /// The world being simulated.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// Sim time now.
+    pub fn now(&self) -> Stamp {
+        self.now
+    }
+
+    /// The robot with this id.
+    pub fn robot(&self, id: RobotId) -> Option<&SimRobot> {
+        self.slots.iter().map(|s| &s.robot).find(|r| r.id() == id)
+    }
+
+    /// Every robot.
+    pub fn robots(&self) -> impl Iterator<Item = &SimRobot> {
+        self.slots.iter().map(|s| &s.robot)
+    }
+
+    /// Applies a wheel command (the moving-speed words stay until the next one).
+    pub fn command(&mut self, command: &WheelCommands) -> Result<(), SimError> {
+        let slot = self
+            .slots
+            .iter_mut()
+            .find(|s| s.robot.id() == command.robot_id)
+            .ok_or(SimError::UnknownRobot(command.robot_id))?;
+        let expected = slot.robot.wheel_count();
+        if command.moving_speed_raw.len() != expected {
+            return Err(SimError::WheelCount {
+                robot: command.robot_id,
+                expected,
+                got: command.moving_speed_raw.len(),
+            });
+        }
+        slot.robot.command(&command.moving_speed_raw);
+        Ok(())
+    }
+
+    /// Runs the world up to `until` (whole physics steps), appending what it publishes in time
+    /// order.
+    pub fn advance(&mut self, until: Stamp, out: &mut Vec<Output>) {
+        while self.now.0 + self.config.physics_step_ns <= until.0 {
+            self.emit_due(out);
+            self.physics_step();
+        }
+        self.emit_due(out);
+    }
+
+    fn physics_step(&mut self) {
+        let dt_s = self.config.physics_step_ns as f64 * 1e-9;
+        let footprints: Vec<Circle> = self.slots.iter().map(|s| s.robot.footprint()).collect();
+        let mut others = Vec::with_capacity(footprints.len());
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            others.clear();
+            others.extend(footprints.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, c)| *c));
+            slot.robot.step(dt_s, &self.obstacles, &others);
+        }
+        self.now = Stamp(self.now.0 + self.config.physics_step_ns);
+        for slot in &mut self.slots {
+            slot.scan_poses.push((self.now, slot.robot.world_from_base()));
+        }
+    }
+
+    /// Every message due at `now`.
+    fn emit_due(&mut self, out: &mut Vec<Output>) {
+        let now = self.now;
+        if now >= self.next_clock {
+            out.push(Output::Clock(SimClock {
+                incarnation: self.config.incarnation,
+                message_id: self.clock_counter.next_id(),
+                stamp_ns: now,
+            }));
+            self.next_clock = Stamp(self.next_clock.0 + self.clock_period_ns);
+        }
+        if now >= self.next_truth {
+            let robots = self
+                .slots
+                .iter()
+                .map(|s| RobotPose { robot_id: s.robot.id(), pose: s.robot.world_from_base() })
+                .collect();
+            out.push(Output::Truth(TruePoses {
+                incarnation: self.config.incarnation,
+                message_id: self.truth_counter.next_id(),
+                stamp_ns: now,
+                robots,
+            }));
+            self.next_truth = Stamp(self.next_truth.0 + self.truth_period_ns);
+        }
+        if now >= self.next_wheels {
+            for slot in &mut self.slots {
+                let wheels = slot.robot.read_wheels(now);
+                out.push(Output::Wheels(WheelReadings {
+                    robot_id: slot.robot.id(),
+                    incarnation: self.config.incarnation,
+                    message_id: slot.wheel_counter.next_id(),
+                    stamp_ns: now,
+                    wheels,
+                }));
+            }
+            self.next_wheels = Stamp(self.next_wheels.0 + self.wheel_period_ns);
+        }
+        if now.0 >= self.scan_start.0 + self.scan_period_ns {
+            self.emit_scans(out);
+        }
+    }
+
+    fn emit_scans(&mut self, out: &mut Vec<Output>) {
+        let start = self.scan_start;
+        let footprints: Vec<(RobotId, Circle)> =
+            self.slots.iter().map(|s| (s.robot.id(), s.robot.footprint())).collect();
+        for slot in &mut self.slots {
+            let id = slot.robot.id();
+            let scene = Scene {
+                segments: self.obstacles.segments.clone(),
+                circles: self
+                    .obstacles
+                    .circles
+                    .iter()
+                    .copied()
+                    .chain(footprints.iter().filter(|(other, _)| *other != id).map(|(_, c)| *c))
+                    .collect(),
+            };
+            let poses = &slot.scan_poses;
+            let step_s = self.config.physics_step_ns as f64 * 1e-9;
+            let pose_at = |offset_s: f64| interpolate(poses, offset_s / step_s);
+            let message_id = slot.scan_counter.next_id();
+            let scan = slot.lidar.scan(id, self.config.incarnation, message_id, start, &scene, pose_at);
+            out.push(Output::Scan(scan));
+            // The next revolution starts where this one ended.
+            let last = slot.scan_poses.last().copied().unwrap_or((self.now, slot.robot.world_from_base()));
+            slot.scan_poses.clear();
+            slot.scan_poses.push(last);
+        }
+        self.scan_start = Stamp(start.0 + self.scan_period_ns);
+    }
+}
+
+/// The pose `index` physics steps into `poses` (fractional: linear in position, shortest way
+/// round in heading).
+fn interpolate(poses: &[(Stamp, Pose2)], index: f64) -> Pose2 {
+    let Some(&(_, last)) = poses.last() else {
+        return Pose2::default();
+    };
+    if !(index >= 0.0) {
+        return poses[0].1;
+    }
+    let i = index.floor() as usize;
+    if i + 1 >= poses.len() {
+        return last;
+    }
+    let (a, b) = (poses[i].1, poses[i + 1].1);
+    let f = index - i as f64;
+    let dtheta = swarm_agent::se2::wrap_angle(b.theta - a.theta);
+    Pose2::new(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), swarm_agent::se2::wrap_angle(a.theta + f * dtheta))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(seed: u64, seconds: f64) -> Vec<Output> {
+        let world = World::default_arena().expect("valid");
+        let mut sim = Sim::new(world, SimConfig { seed, ..SimConfig::default() }).expect("valid config");
+        let word = swarm_agent::control::wheel_speed::moving_speed_word(0.2);
+        sim.command(&WheelCommands {
+            robot_id: RobotId(1),
+            incarnation: 1,
+            message_id: 0,
+            stamp_ns: Stamp(0),
+            moving_speed_raw: vec![word; 4],
+        })
+        .expect("robot 1 exists");
+        let mut out = Vec::new();
+        sim.advance(Stamp((seconds * 1e9) as u64), &mut out);
+        out
+    }
+
+    #[test]
+    fn messages_come_at_their_rates_in_time_order() {
+        let out = run(1, 1.0);
+        let count = |f: fn(&Output) -> bool| out.iter().filter(|o| f(o)).count();
+        assert_eq!(count(|o| matches!(o, Output::Clock(_))), 101);
+        assert_eq!(count(|o| matches!(o, Output::Truth(_))), 51);
+        assert_eq!(count(|o| matches!(o, Output::Wheels(_))), 3 * 50);
+        assert_eq!(count(|o| matches!(o, Output::Scan(_))), 3 * 10);
+        // Published in order of the time they are published at (a scan at its end).
+        let published = |o: &Output| match o {
+            Output::Scan(s) => s.stamp_ns.0 + 100_000_000,
+            other => other.stamp().0,
+        };
+        assert!(out.windows(2).all(|w| published(&w[0]) <= published(&w[1])));
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_run_and_another_seed_does_not() {
+        assert_eq!(run(7, 0.5), run(7, 0.5));
+        assert_ne!(run(7, 0.5), run(8, 0.5));
+    }
+
+    #[test]
+    fn a_commanded_robot_moves_and_the_others_do_not() {
+        let world = World::default_arena().expect("valid");
+        let starts: Vec<Pose2> = world.robots.iter().map(|r| r.start).collect();
+        let out = run(1, 1.0);
+        let Some(Output::Truth(last)) = out.iter().rev().find(|o| matches!(o, Output::Truth(_))) else {
+            panic!("no truth");
+        };
+        assert!((last.robots[0].pose.theta - starts[0].theta).abs() > 0.5, "robot 1 turned on the spot");
+        assert_eq!(last.robots[1].pose, starts[1]);
+        assert_eq!(last.robots[2].pose, starts[2]);
+    }
+
+    #[test]
+    fn bad_commands_are_refused_and_change_nothing() {
+        let mut sim = Sim::new(World::default_arena().expect("valid"), SimConfig::default()).expect("valid");
+        let command = |id, n| WheelCommands {
+            robot_id: RobotId(id),
+            incarnation: 1,
+            message_id: 0,
+            stamp_ns: Stamp(0),
+            moving_speed_raw: vec![100; n],
+        };
+        assert_eq!(sim.command(&command(9, 4)), Err(SimError::UnknownRobot(RobotId(9))));
+        assert!(matches!(sim.command(&command(1, 3)), Err(SimError::WheelCount { expected: 4, got: 3, .. })));
+        assert!(sim.robots().all(|r| r.words().iter().all(|&w| w == 0)));
+    }
+
+    #[test]
+    fn a_zero_rate_is_refused() {
+        let config = SimConfig { wheel_rate_hz: 0.0, ..SimConfig::default() };
+        assert!(matches!(
+            Sim::new(World::default_arena().expect("valid"), config),
+            Err(SimError::BadRate { name: "wheel_rate_hz", .. })
+        ));
+    }
+}
