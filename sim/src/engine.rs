@@ -338,7 +338,7 @@ fn interpolate(poses: &[(Stamp, Pose2)], index: f64) -> Pose2 {
     let Some(&(_, last)) = poses.last() else {
         return Pose2::default();
     };
-    if !(index >= 0.0) {
+    if index.is_nan() || index < 0.0 {
         return poses[0].1;
     }
     let i = index.floor() as usize;

@@ -13,4 +13,5 @@ pub mod lidar;
 pub mod motor;
 pub mod rng;
 pub mod robot;
+pub mod script;
 pub mod world;

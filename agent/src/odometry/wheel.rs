@@ -1,0 +1,237 @@
+//! Wheel odometry: each servo's readings unwrapped into a wheel angle, the angle increments
+//! turned into a body twist by forward kinematics, integrated exactly on SE(2), with the pose
+//! covariance grown from each wheel's angle variance and the slip statistic exposed.
+
+use nalgebra::Matrix3;
+use swarm_protocols::{Pose2, Stamp, WheelReadings};
+
+use crate::encoders::{Ax12Config, Ax12Unwrapper, ReadingOutcome, WheelAngle};
+use crate::kinematics::{BodyTwist, Drive};
+use crate::se2;
+
+/// Tuning of wheel odometry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WheelOdometryConfig {
+    /// Each wheel's unwrapper.
+    pub encoder: Ax12Config,
+    /// Per wheel: +1 when the servo's positive sense is the drive's positive wheel speed, −1
+    /// when mounted the other way round.
+    pub directions: Vec<f64>,
+    /// Floor of each wheel's angle-increment variance, rad² per second (unmodelled slip and
+    /// backlash: the encoder's own variance says nothing of the ground).
+    pub slip_variance_rad2_per_s: f64,
+}
+
+impl WheelOdometryConfig {
+    /// Every wheel mounted the positive way.
+    pub fn new(wheels: usize) -> Self {
+        Self { encoder: Ax12Config::default(), directions: vec![1.0; wheels], slip_variance_rad2_per_s: 0.02 }
+    }
+}
+
+/// Why a set of readings was refused (nothing changes).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WheelOdometryError {
+    /// The message has a different number of wheels from the drive.
+    #[error("the drive has {expected} wheels, the readings have {got}")]
+    WheelCount {
+        /// The drive's.
+        expected: usize,
+        /// The message's.
+        got: usize,
+    },
+    /// The readings are not newer than the previous ones.
+    #[error("readings at {got:?} are not newer than {previous:?}")]
+    OutOfOrder {
+        /// The previous stamp.
+        previous: Stamp,
+        /// This one.
+        got: Stamp,
+    },
+}
+
+/// One odometry step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OdometryStep {
+    /// The readings' time.
+    pub stamp: Stamp,
+    /// `odom_from_base` after the step.
+    pub pose: Pose2,
+    /// Its covariance (x, y, θ), grown since the start.
+    pub covariance: Matrix3<f64>,
+    /// The body twist over the step.
+    pub twist: BodyTwist,
+    /// Each wheel's speed estimate, in the drive's sense, rad/s.
+    pub wheel_speeds_rad_s: Vec<f64>,
+    /// Mahalanobis size of the wheels' disagreement with any rigid motion (large: slip).
+    pub slip_statistic: f64,
+    /// Whether any wheel was bridging its blind zone.
+    pub bridging: bool,
+}
+
+/// Wheel odometry of one robot, in its own odometry frame (the pose at the first readings is
+/// the origin).
+#[derive(Debug, Clone)]
+pub struct WheelOdometry {
+    drive: Drive,
+    config: WheelOdometryConfig,
+    unwrappers: Vec<Ax12Unwrapper>,
+    last: Option<(Stamp, Vec<WheelAngle>)>,
+    pose: Pose2,
+    covariance: Matrix3<f64>,
+}
+
+impl WheelOdometry {
+    /// Odometry for `drive`; `config.directions` must have one entry per wheel (missing ones
+    /// count as +1).
+    pub fn new(drive: Drive, config: WheelOdometryConfig) -> Self {
+        let unwrappers = (0..drive.wheel_count()).map(|_| Ax12Unwrapper::new(config.encoder.clone())).collect();
+        Self { drive, config, unwrappers, last: None, pose: Pose2::default(), covariance: Matrix3::zeros() }
+    }
+
+    /// The pose now.
+    pub fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// Its covariance.
+    pub fn covariance(&self) -> Matrix3<f64> {
+        self.covariance
+    }
+
+    /// Each wheel's unwrapper (for counters and health).
+    pub fn unwrappers(&self) -> &[Ax12Unwrapper] {
+        &self.unwrappers
+    }
+
+    /// Takes one set of readings. Returns the step once every wheel is tracked (the first such
+    /// readings only start the odometry and return `None`).
+    pub fn update(&mut self, readings: &WheelReadings) -> Result<Option<OdometryStep>, WheelOdometryError> {
+        let expected = self.drive.wheel_count();
+        if readings.wheels.len() != expected {
+            return Err(WheelOdometryError::WheelCount { expected, got: readings.wheels.len() });
+        }
+        if let Some((previous, _)) = &self.last {
+            if readings.stamp_ns <= *previous {
+                return Err(WheelOdometryError::OutOfOrder { previous: *previous, got: readings.stamp_ns });
+            }
+        }
+        let mut angles = Vec::with_capacity(expected);
+        for (unwrapper, reading) in self.unwrappers.iter_mut().zip(&readings.wheels) {
+            match unwrapper.step(reading) {
+                ReadingOutcome::Started(s)
+                | ReadingOutcome::Accepted(s)
+                | ReadingOutcome::Bridged(s)
+                | ReadingOutcome::Reacquired(s) => angles.push(s),
+                ReadingOutcome::Waiting | ReadingOutcome::Ignored => {
+                    if let Some(s) = unwrapper.state() {
+                        angles.push(s);
+                    }
+                }
+            }
+        }
+        if angles.len() != expected {
+            return Ok(None);
+        }
+        let Some((previous_stamp, previous)) = self.last.replace((readings.stamp_ns, angles.clone())) else {
+            return Ok(None);
+        };
+        let dt = readings.stamp_ns.seconds_since(previous_stamp);
+        let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
+        // The mean wheel speed over the interval: the angle increment over the time.
+        let speeds: Vec<f64> = angles
+            .iter()
+            .zip(&previous)
+            .enumerate()
+            .map(|(i, (a, b))| direction(i) * (a.angle_rad - b.angle_rad) / dt)
+            .collect();
+        let solution =
+            self.drive.forward(&speeds).map_err(|_| WheelOdometryError::WheelCount { expected, got: speeds.len() })?;
+        // Variance of each wheel's speed over the interval: the angle variances at both ends
+        // (an upper bound; they are correlated) and the slip floor.
+        let wheel_variance = angles
+            .iter()
+            .zip(&previous)
+            .map(|(a, b)| {
+                (a.angle_variance_rad2 + b.angle_variance_rad2) / (dt * dt) + self.config.slip_variance_rad2_per_s / dt
+            })
+            .fold(0.0, f64::max);
+        let twist_covariance = self.drive.twist_covariance(wheel_variance.sqrt());
+        let step = se2::integrate(&self.pose, &solution.twist, dt);
+        self.covariance = se2::propagate_covariance(&self.covariance, &step, &twist_covariance);
+        self.pose = Pose2::new(step.pose.x, step.pose.y, se2::wrap_angle(step.pose.theta));
+        Ok(Some(OdometryStep {
+            stamp: readings.stamp_ns,
+            pose: self.pose,
+            covariance: self.covariance,
+            twist: solution.twist,
+            wheel_speeds_rad_s: angles.iter().enumerate().map(|(i, a)| direction(i) * a.speed_rad_s).collect(),
+            slip_statistic: solution.slip_statistic(wheel_variance.sqrt()),
+            bridging: angles.iter().any(|a| a.bridging),
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ax12w::{position_ticks, signed_word, RANGE_DEG, SPEED_UNIT_RAD_S};
+    use swarm_protocols::{RobotId, WheelReading};
+
+    /// Noise-free readings of wheels at `angles` turning at `speeds` (garbage 1023 in the zone).
+    fn readings(stamp: Stamp, angles: &[f64], speeds: &[f64]) -> WheelReadings {
+        let wheels = angles
+            .iter()
+            .zip(speeds)
+            .map(|(&a, &v)| {
+                let wrapped = a.rem_euclid(std::f64::consts::TAU);
+                let position_raw =
+                    if wrapped <= RANGE_DEG.to_radians() { position_ticks(wrapped).round() as u16 } else { 1023 };
+                let speed_raw = signed_word((v / SPEED_UNIT_RAD_S).round() as i32);
+                WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
+            })
+            .collect();
+        WheelReadings { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp_ns: stamp, wheels }
+    }
+
+    #[test]
+    fn a_constant_twist_integrates_to_its_arc() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let twist = BodyTwist { vx_m_s: 0.1, vy_m_s: 0.05, omega_rad_s: 0.3 };
+        let speeds = drive.inverse(&twist);
+        let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
+        let mut angles = vec![0.5, 1.0, 1.5, 2.0];
+        let (dt, steps) = (0.02, 250);
+        let mut last = None;
+        for k in 0..=steps {
+            if k > 0 {
+                angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * dt);
+            }
+            let stamp = Stamp(1_000_000_000 + k * 20_000_000);
+            if let Some(step) = odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings") {
+                last = Some(step);
+            }
+        }
+        let last = last.expect("odometry ran");
+        let expected = se2::integrate(&Pose2::default(), &twist, dt * steps as f64).pose;
+        let error = (last.pose.x - expected.x).hypot(last.pose.y - expected.y);
+        assert!(error < 0.01, "{:?} vs {expected:?}", last.pose);
+        assert!(se2::wrap_angle(last.pose.theta - expected.theta).abs() < 0.01);
+        assert!(last.covariance[(0, 0)] > 0.0 && last.covariance[(2, 2)] > 0.0);
+    }
+
+    #[test]
+    fn bad_readings_are_refused_and_change_nothing() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
+        let three = readings(Stamp(10), &[0.5, 0.5, 0.5], &[0.0; 3]);
+        assert!(matches!(odometry.update(&three), Err(WheelOdometryError::WheelCount { expected: 4, got: 3 })));
+        assert_eq!(odometry.update(&readings(Stamp(10), &[0.5; 4], &[0.0; 4])), Ok(None));
+        assert_eq!(odometry.update(&readings(Stamp(20), &[0.5; 4], &[0.0; 4])).map(|s| s.is_some()), Ok(true));
+        assert!(matches!(
+            odometry.update(&readings(Stamp(20), &[0.6; 4], &[0.0; 4])),
+            Err(WheelOdometryError::OutOfOrder { .. })
+        ));
+        assert_eq!(odometry.pose(), Pose2::default());
+    }
+}

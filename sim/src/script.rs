@@ -1,0 +1,390 @@
+//! Scripted drives: each robot follows a trajectory (standing still, a figure eight, or a random
+//! walk) around its start pose, sized to stay clear of walls, obstacles and the other robots.
+//! The script steers on the true pose, as a test rig would, but moves the wheels the way the
+//! agent must: target wheel speeds from inverse kinematics, closed on the encoders' speed
+//! estimates by the wheel speed controller, sent as AX-12W moving-speed words.
+
+use std::fmt;
+use std::str::FromStr;
+
+use swarm_agent::control::{WheelSpeedConfig, WheelSpeedController};
+use swarm_agent::kinematics::{BodyTwist, Drive};
+use swarm_agent::odometry::{WheelOdometry, WheelOdometryConfig};
+use swarm_agent::se2::wrap_angle;
+use swarm_protocols::{MessageCounter, Point2, Pose2, RobotId, Stamp, WheelCommands, WheelReadings};
+
+use crate::engine::{Output, Sim, SimError};
+use crate::geometry::Circle;
+use crate::rng::SimRng;
+use crate::robot::{Obstacles, RobotConfig};
+use crate::world::World;
+
+/// What the robots do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trajectory {
+    /// Nothing: the wheels are held at zero.
+    Stationary,
+    /// A figure eight around the start, turning back and forth as it goes.
+    FigureEight,
+    /// Smooth legs between random nearby poses.
+    RandomWalk,
+}
+
+impl Trajectory {
+    /// Every trajectory, by name.
+    pub const ALL: [(&'static str, Trajectory); 3] = [
+        ("stationary", Trajectory::Stationary),
+        ("figure-eight", Trajectory::FigureEight),
+        ("random-walk", Trajectory::RandomWalk),
+    ];
+}
+
+impl fmt::Display for Trajectory {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let name = Self::ALL.iter().find(|(_, t)| t == self).map(|(n, _)| *n).unwrap_or("?");
+        f.write_str(name)
+    }
+}
+
+impl FromStr for Trajectory {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.iter().find(|(n, _)| *n == s).map(|(_, t)| *t).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|(n, _)| *n).collect();
+            format!("unknown trajectory {s:?}; expected one of {}", names.join(", "))
+        })
+    }
+}
+
+/// Tuning of the scripted drives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScriptConfig {
+    /// Peak planned speed, m/s.
+    pub max_speed_m_s: f64,
+    /// Peak turn rate, rad/s.
+    pub max_turn_rad_s: f64,
+    /// Pull towards the planned position, 1/s.
+    pub position_gain: f64,
+    /// Pull towards the planned heading, 1/s.
+    pub heading_gain: f64,
+    /// Planned paths keep at least this gap to walls, obstacles and cylinders, metres.
+    pub margin_m: f64,
+    /// Largest excursion from the start, metres.
+    pub max_excursion_m: f64,
+    /// How far the figure eight swings the heading either way, radians.
+    pub yaw_swing_rad: f64,
+    /// The wheel speed loop.
+    pub wheel_speed: WheelSpeedConfig,
+}
+
+impl Default for ScriptConfig {
+    fn default() -> Self {
+        Self {
+            max_speed_m_s: 0.2,
+            max_turn_rad_s: 1.2,
+            position_gain: 2.0,
+            heading_gain: 2.0,
+            margin_m: 0.03,
+            max_excursion_m: 0.5,
+            yaw_swing_rad: 0.8,
+            wheel_speed: WheelSpeedConfig::default(),
+        }
+    }
+}
+
+/// Where a robot may go without meeting anything: clear of the static world by the margin, and
+/// on its own side of the midline to every other robot's start.
+struct Room {
+    obstacles: Obstacles,
+    start: Point2,
+    radius_m: f64,
+    margin_m: f64,
+    others: Vec<Circle>,
+}
+
+impl Room {
+    fn allows(&self, p: Point2) -> bool {
+        if self.obstacles.clearance(p, self.radius_m, &[]) < self.margin_m {
+            return false;
+        }
+        self.others.iter().all(|o| {
+            let gap_at_start = dist(self.start, o.center) - o.radius_m - self.radius_m;
+            dist(p, o.center) - o.radius_m - self.radius_m >= 0.5 * gap_at_start
+        })
+    }
+}
+
+fn dist(a: Point2, b: Point2) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
+}
+
+/// A planned pose and its rate of change, in the world frame.
+#[derive(Debug, Clone, Copy)]
+struct Planned {
+    pose: Pose2,
+    velocity: (f64, f64, f64),
+}
+
+#[derive(Debug, Clone)]
+enum Plan {
+    Hold,
+    Eight { start: Pose2, amplitude_m: f64, omega: f64, yaw_swing: f64 },
+    Walk { from: Pose2, to: Pose2, leg_start_s: f64, leg_s: f64, rng: SimRng },
+}
+
+fn eight_point(start: &Pose2, a: f64, phase: f64) -> Point2 {
+    let (s, c) = start.theta.sin_cos();
+    let (u, v) = (a * phase.sin(), 0.5 * a * (2.0 * phase).sin());
+    Point2::new(start.x + c * u - s * v, start.y + s * u + c * v)
+}
+
+fn smoothstep(tau: f64) -> (f64, f64) {
+    let t = tau.clamp(0.0, 1.0);
+    (t * t * (3.0 - 2.0 * t), 6.0 * t * (1.0 - t))
+}
+
+impl Plan {
+    fn at(&mut self, t: f64, room: &Room, config: &ScriptConfig) -> Option<Planned> {
+        match self {
+            Plan::Hold => None,
+            Plan::Eight { start, amplitude_m, omega, yaw_swing } => {
+                let (a, w) = (*amplitude_m, *omega);
+                let p = eight_point(start, a, w * t);
+                let (s, c) = start.theta.sin_cos();
+                let (du, dv) = (a * w * (w * t).cos(), a * w * (2.0 * w * t).cos());
+                let theta = start.theta + *yaw_swing * (w * t).sin();
+                let dtheta = *yaw_swing * w * (w * t).cos();
+                Some(Planned {
+                    pose: Pose2::new(p.x, p.y, theta),
+                    velocity: (c * du - s * dv, s * du + c * dv, dtheta),
+                })
+            }
+            Plan::Walk { from, to, leg_start_s, leg_s, rng } => {
+                if t >= *leg_start_s + *leg_s {
+                    let next = random_pose(room, config, *to, rng);
+                    let length = dist(Point2::new(to.x, to.y), Point2::new(next.x, next.y));
+                    let turn = wrap_angle(next.theta - to.theta).abs();
+                    *from = *to;
+                    *to = next;
+                    *leg_start_s = t;
+                    // Smoothstep peaks at 1.5× the mean rate.
+                    *leg_s = (1.5 * length / config.max_speed_m_s).max(1.5 * turn / config.max_turn_rad_s).max(1.5);
+                }
+                let (f, df) = smoothstep((t - *leg_start_s) / *leg_s);
+                let rate = df / *leg_s;
+                let dtheta = wrap_angle(to.theta - from.theta);
+                Some(Planned {
+                    pose: Pose2::new(
+                        from.x + f * (to.x - from.x),
+                        from.y + f * (to.y - from.y),
+                        from.theta + f * dtheta,
+                    ),
+                    velocity: (rate * (to.x - from.x), rate * (to.y - from.y), rate * dtheta),
+                })
+            }
+        }
+    }
+}
+
+/// A random pose within reach of the start that the straight leg from `from` keeps clear.
+fn random_pose(room: &Room, config: &ScriptConfig, from: Pose2, rng: &mut SimRng) -> Pose2 {
+    for _ in 0..64 {
+        let r = config.max_excursion_m * rng.uniform().sqrt();
+        let bearing = rng.uniform() * std::f64::consts::TAU;
+        let p = Point2::new(room.start.x + r * bearing.cos(), room.start.y + r * bearing.sin());
+        let clear = (0..=10).all(|k| {
+            let f = f64::from(k) / 10.0;
+            room.allows(Point2::new(from.x + f * (p.x - from.x), from.y + f * (p.y - from.y)))
+        });
+        if clear {
+            return Pose2::new(p.x, p.y, from.theta + (rng.uniform() - 0.5) * 2.0);
+        }
+    }
+    from
+}
+
+struct Driven {
+    id: RobotId,
+    plan: Plan,
+    room: Room,
+    drive: Drive,
+    odometry: WheelOdometry,
+    controllers: Vec<WheelSpeedController>,
+    last_stamp: Option<f64>,
+    counter: MessageCounter,
+}
+
+/// Drives every robot of a world along a trajectory.
+pub struct ScriptedDriver {
+    config: ScriptConfig,
+    robots: Vec<Driven>,
+    incarnation: u64,
+}
+
+impl fmt::Debug for ScriptedDriver {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("ScriptedDriver").field("robots", &self.robots.len()).finish_non_exhaustive()
+    }
+}
+
+impl ScriptedDriver {
+    /// A driver for every robot in `world`, each with its own random stream from `seed`.
+    pub fn new(
+        world: &World,
+        trajectory: Trajectory,
+        config: ScriptConfig,
+        robot: &RobotConfig,
+        seed: u64,
+        incarnation: u64,
+    ) -> Result<Self, SimError> {
+        let obstacles =
+            Obstacles { segments: world.segments(), circles: world.cylinders.iter().map(|c| c.circle).collect() };
+        let mut rng = SimRng::new(seed ^ 0x5c41_97e0);
+        let mut robots = Vec::new();
+        for spec in &world.robots {
+            let start = Point2::new(spec.start.x, spec.start.y);
+            let others = world
+                .robots
+                .iter()
+                .filter(|o| o.id != spec.id)
+                .map(|o| Circle { center: Point2::new(o.start.x, o.start.y), radius_m: o.radius_m })
+                .collect();
+            let room = Room {
+                obstacles: obstacles.clone(),
+                start,
+                radius_m: spec.radius_m,
+                margin_m: config.margin_m,
+                others,
+            };
+            let plan = match trajectory {
+                Trajectory::Stationary => Plan::Hold,
+                Trajectory::FigureEight => {
+                    let amplitude = eight_amplitude(&room, &spec.start, &config);
+                    if amplitude > 0.0 {
+                        Plan::Eight {
+                            start: spec.start,
+                            amplitude_m: amplitude,
+                            omega: config.max_speed_m_s / (amplitude * std::f64::consts::SQRT_2),
+                            yaw_swing: config.yaw_swing_rad,
+                        }
+                    } else {
+                        Plan::Hold
+                    }
+                }
+                Trajectory::RandomWalk => Plan::Walk {
+                    from: spec.start,
+                    to: spec.start,
+                    leg_start_s: 0.0,
+                    leg_s: 0.0,
+                    rng: rng.fork(u64::from(spec.id.0)),
+                },
+            };
+            let drive = robot.drive()?;
+            let wheels = drive.wheel_count();
+            robots.push(Driven {
+                id: spec.id,
+                plan,
+                room,
+                odometry: WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(wheels)),
+                drive,
+                controllers: (0..wheels).map(|_| WheelSpeedController::new(config.wheel_speed.clone())).collect(),
+                last_stamp: None,
+                counter: MessageCounter::new(incarnation),
+            });
+        }
+        Ok(Self { config, robots, incarnation })
+    }
+
+    /// The figure eight's size for each robot, metres (0: too cramped, it stands still).
+    pub fn amplitudes(&self) -> Vec<(RobotId, f64)> {
+        self.robots
+            .iter()
+            .map(|r| (r.id, if let Plan::Eight { amplitude_m, .. } = r.plan { amplitude_m } else { 0.0 }))
+            .collect()
+    }
+
+    /// Takes a robot's wheel readings and its true pose; returns the wheel command to send.
+    pub fn on_wheels(&mut self, readings: &WheelReadings, world_from_base: Pose2) -> Option<WheelCommands> {
+        let config = &self.config;
+        let robot = self.robots.iter_mut().find(|r| r.id == readings.robot_id)?;
+        let t = readings.stamp_ns.as_nanos() as f64 * 1e-9;
+        let dt = robot.last_stamp.map_or(0.0, |last| t - last);
+        robot.last_stamp = Some(t);
+        let measured = robot.odometry.update(readings).ok().flatten().map(|s| s.wheel_speeds_rad_s);
+        let twist = match robot.plan.at(t, &robot.room, config) {
+            None => BodyTwist::default(),
+            Some(planned) => steer(config, &planned, &world_from_base),
+        };
+        let targets = robot.drive.inverse(&twist);
+        let words = match measured {
+            Some(speeds) if dt > 0.0 => robot
+                .controllers
+                .iter_mut()
+                .zip(targets.iter().zip(&speeds))
+                .map(|(c, (&target, &speed))| c.step(target, speed, dt))
+                .collect(),
+            _ => vec![0; targets.len()],
+        };
+        Some(WheelCommands {
+            robot_id: robot.id,
+            incarnation: self.incarnation,
+            message_id: robot.counter.next_id(),
+            stamp_ns: readings.stamp_ns,
+            moving_speed_raw: words,
+        })
+    }
+}
+
+impl ScriptedDriver {
+    /// Runs `sim` up to `until` (whole physics steps) under this driver: every wheel reading is
+    /// answered with a command at once. Everything the simulation publishes is appended to
+    /// `out`.
+    pub fn run(&mut self, sim: &mut Sim, until: Stamp, out: &mut Vec<Output>) -> Result<(), SimError> {
+        let chunk_ns = sim.config().physics_step_ns;
+        let mut fresh = Vec::new();
+        while sim.now().0 + chunk_ns <= until.0 {
+            fresh.clear();
+            sim.advance(Stamp(sim.now().0 + chunk_ns), &mut fresh);
+            for output in &fresh {
+                if let Output::Wheels(readings) = output {
+                    let Some(pose) = sim.robot(readings.robot_id).map(|r| r.world_from_base()) else {
+                        continue;
+                    };
+                    if let Some(command) = self.on_wheels(readings, pose) {
+                        sim.command(&command)?;
+                    }
+                }
+            }
+            out.append(&mut fresh);
+        }
+        Ok(())
+    }
+}
+
+/// The body twist that follows `planned` from the true pose.
+fn steer(config: &ScriptConfig, planned: &Planned, pose: &Pose2) -> BodyTwist {
+    let (vx, vy, w) = planned.velocity;
+    let mut gx = vx + config.position_gain * (planned.pose.x - pose.x);
+    let mut gy = vy + config.position_gain * (planned.pose.y - pose.y);
+    let speed = gx.hypot(gy);
+    let limit = 1.5 * config.max_speed_m_s;
+    if speed > limit {
+        gx *= limit / speed;
+        gy *= limit / speed;
+    }
+    let omega = (w + config.heading_gain * wrap_angle(planned.pose.theta - pose.theta))
+        .clamp(-config.max_turn_rad_s, config.max_turn_rad_s);
+    let (s, c) = pose.theta.sin_cos();
+    BodyTwist { vx_m_s: c * gx + s * gy, vy_m_s: -s * gx + c * gy, omega_rad_s: omega }
+}
+
+/// The largest figure eight (in centimetre steps, up to the excursion limit) that stays in the
+/// robot's room.
+fn eight_amplitude(room: &Room, start: &Pose2, config: &ScriptConfig) -> f64 {
+    let largest = (config.max_excursion_m * 100.0).floor() as i32;
+    (5..=largest)
+        .rev()
+        .map(|cm| f64::from(cm) / 100.0)
+        .find(|&a| (0..128).all(|k| room.allows(eight_point(start, a, f64::from(k) / 128.0 * std::f64::consts::TAU))))
+        .unwrap_or(0.0)
+}
