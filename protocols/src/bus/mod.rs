@@ -7,6 +7,8 @@ pub mod keymatch;
 pub mod memory;
 #[cfg(feature = "zenoh")]
 pub mod zenoh;
+#[cfg(feature = "cli")]
+pub mod zenoh_args;
 
 /// One message as it arrived.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -11,6 +11,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig, ZENOH_DEFAULT_LEASE_MS};
+use swarm_protocols::bus::zenoh_args::ZenohArgs;
 use swarm_protocols::{
     decode_on_key, Arrival, Bus, Covariance3, Pattern, Pose2, PoseSource, Probe, Received, RobotId, SequenceTracker,
     Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
@@ -18,7 +19,6 @@ use swarm_protocols::{
 use swarm_tests::liveliness;
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
-use swarm_tests::zenoh_args::ZenohArgs;
 
 #[derive(Parser)]
 #[command(about = "Zenoh peer for the swarm's multi-process bus tests and measurements")]

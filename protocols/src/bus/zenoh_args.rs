@@ -1,8 +1,8 @@
-//! The Zenoh flags our test and benchmark binaries share.
+//! The Zenoh command-line flags every binary of the swarm shares (feature `cli`).
 
 use std::path::PathBuf;
 
-use swarm_protocols::bus::zenoh::ZenohConfig;
+use crate::bus::zenoh::ZenohConfig;
 
 /// Where a process listens and connects, and how long its links' lease is.
 #[derive(Debug, Clone, clap::Args)]

@@ -1,0 +1,130 @@
+//! `swarm-sim`: the simulated arena. `serve` runs a world over Zenoh in (scaled) real time;
+//! `record` drives a scripted trajectory without Zenoh and writes the run to a folder.
+
+mod serve;
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use swarm_protocols::RobotId;
+use swarm_sim::engine::SimConfig;
+use swarm_sim::record::{record, RecordOptions};
+use swarm_sim::script::Trajectory;
+use swarm_sim::world::World;
+
+#[derive(Parser)]
+#[command(name = "swarm-sim", version, about = "The simulated arena of the swarm localization service")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a world over Zenoh: per robot, publish scans and wheel readings and obey wheel
+    /// commands; publish the sim clock and (under sim/ only) the true poses.
+    Serve(serve::ServeArgs),
+    /// Drive a scripted trajectory without Zenoh and write scans, wheel readings, true poses,
+    /// a CARMEN log (run.clf) and relative-motion truth (run.relations) to a folder.
+    Record(RecordArgs),
+}
+
+/// Options of `record`.
+#[derive(Debug, clap::Args)]
+struct RecordArgs {
+    /// World file (TOML); the default arena of seed 003 when omitted.
+    #[arg(long)]
+    world: Option<PathBuf>,
+    /// Sim seconds to record.
+    #[arg(long)]
+    seconds: f64,
+    /// What the robots do: stationary, figure-eight or random-walk.
+    #[arg(long, value_parser = parse_trajectory)]
+    trajectory: Trajectory,
+    /// Folder to write (created if missing; files in it are replaced).
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of every random stream.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Robot whose run goes into run.clf and run.relations (default: the world's first).
+    #[arg(long)]
+    robot: Option<u32>,
+    /// The long pairs of run.relations are this many seconds apart.
+    #[arg(long, default_value_t = 10.0)]
+    relation_gap_s: f64,
+}
+
+pub(crate) fn parse_trajectory(s: &str) -> Result<Trajectory, String> {
+    s.parse()
+}
+
+/// The world file, or the default arena.
+pub(crate) fn load_world(path: Option<&PathBuf>) -> Result<(World, String)> {
+    match path {
+        Some(path) => {
+            let world = World::load(path).with_context(|| format!("loading world {}", path.display()))?;
+            Ok((world, path.display().to_string()))
+        }
+        None => Ok((World::default_arena().context("the built-in default arena")?, "<default arena>".to_owned())),
+    }
+}
+
+fn run_record(args: RecordArgs) -> Result<()> {
+    let (world, world_source) = load_world(args.world.as_ref())?;
+    let options = RecordOptions {
+        world,
+        world_source,
+        seconds: args.seconds,
+        trajectory: args.trajectory,
+        out: args.out.clone(),
+        sim: SimConfig { seed: args.seed, ..SimConfig::default() },
+        robot: args.robot.map(RobotId),
+        relation_gap_s: args.relation_gap_s,
+    };
+    tracing::info!(world = %options.world.name, seconds = args.seconds, trajectory = %args.trajectory, out = %args.out.display(), "recording");
+    let summary = record(&options)?;
+    let speed = summary.sim_seconds / summary.wall_seconds.max(1e-9);
+    tracing::info!(
+        scans = summary.scans,
+        clf_records = summary.clf_records,
+        relations = summary.relations,
+        "wrote {} ({:.1} s of sim time in {:.2} s: {:.1}x real time)",
+        args.out.display(),
+        summary.sim_seconds,
+        summary.wall_seconds,
+        speed
+    );
+    println!(
+        "{}",
+        serde_json::json!({
+            "event": "recorded",
+            "out": args.out.display().to_string(),
+            "robot": summary.robot.0,
+            "scans": summary.scans,
+            "wheel_messages": summary.wheel_messages,
+            "truth_messages": summary.truth_messages,
+            "clf_records": summary.clf_records,
+            "relations": summary.relations,
+            "sim_seconds": summary.sim_seconds,
+            "wall_seconds": summary.wall_seconds,
+            "speed_x_real_time": speed,
+        })
+    );
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .init();
+    match Cli::parse().command {
+        Command::Serve(args) => serve::run(args),
+        Command::Record(args) => run_record(args),
+    }
+}

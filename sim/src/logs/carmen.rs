@@ -1,0 +1,284 @@
+//! CARMEN laser logs: writing `ROBOTLASER1` lines (which carry the start angle, field of view
+//! and resolution a 360° scan needs) and reading them back, with the classic 180° `FLASER`
+//! lines of the public datasets.
+//!
+//! `ROBOTLASER1 laser_type start_angle field_of_view angular_resolution maximum_range accuracy
+//! remission_mode num_readings r1 … rn num_remissions [remissions] laser_x laser_y laser_theta
+//! robot_x robot_y robot_theta tv rv forward_safety side_safety turn_axis timestamp hostname
+//! logger_timestamp`
+//!
+//! `FLASER n r1 … rn x y theta odom_x odom_y odom_theta timestamp hostname logger_timestamp`
+//! (readings from −90° to +90°, right to left).
+
+use swarm_protocols::Pose2;
+
+/// CARMEN's laser type for a simulated laser.
+pub const SIMULATED_LASER_TYPE: u32 = 3;
+
+/// One laser record of a CARMEN log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaserRecord {
+    /// Bearing of the first reading, radians (counter-clockwise from the laser's x axis).
+    pub start_angle_rad: f64,
+    /// Angle between readings, radians.
+    pub resolution_rad: f64,
+    /// Field of view, radians.
+    pub field_of_view_rad: f64,
+    /// Largest range; readings at or beyond it mean no return.
+    pub max_range_m: f64,
+    /// Ranges in bearing order.
+    pub ranges_m: Vec<f64>,
+    /// The laser's pose in the log's frame (`FLASER`: the first pose triple).
+    pub laser_pose: Pose2,
+    /// The robot's pose in the log's frame (`FLASER`: the odometry triple).
+    pub robot_pose: Pose2,
+    /// Forward speed and turn rate (`ROBOTLASER1` only; zero otherwise).
+    pub tv_m_s: f64,
+    /// Turn rate, rad/s.
+    pub rv_rad_s: f64,
+    /// The record's timestamp, seconds.
+    pub timestamp_s: f64,
+}
+
+impl LaserRecord {
+    /// Bearing of reading `i`.
+    pub fn bearing(&self, i: usize) -> f64 {
+        self.start_angle_rad + i as f64 * self.resolution_rad
+    }
+
+    /// Whether reading `i` is a return.
+    pub fn is_return(&self, i: usize) -> bool {
+        self.ranges_m.get(i).is_some_and(|&r| r > 0.0 && r < self.max_range_m)
+    }
+
+    /// The `ROBOTLASER1` line for this record (no remissions), without a newline.
+    pub fn to_robotlaser1(&self, accuracy_m: f64, hostname: &str) -> String {
+        use std::fmt::Write;
+        let mut line = format!(
+            "ROBOTLASER1 {SIMULATED_LASER_TYPE} {:.6} {:.6} {:.9} {:.3} {:.3} 0 {}",
+            self.start_angle_rad,
+            self.field_of_view_rad,
+            self.resolution_rad,
+            self.max_range_m,
+            accuracy_m,
+            self.ranges_m.len()
+        );
+        for r in &self.ranges_m {
+            let _ = write!(line, " {r:.4}");
+        }
+        let (l, p) = (&self.laser_pose, &self.robot_pose);
+        let _ = write!(
+            line,
+            " 0 {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} {:.6} 0 0 0 {:.6} {hostname} {:.6}",
+            l.x, l.y, l.theta, p.x, p.y, p.theta, self.tv_m_s, self.rv_rad_s, self.timestamp_s, self.timestamp_s
+        );
+        line
+    }
+}
+
+/// Why a log line could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CarmenError {
+    /// The line ended early.
+    #[error("line {line}: {kind} ends before its {field}")]
+    Truncated {
+        /// 1-based line number.
+        line: usize,
+        /// The record kind.
+        kind: &'static str,
+        /// The field it lacks.
+        field: &'static str,
+    },
+    /// A field is not a finite number.
+    #[error("line {line}: {kind} field {field} is not a finite number: {value:?}")]
+    BadNumber {
+        /// 1-based line number.
+        line: usize,
+        /// The record kind.
+        kind: &'static str,
+        /// The field.
+        field: &'static str,
+        /// What was there.
+        value: String,
+    },
+    /// A count larger than any laser has.
+    #[error("line {line}: {kind} claims {count} readings (at most {MAX_READINGS})")]
+    TooMany {
+        /// 1-based line number.
+        line: usize,
+        /// The record kind.
+        kind: &'static str,
+        /// The count.
+        count: usize,
+    },
+}
+
+/// Most readings a record may claim.
+pub const MAX_READINGS: usize = 100_000;
+
+struct Fields<'a> {
+    words: std::str::SplitWhitespace<'a>,
+    line: usize,
+    kind: &'static str,
+}
+
+impl Fields<'_> {
+    fn word(&mut self, field: &'static str) -> Result<&str, CarmenError> {
+        self.words.next().ok_or(CarmenError::Truncated { line: self.line, kind: self.kind, field })
+    }
+
+    fn number(&mut self, field: &'static str) -> Result<f64, CarmenError> {
+        let (line, kind) = (self.line, self.kind);
+        let word = self.word(field)?;
+        match word.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            _ => Err(CarmenError::BadNumber { line, kind, field, value: word.to_owned() }),
+        }
+    }
+
+    fn count(&mut self, field: &'static str) -> Result<usize, CarmenError> {
+        let value = self.number(field)?;
+        if value < 0.0 || value.fract() != 0.0 {
+            return Err(CarmenError::BadNumber { line: self.line, kind: self.kind, field, value: value.to_string() });
+        }
+        let count = value as usize;
+        if count > MAX_READINGS {
+            return Err(CarmenError::TooMany { line: self.line, kind: self.kind, count });
+        }
+        Ok(count)
+    }
+
+    fn pose(&mut self, field: &'static str) -> Result<Pose2, CarmenError> {
+        Ok(Pose2::new(self.number(field)?, self.number(field)?, self.number(field)?))
+    }
+
+    fn ranges(&mut self, n: usize) -> Result<Vec<f64>, CarmenError> {
+        (0..n).map(|_| self.number("ranges")).collect()
+    }
+}
+
+/// Reads one log line: `Ok(Some)` for a laser record, `Ok(None)` for anything else (comments,
+/// `PARAM`, `ODOM`, …), an error for a malformed laser record.
+pub fn parse_line(text: &str, line: usize) -> Result<Option<LaserRecord>, CarmenError> {
+    let mut words = text.split_whitespace();
+    let kind: &'static str = match words.next() {
+        Some("ROBOTLASER1") => "ROBOTLASER1",
+        Some("FLASER") => "FLASER",
+        _ => return Ok(None),
+    };
+    let mut f = Fields { words, line, kind };
+    if kind == "FLASER" {
+        let n = f.count("num_readings")?;
+        let ranges_m = f.ranges(n)?;
+        let laser_pose = f.pose("pose")?;
+        let robot_pose = f.pose("odometry")?;
+        let timestamp_s = f.number("timestamp")?;
+        let resolution_rad = if n > 0 { std::f64::consts::PI / n as f64 } else { 0.0 };
+        return Ok(Some(LaserRecord {
+            start_angle_rad: -std::f64::consts::FRAC_PI_2,
+            resolution_rad,
+            field_of_view_rad: std::f64::consts::PI,
+            // The datasets' lasers report "no return" near 81.9 m.
+            max_range_m: 81.0,
+            ranges_m,
+            laser_pose,
+            robot_pose,
+            tv_m_s: 0.0,
+            rv_rad_s: 0.0,
+            timestamp_s,
+        }));
+    }
+    let _laser_type = f.number("laser_type")?;
+    let start_angle_rad = f.number("start_angle")?;
+    let field_of_view_rad = f.number("field_of_view")?;
+    let resolution_rad = f.number("angular_resolution")?;
+    let max_range_m = f.number("maximum_range")?;
+    let _accuracy = f.number("accuracy")?;
+    let _remission_mode = f.number("remission_mode")?;
+    let n = f.count("num_readings")?;
+    let ranges_m = f.ranges(n)?;
+    let remissions = f.count("num_remissions")?;
+    for _ in 0..remissions {
+        f.number("remissions")?;
+    }
+    let laser_pose = f.pose("laser_pose")?;
+    let robot_pose = f.pose("robot_pose")?;
+    let tv_m_s = f.number("laser_tv")?;
+    let rv_rad_s = f.number("laser_rv")?;
+    for field in ["forward_safety_dist", "side_safety_dist", "turn_axis"] {
+        f.number(field)?;
+    }
+    let timestamp_s = f.number("timestamp")?;
+    Ok(Some(LaserRecord {
+        start_angle_rad,
+        resolution_rad,
+        field_of_view_rad,
+        max_range_m,
+        ranges_m,
+        laser_pose,
+        robot_pose,
+        tv_m_s,
+        rv_rad_s,
+        timestamp_s,
+    }))
+}
+
+/// Every laser record of a log's text, in order.
+pub fn parse_log(text: &str) -> Result<Vec<LaserRecord>, CarmenError> {
+    text.lines().enumerate().filter_map(|(i, l)| parse_line(l, i + 1).transpose()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record() -> LaserRecord {
+        LaserRecord {
+            start_angle_rad: -std::f64::consts::PI,
+            resolution_rad: std::f64::consts::TAU / 4.0,
+            field_of_view_rad: std::f64::consts::TAU,
+            max_range_m: 40.0,
+            ranges_m: vec![1.0, 2.5, 40.0, 0.25],
+            laser_pose: Pose2::new(0.1, 0.2, 0.3),
+            robot_pose: Pose2::new(0.05, 0.2, 0.3),
+            tv_m_s: 0.1,
+            rv_rad_s: -0.2,
+            timestamp_s: 12.5,
+        }
+    }
+
+    #[test]
+    fn a_written_record_reads_back() {
+        let line = record().to_robotlaser1(0.01, "swarm-sim");
+        let back = parse_line(&line, 1).expect("valid").expect("a laser record");
+        assert_eq!(back.ranges_m, record().ranges_m);
+        assert_eq!(back.laser_pose, record().laser_pose);
+        assert_eq!(back.timestamp_s, 12.5);
+        assert!(!back.is_return(2) && back.is_return(3));
+        assert!((back.bearing(2)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn an_flaser_line_of_the_datasets_reads() {
+        let ranges = vec!["1.5"; 180].join(" ");
+        let line = format!("FLASER 180 {ranges} 1.0 2.0 0.5 1.1 2.1 0.6 32.9068 pippo 32.9068");
+        let r = parse_line(&line, 7).expect("valid").expect("laser");
+        assert_eq!(r.ranges_m.len(), 180);
+        assert_eq!(r.laser_pose, Pose2::new(1.0, 2.0, 0.5));
+        assert_eq!(r.robot_pose, Pose2::new(1.1, 2.1, 0.6));
+        assert!((r.bearing(90)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn malformed_records_say_where() {
+        assert_eq!(
+            parse_line("FLASER 3 1.0 2.0", 4),
+            Err(CarmenError::Truncated { line: 4, kind: "FLASER", field: "ranges" })
+        );
+        assert!(matches!(parse_line("FLASER 2 1.0 nan", 5), Err(CarmenError::BadNumber { line: 5, .. })));
+        assert!(matches!(parse_line("FLASER 1e9", 6), Err(CarmenError::TooMany { .. })));
+        assert!(matches!(parse_line("FLASER -2", 6), Err(CarmenError::BadNumber { .. })));
+        assert_eq!(parse_line("ODOM 0 0 0 0 0 0 0.1 pippo 0.1", 1), Ok(None));
+        assert_eq!(parse_line("# comment", 1), Ok(None));
+    }
+}

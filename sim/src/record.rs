@@ -1,0 +1,372 @@
+//! `swarm-sim record`: a scripted drive without Zenoh, written to a folder.
+//!
+//! - `scans.jsonl`, `wheels.jsonl`, `truth.jsonl`: every `scan`, `wheel_readings` and
+//!   `true_poses` message, one per line, byte for byte as `swarm-sim serve` publishes them
+//!   (docs/protocol.md).
+//! - `run.clf`: one robot's run as a CARMEN log, one `ROBOTLASER1` line per scan. The scan is
+//!   binned into readings from −180° counter-clockwise at 360°/samples, no return written as the
+//!   maximum range; both pose triples come from wheel odometry integrated from the simulated
+//!   encoders (the odometry frame starts at the first wheel readings); the timestamp is the
+//!   scan's stamp (the start of the revolution), in seconds. The truth stays out of it.
+//! - `run.relations`: the true motion between scan pairs of that robot (consecutive scans, and
+//!   scans `relation_gap_s` apart), in the format of Kümmerle et al. 2009.
+//! - `run.json`: what was recorded and how.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use swarm_agent::odometry::{WheelOdometry, WheelOdometryConfig};
+use swarm_agent::se2;
+use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
+
+use crate::engine::{Output, Sim, SimConfig, SimError};
+use crate::logs::carmen::LaserRecord;
+use crate::logs::relations::Relation;
+use crate::script::{ScriptConfig, ScriptedDriver, Trajectory};
+use crate::world::World;
+
+/// What to record.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// The world.
+    pub world: World,
+    /// Where the world came from (for run.json).
+    pub world_source: String,
+    /// Sim seconds to record.
+    pub seconds: f64,
+    /// What the robots do.
+    pub trajectory: Trajectory,
+    /// The folder to write (created if missing).
+    pub out: PathBuf,
+    /// The simulation.
+    pub sim: SimConfig,
+    /// The robot whose run goes into run.clf and run.relations (default: the world's first).
+    pub robot: Option<RobotId>,
+    /// The long pairs of run.relations are this far apart, seconds.
+    pub relation_gap_s: f64,
+}
+
+/// What a recording wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordSummary {
+    /// The robot of run.clf.
+    pub robot: RobotId,
+    /// Scans written (every robot).
+    pub scans: usize,
+    /// Wheel-reading messages written.
+    pub wheel_messages: usize,
+    /// True-pose messages written.
+    pub truth_messages: usize,
+    /// Lines of run.clf.
+    pub clf_records: usize,
+    /// Lines of run.relations.
+    pub relations: usize,
+    /// Sim time recorded, seconds.
+    pub sim_seconds: f64,
+    /// Wall time it took, seconds.
+    pub wall_seconds: f64,
+}
+
+/// Why a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The simulation refused its set-up.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The robot asked for is not in the world.
+    #[error("no robot {0} in the world (its robots: {1})")]
+    NoSuchRobot(RobotId, String),
+    /// The world has no robots.
+    #[error("the world has no robots to record")]
+    NoRobots,
+    /// A duration that is not positive and finite.
+    #[error("{name} must be positive and finite, got {value}")]
+    BadDuration {
+        /// The setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// Writing failed.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A message the engine produced does not encode (a bug: it would not go on the bus).
+    #[error("encoding a {kind} message: {source}")]
+    Encode {
+        /// Its kind.
+        kind: &'static str,
+        /// The cause.
+        source: swarm_protocols::EncodeError,
+    },
+}
+
+struct Sink {
+    path: PathBuf,
+    writer: BufWriter<File>,
+}
+
+impl Sink {
+    fn create(dir: &Path, name: &str) -> Result<Self, RecordError> {
+        let path = dir.join(name);
+        let file =
+            File::create(&path).map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
+        Ok(Self { path, writer: BufWriter::new(file) })
+    }
+
+    fn line(&mut self, bytes: &[u8]) -> Result<(), RecordError> {
+        self.writer
+            .write_all(bytes)
+            .and_then(|()| self.writer.write_all(b"\n"))
+            .map_err(|source| RecordError::Io { path: self.path.display().to_string(), source })
+    }
+
+    fn finish(mut self) -> Result<(), RecordError> {
+        self.writer.flush().map_err(|source| RecordError::Io { path: self.path.display().to_string(), source })
+    }
+}
+
+fn message_line(sink: &mut Sink, message: SimMessage) -> Result<(), RecordError> {
+    let kind = message.kind();
+    let bytes = message.encode().map_err(|source| RecordError::Encode { kind, source })?;
+    sink.line(&bytes)
+}
+
+/// The pose at `stamp` from a time-ordered history (linear between neighbours; the first or
+/// last outside it).
+pub fn pose_at(history: &[(Stamp, Pose2)], stamp: Stamp) -> Option<Pose2> {
+    let after = history.partition_point(|(t, _)| *t < stamp);
+    match (after.checked_sub(1).and_then(|i| history.get(i)), history.get(after)) {
+        (_, Some(&(t, p))) if t == stamp => Some(p),
+        (Some(&(t0, p0)), Some(&(t1, p1))) => {
+            let f = stamp.seconds_since(t0) / t1.seconds_since(t0);
+            let dtheta = se2::wrap_angle(p1.theta - p0.theta);
+            Some(Pose2::new(p0.x + f * (p1.x - p0.x), p0.y + f * (p1.y - p0.y), se2::wrap_angle(p0.theta + f * dtheta)))
+        }
+        (None, Some(&(_, p))) | (Some(&(_, p)), None) => Some(p),
+        (None, None) => None,
+    }
+}
+
+/// The CARMEN record of one scan, binned into equal steps from −180°.
+pub fn laser_record(scan: &Scan, odom_from_base: Pose2, base_from_laser: &Pose2, twist: (f64, f64)) -> LaserRecord {
+    let n = scan.points.0.len().max(1);
+    let resolution = std::f64::consts::TAU / n as f64;
+    let start = -std::f64::consts::PI;
+    let mut ranges = vec![scan.range_max_m; n];
+    for point in &scan.points.0 {
+        if point.range_m <= 0.0 {
+            continue;
+        }
+        let index = ((f64::from(point.angle_rad) - start) / resolution).round() as i64;
+        let slot = index.rem_euclid(n as i64) as usize;
+        ranges[slot] = ranges[slot].min(f64::from(point.range_m));
+    }
+    LaserRecord {
+        start_angle_rad: start,
+        resolution_rad: resolution,
+        field_of_view_rad: std::f64::consts::TAU,
+        max_range_m: scan.range_max_m,
+        ranges_m: ranges,
+        laser_pose: se2::compose(&odom_from_base, base_from_laser),
+        robot_pose: odom_from_base,
+        tv_m_s: twist.0,
+        rv_rad_s: twist.1,
+        timestamp_s: scan.stamp_ns.as_nanos() as f64 * 1e-9,
+    }
+}
+
+/// Runs the recording.
+pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
+    if !(options.seconds.is_finite() && options.seconds > 0.0) {
+        return Err(RecordError::BadDuration { name: "seconds", value: options.seconds });
+    }
+    if !(options.relation_gap_s.is_finite() && options.relation_gap_s > 0.0) {
+        return Err(RecordError::BadDuration { name: "relation_gap_s", value: options.relation_gap_s });
+    }
+    let world = &options.world;
+    let first = world.robots.first().ok_or(RecordError::NoRobots)?;
+    let robot = options.robot.unwrap_or(first.id);
+    if world.robot(robot).is_none() {
+        let ids: Vec<String> = world.robots.iter().map(|r| r.id.to_string()).collect();
+        return Err(RecordError::NoSuchRobot(robot, ids.join(", ")));
+    }
+    std::fs::create_dir_all(&options.out)
+        .map_err(|source| RecordError::Io { path: options.out.display().to_string(), source })?;
+    let started = Instant::now();
+    let config = options.sim.clone();
+    let mut driver = ScriptedDriver::new(
+        world,
+        options.trajectory,
+        ScriptConfig::default(),
+        &config.robot,
+        config.seed,
+        config.incarnation,
+    )?;
+    let drive = config.robot.drive().map_err(SimError::from)?;
+    let mut odometry = WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(drive.wheel_count()));
+    let base_from_laser = config.lidar.base_from_laser;
+    let mut sim = Sim::new(world.clone(), config)?;
+
+    let mut scans = Sink::create(&options.out, "scans.jsonl")?;
+    let mut wheels = Sink::create(&options.out, "wheels.jsonl")?;
+    let mut truth = Sink::create(&options.out, "truth.jsonl")?;
+    let mut clf = Sink::create(&options.out, "run.clf")?;
+    clf.line(
+        format!("# swarm-sim record: robot {robot}, world {:?}, seed {}", world.name, options.sim.seed).as_bytes(),
+    )?;
+    clf.line(b"# ROBOTLASER1 poses are wheel odometry from the simulated AX-12W encoders; timestamps are sim seconds")?;
+
+    let mut summary = RecordSummary {
+        robot,
+        scans: 0,
+        wheel_messages: 0,
+        truth_messages: 0,
+        clf_records: 0,
+        relations: 0,
+        sim_seconds: 0.0,
+        wall_seconds: 0.0,
+    };
+    // Odometry and truth of the logged robot, and its scan times.
+    let mut odometry_history: Vec<(Stamp, Pose2, (f64, f64))> = Vec::new();
+    let mut truth_history: Vec<(Stamp, Pose2)> = Vec::new();
+    let mut scan_stamps: Vec<Stamp> = Vec::new();
+    // Whole physics steps, in chunks of a tenth of a second.
+    let step_ns = options.sim.physics_step_ns.max(1);
+    let until = Stamp((options.seconds * 1e9 / step_ns as f64).floor() as u64 * step_ns);
+    let chunk_ns = step_ns * (100_000_000 / step_ns).max(1);
+    let mut out = Vec::new();
+    while sim.now() < until {
+        let next = Stamp((sim.now().0 + chunk_ns).min(until.0));
+        out.clear();
+        driver.run(&mut sim, next, &mut out)?;
+        for output in out.drain(..) {
+            match output {
+                Output::Wheels(readings) => {
+                    if readings.robot_id == robot {
+                        if let Ok(Some(step)) = odometry.update(&readings) {
+                            odometry_history.push((step.stamp, step.pose, (step.twist.vx_m_s, step.twist.omega_rad_s)));
+                        }
+                    }
+                    summary.wheel_messages += 1;
+                    message_line(&mut wheels, readings.into())?;
+                }
+                Output::Truth(poses) => {
+                    if let Some(p) = poses.robots.iter().find(|p| p.robot_id == robot) {
+                        truth_history.push((poses.stamp_ns, p.pose));
+                    }
+                    summary.truth_messages += 1;
+                    message_line(&mut truth, poses.into())?;
+                }
+                Output::Scan(scan) => {
+                    if scan.robot_id == robot {
+                        let history: Vec<(Stamp, Pose2)> = odometry_history.iter().map(|(t, p, _)| (*t, *p)).collect();
+                        // Before the odometry's first step the robot is at its origin.
+                        let pose = if history.first().is_some_and(|(t, _)| *t <= scan.stamp_ns) {
+                            pose_at(&history, scan.stamp_ns).unwrap_or_default()
+                        } else {
+                            Pose2::default()
+                        };
+                        let twist = odometry_history
+                            .iter()
+                            .find(|(t, _, _)| *t >= scan.stamp_ns)
+                            .map_or((0.0, 0.0), |(_, _, twist)| *twist);
+                        let record = laser_record(&scan, pose, &base_from_laser, twist);
+                        clf.line(record.to_robotlaser1(options.sim.lidar.range_sigma_m, "swarm-sim").as_bytes())?;
+                        summary.clf_records += 1;
+                        scan_stamps.push(scan.stamp_ns);
+                        // Keep only the odometry a later scan can still need.
+                        let keep_from =
+                            odometry_history.partition_point(|(t, _, _)| *t < scan.stamp_ns).saturating_sub(1);
+                        odometry_history.drain(..keep_from);
+                    }
+                    summary.scans += 1;
+                    message_line(&mut scans, scan.into())?;
+                }
+                Output::Clock(_) => {}
+            }
+        }
+    }
+    let mut relations = Sink::create(&options.out, "run.relations")?;
+    relations.line(
+        b"# t1 t2 x y z roll pitch yaw: true motion from t1 to t2 in the robot's frame at t1 (Kummerle et al. 2009)",
+    )?;
+    let relation = |t1: Stamp, t2: Stamp| -> Option<Relation> {
+        let a = pose_at(&truth_history, t1)?;
+        let b = pose_at(&truth_history, t2)?;
+        let mut m = se2::compose(&se2::inverse(&a), &b);
+        m.theta = se2::wrap_angle(m.theta);
+        Some(Relation { t1_s: t1.as_nanos() as f64 * 1e-9, t2_s: t2.as_nanos() as f64 * 1e-9, t1_from_t2: m })
+    };
+    let period_ns = (1e9 / options.sim.lidar.scan_rate_hz).round() as u64;
+    let gap_ns = (options.relation_gap_s * 1e9).round() as u64;
+    for pair in scan_stamps.windows(2) {
+        if let Some(r) = relation(pair[0], pair[1]) {
+            relations.line(r.to_line().as_bytes())?;
+            summary.relations += 1;
+        }
+    }
+    for (i, &t1) in scan_stamps.iter().enumerate() {
+        let target = t1.0 + gap_ns;
+        let found = scan_stamps[i..].iter().find(|t| t.0 + period_ns / 2 >= target);
+        if let Some(&t2) = found.filter(|t| t.0 <= target + period_ns / 2) {
+            if let Some(r) = relation(t1, t2) {
+                relations.line(r.to_line().as_bytes())?;
+                summary.relations += 1;
+            }
+        }
+    }
+    for sink in [scans, wheels, truth, clf, relations] {
+        sink.finish()?;
+    }
+    summary.sim_seconds = sim.now().as_nanos() as f64 * 1e-9;
+    summary.wall_seconds = started.elapsed().as_secs_f64();
+    let meta = serde_json::json!({
+        "world": world.name,
+        "world_source": options.world_source,
+        "seed": options.sim.seed,
+        "trajectory": options.trajectory.to_string(),
+        "seconds": summary.sim_seconds,
+        "robot": robot.0,
+        "robots": world.robots.iter().map(|r| r.id.0).collect::<Vec<_>>(),
+        "lidar": {
+            "samples_per_rev": options.sim.lidar.samples_per_rev,
+            "scan_rate_hz": options.sim.lidar.scan_rate_hz,
+            "range_sigma_m": options.sim.lidar.range_sigma_m,
+            "range_min_m": options.sim.lidar.range_min_m,
+            "range_max_m": options.sim.lidar.range_max_m,
+            "dropout_probability": options.sim.lidar.dropout_probability,
+        },
+        "wheel_rate_hz": options.sim.wheel_rate_hz,
+        "truth_rate_hz": options.sim.truth_rate_hz,
+        "relation_gap_s": options.relation_gap_s,
+        "files": {
+            "scans": "scans.jsonl",
+            "wheels": "wheels.jsonl",
+            "truth": "truth.jsonl",
+            "clf": "run.clf",
+            "relations": "run.relations",
+        },
+        "counts": {
+            "scans": summary.scans,
+            "wheel_messages": summary.wheel_messages,
+            "truth_messages": summary.truth_messages,
+            "clf_records": summary.clf_records,
+            "relations": summary.relations,
+        },
+    });
+    let mut meta_sink = Sink::create(&options.out, "run.json")?;
+    let text = serde_json::to_vec_pretty(&meta).map_err(|e| RecordError::Io {
+        path: meta_sink.path.display().to_string(),
+        source: std::io::Error::other(e),
+    })?;
+    meta_sink.line(&text)?;
+    meta_sink.finish()?;
+    Ok(summary)
+}
