@@ -198,7 +198,8 @@ fn variance_grows_while_bridging_the_blind_zone() {
 fn a_wheel_that_stops_inside_the_blind_zone_is_not_extrapolated_past_it() {
     let mut rng = Rng(99);
     let mut unwrapper = Ax12Unwrapper::new(Ax12Config::default());
-    let (mut angle, mut t) = (280f64.to_radians(), 0.0);
+    // (Started well before the zone: the unwrapper starts once a few readings agree.)
+    let (mut angle, mut t) = (200f64.to_radians(), 0.0);
     let mut last = None;
     for step in 0..400 {
         t += 0.02;

@@ -7,9 +7,11 @@
 //!   binned into readings from −180° counter-clockwise at 360°/samples, no return written as the
 //!   maximum range; both pose triples come from wheel odometry integrated from the simulated
 //!   encoders (the odometry frame starts at the first wheel readings); the timestamp is the
-//!   scan's stamp (the start of the revolution), in seconds. The truth stays out of it.
-//! - `run.relations`: the true motion between scan pairs of that robot (consecutive scans, and
-//!   scans `relation_gap_s` apart), in the format of Kümmerle et al. 2009.
+//!   scan's stamp (the start of the revolution), in seconds. Scans before every wheel's
+//!   encoder is tracked (a wheel that starts in its blind zone) have no odometry and are left
+//!   out (counted in run.json). The truth stays out of it.
+//! - `run.relations`: the true motion between pairs of run.clf's scans (consecutive ones, and
+//!   ones `relation_gap_s` apart), in the format of Kümmerle et al. 2009.
 //! - `run.json`: what was recorded and how.
 
 use std::fs::File;
@@ -61,6 +63,9 @@ pub struct RecordSummary {
     pub truth_messages: usize,
     /// Lines of run.clf.
     pub clf_records: usize,
+    /// Scans of the logged robot left out of run.clf because its odometry had not started
+    /// (an encoder not yet tracked).
+    pub clf_skipped: usize,
     /// Lines of run.relations.
     pub relations: usize,
     /// Sim time recorded, seconds.
@@ -229,6 +234,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         wheel_messages: 0,
         truth_messages: 0,
         clf_records: 0,
+        clf_skipped: 0,
         relations: 0,
         sim_seconds: 0.0,
         wall_seconds: 0.0,
@@ -237,6 +243,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
     let mut odometry_history: Vec<(Stamp, Pose2, (f64, f64))> = Vec::new();
     let mut truth_history: Vec<(Stamp, Pose2)> = Vec::new();
     let mut scan_stamps: Vec<Stamp> = Vec::new();
+    let mut odometry_origin: Option<Stamp> = None;
     // Whole physics steps, in chunks of a tenth of a second.
     let step_ns = options.sim.physics_step_ns.max(1);
     let until = Stamp((options.seconds * 1e9 / step_ns as f64).floor() as u64 * step_ns);
@@ -250,8 +257,18 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
             match output {
                 Output::Wheels(readings) => {
                     if readings.robot_id == robot {
-                        if let Ok(Some(step)) = odometry.update(&readings) {
-                            odometry_history.push((step.stamp, step.pose, (step.twist.vx_m_s, step.twist.omega_rad_s)));
+                        match odometry.update(&readings) {
+                            Ok(Some(step)) => odometry_history.push((
+                                step.stamp,
+                                step.pose,
+                                (step.twist.vx_m_s, step.twist.omega_rad_s),
+                            )),
+                            // The first readings with every wheel tracked: the origin.
+                            Ok(None) if odometry.unwrappers().iter().all(|u| u.state().is_some()) => {
+                                odometry_origin.get_or_insert(readings.stamp_ns);
+                                odometry_history.push((readings.stamp_ns, Pose2::default(), (0.0, 0.0)));
+                            }
+                            Ok(None) | Err(_) => {}
                         }
                     }
                     summary.wheel_messages += 1;
@@ -267,11 +284,17 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
                 Output::Scan(scan) => {
                     if scan.robot_id == robot {
                         let history: Vec<(Stamp, Pose2)> = odometry_history.iter().map(|(t, p, _)| (*t, *p)).collect();
-                        // Before the odometry's first step the robot is at its origin.
-                        let pose = if history.first().is_some_and(|(t, _)| *t <= scan.stamp_ns) {
-                            pose_at(&history, scan.stamp_ns).unwrap_or_default()
-                        } else {
-                            Pose2::default()
+                        // Until every wheel's encoder is tracked there is no odometry to log
+                        // (a wheel that starts in its blind zone reads garbage until it turns).
+                        let pose = match odometry_origin {
+                            Some(origin) if origin <= scan.stamp_ns => pose_at(&history, scan.stamp_ns),
+                            _ => None,
+                        };
+                        let Some(pose) = pose else {
+                            summary.clf_skipped += 1;
+                            summary.scans += 1;
+                            message_line(&mut scans, scan.into())?;
+                            continue;
                         };
                         let twist = odometry_history
                             .iter()
@@ -358,6 +381,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
             "wheel_messages": summary.wheel_messages,
             "truth_messages": summary.truth_messages,
             "clf_records": summary.clf_records,
+            "clf_skipped_before_odometry": summary.clf_skipped,
             "relations": summary.relations,
         },
     });

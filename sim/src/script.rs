@@ -310,21 +310,25 @@ impl ScriptedDriver {
         let t = readings.stamp_ns.as_nanos() as f64 * 1e-9;
         let dt = robot.last_stamp.map_or(0.0, |last| t - last);
         robot.last_stamp = Some(t);
-        let measured = robot.odometry.update(readings).ok().flatten().map(|s| s.wheel_speeds_rad_s);
+        // The odometry runs the wheels' unwrappers; each wheel's own speed estimate closes its
+        // loop (a wheel not tracked yet, say stopped in its blind zone, runs open loop).
+        let _ = robot.odometry.update(readings);
+        let measured: Vec<Option<f64>> =
+            robot.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
         let twist = match robot.plan.at(t, &robot.room, config) {
             None => BodyTwist::default(),
             Some(planned) => steer(config, &planned, &world_from_base),
         };
         let targets = robot.drive.inverse(&twist);
-        let words = match measured {
-            Some(speeds) if dt > 0.0 => robot
-                .controllers
-                .iter_mut()
-                .zip(targets.iter().zip(&speeds))
-                .map(|(c, (&target, &speed))| c.step(target, speed, dt))
-                .collect(),
-            _ => vec![0; targets.len()],
-        };
+        let words = robot
+            .controllers
+            .iter_mut()
+            .zip(targets.iter().zip(&measured))
+            .map(|(c, (&target, speed))| match speed {
+                Some(speed) if dt > 0.0 => c.step(target, *speed, dt),
+                _ => c.open_loop(target),
+            })
+            .collect();
         Some(WheelCommands {
             robot_id: robot.id,
             incarnation: self.incarnation,

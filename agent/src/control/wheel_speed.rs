@@ -59,6 +59,16 @@ impl WheelSpeedController {
         self.integral = 0.0;
     }
 
+    /// The word for `target_rad_s` on feed-forward alone, for a wheel whose encoder has no
+    /// estimate yet (it may have stopped in the blind zone: only turning it will tell).
+    pub fn open_loop(&mut self, target_rad_s: f64) -> u16 {
+        self.integral = 0.0;
+        if !target_rad_s.is_finite() {
+            return 0;
+        }
+        moving_speed_word(self.config.direction * target_rad_s / self.config.nominal_full_speed_rad_s)
+    }
+
     /// One control step: the word to send for `target_rad_s` when the encoder says
     /// `measured_rad_s`, `dt_s` after the previous step.
     pub fn step(&mut self, target_rad_s: f64, measured_rad_s: f64, dt_s: f64) -> u16 {
@@ -93,6 +103,14 @@ mod tests {
         assert_eq!(moving_speed_word(-0.0001), 0, "no direction bit without magnitude");
         assert_eq!(moving_speed_word(f64::NAN), 0);
         assert!((output_ratio(moving_speed_word(-0.5)) + 0.5).abs() < 1e-3);
+    }
+
+    #[test]
+    fn open_loop_is_the_feed_forward_alone() {
+        let mut controller = WheelSpeedController::new(WheelSpeedConfig::default());
+        let word = controller.open_loop(-0.5 * NO_LOAD_SPEED_RAD_S);
+        assert!((output_ratio(word) + 0.5).abs() < 1e-3);
+        assert_eq!(controller.open_loop(f64::NAN), 0);
     }
 
     #[test]

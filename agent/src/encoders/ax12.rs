@@ -240,12 +240,38 @@ impl Ax12Unwrapper {
         let measured = position_angle_rad(reading.position_raw);
         let valid_window = self.in_valid_window(measured);
         let Some(mut track) = self.track else {
+            // Start only once consecutive readings agree with each other and with the speed
+            // register: a wheel that starts in the blind zone reads garbage.
             if !valid_window {
+                self.rejected.clear();
                 return ReadingOutcome::Waiting;
             }
-            let (speed, speed_variance) = match self.signed_speed(reading.speed_raw) {
-                Some(speed) => (speed, self.config.speed_sigma_rad_s.powi(2)),
-                None => (0.0, 100.0),
+            if self.rejected.last().is_some_and(|r| r.stamp >= reading.stamp_ns) {
+                self.counters.ignored += 1;
+                return ReadingOutcome::Ignored;
+            }
+            let register = match (self.signed_speed(reading.speed_raw), self.saturated_speed(reading.speed_raw)) {
+                (Some(speed), _) => Register::Speed(speed),
+                (None, Some(floor)) => Register::AtLeast(floor),
+                (None, None) => Register::Silent,
+            };
+            self.rejected.push(Rejected { stamp: reading.stamp_ns, angle: measured, register });
+            let needed = self.config.reacquire_after.max(3);
+            if self.rejected.len() > needed {
+                self.rejected.remove(0);
+            }
+            let fitted = match self.rejected.len() >= needed {
+                true => self.steps_fit(&self.rejected, None),
+                false => None,
+            };
+            let Some(steps) = fitted else {
+                return ReadingOutcome::Waiting;
+            };
+            self.rejected.clear();
+            let (speed, speed_variance) = match (register, steps.last()) {
+                (Register::Speed(speed), _) => (speed, self.config.speed_sigma_rad_s.powi(2)),
+                (_, Some(&(dt, step))) => (step / dt, (2.0 * self.config.position_sigma_rad / dt).powi(2)),
+                _ => (0.0, 100.0),
             };
             let track = Track {
                 angle: measured,
@@ -448,7 +474,9 @@ impl Ax12Unwrapper {
 
     /// A restarted track from `window` if its readings fit a constant, plausible speed (close to
     /// `expected_speed` when given), on the turn nearest the current prediction.
-    fn fit(&self, track: &Track, window: &[Rejected], expected_speed: Option<f64>) -> Option<Track> {
+    /// The steps between `window`'s readings, if they fit a constant, plausible speed (close to
+    /// `expected_speed` when given) that agrees with the speed register.
+    fn steps_fit(&self, window: &[Rejected], expected_speed: Option<f64>) -> Option<Vec<(f64, f64)>> {
         let steps: Vec<(f64, f64)> = window
             .windows(2)
             .map(|w| (w[1].stamp.seconds_since(w[0].stamp), wrap_angle(w[1].angle - w[0].angle)))
@@ -481,9 +509,12 @@ impl Ax12Unwrapper {
             let accel_allowance = self.config.max_accel_rad_s2 * dt1 * 0.5 * (dt0 + dt1);
             (step1 - step0 * dt1 / dt0).abs() <= tolerance + accel_allowance
         });
-        if !consistent {
-            return None;
-        }
+        consistent.then_some(steps)
+    }
+
+    fn fit(&self, track: &Track, window: &[Rejected], expected_speed: Option<f64>) -> Option<Track> {
+        let steps = self.steps_fit(window, expected_speed)?;
+        let tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
         let last = window.last()?;
         let &(dt, step) = steps.last()?;
         let fitted_speed = step / dt;

@@ -202,18 +202,20 @@ mod tests {
         let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
         let mut angles = vec![0.5, 1.0, 1.5, 2.0];
         let (dt, steps) = (0.02, 250);
-        let mut last = None;
+        let (mut last, mut origin) = (None, Stamp(0));
         for k in 0..=steps {
             if k > 0 {
                 angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * dt);
             }
             let stamp = Stamp(1_000_000_000 + k * 20_000_000);
-            if let Some(step) = odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings") {
-                last = Some(step);
+            match odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings") {
+                Some(step) => last = Some(step),
+                None => origin = stamp,
             }
         }
         let last = last.expect("odometry ran");
-        let expected = se2::integrate(&Pose2::default(), &twist, dt * steps as f64).pose;
+        // The odometry frame starts where every wheel was first tracked.
+        let expected = se2::integrate(&Pose2::default(), &twist, last.stamp.seconds_since(origin)).pose;
         let error = (last.pose.x - expected.x).hypot(last.pose.y - expected.y);
         assert!(error < 0.01, "{:?} vs {expected:?}", last.pose);
         assert!(se2::wrap_angle(last.pose.theta - expected.theta).abs() < 0.01);
@@ -226,10 +228,17 @@ mod tests {
         let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
         let three = readings(Stamp(10), &[0.5, 0.5, 0.5], &[0.0; 3]);
         assert!(matches!(odometry.update(&three), Err(WheelOdometryError::WheelCount { expected: 4, got: 3 })));
-        assert_eq!(odometry.update(&readings(Stamp(10), &[0.5; 4], &[0.0; 4])), Ok(None));
-        assert_eq!(odometry.update(&readings(Stamp(20), &[0.5; 4], &[0.0; 4])).map(|s| s.is_some()), Ok(true));
+        // The encoders need a few agreeing readings to start, then the odometry runs.
+        let mut stamp = 0;
+        let started = std::iter::from_fn(|| {
+            stamp += 10_000_000;
+            Some(odometry.update(&readings(Stamp(stamp), &[0.5; 4], &[0.0; 4])))
+        })
+        .take(10)
+        .position(|r| matches!(r, Ok(Some(_))));
+        assert!(started.is_some_and(|i| i >= 1), "{started:?}");
         assert!(matches!(
-            odometry.update(&readings(Stamp(20), &[0.6; 4], &[0.0; 4])),
+            odometry.update(&readings(Stamp(stamp), &[0.6; 4], &[0.0; 4])),
             Err(WheelOdometryError::OutOfOrder { .. })
         ));
         assert_eq!(odometry.pose(), Pose2::default());

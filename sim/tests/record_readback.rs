@@ -1,0 +1,174 @@
+//! `record` read back: run.clf and run.relations parsed with our readers and checked against the
+//! recorded truth (truth.jsonl) and scans (scans.jsonl), message by message.
+
+use std::path::{Path, PathBuf};
+
+use swarm_agent::se2;
+use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
+use swarm_sim::engine::SimConfig;
+use swarm_sim::logs::carmen::parse_log;
+use swarm_sim::logs::relations::parse_relations;
+use swarm_sim::record::{pose_at, record, RecordOptions};
+use swarm_sim::script::Trajectory;
+use swarm_sim::world::World;
+
+fn out_dir(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn messages(path: &Path) -> Vec<SimMessage> {
+    let text = std::fs::read_to_string(path).expect("readable");
+    text.lines().map(|l| SimMessage::decode(l.as_bytes()).expect("every line is a valid message")).collect()
+}
+
+fn heading_error(a: f64, b: f64) -> f64 {
+    se2::wrap_angle(a - b).abs()
+}
+
+#[test]
+fn clf_and_relations_agree_with_the_recorded_truth() {
+    let out = out_dir("record-readback");
+    let options = RecordOptions {
+        world: World::default_arena().expect("valid"),
+        world_source: "<default arena>".into(),
+        seconds: 23.0,
+        trajectory: Trajectory::RandomWalk,
+        out: out.clone(),
+        sim: SimConfig { seed: 4, ..SimConfig::default() },
+        robot: Some(RobotId(2)),
+        relation_gap_s: 10.0,
+    };
+    let summary = record(&options).expect("recording works");
+
+    // The recorded truth and scans of robot 2.
+    let truth: Vec<(Stamp, Pose2)> = messages(&out.join("truth.jsonl"))
+        .into_iter()
+        .filter_map(|m| match m {
+            SimMessage::TruePoses(t) => Some((t.stamp_ns, t.robots.iter().find(|r| r.robot_id == RobotId(2))?.pose)),
+            _ => None,
+        })
+        .collect();
+    let scans: Vec<Scan> = messages(&out.join("scans.jsonl"))
+        .into_iter()
+        .filter_map(|m| match m {
+            SimMessage::Scan(s) if s.robot_id == RobotId(2) => Some(s),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(truth.len(), summary.truth_messages);
+    assert_eq!(scans.len(), 230, "10 Hz for 23 s");
+
+    // run.clf: one ROBOTLASER1 record per scan, at the scan's time, with its ranges.
+    let clf_text = std::fs::read_to_string(out.join("run.clf")).expect("run.clf");
+    let records = parse_log(&clf_text).expect("run.clf parses");
+    // Scans before every encoder is tracked have no odometry and stay out of the log.
+    assert_eq!(records.len() + summary.clf_skipped, scans.len());
+    assert!(summary.clf_skipped < 40, "odometry started after {} scans", summary.clf_skipped);
+    let scans = &scans[summary.clf_skipped..];
+    assert!(clf_text.lines().filter(|l| !l.starts_with('#')).all(|l| l.starts_with("ROBOTLASER1 ")));
+    for (record, scan) in records.iter().zip(scans) {
+        assert!((record.timestamp_s - scan.stamp_ns.as_nanos() as f64 * 1e-9).abs() < 1e-6);
+        assert_eq!(record.ranges_m.len(), 3200);
+        assert!((record.field_of_view_rad - std::f64::consts::TAU).abs() < 1e-5);
+        let mut returns = 0;
+        for point in &scan.points.0 {
+            let bearing = f64::from(point.angle_rad);
+            let index = ((bearing - record.start_angle_rad) / record.resolution_rad).round() as usize % 3200;
+            assert!(heading_error(record.bearing(index), bearing) < 1e-4);
+            if point.range_m > 0.0 {
+                returns += 1;
+                assert!((record.ranges_m[index] - f64::from(point.range_m)).abs() < 1e-4);
+            } else {
+                assert!(!record.is_return(index), "a dropout must not become a return");
+            }
+        }
+        assert!(returns > 3000, "{returns} returns of 3200");
+        // The laser sits on the base as configured (at its centre, by default).
+        assert_eq!(record.laser_pose, record.robot_pose);
+    }
+
+    // Its poses are wheel odometry, not truth: they start at the origin, follow the true
+    // motion closely over a tenth of a second, and drift over the run.
+    assert_eq!(records[0].robot_pose, Pose2::default());
+    let true_at = |t: f64| pose_at(&truth, Stamp((t * 1e9).round() as u64)).expect("truth covers the run");
+    let relative = |a: &Pose2, b: &Pose2| se2::compose(&se2::inverse(a), b);
+    let mut moved = 0.0;
+    for pair in records.windows(2) {
+        let odom = relative(&pair[0].robot_pose, &pair[1].robot_pose);
+        let real = relative(&true_at(pair[0].timestamp_s), &true_at(pair[1].timestamp_s));
+        moved += real.x.hypot(real.y);
+
+        assert!((odom.x - real.x).hypot(odom.y - real.y) < 0.01, "odometry {odom:?} vs truth {real:?}");
+        assert!(heading_error(odom.theta, real.theta) < 2f64.to_radians());
+    }
+    assert!(moved > 1.0, "the robot drove {moved:.2} m");
+    let start = true_at(0.0);
+    let (first, last) = (records[0].robot_pose, records[records.len() - 1].robot_pose);
+    let end_odom = relative(&first, &last);
+    let end_true = relative(&start, &true_at(records[records.len() - 1].timestamp_s));
+    let drift = (end_odom.x - end_true.x).hypot(end_odom.y - end_true.y);
+    assert!(drift > 1e-4, "odometry equal to truth: the truth leaked into the log");
+
+    // run.relations: every consecutive pair, then every pair 10 s apart, each the true motion.
+    let relations = parse_relations(&std::fs::read_to_string(out.join("run.relations")).expect("relations"))
+        .expect("run.relations parses");
+    // Logged scans at t and t + 10 s.
+    let long_pairs = records.len() - 100;
+    assert_eq!(relations.len(), records.len() - 1 + long_pairs);
+    assert_eq!(relations.len(), summary.relations);
+    for (i, r) in relations.iter().enumerate() {
+        let gap = if i < records.len() - 1 { 0.1 } else { 10.0 };
+        assert!((r.t2_s - r.t1_s - gap).abs() < 1e-6, "relation {i}: {r:?}");
+        let expected = relative(&true_at(r.t1_s), &true_at(r.t2_s));
+        assert!((r.t1_from_t2.x - expected.x).abs() < 1e-8 && (r.t1_from_t2.y - expected.y).abs() < 1e-8);
+        assert!(heading_error(r.t1_from_t2.theta, expected.theta) < 1e-8);
+    }
+    // run.json says what was recorded.
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).expect("run.json")).expect("json");
+    assert_eq!(meta["robot"], 2);
+    assert_eq!(meta["trajectory"], "random-walk");
+    assert_eq!(meta["counts"]["relations"], summary.relations);
+}
+
+#[test]
+fn the_same_seed_records_the_same_bytes() {
+    let run = |name: &str, seed: u64| {
+        let out = out_dir(name);
+        let options = RecordOptions {
+            world: World::default_arena().expect("valid"),
+            world_source: "<default arena>".into(),
+            seconds: 2.0,
+            trajectory: Trajectory::FigureEight,
+            out: out.clone(),
+            sim: SimConfig { seed, ..SimConfig::default() },
+            robot: None,
+            relation_gap_s: 10.0,
+        };
+        record(&options).expect("recording works");
+        ["scans.jsonl", "wheels.jsonl", "truth.jsonl", "run.clf", "run.relations"]
+            .map(|f| std::fs::read(out.join(f)).expect("written"))
+    };
+    assert_eq!(run("seed-a", 11), run("seed-b", 11));
+    assert_ne!(run("seed-c", 11)[0], run("seed-d", 12)[0]);
+}
+
+#[test]
+fn an_unknown_robot_is_refused_before_anything_is_written() {
+    let out = out_dir("record-unknown-robot");
+    let options = RecordOptions {
+        world: World::default_arena().expect("valid"),
+        world_source: "<default arena>".into(),
+        seconds: 1.0,
+        trajectory: Trajectory::Stationary,
+        out: out.clone(),
+        sim: SimConfig::default(),
+        robot: Some(RobotId(42)),
+        relation_gap_s: 10.0,
+    };
+    let err = record(&options).expect_err("robot 42 is not in the default arena");
+    assert!(err.to_string().contains("no robot 42") && err.to_string().contains("1, 2, 3"), "{err}");
+    assert!(!out.exists());
+}
