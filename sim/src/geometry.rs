@@ -21,36 +21,64 @@ pub struct Circle {
     pub radius_m: f64,
 }
 
+/// A ray: an origin and a unit direction (its sine and cosine computed once, whatever it is
+/// cast against).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ray {
+    /// Where it starts.
+    pub origin: Point2,
+    dx: f64,
+    dy: f64,
+}
+
+impl Ray {
+    /// The ray from `origin` at bearing `angle_rad` (counter-clockwise from +x).
+    pub fn new(origin: Point2, angle_rad: f64) -> Self {
+        let (dy, dx) = angle_rad.sin_cos();
+        Self { origin, dx, dy }
+    }
+
+    /// The distance along the ray to `segment`, if it hits.
+    pub fn hit_segment(&self, segment: &Segment) -> Option<f64> {
+        let (dx, dy) = (self.dx, self.dy);
+        let (ex, ey) = (segment.b.x - segment.a.x, segment.b.y - segment.a.y);
+        let denominator = dx * ey - dy * ex;
+        if denominator.abs() < 1e-15 {
+            return None;
+        }
+        let (wx, wy) = (segment.a.x - self.origin.x, segment.a.y - self.origin.y);
+        let t = (wx * ey - wy * ex) / denominator;
+        let s = (wx * dy - wy * dx) / denominator;
+        (t >= 0.0 && (0.0..=1.0).contains(&s)).then_some(t)
+    }
+
+    /// The distance along the ray to the outside of `circle`, if it hits (a ray starting inside
+    /// a circle sees nothing of it).
+    pub fn hit_circle(&self, circle: &Circle) -> Option<f64> {
+        let (fx, fy) = (self.origin.x - circle.center.x, self.origin.y - circle.center.y);
+        let b = fx * self.dx + fy * self.dy;
+        let c = fx * fx + fy * fy - circle.radius_m * circle.radius_m;
+        if c <= 0.0 {
+            return None;
+        }
+        let discriminant = b * b - c;
+        if discriminant < 0.0 {
+            return None;
+        }
+        let t = -b - discriminant.sqrt();
+        (t >= 0.0).then_some(t)
+    }
+}
+
 /// The distance along a ray from `origin` in direction `angle_rad` to `segment`, if it hits.
 pub fn ray_segment(origin: Point2, angle_rad: f64, segment: &Segment) -> Option<f64> {
-    let (dy, dx) = angle_rad.sin_cos();
-    let (ex, ey) = (segment.b.x - segment.a.x, segment.b.y - segment.a.y);
-    let denominator = dx * ey - dy * ex;
-    if denominator.abs() < 1e-15 {
-        return None;
-    }
-    let (wx, wy) = (segment.a.x - origin.x, segment.a.y - origin.y);
-    let t = (wx * ey - wy * ex) / denominator;
-    let s = (wx * dy - wy * dx) / denominator;
-    (t >= 0.0 && (0.0..=1.0).contains(&s)).then_some(t)
+    Ray::new(origin, angle_rad).hit_segment(segment)
 }
 
 /// The distance along a ray from `origin` in direction `angle_rad` to the outside of `circle`,
 /// if it hits (a ray starting inside a circle sees nothing of it).
 pub fn ray_circle(origin: Point2, angle_rad: f64, circle: &Circle) -> Option<f64> {
-    let (dy, dx) = angle_rad.sin_cos();
-    let (fx, fy) = (origin.x - circle.center.x, origin.y - circle.center.y);
-    let b = fx * dx + fy * dy;
-    let c = fx * fx + fy * fy - circle.radius_m * circle.radius_m;
-    if c <= 0.0 {
-        return None;
-    }
-    let discriminant = b * b - c;
-    if discriminant < 0.0 {
-        return None;
-    }
-    let t = -b - discriminant.sqrt();
-    (t >= 0.0).then_some(t)
+    Ray::new(origin, angle_rad).hit_circle(circle)
 }
 
 /// Distance from `p` to `segment`.

@@ -8,7 +8,7 @@ use swarm_protocols::{Point2, Pose2, RobotId, Scan, ScanPoint, ScanPoints, Stamp
 
 use swarm_agent::se2::{compose, wrap_angle};
 
-use crate::geometry::{ray_circle, ray_segment, Circle, Segment};
+use crate::geometry::{Circle, Ray, Segment};
 use crate::rng::SimRng;
 
 /// The S3's range resolution as reported: whole millimetres.
@@ -59,9 +59,10 @@ pub struct Scene {
 impl Scene {
     /// The true distance along a ray, if anything is hit.
     pub fn cast(&self, origin: Point2, angle_rad: f64) -> Option<f64> {
-        let walls = self.segments.iter().filter_map(|s| ray_segment(origin, angle_rad, s));
-        let circles = self.circles.iter().filter_map(|c| ray_circle(origin, angle_rad, c));
-        walls.chain(circles).min_by(f64::total_cmp)
+        let ray = Ray::new(origin, angle_rad);
+        let walls = self.segments.iter().filter_map(|s| ray.hit_segment(s));
+        let circles = self.circles.iter().filter_map(|c| ray.hit_circle(c));
+        walls.chain(circles).fold(None, |best: Option<f64>, d| Some(best.map_or(d, |b| b.min(d))))
     }
 }
 
