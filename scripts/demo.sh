@@ -1,18 +1,25 @@
 #!/usr/bin/env bash
 # The main job of README.md. The multi-robot demo on the embedded simulator (issue 7) does not
-# exist yet; until it does, this runs the most complete thing there is: real Zenoh sessions
-# between separate processes on loopback, exchanging probes and watching liveliness.
+# exist yet; until it does, this runs the most complete thing there is: the simulator recording a
+# scripted run, then real Zenoh sessions between separate processes on loopback, exchanging
+# probes and watching liveliness.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 scripts/install-deps.sh
 cargo build --locked -p swarm-tests --bins
+cargo build --locked -p swarm-sim --bin swarm-sim
 
 echo
 echo "== The swarm demo (simulator, agents, overhead camera, coordination) is not built yet."
-echo "== Running what exists: the wire protocol and the Zenoh bus, between real processes."
+echo "== Running what exists: the simulator, the wire protocol and the Zenoh bus."
 echo
-echo "-- 1. 20,000 probes from one process (as robots 1 and 2) to another, congestion control Block:"
+out="runs/demo-$(date +%Y%m%d-%H%M%S)"
+echo "-- 1. The simulator: three robots drive figure eights in seed 003's arena for 20 s, recorded to $out:"
+target/debug/swarm-sim record --seconds 20 --trajectory figure-eight --out "$out" --seed 1
+ls -l "$out"
+echo
+echo "-- 2. 20,000 probes from one process (as robots 1 and 2) to another, congestion control Block:"
 endpoint="tcp/127.0.0.1:$(( 20000 + RANDOM % 20000 ))"
 target/debug/bus-peer --swarm demo sink --listen "$endpoint" --expect 20000 --timeout-s 60 &
 sink=$!
@@ -21,10 +28,10 @@ sleep 1
 target/debug/bus-peer --swarm demo source --connect "$endpoint" --count 20000 --robots 2 --timeout-s 60 >/dev/null
 wait $sink
 echo
-echo "-- 2. Probe round trip (ping process <-> pong process), 5,000 round trips:"
+echo "-- 3. Probe round trip (ping process <-> pong process), 5,000 round trips:"
 target/debug/probe-latency --count 5000 --warmup 500
 echo
-echo "-- 3. A peer killed with SIGKILL, and one frozen with SIGSTOP (lease 1 s), seen gone:"
+echo "-- 4. A peer killed with SIGKILL, and one frozen with SIGSTOP (lease 1 s), seen gone:"
 target/debug/bus-peer liveliness-detect --signal kill
 target/debug/bus-peer liveliness-detect --signal stop --lease-ms 1000
 echo

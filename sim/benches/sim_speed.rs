@@ -1,7 +1,8 @@
 //! How much faster than real time the simulator runs: one sim second of the default arena (three
 //! robots, each with a 3,200-point LiDAR at 10 Hz, wheel readings at 50 Hz, physics at 1 kHz),
 //! the robots driving figure eights through the wheel speed loop. Real time is 1 s per
-//! iteration; the speed-up is 1 s divided by the time reported.
+//! iteration; the speed-up is 1 s divided by the time reported. The cluttered world (four robots,
+//! 22 wall and obstacle edges, three cylinders) shows how the cost grows with the scene.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use swarm_protocols::Stamp;
@@ -9,14 +10,13 @@ use swarm_sim::engine::{Sim, SimConfig};
 use swarm_sim::script::{ScriptConfig, ScriptedDriver, Trajectory};
 use swarm_sim::world::World;
 
-fn one_sim_second(c: &mut Criterion) {
-    let world = World::default_arena().expect("the default arena is valid");
+fn one_sim_second_of(c: &mut Criterion, name: &str, world: World) {
     let config = SimConfig::default();
     let mut driver = ScriptedDriver::new(&world, Trajectory::FigureEight, ScriptConfig::default(), &config.robot, 1, 1)
         .expect("valid world");
     let mut sim = Sim::new(world, config).expect("valid config");
     let mut out = Vec::new();
-    c.bench_function("default arena, 3 robots with LiDAR: 1 s of sim time", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             out.clear();
             let until = Stamp(sim.now().0 + 1_000_000_000);
@@ -24,6 +24,14 @@ fn one_sim_second(c: &mut Criterion) {
             out.len()
         })
     });
+}
+
+fn one_sim_second(c: &mut Criterion) {
+    let default = World::default_arena().expect("the default arena is valid");
+    one_sim_second_of(c, "default arena, 3 robots with LiDAR: 1 s of sim time", default);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/cluttered.toml");
+    let cluttered = World::load(&path).expect("the cluttered world is valid");
+    one_sim_second_of(c, "cluttered world, 4 robots with LiDAR: 1 s of sim time", cluttered);
 }
 
 criterion_group! {

@@ -70,7 +70,7 @@ async fn serve_publishes_obeys_and_refuses_over_real_zenoh() {
     server.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve says ready");
 
     let swarm = SwarmName::new("servetest").expect("valid");
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &[endpoint.clone()])).await.expect("bus");
+    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], std::slice::from_ref(&endpoint))).await.expect("bus");
     let mut sub = bus.subscribe("sim/servetest/**").await.expect("subscribe");
     let mut seen = Seen::default();
     collect(&mut sub, &swarm, &mut seen, Duration::from_secs(2)).await;
