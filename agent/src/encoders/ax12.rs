@@ -487,14 +487,29 @@ impl Ax12Unwrapper {
         // The present-speed register keeps reading while the position is garbage: readings
         // that fit a constant speed by chance (a slow wheel spends many readings in the blind
         // zone) rarely fit the speed the servo reports too.
-        let speed_ok = steps.iter().zip(window.iter().skip(1)).all(|(&(dt, step), rejected)| match rejected.register {
-            Register::Speed(register) => {
-                let allowance = 4.0 * self.config.speed_sigma_rad_s + 0.5 * self.config.max_accel_rad_s2 * dt;
-                (step / dt - register).abs() <= allowance
-            }
-            Register::AtLeast(floor) => step / dt * floor.signum() >= 0.9 * floor.abs(),
-            Register::Silent => true,
-        });
+        // Judged over the whole window: a single step's speed is mostly quantisation noise when
+        // readings come fast.
+        let span_s: f64 = steps.iter().map(|&(dt, _)| dt).sum();
+        let mean_speed = steps.iter().map(|&(_, step)| step).sum::<f64>() / span_s.max(1e-9);
+        // Compared with the register's mean over the same readings, so that acceleration within
+        // the window cancels out; what is left is the two noises.
+        let registers: Vec<f64> =
+            window.iter().filter_map(|r| if let Register::Speed(v) = r.register { Some(v) } else { None }).collect();
+        let position_noise = 4.0 * std::f64::consts::SQRT_2 * self.config.position_sigma_rad / span_s.max(1e-9);
+        let speed_ok = if registers.len() == window.len() {
+            let register_mean = registers.iter().sum::<f64>() / registers.len() as f64;
+            let allowance = 4.0 * self.config.speed_sigma_rad_s / (registers.len() as f64).sqrt() + position_noise;
+            (mean_speed - register_mean).abs() <= allowance
+        } else {
+            window.iter().all(|r| match r.register {
+                Register::Speed(v) => {
+                    (mean_speed - v).abs()
+                        <= 4.0 * self.config.speed_sigma_rad_s + position_noise + self.config.max_accel_rad_s2 * span_s
+                }
+                Register::AtLeast(floor) => mean_speed * floor.signum() >= 0.9 * floor.abs(),
+                Register::Silent => true,
+            })
+        };
         if !speed_ok {
             return None;
         }
@@ -554,6 +569,10 @@ impl Ax12Unwrapper {
             };
             let turns = (-8..=8).map(f64::from);
             let best = turns.min_by(|&a, &b| mismatch(a).total_cmp(&mismatch(b))).unwrap_or(0.0);
+            // If no turn gives a plausible average speed, the readings are not the wheel.
+            if mismatch(best) > 0.25 * low.abs().max(high.abs()) + 1.0 {
+                return None;
+            }
             base + best * std::f64::consts::TAU
         };
         Some(Track {
