@@ -94,22 +94,31 @@ fn clf_and_relations_agree_with_the_recorded_truth() {
     assert_eq!(records[0].robot_pose, Pose2::default());
     let true_at = |t: f64| pose_at(&truth, Stamp((t * 1e9).round() as u64)).expect("truth covers the run");
     let relative = |a: &Pose2, b: &Pose2| se2::compose(&se2::inverse(a), b);
-    let mut moved = 0.0;
+    let (mut moved, mut worst_step, mut worst_turn) = (0.0, 0.0f64, 0.0f64);
     for pair in records.windows(2) {
         let odom = relative(&pair[0].robot_pose, &pair[1].robot_pose);
         let real = relative(&true_at(pair[0].timestamp_s), &true_at(pair[1].timestamp_s));
         moved += real.x.hypot(real.y);
-
+        worst_step = worst_step.max((odom.x - real.x).hypot(odom.y - real.y));
+        worst_turn = worst_turn.max(heading_error(odom.theta, real.theta));
         assert!((odom.x - real.x).hypot(odom.y - real.y) < 0.01, "odometry {odom:?} vs truth {real:?}");
         assert!(heading_error(odom.theta, real.theta) < 2f64.to_radians());
     }
     assert!(moved > 1.0, "the robot drove {moved:.2} m");
-    let start = true_at(0.0);
+    // The odometry frame starts at the first logged scan.
+    let start = true_at(records[0].timestamp_s);
     let (first, last) = (records[0].robot_pose, records[records.len() - 1].robot_pose);
     let end_odom = relative(&first, &last);
     let end_true = relative(&start, &true_at(records[records.len() - 1].timestamp_s));
     let drift = (end_odom.x - end_true.x).hypot(end_odom.y - end_true.y);
     assert!(drift > 1e-4, "odometry equal to truth: the truth leaked into the log");
+    eprintln!(
+        "wheel odometry over {moved:.2} m: worst 0.1 s step error {:.2} mm and {:.3}°, end drift {:.1} mm; {} scans before odometry",
+        worst_step * 1e3,
+        worst_turn.to_degrees(),
+        drift * 1e3,
+        summary.clf_skipped
+    );
 
     // run.relations: every consecutive pair, then every pair 10 s apart, each the true motion.
     let relations = parse_relations(&std::fs::read_to_string(out.join("run.relations")).expect("relations"))

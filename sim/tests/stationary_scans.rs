@@ -37,6 +37,13 @@ fn consecutive_scans_of_a_still_robot_differ_only_by_noise() {
     let std = (differences.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     let expected_std = sigma * 2f64.sqrt();
     // Millimetre rounding adds a little (1 mm / √12 per scan).
+    eprintln!(
+        "range differences: std {:.3} mm (σ√2 = {:.3} mm), mean {:.4} mm over {n} pairs; {missing} of {} points missing",
+        std * 1e3,
+        expected_std * 1e3,
+        mean * 1e3,
+        a.len()
+    );
     assert!((std / expected_std - 1.0).abs() < 0.08, "difference std {std} vs {expected_std}");
     assert!(mean.abs() < 4.0 * expected_std / n.sqrt(), "no bias: mean {mean}");
     // A point is missing from the pair if either scan dropped it: p ≈ 2·dropout.
