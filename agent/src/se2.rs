@@ -111,6 +111,13 @@ pub fn propagate_covariance(before: &Matrix3<f64>, step: &Step, twist_covariance
     (after + after.transpose()) * 0.5
 }
 
+/// The pose a fraction `f` of the way from `a` to `b`: linear in position, the shortest way round
+/// in heading (not the SE(2) geodesic; for poses a physics step or a sample apart).
+pub fn interpolate(a: &Pose2, b: &Pose2, f: f64) -> Pose2 {
+    let dtheta = wrap_angle(b.theta - a.theta);
+    Pose2::new(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), wrap_angle(a.theta + f * dtheta))
+}
+
 /// A pose as a vector (x, y, θ).
 pub fn to_vector(pose: &Pose2) -> Vector3<f64> {
     Vector3::new(pose.x, pose.y, pose.theta)

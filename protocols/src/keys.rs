@@ -168,6 +168,8 @@ pub enum Pattern {
     AllSwarm,
     /// Every simulator key.
     AllSim,
+    /// Every robot's wheel commands in the simulator.
+    AllSimCommands,
 }
 
 impl Pattern {
@@ -180,6 +182,7 @@ impl Pattern {
             Pattern::AllAlive => format!("swarm/{swarm}/alive/*"),
             Pattern::AllSwarm => format!("swarm/{swarm}/**"),
             Pattern::AllSim => format!("sim/{swarm}/**"),
+            Pattern::AllSimCommands => format!("sim/{swarm}/robot/*/cmd"),
         }
     }
 }
@@ -216,6 +219,7 @@ mod tests {
         assert_eq!(Topic::Probe(RobotId(3)).key(&lab()), "swarm/lab/robot/3/probe");
         assert_eq!(Topic::GroundTruth(RobotId(3)).key(&lab()), "swarm/lab/groundtruth/3");
         assert_eq!(Pattern::AllProbes.key_expr(&lab()), "swarm/lab/robot/*/probe");
+        assert_eq!(Pattern::AllSimCommands.key_expr(&lab()), "sim/lab/robot/*/cmd");
     }
 
     #[test]

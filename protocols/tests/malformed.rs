@@ -22,12 +22,6 @@ fn example_json(kind: &str) -> Value {
     serde_json::from_slice(&bytes).expect("valid JSON")
 }
 
-fn probe_with(edit: impl FnOnce(&mut Value)) -> Vec<u8> {
-    let mut value = example_json("probe");
-    edit(&mut value);
-    serde_json::to_vec(&value).expect("serialisable")
-}
-
 fn with(kind: &str, edit: impl FnOnce(&mut Value)) -> Vec<u8> {
     let mut value = example_json(kind);
     edit(&mut value);
@@ -36,7 +30,7 @@ fn with(kind: &str, edit: impl FnOnce(&mut Value)) -> Vec<u8> {
 
 /// The probe example without the field at `path` (`["pose", "theta"]`).
 fn probe_without(path: &[&str]) -> Vec<u8> {
-    probe_with(|v| {
+    with("probe", |v| {
         let (last, parents) = path.split_last().expect("a field path");
         let parent = parents.iter().fold(v, |node, key| &mut node[*key]);
         parent.as_object_mut().expect("an object").remove(*last);
@@ -97,13 +91,13 @@ fn invalid_utf8_is_a_syntax_error() {
 
 #[test]
 fn truncated_json_is_a_syntax_error() {
-    let payload = probe_with(|_| {});
+    let payload = with("probe", |_| {});
     assert_swarm_error(&payload[..payload.len() - 5], K::Syntax, None);
 }
 
 #[test]
 fn trailing_garbage_is_a_syntax_error() {
-    let mut payload = probe_with(|_| {});
+    let mut payload = with("probe", |_| {});
     payload.extend_from_slice(b"{}");
     assert_swarm_error(&payload, K::Syntax, None);
 }
@@ -121,12 +115,12 @@ fn missing_version_is_named() {
 
 #[test]
 fn version_two_is_unsupported() {
-    assert_swarm_error(&probe_with(|v| v["v"] = json!(2)), K::UnsupportedVersion, Some("v"));
+    assert_swarm_error(&with("probe", |v| v["v"] = json!(2)), K::UnsupportedVersion, Some("v"));
 }
 
 #[test]
 fn version_as_string_is_unsupported() {
-    assert_swarm_error(&probe_with(|v| v["v"] = json!("1")), K::UnsupportedVersion, Some("v"));
+    assert_swarm_error(&with("probe", |v| v["v"] = json!("1")), K::UnsupportedVersion, Some("v"));
 }
 
 #[test]
@@ -136,18 +130,18 @@ fn missing_kind_is_named() {
 
 #[test]
 fn kind_must_be_a_string() {
-    assert_swarm_error(&probe_with(|v| v["kind"] = json!(5)), K::WrongType, Some("kind"));
+    assert_swarm_error(&with("probe", |v| v["kind"] = json!(5)), K::WrongType, Some("kind"));
 }
 
 #[test]
 fn unknown_kind_is_refused() {
-    assert_swarm_error(&probe_with(|v| v["kind"] = json!("teleport")), K::UnknownKind, Some("kind"));
+    assert_swarm_error(&with("probe", |v| v["kind"] = json!("teleport")), K::UnknownKind, Some("kind"));
 }
 
 #[test]
 fn sim_kind_is_unknown_to_the_swarm_decoder_and_back() {
     assert_swarm_error(&with("scan", |_| {}), K::UnknownKind, Some("kind"));
-    assert_sim_error(&probe_with(|_| {}), K::UnknownKind, Some("kind"));
+    assert_sim_error(&with("probe", |_| {}), K::UnknownKind, Some("kind"));
 }
 
 #[test]
@@ -162,47 +156,48 @@ fn missing_nested_field_is_named_with_its_path() {
 
 #[test]
 fn unknown_top_level_field_is_refused() {
-    assert_swarm_error(&probe_with(|v| v["extra"] = json!(1)), K::UnknownField, Some("extra"));
+    assert_swarm_error(&with("probe", |v| v["extra"] = json!(1)), K::UnknownField, Some("extra"));
 }
 
 #[test]
 fn unknown_nested_field_is_refused() {
-    assert_swarm_error(&probe_with(|v| v["pose"]["z"] = json!(0.0)), K::UnknownField, Some("pose.z"));
+    assert_swarm_error(&with("probe", |v| v["pose"]["z"] = json!(0.0)), K::UnknownField, Some("pose.z"));
 }
 
 #[test]
 fn nan_token_as_python_writes_it_is_non_finite() {
-    let text = String::from_utf8(probe_with(|_| {})).unwrap().replace("\"x\":0.742", "\"x\":NaN");
+    let text = String::from_utf8(with("probe", |_| {})).unwrap().replace("\"x\":0.742", "\"x\":NaN");
     assert_swarm_error(text.as_bytes(), K::NonFinite, Some("x"));
 }
 
 #[test]
 fn infinity_token_is_non_finite() {
-    let text =
-        String::from_utf8(probe_with(|_| {})).unwrap().replace("\"theta\":1.5707963267948966", "\"theta\":-Infinity");
+    let text = String::from_utf8(with("probe", |_| {}))
+        .unwrap()
+        .replace("\"theta\":1.5707963267948966", "\"theta\":-Infinity");
     assert_swarm_error(text.as_bytes(), K::NonFinite, Some("theta"));
 }
 
 #[test]
 fn overflowing_literal_is_non_finite() {
-    let text = String::from_utf8(probe_with(|_| {})).unwrap().replace("\"y\":-0.311", "\"y\":1e999");
+    let text = String::from_utf8(with("probe", |_| {})).unwrap().replace("\"y\":-0.311", "\"y\":1e999");
     assert_swarm_error(text.as_bytes(), K::NonFinite, Some("y"));
 }
 
 #[test]
 fn null_where_a_number_belongs_is_non_finite() {
-    assert_swarm_error(&probe_with(|v| v["pose"]["y"] = Value::Null), K::NonFinite, Some("pose.y"));
+    assert_swarm_error(&with("probe", |v| v["pose"]["y"] = Value::Null), K::NonFinite, Some("pose.y"));
 }
 
 #[test]
 fn nan_inside_a_covariance_is_non_finite() {
-    assert_swarm_error(&probe_with(|v| v["covariance"][2][0] = Value::Null), K::NonFinite, Some("covariance[2][0]"));
+    assert_swarm_error(&with("probe", |v| v["covariance"][2][0] = Value::Null), K::NonFinite, Some("covariance[2][0]"));
 }
 
 #[test]
 fn negative_variance_is_named_by_its_cell() {
     assert_swarm_error(
-        &probe_with(|v| v["covariance"][1][1] = json!(-1e-4)),
+        &with("probe", |v| v["covariance"][1][1] = json!(-1e-4)),
         K::NegativeVariance,
         Some("covariance[1][1]"),
     );
@@ -210,13 +205,13 @@ fn negative_variance_is_named_by_its_cell() {
 
 #[test]
 fn asymmetric_covariance_is_refused() {
-    assert_swarm_error(&probe_with(|v| v["covariance"][0][1] = json!(2e-5)), K::NotSymmetric, Some("covariance"));
+    assert_swarm_error(&with("probe", |v| v["covariance"][0][1] = json!(2e-5)), K::NotSymmetric, Some("covariance"));
 }
 
 #[test]
 fn indefinite_covariance_is_refused() {
     assert_swarm_error(
-        &probe_with(|v| v["covariance"] = json!([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])),
+        &with("probe", |v| v["covariance"] = json!([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])),
         K::NotPositiveSemiDefinite,
         Some("covariance"),
     );
@@ -225,7 +220,7 @@ fn indefinite_covariance_is_refused() {
 #[test]
 fn covariance_with_two_rows_is_out_of_range() {
     assert_swarm_error(
-        &probe_with(|v| v["covariance"] = json!([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])),
+        &with("probe", |v| v["covariance"] = json!([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])),
         K::OutOfRange,
         Some("covariance"),
     );
@@ -233,42 +228,46 @@ fn covariance_with_two_rows_is_out_of_range() {
 
 #[test]
 fn covariance_cell_as_string_is_wrong_type() {
-    assert_swarm_error(&probe_with(|v| v["covariance"][0][1] = json!("0.1")), K::WrongType, Some("covariance[0][1]"));
+    assert_swarm_error(
+        &with("probe", |v| v["covariance"][0][1] = json!("0.1")),
+        K::WrongType,
+        Some("covariance[0][1]"),
+    );
 }
 
 #[test]
 fn negative_robot_id_is_out_of_range() {
-    assert_swarm_error(&probe_with(|v| v["robot_id"] = json!(-1)), K::OutOfRange, Some("robot_id"));
+    assert_swarm_error(&with("probe", |v| v["robot_id"] = json!(-1)), K::OutOfRange, Some("robot_id"));
 }
 
 #[test]
 fn robot_id_over_u32_is_out_of_range() {
-    assert_swarm_error(&probe_with(|v| v["robot_id"] = json!(4_294_967_296u64)), K::OutOfRange, Some("robot_id"));
+    assert_swarm_error(&with("probe", |v| v["robot_id"] = json!(4_294_967_296u64)), K::OutOfRange, Some("robot_id"));
 }
 
 #[test]
 fn fractional_robot_id_is_out_of_range() {
-    assert_swarm_error(&probe_with(|v| v["robot_id"] = json!(1.5)), K::OutOfRange, Some("robot_id"));
+    assert_swarm_error(&with("probe", |v| v["robot_id"] = json!(1.5)), K::OutOfRange, Some("robot_id"));
 }
 
 #[test]
 fn robot_id_as_string_is_wrong_type() {
-    assert_swarm_error(&probe_with(|v| v["robot_id"] = json!("3")), K::WrongType, Some("robot_id"));
+    assert_swarm_error(&with("probe", |v| v["robot_id"] = json!("3")), K::WrongType, Some("robot_id"));
 }
 
 #[test]
 fn negative_stamp_is_out_of_range() {
-    assert_swarm_error(&probe_with(|v| v["stamp_ns"] = json!(-5)), K::OutOfRange, Some("stamp_ns"));
+    assert_swarm_error(&with("probe", |v| v["stamp_ns"] = json!(-5)), K::OutOfRange, Some("stamp_ns"));
 }
 
 #[test]
 fn unknown_pose_source_is_out_of_range() {
-    assert_swarm_error(&probe_with(|v| v["source"] = json!("magic")), K::OutOfRange, Some("source"));
+    assert_swarm_error(&with("probe", |v| v["source"] = json!("magic")), K::OutOfRange, Some("source"));
 }
 
 #[test]
 fn pose_as_array_is_wrong_type() {
-    assert_swarm_error(&probe_with(|v| v["pose"] = json!([0.0, 0.0, 0.0])), K::WrongType, Some("pose"));
+    assert_swarm_error(&with("probe", |v| v["pose"] = json!([0.0, 0.0, 0.0])), K::WrongType, Some("pose"));
 }
 
 #[test]
@@ -415,32 +414,32 @@ mod on_key {
 
     #[test]
     fn probe_on_a_task_key_is_refused() {
-        let err = decode_on_key(&lab(), "swarm/lab/robot/3/task", &probe_with(|_| {})).unwrap_err();
+        let err = decode_on_key(&lab(), "swarm/lab/robot/3/task", &with("probe", |_| {})).unwrap_err();
         assert_eq!(err.kind(), K::KindNotAllowedOnKey);
     }
 
     #[test]
     fn spoofed_robot_id_is_refused() {
-        let err = decode_on_key(&lab(), "swarm/lab/robot/4/probe", &probe_with(|_| {})).unwrap_err();
+        let err = decode_on_key(&lab(), "swarm/lab/robot/4/probe", &with("probe", |_| {})).unwrap_err();
         assert_eq!(err, DecodeError::KeyIdMismatch { key_id: RobotId(4), payload_id: RobotId(3) });
         assert_eq!(err.field(), Some("robot_id"));
     }
 
     #[test]
     fn unknown_key_is_refused() {
-        let err = decode_on_key(&lab(), "swarm/lab/robot/3/teleport", &probe_with(|_| {})).unwrap_err();
+        let err = decode_on_key(&lab(), "swarm/lab/robot/3/teleport", &with("probe", |_| {})).unwrap_err();
         assert_eq!(err.kind(), K::BadKey);
     }
 
     #[test]
     fn payload_on_a_liveliness_key_is_refused() {
-        let err = decode_on_key(&lab(), "swarm/lab/alive/3", &probe_with(|_| {})).unwrap_err();
+        let err = decode_on_key(&lab(), "swarm/lab/alive/3", &with("probe", |_| {})).unwrap_err();
         assert_eq!(err.kind(), K::KindNotAllowedOnKey);
     }
 
     #[test]
     fn swarm_message_on_a_sim_key_is_refused() {
-        let err = decode_on_key(&lab(), "sim/lab/robot/3/scan", &probe_with(|_| {})).unwrap_err();
+        let err = decode_on_key(&lab(), "sim/lab/robot/3/scan", &with("probe", |_| {})).unwrap_err();
         assert_eq!(err.kind(), K::UnknownKind);
     }
 

@@ -12,8 +12,8 @@ use swarm_sim::world::World;
 
 fn one_sim_second_of(c: &mut Criterion, name: &str, world: World) {
     let config = SimConfig::default();
-    let mut driver = ScriptedDriver::new(&world, Trajectory::FigureEight, ScriptConfig::default(), &config.robot, 1, 1)
-        .expect("valid world");
+    let mut driver =
+        ScriptedDriver::new(&world, Trajectory::FigureEight, ScriptConfig::default(), &config).expect("valid world");
     let mut sim = Sim::new(world, config).expect("valid config");
     let mut out = Vec::new();
     c.bench_function(name, |b| {

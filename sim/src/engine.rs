@@ -3,13 +3,14 @@
 //! true poses, in time order. Wheel commands go in; nothing here knows about Zenoh or files.
 
 use swarm_protocols::{
-    MessageCounter, Pose2, RobotId, RobotPose, Scan, SimClock, Stamp, TruePoses, WheelCommands, WheelReadings,
+    MessageCounter, Pose2, RobotId, RobotPose, Scan, SimClock, SimMessage, Stamp, Topic, TruePoses, WheelCommands,
+    WheelReadings,
 };
 
-use crate::geometry::Circle;
-use crate::lidar::{Lidar, LidarConfig, Scene};
+use crate::geometry::{Circle, Scene};
+use crate::lidar::{Lidar, LidarConfig, ScanHeader};
 use crate::rng::SimRng;
-use crate::robot::{Obstacles, RobotConfig, SimRobot};
+use crate::robot::{RobotConfig, SimRobot};
 use crate::world::World;
 
 /// How the simulation runs.
@@ -90,7 +91,28 @@ pub enum Output {
     Clock(SimClock),
 }
 
+impl From<Output> for SimMessage {
+    fn from(output: Output) -> Self {
+        match output {
+            Output::Scan(s) => s.into(),
+            Output::Wheels(w) => w.into(),
+            Output::Truth(t) => t.into(),
+            Output::Clock(c) => c.into(),
+        }
+    }
+}
+
 impl Output {
+    /// The key the message goes out on.
+    pub fn topic(&self) -> Topic {
+        match self {
+            Output::Scan(s) => Topic::SimScan(s.robot_id),
+            Output::Wheels(w) => Topic::SimWheels(w.robot_id),
+            Output::Truth(_) => Topic::SimTruth,
+            Output::Clock(_) => Topic::SimClock,
+        }
+    }
+
     /// The sim time the message is published at.
     pub fn stamp(&self) -> Stamp {
         match self {
@@ -105,8 +127,8 @@ impl Output {
 struct RobotSlot {
     robot: SimRobot,
     lidar: Lidar,
-    /// Poses since the current scan began (at every physics step), for per-point times.
-    scan_poses: Vec<(Stamp, Pose2)>,
+    /// Poses since the current scan began, one per physics step, for per-point times.
+    scan_poses: Vec<Pose2>,
     scan_counter: MessageCounter,
     wheel_counter: MessageCounter,
 }
@@ -115,8 +137,11 @@ struct RobotSlot {
 pub struct Sim {
     world: World,
     config: SimConfig,
-    obstacles: Obstacles,
+    scene: Scene,
     slots: Vec<RobotSlot>,
+    /// Every robot's footprint, and all but one of them: buffers reused at every step.
+    footprints: Vec<Circle>,
+    others: Vec<Circle>,
     now: Stamp,
     scan_start: Stamp,
     scan_period_ns: u64,
@@ -150,7 +175,8 @@ impl Sim {
         if config.physics_step_ns == 0 {
             return Err(SimError::BadRate { name: "physics_step_ns", value: 0.0 });
         }
-        let scan_period_ns = period_ns("lidar.scan_rate_hz", config.lidar.scan_rate_hz)?;
+        period_ns("lidar.scan_rate_hz", config.lidar.scan_rate_hz)?; // validates the rate
+        let scan_period_ns = config.lidar.period_ns();
         let wheel_period_ns = period_ns("wheel_rate_hz", config.wheel_rate_hz)?;
         let truth_period_ns = period_ns("truth_rate_hz", config.truth_rate_hz)?;
         let clock_period_ns = period_ns("clock_rate_hz", config.clock_rate_hz)?;
@@ -163,15 +189,15 @@ impl Sim {
             slots.push(RobotSlot {
                 robot,
                 lidar,
-                scan_poses: vec![(Stamp(0), spec.start)],
+                scan_poses: vec![spec.start],
                 scan_counter: MessageCounter::new(config.incarnation),
                 wheel_counter: MessageCounter::new(config.incarnation),
             });
         }
-        let obstacles =
-            Obstacles { segments: world.segments(), circles: world.cylinders.iter().map(|c| c.circle).collect() };
         Ok(Self {
-            obstacles,
+            scene: world.scene(),
+            footprints: Vec::with_capacity(slots.len()),
+            others: Vec::with_capacity(slots.len()),
             slots,
             now: Stamp(0),
             scan_start: Stamp(0),
@@ -245,16 +271,15 @@ impl Sim {
 
     fn physics_step(&mut self) {
         let dt_s = self.config.physics_step_ns as f64 * 1e-9;
-        let footprints: Vec<Circle> = self.slots.iter().map(|s| s.robot.footprint()).collect();
-        let mut others = Vec::with_capacity(footprints.len());
+        self.footprints.clear();
+        self.footprints.extend(self.slots.iter().map(|s| s.robot.footprint()));
         for (i, slot) in self.slots.iter_mut().enumerate() {
-            others.clear();
-            others.extend(footprints.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, c)| *c));
-            slot.robot.step(dt_s, &self.obstacles, &others);
+            all_but(&self.footprints, i, &mut self.others);
+            slot.robot.step(dt_s, &self.scene, &self.others);
         }
         self.now = Stamp(self.now.0 + self.config.physics_step_ns);
         for slot in &mut self.slots {
-            slot.scan_poses.push((self.now, slot.robot.world_from_base()));
+            slot.scan_poses.push(slot.robot.world_from_base());
         }
     }
 
@@ -303,28 +328,24 @@ impl Sim {
 
     fn emit_scans(&mut self, out: &mut Vec<Output>) {
         let start = self.scan_start;
-        let footprints: Vec<(RobotId, Circle)> =
-            self.slots.iter().map(|s| (s.robot.id(), s.robot.footprint())).collect();
-        for slot in &mut self.slots {
-            let id = slot.robot.id();
-            let scene = Scene {
-                segments: self.obstacles.segments.clone(),
-                circles: self
-                    .obstacles
-                    .circles
-                    .iter()
-                    .copied()
-                    .chain(footprints.iter().filter(|(other, _)| *other != id).map(|(_, c)| *c))
-                    .collect(),
-            };
+        self.footprints.clear();
+        self.footprints.extend(self.slots.iter().map(|s| s.robot.footprint()));
+        let step_s = self.config.physics_step_ns as f64 * 1e-9;
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            all_but(&self.footprints, i, &mut self.others);
             let poses = &slot.scan_poses;
-            let step_s = self.config.physics_step_ns as f64 * 1e-9;
             let pose_at = |offset_s: f64| interpolate(poses, offset_s / step_s);
             let message_id = slot.scan_counter.next_id();
-            let scan = slot.lidar.scan(id, self.config.incarnation, message_id, start, &scene, pose_at);
+            let id = slot.robot.id();
+            let scan = slot.lidar.scan(
+                ScanHeader { robot_id: id, incarnation: self.config.incarnation, message_id, stamp: start },
+                &self.scene,
+                &self.others,
+                pose_at,
+            );
             out.push(Output::Scan(scan));
             // The next revolution starts where this one ended.
-            let last = slot.scan_poses.last().copied().unwrap_or((self.now, slot.robot.world_from_base()));
+            let last = slot.scan_poses.last().copied().unwrap_or_else(|| slot.robot.world_from_base());
             slot.scan_poses.clear();
             slot.scan_poses.push(last);
         }
@@ -332,23 +353,25 @@ impl Sim {
     }
 }
 
-/// The pose `index` physics steps into `poses` (fractional: linear in position, shortest way
-/// round in heading).
-fn interpolate(poses: &[(Stamp, Pose2)], index: f64) -> Pose2 {
-    let Some(&(_, last)) = poses.last() else {
+/// Every circle of `all` but the `skip`th, into `out`.
+fn all_but(all: &[Circle], skip: usize, out: &mut Vec<Circle>) {
+    out.clear();
+    out.extend(all.iter().enumerate().filter(|&(j, _)| j != skip).map(|(_, c)| *c));
+}
+
+/// The pose `index` physics steps into `poses` (fractional, between neighbours).
+fn interpolate(poses: &[Pose2], index: f64) -> Pose2 {
+    let Some(&last) = poses.last() else {
         return Pose2::default();
     };
     if index.is_nan() || index < 0.0 {
-        return poses[0].1;
+        return poses[0];
     }
     let i = index.floor() as usize;
     if i + 1 >= poses.len() {
         return last;
     }
-    let (a, b) = (poses[i].1, poses[i + 1].1);
-    let f = index - i as f64;
-    let dtheta = swarm_agent::se2::wrap_angle(b.theta - a.theta);
-    Pose2::new(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), swarm_agent::se2::wrap_angle(a.theta + f * dtheta))
+    swarm_agent::se2::interpolate(&poses[i], &poses[i + 1], index - i as f64)
 }
 
 #[cfg(test)]

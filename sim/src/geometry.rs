@@ -81,6 +81,37 @@ pub fn ray_circle(origin: Point2, angle_rad: f64, circle: &Circle) -> Option<f64
     Ray::new(origin, angle_rad).hit_circle(circle)
 }
 
+/// The static things of a world a ray can hit and a robot can bump into: walls, obstacle edges
+/// and cylinders. Moving things (other robots) are passed alongside as circles.
+#[derive(Debug, Clone, Default)]
+pub struct Scene {
+    /// Walls and obstacle edges.
+    pub segments: Vec<Segment>,
+    /// Cylinders.
+    pub circles: Vec<Circle>,
+}
+
+impl Scene {
+    /// The true distance along a ray to the nearest thing here or in `others`, if any.
+    pub fn cast(&self, origin: Point2, angle_rad: f64, others: &[Circle]) -> Option<f64> {
+        let ray = Ray::new(origin, angle_rad);
+        let walls = self.segments.iter().filter_map(|s| ray.hit_segment(s));
+        let circles = self.circles.iter().chain(others).filter_map(|c| ray.hit_circle(c));
+        walls.chain(circles).fold(None, |best: Option<f64>, d| Some(best.map_or(d, |b| b.min(d))))
+    }
+
+    /// The smallest gap between a disc and anything here or in `others` (negative: overlap).
+    pub fn clearance(&self, center: Point2, radius_m: f64, others: &[Circle]) -> f64 {
+        let walls = self.segments.iter().map(|s| point_segment_distance(center, s) - radius_m);
+        let circles = self
+            .circles
+            .iter()
+            .chain(others)
+            .map(|c| (c.center.x - center.x).hypot(c.center.y - center.y) - c.radius_m - radius_m);
+        walls.chain(circles).fold(f64::INFINITY, f64::min)
+    }
+}
+
 /// Distance from `p` to `segment`.
 pub fn point_segment_distance(p: Point2, segment: &Segment) -> f64 {
     let (ex, ey) = (segment.b.x - segment.a.x, segment.b.y - segment.a.y);

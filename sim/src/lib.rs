@@ -1,9 +1,12 @@
 //! The simulated arena: the world file, robot motion, the LiDAR and encoder models, overhead
 //! frame rendering, the world server and the demo launcher.
 //!
-//! Here so far (issue 3, in progress): [`world`] (TOML world files), [`geometry`] (ray
-//! casting), [`lidar`] (the RPLidar S3 model), [`motor`] and [`encoder`] (the AX-12W in wheel
-//! mode) and [`rng`] (seeded randomness).
+//! Here so far (issue 3): [`world`] (TOML world files), [`geometry`] (rays, the static scene),
+//! [`robot`] (a body: kinematics, slip, motors, contact), [`motor`] and [`encoder`] (the AX-12W
+//! in wheel mode), [`lidar`] (the RPLidar S3 model), [`engine`] (the sans-IO simulation),
+//! [`script`] (scripted drives), [`logs`] (CARMEN logs and relations), [`record`] (runs written
+//! to a folder) and [`rng`] (seeded randomness). Frame rendering and the demo launcher come
+//! with issues 5 and 7.
 #![warn(missing_docs)]
 
 pub mod encoder;

@@ -8,7 +8,7 @@ use swarm_protocols::{Point2, Pose2, RobotId, Scan, ScanPoint, ScanPoints, Stamp
 
 use swarm_agent::se2::{compose, wrap_angle};
 
-use crate::geometry::{Circle, Ray, Segment};
+use crate::geometry::{Circle, Scene};
 use crate::rng::SimRng;
 
 /// The S3's range resolution as reported: whole millimetres.
@@ -47,23 +47,24 @@ impl Default for LidarConfig {
     }
 }
 
-/// What a ray can hit at one instant.
-#[derive(Debug, Clone, Default)]
-pub struct Scene {
-    /// Walls and obstacle edges.
-    pub segments: Vec<Segment>,
-    /// Cylinders and other robots' bodies.
-    pub circles: Vec<Circle>,
+impl LidarConfig {
+    /// Time of one revolution in nanoseconds (for a positive, finite scan rate).
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.scan_rate_hz).round() as u64
+    }
 }
 
-impl Scene {
-    /// The true distance along a ray, if anything is hit.
-    pub fn cast(&self, origin: Point2, angle_rad: f64) -> Option<f64> {
-        let ray = Ray::new(origin, angle_rad);
-        let walls = self.segments.iter().filter_map(|s| ray.hit_segment(s));
-        let circles = self.circles.iter().filter_map(|c| ray.hit_circle(c));
-        walls.chain(circles).fold(None, |best: Option<f64>, d| Some(best.map_or(d, |b| b.min(d))))
-    }
+/// Who sends a scan, in which sequence, and when its revolution starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScanHeader {
+    /// The robot.
+    pub robot_id: RobotId,
+    /// Its sender's incarnation.
+    pub incarnation: u64,
+    /// Its message id.
+    pub message_id: u64,
+    /// The start of the revolution.
+    pub stamp: Stamp,
 }
 
 /// The simulated LiDAR of one robot.
@@ -79,25 +80,14 @@ impl Lidar {
         Self { config, rng }
     }
 
-    /// The configuration.
-    pub fn config(&self) -> &LidarConfig {
-        &self.config
-    }
-
-    /// Time of one revolution in nanoseconds.
-    pub fn period_ns(&self) -> u64 {
-        (1e9 / self.config.scan_rate_hz).round() as u64
-    }
-
-    /// One revolution starting at `stamp`. `world_from_base_at(offset_s)` gives the robot's
-    /// true pose that many seconds into the scan, so motion during the scan shows in it.
+    /// One revolution starting at `header.stamp` in `scene`, with `others` (the other robots)
+    /// as circles. `world_from_base_at(offset_s)` gives the robot's true pose that many seconds
+    /// into the scan, so motion during the scan shows in it.
     pub fn scan(
         &mut self,
-        robot_id: RobotId,
-        incarnation: u64,
-        message_id: u64,
-        stamp: Stamp,
+        header: ScanHeader,
         scene: &Scene,
+        others: &[Circle],
         world_from_base_at: impl Fn(f64) -> Pose2,
     ) -> Scan {
         let n = self.config.samples_per_rev.max(1);
@@ -110,7 +100,7 @@ impl Lidar {
             let bearing = wrap_angle(-(f64::from(k) * step_rad));
             let world_from_laser = compose(&world_from_base_at(offset_s), &self.config.base_from_laser);
             let origin = Point2::new(world_from_laser.x, world_from_laser.y);
-            let truth = scene.cast(origin, world_from_laser.theta + bearing);
+            let truth = scene.cast(origin, world_from_laser.theta + bearing, others);
             let range_m = match truth {
                 Some(d) if !self.rng.chance(self.config.dropout_probability) => {
                     let noisy = d + self.config.range_sigma_m * self.rng.gaussian();
@@ -131,10 +121,10 @@ impl Lidar {
             });
         }
         Scan {
-            robot_id,
-            incarnation,
-            message_id,
-            stamp_ns: stamp,
+            robot_id: header.robot_id,
+            incarnation: header.incarnation,
+            message_id: header.message_id,
+            stamp_ns: header.stamp,
             range_min_m: self.config.range_min_m,
             range_max_m: self.config.range_max_m,
             points: ScanPoints(points),
@@ -161,7 +151,12 @@ mod tests {
             ..LidarConfig::default()
         };
         let mut lidar = Lidar::new(config, SimRng::new(1));
-        let scan = lidar.scan(RobotId(1), 1, 0, Stamp(0), &arena_scene(), |_| Pose2::default());
+        let scan = lidar.scan(
+            ScanHeader { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp: Stamp(0) },
+            &arena_scene(),
+            &[],
+            |_| Pose2::default(),
+        );
         assert_eq!(scan.points.0.len(), 360);
         // First point looks forward (+x): the wall at 1.05 m. A quarter turn later (clockwise)
         // it looks to −y: the wall at 0.7 m.
@@ -178,7 +173,12 @@ mod tests {
         let mut lidar = Lidar::new(config, SimRng::new(1));
         // Driving +x at 1 m/s: the point looking backwards (k = 2, half a revolution = 50 ms
         // later) is 5 cm further from the back wall.
-        let scan = lidar.scan(RobotId(1), 1, 0, Stamp(0), &arena_scene(), |t| Pose2::new(t, 0.0, 0.0));
+        let scan = lidar.scan(
+            ScanHeader { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp: Stamp(0) },
+            &arena_scene(),
+            &[],
+            |t| Pose2::new(t, 0.0, 0.0),
+        );
         assert!((scan.points.0[2].range_m - 1.10).abs() < 1e-3, "{:?}", scan.points.0[2]);
     }
 }

@@ -53,6 +53,11 @@ impl Motor {
         self.speed_rad_s
     }
 
+    /// Sets the speed a `next_speed` computed (the step was taken).
+    pub(crate) fn set_speed(&mut self, speed_rad_s: f64) {
+        self.speed_rad_s = speed_rad_s;
+    }
+
     /// Changes the battery voltage (it sags as the run goes on).
     pub fn set_battery_voltage(&mut self, volts: f64) {
         self.config.battery_voltage_v = volts;
@@ -68,15 +73,21 @@ impl Motor {
         ratio * c.no_load_speed_rad_s * (c.battery_voltage_v / c.nominal_voltage_v) * (1.0 - c.load_fraction)
     }
 
-    /// Advances `dt_s` under `word`. A stalled wheel (its robot against a wall) stops.
-    pub fn step(&mut self, word: u16, dt_s: f64, stalled: bool) -> f64 {
-        let target = if stalled { 0.0 } else { self.steady_speed_rad_s(word) };
+    /// The speed `dt_s` from now under `word`, without moving there. A stalled wheel (its robot
+    /// against a wall) stops.
+    pub fn next_speed(&self, word: u16, dt_s: f64, stalled: bool) -> f64 {
+        if stalled {
+            return 0.0;
+        }
+        let target = self.steady_speed_rad_s(word);
         let blend =
             if self.config.time_constant_s > 0.0 { 1.0 - (-dt_s / self.config.time_constant_s).exp() } else { 1.0 };
-        self.speed_rad_s += (target - self.speed_rad_s) * blend;
-        if stalled {
-            self.speed_rad_s = 0.0;
-        }
+        self.speed_rad_s + (target - self.speed_rad_s) * blend
+    }
+
+    /// Advances `dt_s` under `word`; returns the new speed.
+    pub fn step(&mut self, word: u16, dt_s: f64, stalled: bool) -> f64 {
+        self.speed_rad_s = self.next_speed(word, dt_s, stalled);
         self.speed_rad_s
     }
 }

@@ -19,7 +19,6 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use swarm_agent::odometry::{WheelOdometry, WheelOdometryConfig};
 use swarm_agent::se2;
 use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
 
@@ -206,16 +205,8 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         .map_err(|source| RecordError::Io { path: options.out.display().to_string(), source })?;
     let started = Instant::now();
     let config = options.sim.clone();
-    let mut driver = ScriptedDriver::new(
-        world,
-        options.trajectory,
-        ScriptConfig::default(),
-        &config.robot,
-        config.seed,
-        config.incarnation,
-    )?;
-    let drive = config.robot.drive().map_err(SimError::from)?;
-    let mut odometry = WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(drive.wheel_count()));
+    let mut driver = ScriptedDriver::new(world, options.trajectory, ScriptConfig::default(), &config)?;
+    driver.keep_odometry(robot);
     let base_from_laser = config.lidar.base_from_laser;
     let mut sim = Sim::new(world.clone(), config)?;
 
@@ -239,8 +230,10 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         sim_seconds: 0.0,
         wall_seconds: 0.0,
     };
-    // Odometry and truth of the logged robot, and its scan times.
-    let mut odometry_history: Vec<(Stamp, Pose2, (f64, f64))> = Vec::new();
+    // Odometry (poses, and forward speed and turn rate alongside) and truth of the logged
+    // robot, and its logged scan times.
+    let mut odometry_poses: Vec<(Stamp, Pose2)> = Vec::new();
+    let mut odometry_twists: Vec<(f64, f64)> = Vec::new();
     let mut truth_history: Vec<(Stamp, Pose2)> = Vec::new();
     let mut scan_stamps: Vec<Stamp> = Vec::new();
     let mut odometry_origin: Option<Stamp> = None;
@@ -253,24 +246,21 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         let next = Stamp((sim.now().0 + chunk_ns).min(until.0));
         out.clear();
         driver.run(&mut sim, next, &mut out)?;
+        // The driver's odometry of the logged robot: the origin once every wheel is tracked,
+        // then each step.
+        let (origin, steps) = driver.take_odometry(robot);
+        if let (None, Some(origin)) = (odometry_origin, origin) {
+            odometry_origin = Some(origin);
+            odometry_poses.push((origin, Pose2::default()));
+            odometry_twists.push((0.0, 0.0));
+        }
+        for step in steps {
+            odometry_poses.push((step.stamp, step.pose));
+            odometry_twists.push((step.twist.vx_m_s, step.twist.omega_rad_s));
+        }
         for output in out.drain(..) {
             match output {
                 Output::Wheels(readings) => {
-                    if readings.robot_id == robot {
-                        match odometry.update(&readings) {
-                            Ok(Some(step)) => odometry_history.push((
-                                step.stamp,
-                                step.pose,
-                                (step.twist.vx_m_s, step.twist.omega_rad_s),
-                            )),
-                            // The first readings with every wheel tracked: the origin.
-                            Ok(None) if odometry.unwrappers().iter().all(|u| u.state().is_some()) => {
-                                odometry_origin.get_or_insert(readings.stamp_ns);
-                                odometry_history.push((readings.stamp_ns, Pose2::default(), (0.0, 0.0)));
-                            }
-                            Ok(None) | Err(_) => {}
-                        }
-                    }
                     summary.wheel_messages += 1;
                     message_line(&mut wheels, readings.into())?;
                 }
@@ -283,31 +273,32 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
                 }
                 Output::Scan(scan) => {
                     if scan.robot_id == robot {
-                        let history: Vec<(Stamp, Pose2)> = odometry_history.iter().map(|(t, p, _)| (*t, *p)).collect();
                         // Until every wheel's encoder is tracked there is no odometry to log
                         // (a wheel that starts in its blind zone reads garbage until it turns).
                         let pose = match odometry_origin {
-                            Some(origin) if origin <= scan.stamp_ns => pose_at(&history, scan.stamp_ns),
+                            Some(origin) if origin <= scan.stamp_ns => pose_at(&odometry_poses, scan.stamp_ns),
                             _ => None,
                         };
-                        let Some(pose) = pose else {
-                            summary.clf_skipped += 1;
-                            summary.scans += 1;
-                            message_line(&mut scans, scan.into())?;
-                            continue;
-                        };
-                        let twist = odometry_history
-                            .iter()
-                            .find(|(t, _, _)| *t >= scan.stamp_ns)
-                            .map_or((0.0, 0.0), |(_, _, twist)| *twist);
-                        let record = laser_record(&scan, pose, &base_from_laser, twist);
-                        clf.line(record.to_robotlaser1(options.sim.lidar.range_sigma_m, "swarm-sim").as_bytes())?;
-                        summary.clf_records += 1;
-                        scan_stamps.push(scan.stamp_ns);
-                        // Keep only the odometry a later scan can still need.
-                        let keep_from =
-                            odometry_history.partition_point(|(t, _, _)| *t < scan.stamp_ns).saturating_sub(1);
-                        odometry_history.drain(..keep_from);
+                        match pose {
+                            None => summary.clf_skipped += 1,
+                            Some(pose) => {
+                                let twist = odometry_poses
+                                    .iter()
+                                    .position(|(t, _)| *t >= scan.stamp_ns)
+                                    .map_or((0.0, 0.0), |i| odometry_twists[i]);
+                                let record = laser_record(&scan, pose, &base_from_laser, twist);
+                                clf.line(
+                                    record.to_robotlaser1(options.sim.lidar.range_sigma_m, "swarm-sim").as_bytes(),
+                                )?;
+                                summary.clf_records += 1;
+                                scan_stamps.push(scan.stamp_ns);
+                                // Keep only the odometry a later scan can still need.
+                                let keep_from =
+                                    odometry_poses.partition_point(|(t, _)| *t < scan.stamp_ns).saturating_sub(1);
+                                odometry_poses.drain(..keep_from);
+                                odometry_twists.drain(..keep_from);
+                            }
+                        }
                     }
                     summary.scans += 1;
                     message_line(&mut scans, scan.into())?;
@@ -327,7 +318,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         m.theta = se2::wrap_angle(m.theta);
         Some(Relation { t1_s: t1.as_nanos() as f64 * 1e-9, t2_s: t2.as_nanos() as f64 * 1e-9, t1_from_t2: m })
     };
-    let period_ns = (1e9 / options.sim.lidar.scan_rate_hz).round() as u64;
+    let period_ns = options.sim.lidar.period_ns();
     let gap_ns = (options.relation_gap_s * 1e9).round() as u64;
     for pair in scan_stamps.windows(2) {
         if let Some(r) = relation(pair[0], pair[1]) {

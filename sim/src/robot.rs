@@ -7,7 +7,7 @@ use swarm_agent::se2;
 use swarm_protocols::{Point2, Pose2, RobotId, Stamp, WheelReading};
 
 use crate::encoder::{Encoder, EncoderConfig};
-use crate::geometry::{point_segment_distance, Circle, Segment};
+use crate::geometry::{Circle, Scene};
 use crate::motor::{Motor, MotorConfig};
 use crate::rng::SimRng;
 
@@ -60,28 +60,6 @@ impl RobotConfig {
     /// The drive these dimensions make.
     pub fn drive(&self) -> Result<Drive, KinematicsError> {
         Drive::omni4_x(self.wheel_radius_m, self.centre_to_wheel_m)
-    }
-}
-
-/// What a robot can bump into, other than other robots.
-#[derive(Debug, Clone, Default)]
-pub struct Obstacles {
-    /// Walls and obstacle edges.
-    pub segments: Vec<Segment>,
-    /// Cylinders.
-    pub circles: Vec<Circle>,
-}
-
-impl Obstacles {
-    /// The smallest gap between a disc and anything here or in `others` (negative: overlap).
-    pub fn clearance(&self, center: Point2, radius_m: f64, others: &[Circle]) -> f64 {
-        let walls = self.segments.iter().map(|s| point_segment_distance(center, s) - radius_m);
-        let circles = self
-            .circles
-            .iter()
-            .chain(others)
-            .map(|c| (c.center.x - center.x).hypot(c.center.y - center.y) - c.radius_m - radius_m);
-        walls.chain(circles).fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -205,7 +183,7 @@ impl SimRobot {
     }
 
     /// Advances `dt_s`. `others` are the other robots' footprints.
-    pub fn step(&mut self, dt_s: f64, obstacles: &Obstacles, others: &[Circle]) {
+    pub fn step(&mut self, dt_s: f64, scene: &Scene, others: &[Circle]) {
         // Slip: each wheel's varying part relaxes towards zero with fresh noise.
         let decay = (-dt_s / self.slip.correlation_time_s.max(1e-6)).exp();
         let kick = self.slip.sigma_fraction * (1.0 - decay * decay).sqrt();
@@ -213,14 +191,14 @@ impl SimRobot {
             wheel.slip_noise = decay * wheel.slip_noise + kick * self.rng.gaussian();
         }
         let here = Point2::new(self.world_from_base.x, self.world_from_base.y);
-        let before = obstacles.clearance(here, self.radius_m, others);
+        let before = scene.clearance(here, self.radius_m, others);
         if self.stalled {
             // Pressed against something: it stays put while the commands push it that way.
             let steady: Vec<f64> =
                 self.wheels.iter().zip(&self.words).map(|(w, &word)| w.motor.steady_speed_rad_s(word)).collect();
             let pushing = self.drive.forward(&steady).map(|s| s.twist).unwrap_or_default();
-            let probe = se2::integrate(&self.world_from_base, &pushing, 1e-3).pose;
-            if obstacles.clearance(Point2::new(probe.x, probe.y), self.radius_m, others) <= before {
+            let probe = se2::compose(&self.world_from_base, &se2::twist_motion(&pushing, 1e-3));
+            if scene.clearance(Point2::new(probe.x, probe.y), self.radius_m, others) <= before {
                 for (wheel, &word) in self.wheels.iter_mut().zip(&self.words) {
                     wheel.motor.step(word, dt_s, true);
                 }
@@ -229,17 +207,16 @@ impl SimRobot {
             self.stalled = false;
         }
         // Where the wheels would take the robot if nothing were in the way.
-        let mut free_motors: Vec<Motor> = self.wheels.iter().map(|w| w.motor.clone()).collect();
         let wheel_speeds: Vec<f64> =
-            free_motors.iter_mut().zip(&self.words).map(|(m, &word)| m.step(word, dt_s, false)).collect();
+            self.wheels.iter().zip(&self.words).map(|(w, &word)| w.motor.next_speed(word, dt_s, false)).collect();
         let ground: Vec<f64> = wheel_speeds
             .iter()
             .zip(&self.wheels)
             .map(|(&speed, w)| speed * (1.0 - self.slip.mean_fraction - w.slip_noise))
             .collect();
         let twist = self.drive.forward(&ground).map(|s| s.twist).unwrap_or_default();
-        let next = se2::integrate(&self.world_from_base, &twist, dt_s).pose;
-        let after = obstacles.clearance(Point2::new(next.x, next.y), self.radius_m, others);
+        let next = se2::compose(&self.world_from_base, &se2::twist_motion(&twist, dt_s));
+        let after = scene.clearance(Point2::new(next.x, next.y), self.radius_m, others);
         let blocked = after < 0.0 && after < before;
         if blocked {
             self.contacts += 1;
@@ -252,8 +229,8 @@ impl SimRobot {
             self.stalled = false;
             self.twist = twist;
             self.world_from_base = next;
-            for ((wheel, motor), &speed) in self.wheels.iter_mut().zip(free_motors).zip(&wheel_speeds) {
-                wheel.motor = motor;
+            for (wheel, &speed) in self.wheels.iter_mut().zip(&wheel_speeds) {
+                wheel.motor.set_speed(speed);
                 wheel.angle_rad += speed * dt_s;
             }
         }
@@ -271,8 +248,8 @@ mod tests {
     use crate::world::World;
     use swarm_agent::control::wheel_speed::moving_speed_word;
 
-    fn arena() -> Obstacles {
-        Obstacles { segments: World::default_arena().expect("valid").segments(), circles: vec![] }
+    fn arena() -> Scene {
+        Scene { segments: World::default_arena().expect("valid").segments(), circles: vec![] }
     }
 
     fn no_slip() -> RobotConfig {
@@ -284,11 +261,12 @@ mod tests {
 
     #[test]
     fn equal_words_on_all_wheels_turn_it_on_the_spot() {
+        let scene = arena();
         let config = no_slip();
         let mut robot = SimRobot::new(RobotId(1), Pose2::default(), 0.1, &config, SimRng::new(1)).expect("geometry");
         robot.command(&[moving_speed_word(0.3); 4]);
         for _ in 0..1000 {
-            robot.step(0.001, &arena(), &[]);
+            robot.step(0.001, &scene, &[]);
         }
         let pose = robot.world_from_base();
         assert!(pose.x.hypot(pose.y) < 1e-9, "{pose:?}");
@@ -297,6 +275,7 @@ mod tests {
 
     #[test]
     fn driving_into_a_wall_stops_it_and_stalls_the_wheels() {
+        let scene = arena();
         let config = no_slip();
         let drive = config.drive().expect("geometry");
         let mut robot =
@@ -307,7 +286,7 @@ mod tests {
         let words: Vec<u16> = speeds.iter().map(|s| moving_speed_word(s / full)).collect();
         robot.command(&words);
         for _ in 0..3000 {
-            robot.step(0.001, &arena(), &[]);
+            robot.step(0.001, &scene, &[]);
         }
         let pose = robot.world_from_base();
         assert!(pose.x <= 1.05 - 0.1 + 1e-9 && pose.x > 0.9, "{pose:?}");
@@ -317,13 +296,14 @@ mod tests {
         let back: Vec<u16> = speeds.iter().map(|s| moving_speed_word(-s / full)).collect();
         robot.command(&back);
         for _ in 0..200 {
-            robot.step(0.001, &arena(), &[]);
+            robot.step(0.001, &scene, &[]);
         }
         assert!(!robot.stalled() && robot.world_from_base().x < pose.x);
     }
 
     #[test]
     fn slip_makes_it_travel_less_than_its_wheels_say() {
+        let scene = arena();
         let slippy = RobotConfig {
             slip: SlipConfig { mean_fraction: 0.1, sigma_fraction: 0.0, correlation_time_s: 1.0 },
             ..no_slip()
@@ -336,7 +316,7 @@ mod tests {
             let speeds = drive.inverse(&BodyTwist { vx_m_s: 0.0, vy_m_s: 0.2, omega_rad_s: 0.0 });
             robot.command(&speeds.iter().map(|s| moving_speed_word(s / 40.0)).collect::<Vec<_>>());
             for _ in 0..1000 {
-                robot.step(0.001, &arena(), &[]);
+                robot.step(0.001, &scene, &[]);
             }
             distances.push(robot.world_from_base().y);
         }

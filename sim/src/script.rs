@@ -6,17 +6,17 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
 
 use swarm_agent::control::{WheelSpeedConfig, WheelSpeedController};
 use swarm_agent::kinematics::{BodyTwist, Drive};
-use swarm_agent::odometry::{WheelOdometry, WheelOdometryConfig};
+use swarm_agent::odometry::{OdometryStep, WheelOdometry, WheelOdometryConfig};
 use swarm_agent::se2::wrap_angle;
 use swarm_protocols::{MessageCounter, Point2, Pose2, RobotId, Stamp, WheelCommands, WheelReadings};
 
-use crate::engine::{Output, Sim, SimError};
-use crate::geometry::Circle;
+use crate::engine::{Output, Sim, SimConfig, SimError};
+use crate::geometry::{Circle, Scene};
 use crate::rng::SimRng;
-use crate::robot::{Obstacles, RobotConfig};
 use crate::world::World;
 
 /// What the robots do.
@@ -95,22 +95,20 @@ impl Default for ScriptConfig {
 /// Where a robot may go without meeting anything: clear of the static world by the margin, and
 /// on its own side of the midline to every other robot's start.
 struct Room {
-    obstacles: Obstacles,
+    scene: Arc<Scene>,
     start: Point2,
     radius_m: f64,
     margin_m: f64,
-    others: Vec<Circle>,
+    /// Each other robot's start footprint, with half the gap to it at the start.
+    others: Vec<(Circle, f64)>,
 }
 
 impl Room {
     fn allows(&self, p: Point2) -> bool {
-        if self.obstacles.clearance(p, self.radius_m, &[]) < self.margin_m {
+        if self.scene.clearance(p, self.radius_m, &[]) < self.margin_m {
             return false;
         }
-        self.others.iter().all(|o| {
-            let gap_at_start = dist(self.start, o.center) - o.radius_m - self.radius_m;
-            dist(p, o.center) - o.radius_m - self.radius_m >= 0.5 * gap_at_start
-        })
+        self.others.iter().all(|(o, half_gap)| dist(p, o.center) - o.radius_m - self.radius_m >= *half_gap)
     }
 }
 
@@ -209,6 +207,8 @@ struct Driven {
     room: Room,
     drive: Drive,
     odometry: WheelOdometry,
+    /// Odometry steps kept for the caller, if asked for.
+    kept: Option<Vec<OdometryStep>>,
     controllers: Vec<WheelSpeedController>,
     last_stamp: Option<f64>,
     counter: MessageCounter,
@@ -229,17 +229,10 @@ impl fmt::Debug for ScriptedDriver {
 
 impl ScriptedDriver {
     /// A driver for every robot in `world`, each with its own random stream from `seed`.
-    pub fn new(
-        world: &World,
-        trajectory: Trajectory,
-        config: ScriptConfig,
-        robot: &RobotConfig,
-        seed: u64,
-        incarnation: u64,
-    ) -> Result<Self, SimError> {
-        let obstacles =
-            Obstacles { segments: world.segments(), circles: world.cylinders.iter().map(|c| c.circle).collect() };
-        let mut rng = SimRng::new(seed ^ 0x5c41_97e0);
+    pub fn new(world: &World, trajectory: Trajectory, config: ScriptConfig, sim: &SimConfig) -> Result<Self, SimError> {
+        let scene = Arc::new(world.scene());
+        let incarnation = sim.incarnation;
+        let mut rng = SimRng::new(sim.seed ^ 0x5c41_97e0);
         let mut robots = Vec::new();
         for spec in &world.robots {
             let start = Point2::new(spec.start.x, spec.start.y);
@@ -247,15 +240,14 @@ impl ScriptedDriver {
                 .robots
                 .iter()
                 .filter(|o| o.id != spec.id)
-                .map(|o| Circle { center: Point2::new(o.start.x, o.start.y), radius_m: o.radius_m })
+                .map(|o| {
+                    let circle = Circle { center: Point2::new(o.start.x, o.start.y), radius_m: o.radius_m };
+                    let gap_at_start = dist(start, circle.center) - circle.radius_m - spec.radius_m;
+                    (circle, 0.5 * gap_at_start)
+                })
                 .collect();
-            let room = Room {
-                obstacles: obstacles.clone(),
-                start,
-                radius_m: spec.radius_m,
-                margin_m: config.margin_m,
-                others,
-            };
+            let room =
+                Room { scene: Arc::clone(&scene), start, radius_m: spec.radius_m, margin_m: config.margin_m, others };
             let plan = match trajectory {
                 Trajectory::Stationary => Plan::Hold,
                 Trajectory::FigureEight => {
@@ -279,13 +271,14 @@ impl ScriptedDriver {
                     rng: rng.fork(u64::from(spec.id.0)),
                 },
             };
-            let drive = robot.drive()?;
+            let drive = sim.robot.drive()?;
             let wheels = drive.wheel_count();
             robots.push(Driven {
                 id: spec.id,
                 plan,
                 room,
                 odometry: WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(wheels)),
+                kept: None,
                 drive,
                 controllers: (0..wheels).map(|_| WheelSpeedController::new(config.wheel_speed.clone())).collect(),
                 last_stamp: None,
@@ -303,6 +296,23 @@ impl ScriptedDriver {
             .collect()
     }
 
+    /// Keeps this robot's wheel odometry steps for `take_odometry` (the driver runs the
+    /// odometry anyway, for its wheel speed loops).
+    pub fn keep_odometry(&mut self, id: RobotId) {
+        if let Some(robot) = self.robots.iter_mut().find(|r| r.id == id) {
+            robot.kept.get_or_insert_with(Vec::new);
+        }
+    }
+
+    /// The robot's odometry steps kept since the last call, and the time its odometry frame
+    /// started (`None` until every wheel is tracked).
+    pub fn take_odometry(&mut self, id: RobotId) -> (Option<Stamp>, Vec<OdometryStep>) {
+        match self.robots.iter_mut().find(|r| r.id == id) {
+            Some(robot) => (robot.odometry.origin(), robot.kept.as_mut().map(std::mem::take).unwrap_or_default()),
+            None => (None, Vec::new()),
+        }
+    }
+
     /// Takes a robot's wheel readings and its true pose; returns the wheel command to send.
     pub fn on_wheels(&mut self, readings: &WheelReadings, world_from_base: Pose2) -> Option<WheelCommands> {
         let config = &self.config;
@@ -312,7 +322,12 @@ impl ScriptedDriver {
         robot.last_stamp = Some(t);
         // The odometry runs the wheels' unwrappers; each wheel's own speed estimate closes its
         // loop (a wheel not tracked yet, say stopped in its blind zone, runs open loop).
-        let _ = robot.odometry.update(readings);
+        // (The sim's readings are in order and complete, so an update error cannot happen.)
+        if let Ok(Some(step)) = robot.odometry.update(readings) {
+            if let Some(kept) = robot.kept.as_mut() {
+                kept.push(step);
+            }
+        }
         let measured: Vec<Option<f64>> =
             robot.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
         let twist = match robot.plan.at(t, &robot.room, config) {

@@ -6,7 +6,7 @@ use std::path::Path;
 use serde::Deserialize;
 use swarm_protocols::{Point2, Pose2, RobotId};
 
-use crate::geometry::{Circle, Segment};
+use crate::geometry::{Circle, Scene, Segment};
 
 /// The default arena of seed 003 (2.1 m × 1.4 m, three robots, one target cylinder).
 pub const DEFAULT_WORLD_TOML: &str = include_str!("../worlds/default.toml");
@@ -230,6 +230,11 @@ impl World {
             out.extend((0..n).map(|i| Segment { a: obstacle.polygon[i], b: obstacle.polygon[(i + 1) % n] }));
         }
         out
+    }
+
+    /// The static things of the world: walls, obstacle edges and cylinders.
+    pub fn scene(&self) -> Scene {
+        Scene { segments: self.segments(), circles: self.cylinders.iter().map(|c| c.circle).collect() }
     }
 
     /// The robot with this id.

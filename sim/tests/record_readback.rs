@@ -18,6 +18,20 @@ fn out_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// Recording options for the default arena; tests change what they need.
+fn options(out: &Path, seconds: f64, trajectory: Trajectory, seed: u64) -> RecordOptions {
+    RecordOptions {
+        world: World::default_arena().expect("valid"),
+        world_source: "<default arena>".into(),
+        seconds,
+        trajectory,
+        out: out.to_path_buf(),
+        sim: SimConfig { seed, ..SimConfig::default() },
+        robot: None,
+        relation_gap_s: 10.0,
+    }
+}
+
 fn messages(path: &Path) -> Vec<SimMessage> {
     let text = std::fs::read_to_string(path).expect("readable");
     text.lines().map(|l| SimMessage::decode(l.as_bytes()).expect("every line is a valid message")).collect()
@@ -30,16 +44,7 @@ fn heading_error(a: f64, b: f64) -> f64 {
 #[test]
 fn clf_and_relations_agree_with_the_recorded_truth() {
     let out = out_dir("record-readback");
-    let options = RecordOptions {
-        world: World::default_arena().expect("valid"),
-        world_source: "<default arena>".into(),
-        seconds: 23.0,
-        trajectory: Trajectory::RandomWalk,
-        out: out.clone(),
-        sim: SimConfig { seed: 4, ..SimConfig::default() },
-        robot: Some(RobotId(2)),
-        relation_gap_s: 10.0,
-    };
+    let options = RecordOptions { robot: Some(RobotId(2)), ..options(&out, 23.0, Trajectory::RandomWalk, 4) };
     let summary = record(&options).expect("recording works");
 
     // The recorded truth and scans of robot 2.
@@ -146,17 +151,7 @@ fn clf_and_relations_agree_with_the_recorded_truth() {
 fn the_same_seed_records_the_same_bytes() {
     let run = |name: &str, seed: u64| {
         let out = out_dir(name);
-        let options = RecordOptions {
-            world: World::default_arena().expect("valid"),
-            world_source: "<default arena>".into(),
-            seconds: 2.0,
-            trajectory: Trajectory::FigureEight,
-            out: out.clone(),
-            sim: SimConfig { seed, ..SimConfig::default() },
-            robot: None,
-            relation_gap_s: 10.0,
-        };
-        record(&options).expect("recording works");
+        record(&options(&out, 2.0, Trajectory::FigureEight, seed)).expect("recording works");
         ["scans.jsonl", "wheels.jsonl", "truth.jsonl", "run.clf", "run.relations"]
             .map(|f| std::fs::read(out.join(f)).expect("written"))
     };
@@ -167,16 +162,7 @@ fn the_same_seed_records_the_same_bytes() {
 #[test]
 fn an_unknown_robot_is_refused_before_anything_is_written() {
     let out = out_dir("record-unknown-robot");
-    let options = RecordOptions {
-        world: World::default_arena().expect("valid"),
-        world_source: "<default arena>".into(),
-        seconds: 1.0,
-        trajectory: Trajectory::Stationary,
-        out: out.clone(),
-        sim: SimConfig::default(),
-        robot: Some(RobotId(42)),
-        relation_gap_s: 10.0,
-    };
+    let options = RecordOptions { robot: Some(RobotId(42)), ..options(&out, 1.0, Trajectory::Stationary, 1) };
     let err = record(&options).expect_err("robot 42 is not in the default arena");
     assert!(err.to_string().contains("no robot 42") && err.to_string().contains("1, 2, 3"), "{err}");
     assert!(!out.exists());

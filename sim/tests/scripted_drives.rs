@@ -18,8 +18,7 @@ struct Run {
 
 fn drive(world: World, trajectory: Trajectory, seconds: f64, seed: u64) -> Run {
     let config = SimConfig { seed, ..SimConfig::default() };
-    let mut driver =
-        ScriptedDriver::new(&world, trajectory, ScriptConfig::default(), &config.robot, seed, 1).expect("valid world");
+    let mut driver = ScriptedDriver::new(&world, trajectory, ScriptConfig::default(), &config).expect("valid world");
     let starts: Vec<Pose2> = world.robots.iter().map(|r| r.start).collect();
     let mut sim = Sim::new(world, config).expect("valid config");
     let mut out = Vec::new();

@@ -3,7 +3,8 @@
 //! dropouts at the configured rate. (The LiDAR odometry must not turn this noise into motion.)
 
 use swarm_protocols::{Pose2, RobotId, Stamp};
-use swarm_sim::lidar::{Lidar, LidarConfig, Scene};
+use swarm_sim::geometry::Scene;
+use swarm_sim::lidar::{Lidar, LidarConfig, ScanHeader};
 use swarm_sim::rng::SimRng;
 use swarm_sim::world::World;
 
@@ -16,8 +17,18 @@ fn consecutive_scans_of_a_still_robot_differ_only_by_noise() {
     let (sigma, dropout) = (config.range_sigma_m, config.dropout_probability);
     let mut lidar = Lidar::new(config, SimRng::new(2024));
     let pose = world.robots[0].start;
-    let first = lidar.scan(RobotId(1), 1, 0, Stamp(0), &scene, |_| pose);
-    let second = lidar.scan(RobotId(1), 1, 1, Stamp(100_000_000), &scene, |_| pose);
+    let first = lidar.scan(
+        ScanHeader { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp: Stamp(0) },
+        &scene,
+        &[],
+        |_| pose,
+    );
+    let second = lidar.scan(
+        ScanHeader { robot_id: RobotId(1), incarnation: 1, message_id: 1, stamp: Stamp(100_000_000) },
+        &scene,
+        &[],
+        |_| pose,
+    );
     let (a, b) = (&first.points.0, &second.points.0);
     assert_eq!(a.len(), 3_200);
     assert_eq!(a.len(), b.len());
@@ -59,8 +70,12 @@ fn the_same_seed_gives_the_same_scan() {
     let world = World::default_arena().expect("valid");
     let scene = Scene { segments: world.segments(), circles: vec![] };
     let scan = |seed| {
-        Lidar::new(LidarConfig::default(), SimRng::new(seed))
-            .scan(RobotId(1), 1, 0, Stamp(0), &scene, |_| Pose2::default())
+        Lidar::new(LidarConfig::default(), SimRng::new(seed)).scan(
+            ScanHeader { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp: Stamp(0) },
+            &scene,
+            &[],
+            |_| Pose2::default(),
+        )
     };
     assert_eq!(scan(5), scan(5));
     assert_ne!(scan(5), scan(6));

@@ -66,6 +66,9 @@ pub struct Ax12Config {
     pub vouch_span_rad: f64,
 }
 
+/// Where the blind zone starts (the end of the valid range, 300°), radians.
+const ZONE_START_RAD: f64 = RANGE_DEG * (std::f64::consts::PI / 180.0);
+
 /// Rejected readings kept for re-acquisition (enough to span `vouch_span_rad` at high rates).
 const REJECTED_KEPT: usize = 16;
 
@@ -208,27 +211,66 @@ impl Ax12Unwrapper {
     }
 
     fn in_valid_window(&self, angle: f64) -> bool {
-        angle >= self.config.edge_guard_rad && angle <= RANGE_DEG.to_radians() - self.config.edge_guard_rad
+        angle >= self.config.edge_guard_rad && angle <= ZONE_START_RAD - self.config.edge_guard_rad
     }
 
-    fn signed_speed(&self, raw: u16) -> Option<f64> {
-        if !self.config.use_present_speed
-            || raw > AX12_SPEED_WORD_MAX
-            || raw & MAGNITUDE_MASK >= self.config.speed_saturation_raw
-        {
-            return None;
+    /// What the present-speed register says: a speed, a saturated lower bound, or nothing.
+    fn register(&self, raw: u16) -> Register {
+        if !self.config.use_present_speed || raw > AX12_SPEED_WORD_MAX {
+            return Register::Silent;
         }
-        Some(f64::from(word_value(raw)) * self.config.speed_unit_rad_s)
-    }
-
-    /// The speed a saturated present-speed register still vouches for (signed), if it is one.
-    fn saturated_speed(&self, raw: u16) -> Option<f64> {
-        let magnitude = raw & MAGNITUDE_MASK;
-        if !self.config.use_present_speed || raw > AX12_SPEED_WORD_MAX || magnitude < self.config.speed_saturation_raw {
-            return None;
+        if raw & MAGNITUDE_MASK < self.config.speed_saturation_raw {
+            return Register::Speed(f64::from(word_value(raw)) * self.config.speed_unit_rad_s);
         }
         let floor = f64::from(self.config.speed_saturation_raw) * self.config.speed_unit_rad_s;
-        Some(if word_value(raw) < 0 { -floor } else { floor })
+        Register::AtLeast(if word_value(raw) < 0 { -floor } else { floor })
+    }
+
+    /// Keeps a valid-window reading the filter did not take, at most `keep` of them.
+    fn remember(&mut self, rejected: Rejected, keep: usize) {
+        self.rejected.push(rejected);
+        if self.rejected.len() > keep {
+            self.rejected.remove(0);
+        }
+    }
+
+    /// No track yet: start one once consecutive readings agree with each other and with the
+    /// speed register (a wheel that starts in the blind zone reads garbage).
+    fn start(&mut self, reading: &WheelReading, measured: f64, register: Register) -> ReadingOutcome {
+        if !self.in_valid_window(measured) {
+            self.rejected.clear();
+            return ReadingOutcome::Waiting;
+        }
+        if self.rejected.last().is_some_and(|r| r.stamp >= reading.stamp_ns) {
+            self.counters.ignored += 1;
+            return ReadingOutcome::Ignored;
+        }
+        let needed = self.config.reacquire_after.max(3);
+        self.remember(Rejected { stamp: reading.stamp_ns, angle: measured, register }, needed);
+        let fitted = match self.rejected.len() >= needed {
+            true => self.steps_fit(&self.rejected, None),
+            false => None,
+        };
+        let Some(steps) = fitted else {
+            return ReadingOutcome::Waiting;
+        };
+        self.rejected.clear();
+        let (speed, speed_variance) = match (register, steps.last()) {
+            (Register::Speed(speed), _) => (speed, self.config.speed_sigma_rad_s.powi(2)),
+            (_, Some(&(dt, step))) => (step / dt, (2.0 * self.config.position_sigma_rad / dt).powi(2)),
+            _ => (0.0, 100.0),
+        };
+        let track = Track::fresh(
+            measured,
+            speed,
+            self.config.position_sigma_rad.powi(2),
+            speed_variance,
+            self.config.max_accel_rad_s2,
+            reading.stamp_ns,
+        );
+        self.track = Some(track);
+        self.counters.accepted += 1;
+        ReadingOutcome::Started(track.report())
     }
 
     /// Takes one reading.
@@ -239,58 +281,9 @@ impl Ax12Unwrapper {
         }
         let measured = position_angle_rad(reading.position_raw);
         let valid_window = self.in_valid_window(measured);
+        let register = self.register(reading.speed_raw);
         let Some(mut track) = self.track else {
-            // Start only once consecutive readings agree with each other and with the speed
-            // register: a wheel that starts in the blind zone reads garbage.
-            if !valid_window {
-                self.rejected.clear();
-                return ReadingOutcome::Waiting;
-            }
-            if self.rejected.last().is_some_and(|r| r.stamp >= reading.stamp_ns) {
-                self.counters.ignored += 1;
-                return ReadingOutcome::Ignored;
-            }
-            let register = match (self.signed_speed(reading.speed_raw), self.saturated_speed(reading.speed_raw)) {
-                (Some(speed), _) => Register::Speed(speed),
-                (None, Some(floor)) => Register::AtLeast(floor),
-                (None, None) => Register::Silent,
-            };
-            self.rejected.push(Rejected { stamp: reading.stamp_ns, angle: measured, register });
-            let needed = self.config.reacquire_after.max(3);
-            if self.rejected.len() > needed {
-                self.rejected.remove(0);
-            }
-            let fitted = match self.rejected.len() >= needed {
-                true => self.steps_fit(&self.rejected, None),
-                false => None,
-            };
-            let Some(steps) = fitted else {
-                return ReadingOutcome::Waiting;
-            };
-            self.rejected.clear();
-            let (speed, speed_variance) = match (register, steps.last()) {
-                (Register::Speed(speed), _) => (speed, self.config.speed_sigma_rad_s.powi(2)),
-                (_, Some(&(dt, step))) => (step / dt, (2.0 * self.config.position_sigma_rad / dt).powi(2)),
-                _ => (0.0, 100.0),
-            };
-            let track = Track {
-                angle: measured,
-                speed,
-                accel: 0.0,
-                bridged_s: 0.0,
-                p: [
-                    [self.config.position_sigma_rad.powi(2), 0.0, 0.0],
-                    [0.0, speed_variance, 0.0],
-                    [0.0, 0.0, (self.config.max_accel_rad_s2 / 3.0).powi(2)],
-                ],
-                stamp: reading.stamp_ns,
-                bridging: false,
-                zone_limit: None,
-                bridge_start: (reading.stamp_ns, measured, speed),
-            };
-            self.track = Some(track);
-            self.counters.accepted += 1;
-            return ReadingOutcome::Started(track.report());
+            return self.start(reading, measured, register);
         };
         if reading.stamp_ns <= track.stamp {
             self.counters.ignored += 1;
@@ -317,8 +310,8 @@ impl Ax12Unwrapper {
         // A prediction well inside the blind zone means any reading now is garbage (or the
         // prediction is wrong, which re-acquisition mends): take none.
         let zone_margin = self.config.edge_guard_rad + 3.0 * track.p[0][0].sqrt();
-        let deep_in_zone = predicted_wrapped > RANGE_DEG.to_radians() + zone_margin
-            && predicted_wrapped < std::f64::consts::TAU - zone_margin;
+        let deep_in_zone =
+            predicted_wrapped > ZONE_START_RAD + zone_margin && predicted_wrapped < std::f64::consts::TAU - zone_margin;
         let in_gate = valid_window && innovation.abs() <= gate && !deep_in_zone;
 
         // Near the blind zone (or bridging it) a reading may be garbage that happens to fall
@@ -326,12 +319,10 @@ impl Ax12Unwrapper {
         // (Whether *this* reading may be garbage depends on where the wheel may be now: the
         // prediction and its uncertainty.)
         let margin = zone_margin + self.config.min_gate_rad;
-        let zone_start = RANGE_DEG.to_radians();
-        let near_zone = predicted_wrapped > zone_start - margin || predicted_wrapped < margin;
+        let near_zone = predicted_wrapped > ZONE_START_RAD - margin || predicted_wrapped < margin;
         if in_gate && (track.bridging || near_zone) {
             // A reading where the wheel may still be inside the zone is one garbage could make.
-            let reach = self.config.edge_guard_rad + 3.0 * track.p[0][0].sqrt();
-            let maybe_in_zone = predicted_wrapped > zone_start - reach || predicted_wrapped < reach;
+            let maybe_in_zone = predicted_wrapped > ZONE_START_RAD - zone_margin || predicted_wrapped < zone_margin;
             self.pending.push((reading.stamp_ns, measured, maybe_in_zone));
             let risky = self.pending.iter().any(|&(_, _, maybe)| maybe);
             let needed = if track.speed.abs() * dt > self.config.fast_step_rad && !risky {
@@ -341,16 +332,15 @@ impl Ax12Unwrapper {
             };
             if self.pending.len() >= needed && self.pending_agrees(&track) {
                 self.pending.clear();
-                return self.accept(track, innovation, reading.speed_raw);
+                return self.accept(track, innovation, register);
             }
         } else if in_gate {
-            return self.accept(track, innovation, reading.speed_raw);
+            return self.accept(track, innovation, register);
         } else {
             self.pending.clear();
         }
 
         // Not taken: bridge on the prediction, never past the end of the blind zone.
-        let register = self.signed_speed(reading.speed_raw);
         if !track.bridging {
             track.bridging = true;
             track.zone_limit = zone_limit(before.angle, before.speed);
@@ -359,18 +349,17 @@ impl Ax12Unwrapper {
         // The present-speed register stays valid where the position is not: it keeps the speed,
         // and so the dead reckoning, honest across the zone. Saturated, it still says the wheel
         // turns at least that fast.
-        let saturated = self.saturated_speed(reading.speed_raw);
-        if let Some(speed) = register {
-            track.update(speed - track.speed, 1, self.config.speed_sigma_rad_s.powi(2));
-        } else if let Some(floor) = saturated {
-            if track.speed * floor.signum() < floor.abs() {
+        match register {
+            Register::Speed(speed) => track.update(speed - track.speed, 1, self.config.speed_sigma_rad_s.powi(2)),
+            Register::AtLeast(floor) if track.speed * floor.signum() < floor.abs() => {
                 track.update(floor - track.speed, 1, self.config.speed_sigma_rad_s.powi(2));
             }
+            Register::AtLeast(_) | Register::Silent => {}
         }
         // (Not while in-gate readings past the zone's end await confirmation: they say the
         // wheel has probably left it; nor while the speed register speaks, so that a wheel
         // that stops in the zone is predicted to stop and a fast one to go on.)
-        let register_speaks = register.is_some() || saturated.is_some();
+        let register_speaks = register != Register::Silent;
         if let (Some(limit), true, false) = (track.zone_limit, self.pending.is_empty(), register_speaks) {
             let past = if track.speed >= 0.0 { track.angle > limit } else { track.angle < limit };
             if past {
@@ -382,15 +371,8 @@ impl Ax12Unwrapper {
         }
         self.counters.bridged += 1;
         if valid_window {
-            let register = match (register, saturated) {
-                (Some(speed), _) => Register::Speed(speed),
-                (None, Some(floor)) => Register::AtLeast(floor),
-                (None, None) => Register::Silent,
-            };
-            self.rejected.push(Rejected { stamp: reading.stamp_ns, angle: measured, register });
-            if self.rejected.len() > self.config.reacquire_after.max(REJECTED_KEPT) {
-                self.rejected.remove(0);
-            }
+            let keep = self.config.reacquire_after.max(REJECTED_KEPT);
+            self.remember(Rejected { stamp: reading.stamp_ns, angle: measured, register }, keep);
             if let Some(restarted) = self.try_reacquire(&track) {
                 self.rejected.clear();
                 self.pending.clear();
@@ -405,9 +387,9 @@ impl Ax12Unwrapper {
         ReadingOutcome::Bridged(track.report())
     }
 
-    fn accept(&mut self, mut track: Track, innovation: f64, speed_raw: u16) -> ReadingOutcome {
+    fn accept(&mut self, mut track: Track, innovation: f64, register: Register) -> ReadingOutcome {
         track.update(innovation, 0, self.config.position_sigma_rad.powi(2));
-        if let Some(speed) = self.signed_speed(speed_raw) {
+        if let Register::Speed(speed) = register {
             let speed_innovation = speed - track.speed;
             track.update(speed_innovation, 1, self.config.speed_sigma_rad_s.powi(2));
         }
@@ -472,8 +454,11 @@ impl Ax12Unwrapper {
         self.fit(track, &self.rejected[from..], None)
     }
 
-    /// A restarted track from `window` if its readings fit a constant, plausible speed (close to
-    /// `expected_speed` when given), on the turn nearest the current prediction.
+    /// How far consecutive steps of a constant-speed wheel may differ, from position noise.
+    fn step_tolerance(&self) -> f64 {
+        4.0 * self.config.position_sigma_rad + 1.0f64.to_radians()
+    }
+
     /// The steps between `window`'s readings, if they fit a constant, plausible speed (close to
     /// `expected_speed` when given) that agrees with the speed register.
     fn steps_fit(&self, window: &[Rejected], expected_speed: Option<f64>) -> Option<Vec<(f64, f64)>> {
@@ -518,7 +503,7 @@ impl Ax12Unwrapper {
                 return None;
             }
         }
-        let tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
+        let tolerance = self.step_tolerance();
         let consistent = steps.windows(2).all(|pair| {
             let ((dt0, step0), (dt1, step1)) = (pair[0], pair[1]);
             let accel_allowance = self.config.max_accel_rad_s2 * dt1 * 0.5 * (dt0 + dt1);
@@ -527,9 +512,12 @@ impl Ax12Unwrapper {
         consistent.then_some(steps)
     }
 
+    /// A restarted track from `window` if its readings fit a constant, plausible speed (close to
+    /// `expected_speed` when given): on the turn nearest the current prediction, or, far from
+    /// it, on the turn a plausible average speed since the bridge began points to.
     fn fit(&self, track: &Track, window: &[Rejected], expected_speed: Option<f64>) -> Option<Track> {
         let steps = self.steps_fit(window, expected_speed)?;
-        let tolerance = 4.0 * self.config.position_sigma_rad + 1.0f64.to_radians();
+        let tolerance = self.step_tolerance();
         let last = window.last()?;
         let &(dt, step) = steps.last()?;
         let fitted_speed = step / dt;
@@ -551,7 +539,7 @@ impl Ax12Unwrapper {
                 && turned >= self.config.vouch_span_rad
                 && window.iter().all(|r| r.register != Register::Silent)
                 && window.iter().any(|r| matches!(r.register, Register::AtLeast(_)));
-            let zone_width = std::f64::consts::TAU - RANGE_DEG.to_radians() + 2.0 * self.config.edge_guard_rad;
+            let zone_width = std::f64::consts::TAU - ZONE_START_RAD + 2.0 * self.config.edge_guard_rad;
             let crossing_s = (zone_width / track.speed.abs().max(1e-3)).min(self.config.lost_after_s);
             if !vouched && track.bridged_s < crossing_s + self.config.lost_after_s {
                 return None;
@@ -575,21 +563,14 @@ impl Ax12Unwrapper {
             }
             base + best * std::f64::consts::TAU
         };
-        Some(Track {
+        Some(Track::fresh(
             angle,
-            speed: fitted_speed,
-            accel: 0.0,
-            bridged_s: 0.0,
-            p: [
-                [self.config.position_sigma_rad.powi(2) * 4.0, 0.0, 0.0],
-                [0.0, (2.0 * tolerance / dt).powi(2), 0.0],
-                [0.0, 0.0, (self.config.max_accel_rad_s2 / 3.0).powi(2)],
-            ],
-            stamp: last.stamp,
-            bridging: false,
-            zone_limit: None,
-            bridge_start: (last.stamp, angle, fitted_speed),
-        })
+            fitted_speed,
+            self.config.position_sigma_rad.powi(2) * 4.0,
+            (2.0 * tolerance / dt).powi(2),
+            self.config.max_accel_rad_s2,
+            last.stamp,
+        ))
     }
 }
 
@@ -597,7 +578,7 @@ impl Ax12Unwrapper {
 /// `angle` is inside the zone (or about to enter it).
 fn zone_limit(angle: f64, speed: f64) -> Option<f64> {
     let wrapped = angle.rem_euclid(std::f64::consts::TAU);
-    let zone_start = RANGE_DEG.to_radians();
+    let zone_start = ZONE_START_RAD;
     let turn_start = angle - wrapped;
     if speed >= 0.0 {
         // Forward: the zone is [300°, 360°) of this turn, or ahead if we are just before it.
@@ -616,6 +597,21 @@ fn zone_limit(angle: f64, speed: f64) -> Option<f64> {
 }
 
 impl Track {
+    /// A track at `angle` and `speed` with these variances, not bridging, at `stamp`.
+    fn fresh(angle: f64, speed: f64, angle_variance: f64, speed_variance: f64, max_accel: f64, stamp: Stamp) -> Self {
+        Track {
+            angle,
+            speed,
+            accel: 0.0,
+            bridged_s: 0.0,
+            p: [[angle_variance, 0.0, 0.0], [0.0, speed_variance, 0.0], [0.0, 0.0, (max_accel / 3.0).powi(2)]],
+            stamp,
+            bridging: false,
+            zone_limit: None,
+            bridge_start: (stamp, angle, speed),
+        }
+    }
+
     /// Constant-acceleration prediction over `dt` with white-jerk process noise; the
     /// acceleration is kept within what a wheel can do.
     fn predict(&mut self, dt: f64, jerk_sigma: f64, max_accel: f64) {

@@ -5,7 +5,7 @@
 use nalgebra::Matrix3;
 use swarm_protocols::{Pose2, Stamp, WheelReadings};
 
-use crate::encoders::{Ax12Config, Ax12Unwrapper, ReadingOutcome, WheelAngle};
+use crate::encoders::{Ax12Config, Ax12Unwrapper, WheelAngle};
 use crate::kinematics::{BodyTwist, Drive};
 use crate::se2;
 
@@ -77,6 +77,7 @@ pub struct WheelOdometry {
     config: WheelOdometryConfig,
     unwrappers: Vec<Ax12Unwrapper>,
     last: Option<(Stamp, Vec<WheelAngle>)>,
+    origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
 }
@@ -86,7 +87,20 @@ impl WheelOdometry {
     /// count as +1).
     pub fn new(drive: Drive, config: WheelOdometryConfig) -> Self {
         let unwrappers = (0..drive.wheel_count()).map(|_| Ax12Unwrapper::new(config.encoder.clone())).collect();
-        Self { drive, config, unwrappers, last: None, pose: Pose2::default(), covariance: Matrix3::zeros() }
+        Self {
+            drive,
+            config,
+            unwrappers,
+            last: None,
+            origin: None,
+            pose: Pose2::default(),
+            covariance: Matrix3::zeros(),
+        }
+    }
+
+    /// When every wheel was first tracked: the time of the odometry frame's origin.
+    pub fn origin(&self) -> Option<Stamp> {
+        self.origin
     }
 
     /// The pose now.
@@ -118,22 +132,15 @@ impl WheelOdometry {
         }
         let mut angles = Vec::with_capacity(expected);
         for (unwrapper, reading) in self.unwrappers.iter_mut().zip(&readings.wheels) {
-            match unwrapper.step(reading) {
-                ReadingOutcome::Started(s)
-                | ReadingOutcome::Accepted(s)
-                | ReadingOutcome::Bridged(s)
-                | ReadingOutcome::Reacquired(s) => angles.push(s),
-                ReadingOutcome::Waiting | ReadingOutcome::Ignored => {
-                    if let Some(s) = unwrapper.state() {
-                        angles.push(s);
-                    }
-                }
-            }
+            // Every outcome leaves the unwrapper's state as the wheel's angle (none until tracked).
+            unwrapper.step(reading);
+            angles.extend(unwrapper.state());
         }
         if angles.len() != expected {
             return Ok(None);
         }
         let Some((previous_stamp, previous)) = self.last.replace((readings.stamp_ns, angles.clone())) else {
+            self.origin = Some(readings.stamp_ns);
             return Ok(None);
         };
         let dt = readings.stamp_ns.seconds_since(previous_stamp);

@@ -40,7 +40,7 @@ struct RecordArgs {
     #[arg(long)]
     seconds: f64,
     /// What the robots do: stationary, figure-eight or random-walk.
-    #[arg(long, value_parser = parse_trajectory)]
+    #[arg(long)]
     trajectory: Trajectory,
     /// Folder to write (created if missing; files in it are replaced).
     #[arg(long)]
@@ -54,10 +54,6 @@ struct RecordArgs {
     /// The long pairs of run.relations are this many seconds apart.
     #[arg(long, default_value_t = 10.0)]
     relation_gap_s: f64,
-}
-
-pub(crate) fn parse_trajectory(s: &str) -> Result<Trajectory, String> {
-    s.parse()
 }
 
 /// The world file, or the default arena.

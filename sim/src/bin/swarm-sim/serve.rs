@@ -10,13 +10,13 @@ use anyhow::{bail, Context, Result};
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::bus::zenoh_args::ZenohArgs;
 use swarm_protocols::{
-    decode_on_key, incarnation_at, Bus, Received, SimMessage, Stamp, Subscriber, SwarmName, Topic, WheelCommands,
+    decode_on_key, incarnation_at, Bus, Pattern, Received, SimMessage, Stamp, Subscriber, SwarmName, WheelCommands,
 };
-use swarm_sim::engine::{Output, Sim, SimConfig};
+use swarm_sim::engine::{Sim, SimConfig};
 use swarm_sim::script::{ScriptConfig, ScriptedDriver, Trajectory};
 use tokio::sync::mpsc;
 
-use crate::{load_world, parse_trajectory};
+use crate::load_world;
 
 /// Options of `serve`.
 #[derive(Debug, clap::Args)]
@@ -35,7 +35,7 @@ pub struct ServeArgs {
     swarm: String,
     /// Drive every robot along a scripted trajectory (stationary, figure-eight, random-walk)
     /// instead of obeying wheel commands from the bus.
-    #[arg(long, value_parser = parse_trajectory)]
+    #[arg(long)]
     drive: Option<Trajectory>,
     /// Stop after this many sim seconds (default: run until SIGINT or SIGTERM).
     #[arg(long)]
@@ -73,38 +73,13 @@ pub fn run(args: ServeArgs) -> Result<()> {
     runtime.block_on(serve(args))
 }
 
-fn key_of(output: &Output, swarm: &SwarmName) -> String {
-    match output {
-        Output::Scan(s) => Topic::SimScan(s.robot_id).key(swarm),
-        Output::Wheels(w) => Topic::SimWheels(w.robot_id).key(swarm),
-        Output::Truth(_) => Topic::SimTruth.key(swarm),
-        Output::Clock(_) => Topic::SimClock.key(swarm),
-    }
-}
-
-fn message_of(output: Output) -> SimMessage {
-    match output {
-        Output::Scan(s) => s.into(),
-        Output::Wheels(w) => w.into(),
-        Output::Truth(t) => t.into(),
-        Output::Clock(c) => c.into(),
-    }
-}
-
 async fn serve(args: ServeArgs) -> Result<()> {
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
     let (world, source) = load_world(args.world.as_ref())?;
     let incarnation = incarnation_at(Stamp::now_wall_clock());
     let config = SimConfig { seed: args.seed, incarnation, ..SimConfig::default() };
     let mut driver = match args.drive {
-        Some(trajectory) => Some(ScriptedDriver::new(
-            &world,
-            trajectory,
-            ScriptConfig::default(),
-            &config.robot,
-            args.seed,
-            incarnation,
-        )?),
+        Some(trajectory) => Some(ScriptedDriver::new(&world, trajectory, ScriptConfig::default(), &config)?),
         None => None,
     };
     let robots: Vec<u32> = world.robots.iter().map(|r| r.id.0).collect();
@@ -112,7 +87,7 @@ async fn serve(args: ServeArgs) -> Result<()> {
     let mut sim = Sim::new(world, config)?;
 
     let bus = ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?;
-    let mut commands_sub = bus.subscribe(&format!("sim/{swarm}/robot/*/cmd")).await?;
+    let mut commands_sub = bus.subscribe(&Pattern::AllSimCommands.key_expr(&swarm)).await?;
     let counters = Arc::new(CommandCounters::default());
     let (command_tx, mut command_rx) = mpsc::unbounded_channel::<WheelCommands>();
     let receiver = {
@@ -192,8 +167,8 @@ async fn serve(args: ServeArgs) -> Result<()> {
             None => sim.advance(target, &mut out),
         }
         for output in out.drain(..) {
-            let key = key_of(&output, &swarm);
-            let payload = message_of(output).encode().context("encoding a sim message")?;
+            let key = output.topic().key(&swarm);
+            let payload = SimMessage::from(output).encode().context("encoding a sim message")?;
             bus.publish(&key, payload).await?;
             published += 1;
         }
