@@ -10,5 +10,6 @@ pub mod ax12w;
 pub mod control;
 pub mod encoders;
 pub mod kinematics;
+pub mod lidar;
 pub mod odometry;
 pub mod se2;

@@ -11,6 +11,7 @@
 
 pub mod encoder;
 pub mod engine;
+pub mod eval;
 pub mod geometry;
 pub mod lidar;
 pub mod logs;

@@ -228,6 +228,54 @@ pub fn parse_log(text: &str) -> Result<Vec<LaserRecord>, CarmenError> {
     text.lines().enumerate().filter_map(|(i, l)| parse_line(l, i + 1).transpose()).collect()
 }
 
+/// One `ODOM x y theta tv rv accel timestamp hostname logger_timestamp` line: the robot's raw
+/// wheel odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OdomRecord {
+    /// The odometry pose.
+    pub pose: Pose2,
+    /// The line's timestamp, seconds.
+    pub timestamp_s: f64,
+}
+
+/// Reads one `ODOM` line: `Ok(None)` for any other kind of line.
+pub fn parse_odom_line(text: &str, line: usize) -> Result<Option<OdomRecord>, CarmenError> {
+    let mut words = text.split_whitespace();
+    if words.next() != Some("ODOM") {
+        return Ok(None);
+    }
+    let mut f = Fields { words, line, kind: "ODOM" };
+    let pose = f.pose("pose")?;
+    for field in ["tv", "rv", "accel"] {
+        f.number(field)?;
+    }
+    let timestamp_s = f.number("timestamp")?;
+    Ok(Some(OdomRecord { pose, timestamp_s }))
+}
+
+/// A laser or odometry line of a log.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LogEntry {
+    /// `FLASER` or `ROBOTLASER1`.
+    Laser(LaserRecord),
+    /// `ODOM`.
+    Odom(OdomRecord),
+}
+
+/// The laser and odometry lines of a log's text, in file order (the order the logger saw them,
+/// which is the order to trust where timestamps go backwards).
+pub fn parse_entries(text: &str) -> Result<Vec<LogEntry>, CarmenError> {
+    let mut out = Vec::new();
+    for (i, l) in text.lines().enumerate() {
+        if let Some(laser) = parse_line(l, i + 1)? {
+            out.push(LogEntry::Laser(laser));
+        } else if let Some(odom) = parse_odom_line(l, i + 1)? {
+            out.push(LogEntry::Odom(odom));
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -280,5 +328,16 @@ mod tests {
         assert!(matches!(parse_line("FLASER -2", 6), Err(CarmenError::BadNumber { .. })));
         assert_eq!(parse_line("ODOM 0 0 0 0 0 0 0.1 pippo 0.1", 1), Ok(None));
         assert_eq!(parse_line("# comment", 1), Ok(None));
+    }
+
+    #[test]
+    fn odom_lines_are_read_in_file_order_with_the_laser_lines() {
+        let text = "PARAM x 1 nohost 0\nODOM 1 2 0.5 0 0 0 3.25 host 3.25\nFLASER 2 1.0 2.0 0 0 0 0 0 0 4.0 h 4.0\nODOM 0 0\n";
+        let err = parse_entries(text).expect_err("a truncated ODOM line is an error");
+        assert!(err.to_string().contains("line 4"), "{err}");
+        let entries = parse_entries(&text.replace("ODOM 0 0\n", "")).expect("reads");
+        assert_eq!(entries.len(), 2);
+        assert_eq!(entries[0], LogEntry::Odom(OdomRecord { pose: Pose2::new(1.0, 2.0, 0.5), timestamp_s: 3.25 }));
+        assert!(matches!(&entries[1], LogEntry::Laser(l) if l.ranges_m == vec![1.0, 2.0]));
     }
 }

@@ -1,0 +1,109 @@
+//! A scan as timed Cartesian points in the laser frame, and its deskewing into the robot's base
+//! frame at the scan's stamp.
+
+use swarm_protocols::Pose2;
+
+use crate::kinematics::BodyTwist;
+use crate::se2;
+
+/// One return in Cartesian form.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimedPoint {
+    /// Position, metres.
+    pub xy: [f64; 2],
+    /// When it was measured, seconds after the scan's stamp.
+    pub t_s: f64,
+}
+
+/// The returns of one scan, in bearing order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Cloud {
+    /// The points.
+    pub points: Vec<TimedPoint>,
+}
+
+impl Cloud {
+    /// Keeps the returns whose range lies in `[range_min_m, range_max_m)` (a zero or non-finite
+    /// range is no return) and turns them into points of the laser frame.
+    pub fn from_polar(
+        returns: impl IntoIterator<Item = (f64, f64, f64)>,
+        range_min_m: f64,
+        range_max_m: f64,
+    ) -> Self {
+        let points = returns
+            .into_iter()
+            .filter(|&(angle, range, t)| {
+                angle.is_finite() && t.is_finite() && range.is_finite() && range >= range_min_m && range < range_max_m
+            })
+            .map(|(angle, range, t_s)| {
+                let (s, c) = angle.sin_cos();
+                TimedPoint { xy: [range * c, range * s], t_s }
+            })
+            .collect();
+        Self { points }
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The points in the base frame at the scan's stamp: each point taken from the laser frame at
+    /// its own time through `base_from_laser` and the motion of a body holding `twist` (base
+    /// frame) since the stamp. A zero twist only applies the mounting transform.
+    pub fn deskewed(&self, base_from_laser: &Pose2, twist: &BodyTwist) -> Vec<[f64; 2]> {
+        let moving = twist.vx_m_s != 0.0 || twist.vy_m_s != 0.0 || twist.omega_rad_s != 0.0;
+        self.points
+            .iter()
+            .map(|p| {
+                let stamp_from_laser = if moving && p.t_s != 0.0 {
+                    se2::compose(&se2::twist_motion(twist, p.t_s), base_from_laser)
+                } else {
+                    *base_from_laser
+                };
+                transform(&stamp_from_laser, p.xy)
+            })
+            .collect()
+    }
+}
+
+/// `a_from_b · p_b`.
+pub fn transform(a_from_b: &Pose2, p: [f64; 2]) -> [f64; 2] {
+    let (s, c) = a_from_b.theta.sin_cos();
+    [a_from_b.x + c * p[0] - s * p[1], a_from_b.y + s * p[0] + c * p[1]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polar_filter_drops_no_returns_and_out_of_range() {
+        let cloud = Cloud::from_polar(
+            [(0.0, 1.0, 0.0), (0.1, 0.0, 0.0), (0.2, 50.0, 0.0), (0.3, f64::NAN, 0.0), (0.4, 0.01, 0.0)],
+            0.05,
+            40.0,
+        );
+        assert_eq!(cloud.len(), 1);
+        assert!((cloud.points[0].xy[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn deskew_moves_late_points_by_the_motion_since_the_stamp() {
+        // A point straight ahead at 1 m seen 0.1 s after the stamp by a body moving forward at
+        // 1 m/s lies 1.1 m ahead of the pose at the stamp.
+        let cloud = Cloud { points: vec![TimedPoint { xy: [1.0, 0.0], t_s: 0.1 }] };
+        let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 };
+        let p = cloud.deskewed(&Pose2::default(), &twist)[0];
+        assert!((p[0] - 1.1).abs() < 1e-12 && p[1].abs() < 1e-12);
+        // Turning: after 0.1 s at 1 rad/s the laser's x axis points 0.1 rad to the left.
+        let turning = BodyTwist { vx_m_s: 0.0, vy_m_s: 0.0, omega_rad_s: 1.0 };
+        let q = cloud.deskewed(&Pose2::default(), &turning)[0];
+        assert!((q[0] - 0.1f64.cos()).abs() < 1e-12 && (q[1] - 0.1f64.sin()).abs() < 1e-12);
+    }
+}

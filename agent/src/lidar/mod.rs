@@ -1,0 +1,21 @@
+//! LiDAR odometry: each scan deskewed, downsampled and registered to a local voxel map by
+//! robust point-to-line ICP, with an adaptive correspondence threshold, a keyframe rule that
+//! keeps noise at rest out of the map, and a covariance read off the registration's geometry.
+//!
+//! The pieces, each sans-IO: [`cloud`] (polar returns → timed points, deskew), [`voxel`]
+//! (hashing, downsampling and the local map), [`normals`] (line directions from a scan's
+//! neighbours), [`icp`] (one registration), [`threshold`] (the adaptive threshold) and
+//! [`odometry`] (the per-scan pipeline).
+
+pub mod cloud;
+pub mod icp;
+pub mod normals;
+pub mod odometry;
+pub mod threshold;
+pub mod voxel;
+
+pub use cloud::{Cloud, TimedPoint};
+pub use icp::{IcpConfig, Registration};
+pub use odometry::{LidarError, LidarOdometry, LidarOdometryConfig, LidarStep};
+pub use threshold::AdaptiveThreshold;
+pub use voxel::{MapPoint, VoxelMap};

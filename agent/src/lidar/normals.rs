@@ -1,0 +1,93 @@
+//! Surface normals of a scan: for each point, the line through its neighbours in bearing order
+//! (a scan is a polyline, so no spatial search is needed), kept only where they look like a line.
+
+/// How a normal is estimated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalConfig {
+    /// Neighbours taken on each side, in bearing order.
+    pub half_window: usize,
+    /// Neighbours farther than this from the point are left out (depth jumps).
+    pub radius_m: f64,
+    /// Largest ratio of the small to the large spread for the neighbourhood to count as a line.
+    pub max_flatness: f64,
+}
+
+impl Default for NormalConfig {
+    fn default() -> Self {
+        Self { half_window: 4, radius_m: 0.1, max_flatness: 0.05 }
+    }
+}
+
+/// The unit normal at `points[i]`, or `None` where the neighbourhood is too small or not a line
+/// (a corner, a cylinder seen close, clutter).
+pub fn normal_at(points: &[[f64; 2]], i: usize, config: &NormalConfig) -> Option<[f64; 2]> {
+    let center = *points.get(i)?;
+    let from = i.saturating_sub(config.half_window);
+    let to = (i + config.half_window + 1).min(points.len());
+    let r2 = config.radius_m * config.radius_m;
+    let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    let mut neighbours = [[0.0; 2]; 64];
+    let mut count = 0;
+    for p in &points[from..to] {
+        let (dx, dy) = (p[0] - center[0], p[1] - center[1]);
+        if dx * dx + dy * dy <= r2 && count < neighbours.len() {
+            neighbours[count] = *p;
+            count += 1;
+            n += 1.0;
+            sx += p[0];
+            sy += p[1];
+        }
+    }
+    if count < 3 {
+        return None;
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
+    for p in &neighbours[..count] {
+        let (dx, dy) = (p[0] - mx, p[1] - my);
+        cxx += dx * dx;
+        cxy += dx * dy;
+        cyy += dy * dy;
+    }
+    // Eigen-decomposition of the symmetric 2×2 scatter matrix in closed form.
+    let half_trace = 0.5 * (cxx + cyy);
+    let root = (0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy).sqrt();
+    let (large, small) = (half_trace + root, half_trace - root);
+    if large <= 0.0 || small / large > config.max_flatness {
+        return None;
+    }
+    // Normal: the eigenvector of the small eigenvalue.
+    let (nx, ny) = if cxy.abs() > 1e-15 {
+        (cxy, small - cxx)
+    } else if cxx <= cyy {
+        (1.0, 0.0)
+    } else {
+        (0.0, 1.0)
+    };
+    let norm = (nx * nx + ny * ny).sqrt();
+    (norm > 0.0).then(|| [nx / norm, ny / norm])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_line_gets_its_normal_and_a_corner_gets_none() {
+        let wall: Vec<[f64; 2]> = (0..9).map(|i| [1.0, -0.04 + 0.01 * i as f64]).collect();
+        let n = normal_at(&wall, 4, &NormalConfig::default()).expect("a wall is a line");
+        assert!((n[0].abs() - 1.0).abs() < 1e-9 && n[1].abs() < 1e-9);
+        let slanted: Vec<[f64; 2]> = (0..9).map(|i| [0.01 * i as f64, 0.01 * i as f64]).collect();
+        let m = normal_at(&slanted, 4, &NormalConfig::default()).expect("a line");
+        assert!((m[0] + m[1]).abs() < 1e-9 && (m[0].abs() - 0.5f64.sqrt()).abs() < 1e-9);
+        let corner: Vec<[f64; 2]> =
+            (0..9).map(|i| if i < 5 { [0.01 * i as f64, 0.0] } else { [0.04, 0.01 * (i - 4) as f64] }).collect();
+        assert!(normal_at(&corner, 4, &NormalConfig::default()).is_none());
+    }
+
+    #[test]
+    fn isolated_points_get_none() {
+        let sparse = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]];
+        assert!(normal_at(&sparse, 1, &NormalConfig::default()).is_none());
+    }
+}

@@ -1,0 +1,321 @@
+//! The per-scan LiDAR odometry pipeline: deskew with the motion prior, downsample, register to
+//! the local map from the prior's guess, learn the threshold, and add the scan to the map only
+//! at keyframes, so that a robot at rest registers every scan to the same map and its noise
+//! never integrates into motion.
+
+use nalgebra::Matrix3;
+use swarm_protocols::{Pose2, Stamp};
+
+use crate::kinematics::BodyTwist;
+use crate::lidar::cloud::{transform, Cloud};
+use crate::lidar::icp::{register, IcpConfig, IcpError};
+use crate::lidar::normals::{normal_at, NormalConfig};
+use crate::lidar::threshold::AdaptiveThreshold;
+use crate::lidar::voxel::{downsample, MapPoint, VoxelMap};
+use crate::se2;
+
+/// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LidarOdometryConfig {
+    /// The laser's mounting pose on the robot.
+    pub base_from_laser: Pose2,
+    /// Returns nearer than this are dropped (the robot itself), metres.
+    pub range_min_m: f64,
+    /// Returns at or beyond this are dropped, metres.
+    pub range_max_m: f64,
+    /// Cell size of the local map, metres.
+    pub voxel_m: f64,
+    /// Points a map cell holds at most.
+    pub max_points_per_voxel: usize,
+    /// Spacing of the points a keyframe adds to the map, metres.
+    pub map_spacing_m: f64,
+    /// Spacing of the points registered, metres.
+    pub source_spacing_m: f64,
+    /// Map cells farther than this from the robot are dropped at each keyframe, metres.
+    pub map_radius_m: f64,
+    /// Prediction error assumed before any motion has been seen, metres.
+    pub initial_threshold_m: f64,
+    /// Motions shorter than this teach the threshold nothing, metres.
+    pub min_motion_m: f64,
+    /// Floor of the correspondence distance, metres (map spacing and range noise).
+    pub min_correspondence_m: f64,
+    /// Cap of the correspondence distance, metres: the neighbour search costs the square of
+    /// this over the cell size, so keep it within a few cells (a larger prediction error is
+    /// pulled in over the iterations by the nearer points).
+    pub max_correspondence_m: f64,
+    /// Floor of the robust kernel's scale, metres (the range noise).
+    pub min_kernel_m: f64,
+    /// A new keyframe once the robot is this far from the last one, metres…
+    pub keyframe_distance_m: f64,
+    /// …or has turned this much, radians.
+    pub keyframe_angle_rad: f64,
+    /// Factor on the registration's covariance (neighbouring returns are not independent).
+    pub covariance_scale: f64,
+    /// Normal estimation for map points.
+    pub normals: NormalConfig,
+    /// ICP limits.
+    pub icp: IcpConfig,
+}
+
+impl Default for LidarOdometryConfig {
+    fn default() -> Self {
+        Self {
+            base_from_laser: Pose2::default(),
+            range_min_m: 0.1,
+            range_max_m: 12.0,
+            voxel_m: 0.05,
+            max_points_per_voxel: 8,
+            map_spacing_m: 0.02,
+            source_spacing_m: 0.03,
+            map_radius_m: 12.0,
+            initial_threshold_m: 0.1,
+            min_motion_m: 0.005,
+            min_correspondence_m: 0.05,
+            max_correspondence_m: 0.15,
+            min_kernel_m: 0.01,
+            keyframe_distance_m: 0.1,
+            keyframe_angle_rad: 5f64.to_radians(),
+            covariance_scale: 4.0,
+            normals: NormalConfig::default(),
+            icp: IcpConfig::default(),
+        }
+    }
+}
+
+/// What the rest of the robot knows about the motion since the previous scan.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotionPrior {
+    /// `previous_from_current` between the two scans' stamps (wheel odometry), if known.
+    pub motion: Option<Pose2>,
+    /// The body twist while this scan was taken, for deskewing, if known.
+    pub twist: Option<BodyTwist>,
+}
+
+/// Why a scan was refused (the odometry's state is unchanged).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LidarError {
+    /// The scan is not newer than the previous one.
+    #[error("scan at {got:?} is not newer than the previous one at {previous:?}")]
+    OutOfOrder {
+        /// The previous scan's stamp.
+        previous: Stamp,
+        /// This scan's.
+        got: Stamp,
+    },
+    /// Too few returns in range to register.
+    #[error("{points} returns in range, at least {needed} needed")]
+    TooFewPoints {
+        /// Returns kept.
+        points: usize,
+        /// The minimum.
+        needed: usize,
+    },
+    /// Registration failed.
+    #[error("registration failed: {0}")]
+    Registration(#[from] IcpError),
+}
+
+/// The result of one scan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LidarStep {
+    /// The scan's stamp.
+    pub stamp: Stamp,
+    /// `odom_from_base` at the stamp.
+    pub pose: Pose2,
+    /// Its covariance (x, y, θ) relative to the map, odometry frame.
+    pub covariance: Matrix3<f64>,
+    /// `previous_from_current` since the previous scan.
+    pub motion: Pose2,
+    /// The keyframe the scan was registered against (0 is the first scan).
+    pub keyframe_id: u64,
+    /// That keyframe's pose, `odom_from_keyframe`.
+    pub odom_from_keyframe: Pose2,
+    /// `keyframe_from_base`: the measurement a filter fuses.
+    pub keyframe_from_base: Pose2,
+    /// Its covariance, in the keyframe's frame.
+    pub keyframe_covariance: Matrix3<f64>,
+    /// Whether this scan became the next keyframe (its points joined the map).
+    pub new_keyframe: bool,
+    /// Points registered.
+    pub points: usize,
+    /// Correspondences found.
+    pub correspondences: usize,
+    /// ICP steps.
+    pub iterations: usize,
+    /// Correspondence distance used, metres.
+    pub max_correspondence_m: f64,
+    /// Directions the geometry left unconstrained.
+    pub degenerate_directions: usize,
+}
+
+/// LiDAR odometry of one robot, in its own odometry frame (the first scan's pose is the origin).
+#[derive(Debug, Clone)]
+pub struct LidarOdometry {
+    config: LidarOdometryConfig,
+    map: VoxelMap,
+    threshold: AdaptiveThreshold,
+    last: Option<(Stamp, Pose2)>,
+    last_motion: Pose2,
+    last_dt_s: f64,
+    keyframe: (u64, Pose2),
+}
+
+impl LidarOdometry {
+    /// Odometry with an empty map.
+    pub fn new(config: LidarOdometryConfig) -> Self {
+        let map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel);
+        let threshold = AdaptiveThreshold::new(config.initial_threshold_m, config.min_motion_m, config.range_max_m);
+        Self {
+            config,
+            map,
+            threshold,
+            last: None,
+            last_motion: Pose2::default(),
+            last_dt_s: 0.0,
+            keyframe: (0, Pose2::default()),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LidarOdometryConfig {
+        &self.config
+    }
+
+    /// The local map.
+    pub fn map(&self) -> &VoxelMap {
+        &self.map
+    }
+
+    /// The latest pose, `odom_from_base`, if a scan has been registered.
+    pub fn pose(&self) -> Option<Pose2> {
+        self.last.map(|(_, p)| p)
+    }
+
+    /// Registers one scan (`cloud` in the laser frame, times after `stamp`).
+    pub fn process(&mut self, stamp: Stamp, cloud: &Cloud, prior: &MotionPrior) -> Result<LidarStep, LidarError> {
+        let needed = self.config.icp.min_correspondences;
+        if let Some((previous, _)) = self.last {
+            if stamp <= previous {
+                return Err(LidarError::OutOfOrder { previous, got: stamp });
+            }
+        }
+        let dt_s = self.last.map_or(0.0, |(previous, _)| stamp.seconds_since(previous));
+        // Motion guess: the prior, else the last motion scaled to this interval.
+        let guess_motion = prior.motion.unwrap_or_else(|| {
+            if self.last_dt_s > 0.0 {
+                scale_motion(&self.last_motion, dt_s / self.last_dt_s)
+            } else {
+                Pose2::default()
+            }
+        });
+        let twist = prior.twist.unwrap_or_else(|| {
+            if dt_s > 0.0 {
+                BodyTwist {
+                    vx_m_s: guess_motion.x / dt_s,
+                    vy_m_s: guess_motion.y / dt_s,
+                    omega_rad_s: guess_motion.theta / dt_s,
+                }
+            } else {
+                BodyTwist::default()
+            }
+        });
+        let deskewed = cloud.deskewed(&self.config.base_from_laser, &twist);
+        if deskewed.len() < needed {
+            return Err(LidarError::TooFewPoints { points: deskewed.len(), needed });
+        }
+
+        let Some((_, last_pose)) = self.last else {
+            // The first scan founds the map at the origin.
+            let pose = Pose2::default();
+            self.insert(&deskewed, &pose);
+            self.last = Some((stamp, pose));
+            self.keyframe = (0, pose);
+            return Ok(LidarStep {
+                stamp,
+                pose,
+                covariance: Matrix3::zeros(),
+                motion: Pose2::default(),
+                keyframe_id: 0,
+                odom_from_keyframe: pose,
+                keyframe_from_base: pose,
+                keyframe_covariance: Matrix3::zeros(),
+                new_keyframe: true,
+                points: 0,
+                correspondences: 0,
+                iterations: 0,
+                max_correspondence_m: 0.0,
+                degenerate_directions: 0,
+            });
+        };
+
+        let source: Vec<[f64; 2]> =
+            downsample(&deskewed, self.config.source_spacing_m).into_iter().map(|i| deskewed[i]).collect();
+        let guess = se2::compose(&last_pose, &guess_motion);
+        let sigma = self.threshold.sigma_m();
+        let max_correspondence_m =
+            (3.0 * sigma).max(self.config.min_correspondence_m).min(self.config.max_correspondence_m);
+        let kernel_m = (sigma / 3.0).max(self.config.min_kernel_m);
+        let registration = register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp)?;
+
+        let pose = registration.pose;
+        let motion = se2::compose(&se2::inverse(&last_pose), &pose);
+        self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y));
+        let covariance = registration.covariance * self.config.covariance_scale;
+        let (keyframe_id, odom_from_keyframe) = self.keyframe;
+        let keyframe_from_base = se2::compose(&se2::inverse(&odom_from_keyframe), &pose);
+        let keyframe_covariance = rotate_covariance(&covariance, -odom_from_keyframe.theta);
+
+        let new_keyframe = keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
+            || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad;
+        if new_keyframe {
+            self.insert(&deskewed, &pose);
+            self.map.trim([pose.x, pose.y], self.config.map_radius_m);
+            self.keyframe = (keyframe_id + 1, pose);
+        }
+        self.last = Some((stamp, pose));
+        self.last_motion = motion;
+        self.last_dt_s = dt_s;
+        Ok(LidarStep {
+            stamp,
+            pose,
+            covariance,
+            motion,
+            keyframe_id,
+            odom_from_keyframe,
+            keyframe_from_base,
+            keyframe_covariance,
+            new_keyframe,
+            points: source.len(),
+            correspondences: registration.correspondences,
+            iterations: registration.iterations,
+            max_correspondence_m,
+            degenerate_directions: registration.degenerate_directions,
+        })
+    }
+
+    /// Adds a deskewed scan seen from `odom_from_base` to the map, with normals.
+    fn insert(&mut self, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
+        let (s, c) = odom_from_base.theta.sin_cos();
+        let normals = &self.config.normals;
+        let points: Vec<MapPoint> = downsample(deskewed, self.config.map_spacing_m)
+            .into_iter()
+            .map(|i| MapPoint {
+                xy: transform(odom_from_base, deskewed[i]),
+                normal: normal_at(deskewed, i, normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+            })
+            .collect();
+        self.map.add(points);
+    }
+}
+
+/// The motion scaled by `f` (same twist held `f` times as long, to first order).
+fn scale_motion(motion: &Pose2, f: f64) -> Pose2 {
+    Pose2::new(motion.x * f, motion.y * f, se2::wrap_angle(motion.theta * f))
+}
+
+/// A pose covariance with its position block expressed in axes rotated by `angle`.
+fn rotate_covariance(covariance: &Matrix3<f64>, angle: f64) -> Matrix3<f64> {
+    let (s, c) = angle.sin_cos();
+    let r = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+    r * covariance * r.transpose()
+}

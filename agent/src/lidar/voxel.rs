@@ -1,0 +1,190 @@
+//! Voxel hashing of the plane: downsampling a cloud to one point per cell, and the local map,
+//! a hash of cells each holding a bounded number of points, trimmed around the robot.
+
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// A cell of the grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct VoxelKey(pub i32, pub i32);
+
+impl VoxelKey {
+    /// The cell holding `p` for cells of `size` metres.
+    pub fn of(p: [f64; 2], size: f64) -> Self {
+        Self((p[0] / size).floor() as i32, (p[1] / size).floor() as i32)
+    }
+}
+
+/// A multiplicative hasher for cell keys (std's SipHash costs more than the search it serves).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+
+    fn write_i32(&mut self, i: i32) {
+        self.write_u64(u64::from(i as u32));
+    }
+
+    fn write_u64(&mut self, i: u64) {
+        self.0 = (self.0.rotate_left(5) ^ i).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// Hash maps keyed by cells.
+pub type VoxelHashMap<V> = HashMap<VoxelKey, V, BuildHasherDefault<KeyHasher>>;
+
+/// Indices of the first point met in each cell of `size` metres, in input order.
+pub fn downsample(points: &[[f64; 2]], size: f64) -> Vec<usize> {
+    let mut seen: VoxelHashMap<()> = VoxelHashMap::with_capacity_and_hasher(points.len(), Default::default());
+    let mut kept = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        if seen.insert(VoxelKey::of(*p, size), ()).is_none() {
+            kept.push(i);
+        }
+    }
+    kept
+}
+
+/// A point of the map, with the unit normal of the surface it was seen on when the scan showed
+/// a line there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapPoint {
+    /// Position in the odometry frame.
+    pub xy: [f64; 2],
+    /// Unit normal, if the surface looked like a line.
+    pub normal: Option<[f64; 2]>,
+}
+
+/// The local map: cells of `voxel_m` metres with at most `max_points_per_voxel` points each.
+#[derive(Debug, Clone)]
+pub struct VoxelMap {
+    voxel_m: f64,
+    max_points_per_voxel: usize,
+    cells: VoxelHashMap<Vec<MapPoint>>,
+}
+
+impl VoxelMap {
+    /// An empty map.
+    pub fn new(voxel_m: f64, max_points_per_voxel: usize) -> Self {
+        Self { voxel_m, max_points_per_voxel: max_points_per_voxel.max(1), cells: VoxelHashMap::default() }
+    }
+
+    /// Cell size, metres.
+    pub fn voxel_m(&self) -> f64 {
+        self.voxel_m
+    }
+
+    /// Whether the map holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Number of points held.
+    pub fn len(&self) -> usize {
+        self.cells.values().map(Vec::len).sum()
+    }
+
+    /// Adds points, each to its cell unless the cell is full (the first points seen stay: a map
+    /// revisited keeps its oldest, best-anchored points).
+    pub fn add(&mut self, points: impl IntoIterator<Item = MapPoint>) {
+        for point in points {
+            let cell = self.cells.entry(VoxelKey::of(point.xy, self.voxel_m)).or_default();
+            if cell.len() < self.max_points_per_voxel {
+                cell.push(point);
+            }
+        }
+    }
+
+    /// Drops the cells whose first point is farther than `radius_m` from `center`.
+    pub fn trim(&mut self, center: [f64; 2], radius_m: f64) {
+        let r2 = radius_m * radius_m;
+        self.cells.retain(|_, points| points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
+    }
+
+    /// The map point nearest `query` within `max_distance_m` (searching the cells that can
+    /// hold one), with its squared distance.
+    pub fn nearest(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
+        let reach = (max_distance_m / self.voxel_m).ceil().max(1.0) as i32;
+        let home = VoxelKey::of(query, self.voxel_m);
+        let mut best: Option<(MapPoint, f64)> = None;
+        let mut best_d2 = max_distance_m * max_distance_m;
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                let Some(cell) = self.cells.get(&VoxelKey(home.0 + dx, home.1 + dy)) else {
+                    continue;
+                };
+                for p in cell {
+                    let d2 = distance2(p.xy, query);
+                    if d2 < best_d2 {
+                        best_d2 = d2;
+                        best = Some((*p, d2));
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// Every point held (any order).
+    pub fn points(&self) -> impl Iterator<Item = &MapPoint> {
+        self.cells.values().flatten()
+    }
+}
+
+/// Squared Euclidean distance.
+pub fn distance2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
+    dx * dx + dy * dy
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(x: f64, y: f64) -> MapPoint {
+        MapPoint { xy: [x, y], normal: None }
+    }
+
+    #[test]
+    fn downsample_keeps_one_point_per_cell() {
+        let points = [[0.01, 0.01], [0.02, 0.03], [0.11, 0.0], [-0.01, 0.0]];
+        assert_eq!(downsample(&points, 0.1), vec![0, 2, 3]);
+    }
+
+    #[test]
+    fn cells_hold_at_most_their_bound_and_keep_the_first() {
+        let mut map = VoxelMap::new(0.1, 2);
+        map.add([point(0.01, 0.0), point(0.02, 0.0), point(0.03, 0.0)]);
+        assert_eq!(map.len(), 2);
+        assert!(map.points().all(|p| p.xy[0] < 0.025));
+    }
+
+    #[test]
+    fn nearest_looks_across_cell_borders_and_respects_the_limit() {
+        let mut map = VoxelMap::new(0.1, 4);
+        map.add([point(0.101, 0.0), point(0.5, 0.5)]);
+        let (p, d2) = map.nearest([0.099, 0.0], 0.05).expect("a neighbour across the border");
+        assert_eq!(p.xy, [0.101, 0.0]);
+        assert!((d2 - 4e-6).abs() < 1e-12);
+        assert!(map.nearest([0.3, 0.3], 0.05).is_none());
+        // A limit wider than a cell searches wider.
+        assert!(map.nearest([0.3, 0.3], 0.3).is_some());
+    }
+
+    #[test]
+    fn trim_drops_far_cells() {
+        let mut map = VoxelMap::new(0.1, 4);
+        map.add([point(0.0, 0.0), point(5.0, 0.0)]);
+        map.trim([0.0, 0.0], 1.0);
+        assert_eq!(map.len(), 1);
+    }
+}

@@ -1,0 +1,34 @@
+//! `swarm-eval`: accuracy and speed of the agent's odometry and fusion, on CARMEN laser logs and
+//! on recorded simulator runs. Each command prints one JSON line on stdout.
+
+mod carmen;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "swarm-eval", version, about = "Evaluate the agent's LiDAR odometry and fusion")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// LiDAR odometry over a CARMEN log (FLASER and ROBOTLASER1 lines, plain or gzip), with the
+    /// log's wheel odometry as the prior; compares with the log's reference poses.
+    Carmen(carmen::CarmenArgs),
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    match Cli::parse().command {
+        Command::Carmen(args) => carmen::run(args),
+    }
+}
