@@ -9,6 +9,7 @@
 pub mod ax12w;
 pub mod control;
 pub mod encoders;
+pub mod fusion;
 pub mod kinematics;
 pub mod lidar;
 pub mod odometry;

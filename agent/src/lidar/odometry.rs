@@ -134,8 +134,9 @@ pub struct LidarStep {
     pub keyframe_from_base: Pose2,
     /// Its covariance, in the keyframe's frame.
     pub keyframe_covariance: Matrix3<f64>,
-    /// Whether this scan became the next keyframe (its points joined the map).
-    pub new_keyframe: bool,
+    /// The id of the keyframe this scan starts, when its points joined the map (the next
+    /// scans are measured against it).
+    pub starts_keyframe: Option<u64>,
     /// Points registered.
     pub points: usize,
     /// Correspondences found.
@@ -239,7 +240,7 @@ impl LidarOdometry {
                 odom_from_keyframe: pose,
                 keyframe_from_base: pose,
                 keyframe_covariance: Matrix3::zeros(),
-                new_keyframe: true,
+                starts_keyframe: Some(0),
                 points: 0,
                 correspondences: 0,
                 iterations: 0,
@@ -265,9 +266,10 @@ impl LidarOdometry {
         let keyframe_from_base = se2::compose(&se2::inverse(&odom_from_keyframe), &pose);
         let keyframe_covariance = rotate_covariance(&covariance, -odom_from_keyframe.theta);
 
-        let new_keyframe = keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
+        let starts_new = keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
             || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad;
-        if new_keyframe {
+        let starts_keyframe = starts_new.then_some(keyframe_id + 1);
+        if starts_new {
             self.insert(&deskewed, &pose);
             self.map.trim([pose.x, pose.y], self.config.map_radius_m);
             self.keyframe = (keyframe_id + 1, pose);
@@ -284,7 +286,7 @@ impl LidarOdometry {
             odom_from_keyframe,
             keyframe_from_base,
             keyframe_covariance,
-            new_keyframe,
+            starts_keyframe,
             points: source.len(),
             correspondences: registration.correspondences,
             iterations: registration.iterations,

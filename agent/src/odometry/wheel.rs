@@ -53,6 +53,8 @@ pub enum WheelOdometryError {
 /// One odometry step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OdometryStep {
+    /// The previous readings' time: the step covers `previous_stamp..stamp`.
+    pub previous_stamp: Stamp,
     /// The readings' time.
     pub stamp: Stamp,
     /// `odom_from_base` after the step.
@@ -61,6 +63,8 @@ pub struct OdometryStep {
     pub covariance: Matrix3<f64>,
     /// The body twist over the step.
     pub twist: BodyTwist,
+    /// Its covariance (vx, vy, ω), from the wheels' angle variances and the slip floor.
+    pub twist_covariance: Matrix3<f64>,
     /// Each wheel's speed estimate, in the drive's sense, rad/s.
     pub wheel_speeds_rad_s: Vec<f64>,
     /// Mahalanobis size of the wheels' disagreement with any rigid motion (large: slip).
@@ -168,10 +172,12 @@ impl WheelOdometry {
         self.covariance = se2::propagate_covariance(&self.covariance, &step, &twist_covariance);
         self.pose = Pose2::new(step.pose.x, step.pose.y, se2::wrap_angle(step.pose.theta));
         Ok(Some(OdometryStep {
+            previous_stamp,
             stamp: readings.stamp_ns,
             pose: self.pose,
             covariance: self.covariance,
             twist: solution.twist,
+            twist_covariance,
             wheel_speeds_rad_s: angles.iter().enumerate().map(|(i, a)| direction(i) * a.speed_rad_s).collect(),
             slip_statistic: solution.slip_statistic(wheel_variance.sqrt()),
             bridging: angles.iter().any(|a| a.bridging),

@@ -1,0 +1,301 @@
+//! The filter's algebra: a 9-dimensional state (pose x, y, θ in the map frame; body velocity
+//! vx, vy, ω; and a clone of the pose at the current LiDAR keyframe), predicted with wheel
+//! odometry or constant velocity, updated with absolute poses and keyframe-relative poses.
+//!
+//! The clone makes a LiDAR measurement `keyframe_from_base` a function of the state, so the
+//! filter fuses it with its correlation to the past pose instead of as a fresh absolute fix.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use swarm_protocols::{Pose2, Stamp};
+
+use crate::fusion::gate::{check_measurement, Rejection};
+use crate::kinematics::BodyTwist;
+use crate::se2;
+
+/// State dimension.
+pub const N: usize = 9;
+/// The state vector.
+pub type State = SVector<f64, N>;
+/// The state covariance.
+pub type Cov = SMatrix<f64, N, N>;
+
+const POSE: usize = 0;
+const VEL: usize = 3;
+const CLONE: usize = 6;
+
+/// What the filter says now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// The time of the estimate.
+    pub stamp: Stamp,
+    /// `map_from_base`.
+    pub pose: Pose2,
+    /// Its covariance (x, y, θ).
+    pub covariance: Matrix3<f64>,
+    /// Body velocity.
+    pub twist: BodyTwist,
+}
+
+/// The filter state at one time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ekf {
+    /// Time of the state.
+    pub stamp: Stamp,
+    /// The state vector.
+    pub x: State,
+    /// Its covariance.
+    pub p: Cov,
+    /// The LiDAR keyframe the clone belongs to.
+    pub clone_keyframe: Option<u64>,
+}
+
+/// Noise the models leave out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessNoise {
+    /// Pose random walk added to every prediction: position m²/s.
+    pub position_m2_per_s: f64,
+    /// Heading rad²/s.
+    pub heading_rad2_per_s: f64,
+    /// Velocity random walk under constant-velocity prediction: (m/s)²/s.
+    pub velocity_m2_per_s3: f64,
+    /// Turn-rate random walk: (rad/s)²/s.
+    pub turn_rate_rad2_per_s3: f64,
+}
+
+impl Default for ProcessNoise {
+    fn default() -> Self {
+        Self {
+            position_m2_per_s: 1e-6,
+            heading_rad2_per_s: 1e-6,
+            velocity_m2_per_s3: 0.25,
+            turn_rate_rad2_per_s3: 1.0,
+        }
+    }
+}
+
+impl Ekf {
+    /// A filter at `pose` with `covariance`, at rest.
+    pub fn new(stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Self {
+        let mut x = State::zeros();
+        x.fixed_rows_mut::<3>(POSE).copy_from(&se2::to_vector(pose));
+        let mut p = Cov::zeros();
+        p.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(covariance);
+        p.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.01)));
+        Self { stamp, x, p, clone_keyframe: None }
+    }
+
+    /// The pose.
+    pub fn pose(&self) -> Pose2 {
+        Pose2::new(self.x[0], self.x[1], self.x[2])
+    }
+
+    /// The velocity.
+    pub fn twist(&self) -> BodyTwist {
+        BodyTwist { vx_m_s: self.x[3], vy_m_s: self.x[4], omega_rad_s: self.x[5] }
+    }
+
+    /// The estimate.
+    pub fn estimate(&self) -> Estimate {
+        Estimate {
+            stamp: self.stamp,
+            pose: self.pose(),
+            covariance: self.p.fixed_view::<3, 3>(POSE, POSE).into_owned(),
+            twist: self.twist(),
+        }
+    }
+
+    /// Moves the pose by `twist` held for `dt_s` (the wheels' measured twist with its
+    /// covariance): the velocity becomes that twist.
+    pub fn predict_with_twist(&mut self, twist: &BodyTwist, twist_covariance: &Matrix3<f64>, dt_s: f64, q: &ProcessNoise) {
+        if dt_s <= 0.0 {
+            return;
+        }
+        let step = se2::integrate(&self.pose(), twist, dt_s);
+        let mut f = Cov::identity();
+        f.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(&step.wrt_pose);
+        // The velocity is replaced by the input.
+        f.fixed_view_mut::<3, 3>(VEL, VEL).fill(0.0);
+        let mut g = SMatrix::<f64, N, 3>::zeros();
+        g.fixed_view_mut::<3, 3>(POSE, 0).copy_from(&step.wrt_twist);
+        g.fixed_view_mut::<3, 3>(VEL, 0).copy_from(&Matrix3::identity());
+        self.p = f * self.p * f.transpose() + g * twist_covariance * g.transpose();
+        self.add_pose_noise(dt_s, q);
+        self.x.fixed_rows_mut::<3>(POSE).copy_from(&Vector3::new(step.pose.x, step.pose.y, step.pose.theta));
+        self.x.fixed_rows_mut::<3>(VEL).copy_from(&Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s));
+        self.symmetrize();
+    }
+
+    /// Moves the pose by the filter's own velocity over `dt_s` (no wheel input).
+    pub fn predict_constant_velocity(&mut self, dt_s: f64, q: &ProcessNoise) {
+        if dt_s <= 0.0 {
+            return;
+        }
+        let twist = self.twist();
+        let step = se2::integrate(&self.pose(), &twist, dt_s);
+        let mut f = Cov::identity();
+        f.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(&step.wrt_pose);
+        f.fixed_view_mut::<3, 3>(POSE, VEL).copy_from(&step.wrt_twist);
+        self.p = f * self.p * f.transpose();
+        self.p[(3, 3)] += q.velocity_m2_per_s3 * dt_s;
+        self.p[(4, 4)] += q.velocity_m2_per_s3 * dt_s;
+        self.p[(5, 5)] += q.turn_rate_rad2_per_s3 * dt_s;
+        self.add_pose_noise(dt_s, q);
+        self.x.fixed_rows_mut::<3>(POSE).copy_from(&Vector3::new(step.pose.x, step.pose.y, step.pose.theta));
+        self.symmetrize();
+    }
+
+    fn add_pose_noise(&mut self, dt_s: f64, q: &ProcessNoise) {
+        self.p[(0, 0)] += q.position_m2_per_s * dt_s;
+        self.p[(1, 1)] += q.position_m2_per_s * dt_s;
+        self.p[(2, 2)] += q.heading_rad2_per_s * dt_s;
+    }
+
+    fn symmetrize(&mut self) {
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    /// Copies the pose into the clone, for LiDAR keyframe `keyframe`.
+    pub fn clone_pose(&mut self, keyframe: u64) {
+        let pose = self.x.fixed_rows::<3>(POSE).into_owned();
+        self.x.fixed_rows_mut::<3>(CLONE).copy_from(&pose);
+        let rows = self.p.fixed_rows::<3>(POSE).into_owned();
+        self.p.fixed_rows_mut::<3>(CLONE).copy_from(&rows);
+        let cols = self.p.fixed_columns::<3>(POSE).into_owned();
+        self.p.fixed_columns_mut::<3>(CLONE).copy_from(&cols);
+        self.clone_keyframe = Some(keyframe);
+    }
+
+    /// Updates with an absolute pose `map_from_base` (overhead ground truth). Returns the
+    /// squared Mahalanobis distance of the innovation.
+    pub fn update_pose(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+        let zv = se2::to_vector(z);
+        let r = check_measurement(&zv, covariance)?;
+        let mut h = SMatrix::<f64, 3, N>::zeros();
+        h.fixed_view_mut::<3, 3>(0, POSE).copy_from(&Matrix3::identity());
+        let predicted = self.x.fixed_rows::<3>(POSE).into_owned();
+        let mut y = zv - predicted;
+        y[2] = se2::wrap_angle(y[2]);
+        self.update(&y, &h, &r, gate)
+    }
+
+    /// Updates with `keyframe_from_base` measured by LiDAR odometry against the clone's
+    /// keyframe. Returns the squared Mahalanobis distance of the innovation.
+    pub fn update_relative(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+        let zv = se2::to_vector(z);
+        let r = check_measurement(&zv, covariance)?;
+        let (px, py, pt) = (self.x[0], self.x[1], self.x[2]);
+        let (cx, cy, ct) = (self.x[6], self.x[7], self.x[8]);
+        let (s, c) = ct.sin_cos();
+        let (dx, dy) = (px - cx, py - cy);
+        let predicted = Vector3::new(c * dx + s * dy, -s * dx + c * dy, se2::wrap_angle(pt - ct));
+        let mut h = SMatrix::<f64, 3, N>::zeros();
+        // ∂/∂pose
+        h[(0, 0)] = c;
+        h[(0, 1)] = s;
+        h[(1, 0)] = -s;
+        h[(1, 1)] = c;
+        h[(2, 2)] = 1.0;
+        // ∂/∂clone
+        h[(0, 6)] = -c;
+        h[(0, 7)] = -s;
+        h[(0, 8)] = -s * dx + c * dy;
+        h[(1, 6)] = s;
+        h[(1, 7)] = -c;
+        h[(1, 8)] = -c * dx - s * dy;
+        h[(2, 8)] = -1.0;
+        let mut y = zv - predicted;
+        y[2] = se2::wrap_angle(y[2]);
+        self.update(&y, &h, &r, gate)
+    }
+
+    fn update(
+        &mut self,
+        y: &Vector3<f64>,
+        h: &SMatrix<f64, 3, N>,
+        r: &Matrix3<f64>,
+        gate: f64,
+    ) -> Result<f64, Rejection> {
+        let s = h * self.p * h.transpose() + r;
+        let s_inv = s.try_inverse().ok_or(Rejection::NegativeCovariance)?;
+        let d2 = (y.transpose() * s_inv * y)[(0, 0)];
+        if !d2.is_finite() {
+            return Err(Rejection::NonFinite);
+        }
+        if d2 > gate {
+            return Err(Rejection::Gated);
+        }
+        let k = self.p * h.transpose() * s_inv;
+        self.x += k * y;
+        self.x[2] = se2::wrap_angle(self.x[2]);
+        self.x[8] = se2::wrap_angle(self.x[8]);
+        // Joseph form: stays symmetric and positive semi-definite.
+        let i_kh = Cov::identity() - k * h;
+        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
+        self.symmetrize();
+        Ok(d2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn noise() -> ProcessNoise {
+        ProcessNoise::default()
+    }
+
+    #[test]
+    fn prediction_moves_the_pose_and_grows_the_covariance() {
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::zeros());
+        let twist = BodyTwist { vx_m_s: 0.3, vy_m_s: 0.0, omega_rad_s: 0.0 };
+        let q = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
+        for _ in 0..10 {
+            ekf.predict_with_twist(&twist, &q, 0.1, &noise());
+        }
+        assert!((ekf.pose().x - 0.3).abs() < 1e-12);
+        assert!(ekf.p[(0, 0)] > 0.0 && ekf.p[(1, 1)] > 0.0);
+        assert_eq!(ekf.twist(), twist);
+    }
+
+    #[test]
+    fn an_absolute_update_pulls_the_pose_and_shrinks_the_covariance() {
+        let prior = Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2));
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &prior);
+        let r = Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2));
+        let d2 = ekf.update_pose(&Pose2::new(0.1, 0.0, 0.0), &r, 16.0).expect("inside the gate");
+        assert!((d2 - 0.5).abs() < 1e-9, "{d2}");
+        assert!((ekf.pose().x - 0.05).abs() < 1e-12);
+        assert!((ekf.p[(0, 0)] - 5e-3).abs() < 1e-12);
+        // Far outside the gate: refused, nothing changes.
+        let before = ekf.clone();
+        assert_eq!(ekf.update_pose(&Pose2::new(5.0, 0.0, 0.0), &r, 16.0), Err(Rejection::Gated));
+        assert_eq!(ekf, before);
+    }
+
+    #[test]
+    fn a_relative_update_constrains_the_motion_since_the_clone() {
+        // Clone at the origin with a 1 cm σ, drive 1 m on wheels with large noise, then a
+        // precise LiDAR measurement says the motion was 0.95 m.
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)));
+        ekf.clone_pose(0);
+        let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 };
+        ekf.predict_with_twist(&twist, &Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2)), 1.0, &noise());
+        let r = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
+        ekf.update_relative(&Pose2::new(0.95, 0.0, 0.0), &r, 1e9).expect("accepted");
+        // The relative motion now matches, and the absolute pose keeps the clone's uncertainty.
+        let motion = se2::compose(&se2::inverse(&Pose2::new(ekf.x[6], ekf.x[7], ekf.x[8])), &ekf.pose());
+        assert!((motion.x - 0.95).abs() < 1e-4, "{motion:?}");
+        assert!(ekf.p[(0, 0)] > 0.5e-4, "the pose cannot be surer than the clone: {}", ekf.p[(0, 0)]);
+    }
+
+    #[test]
+    fn nan_measurements_change_nothing() {
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::identity());
+        let before = ekf.clone();
+        assert_eq!(
+            ekf.update_pose(&Pose2::new(f64::NAN, 0.0, 0.0), &Matrix3::identity(), 16.0),
+            Err(Rejection::NonFinite)
+        );
+        assert_eq!(ekf, before);
+    }
+}

@@ -1,0 +1,428 @@
+//! The fusion front end: a short history of motion segments and measurements in time order,
+//! with the filter's state after each, so that a measurement that arrives late (ground truth
+//! from the overhead camera, a scan published when its revolution ends) is applied at its
+//! capture time and the later motion replayed on top of it.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, Vector3};
+use swarm_protocols::{Pose2, Stamp};
+
+use crate::fusion::ekf::{Ekf, Estimate, ProcessNoise};
+use crate::fusion::gate::{chi_square_quantile, Rejection, Rejections};
+use crate::kinematics::BodyTwist;
+use crate::lidar::LidarStep;
+use crate::odometry::OdometryStep;
+
+/// Tuning of the fusion.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusionConfig {
+    /// How far back a late measurement may reach, seconds.
+    pub history_s: f64,
+    /// Probability of the chi-square gate (0.95, 0.99 or 0.999).
+    pub gate_probability: f64,
+    /// Noise the models leave out.
+    pub process: ProcessNoise,
+    /// Where the robot starts, with its covariance; `None` waits for the first ground truth.
+    pub initial_pose: Option<(Pose2, Matrix3<f64>)>,
+    /// Factor on the LiDAR measurement covariance.
+    pub lidar_covariance_scale: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            history_s: 1.0,
+            gate_probability: 0.999,
+            process: ProcessNoise::default(),
+            initial_pose: None,
+            lidar_covariance_scale: 1.0,
+        }
+    }
+}
+
+/// Counts of inputs the filter used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct Accepted {
+    /// Wheel odometry steps.
+    pub wheel: u64,
+    /// LiDAR updates.
+    pub lidar: u64,
+    /// Ground-truth updates.
+    pub ground_truth: u64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Event {
+    /// The wheels' twist over `start..end`.
+    Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64> },
+    /// A LiDAR measurement; `update` is false when only its keyframe clone is kept.
+    Lidar { stamp: Stamp, keyframe: u64, starts: Option<u64>, z: Pose2, covariance: Matrix3<f64>, update: bool },
+    /// An absolute pose.
+    Truth { stamp: Stamp, z: Pose2, covariance: Matrix3<f64> },
+}
+
+impl Event {
+    fn key(&self) -> Stamp {
+        match self {
+            Event::Motion { end, .. } => *end,
+            Event::Lidar { stamp, .. } | Event::Truth { stamp, .. } => *stamp,
+        }
+    }
+}
+
+/// EKF fusion of one robot.
+#[derive(Debug, Clone)]
+pub struct Fusion {
+    config: FusionConfig,
+    gate: f64,
+    base: Option<Ekf>,
+    events: VecDeque<Event>,
+    states: VecDeque<Ekf>,
+    rejections: Rejections,
+    accepted: Accepted,
+}
+
+impl Fusion {
+    /// A filter; it starts at `config.initial_pose`, or at the first ground truth without one.
+    pub fn new(config: FusionConfig) -> Self {
+        let gate = chi_square_quantile(3, config.gate_probability);
+        Self {
+            config,
+            gate,
+            base: None,
+            events: VecDeque::new(),
+            states: VecDeque::new(),
+            rejections: Rejections::default(),
+            accepted: Accepted::default(),
+        }
+    }
+
+    /// Refusals so far, by reason.
+    pub fn rejections(&self) -> &Rejections {
+        &self.rejections
+    }
+
+    /// Inputs used so far.
+    pub fn accepted(&self) -> &Accepted {
+        &self.accepted
+    }
+
+    /// Whether the filter has a pose.
+    pub fn is_initialised(&self) -> bool {
+        self.base.is_some()
+    }
+
+    /// The latest state.
+    pub fn state(&self) -> Option<&Ekf> {
+        self.states.back().or(self.base.as_ref())
+    }
+
+    /// The estimate at the latest input.
+    pub fn estimate(&self) -> Option<Estimate> {
+        self.state().map(Ekf::estimate)
+    }
+
+    /// The estimate carried forward to `stamp` at constant velocity (for publishing between
+    /// inputs); the latest estimate when `stamp` is not later.
+    pub fn estimate_at(&self, stamp: Stamp) -> Option<Estimate> {
+        let mut state = self.state()?.clone();
+        if stamp > state.stamp {
+            state.predict_constant_velocity(stamp.seconds_since(state.stamp), &self.config.process);
+            state.stamp = stamp;
+        }
+        Some(state.estimate())
+    }
+
+    /// One wheel odometry step.
+    pub fn wheel(&mut self, step: &OdometryStep) -> Result<(), Rejection> {
+        let z = Vector3::new(step.twist.vx_m_s, step.twist.vy_m_s, step.twist.omega_rad_s);
+        let covariance = crate::fusion::gate::check_measurement(&z, &step.twist_covariance)
+            .inspect_err(|r| self.rejections.count(*r))?;
+        if step.stamp <= step.previous_stamp {
+            self.rejections.count(Rejection::OutOfOrder);
+            return Err(Rejection::OutOfOrder);
+        }
+        let last_motion_end = self.events.iter().rev().find_map(|e| match e {
+            Event::Motion { end, .. } => Some(*end),
+            _ => None,
+        });
+        if last_motion_end.is_some_and(|end| step.previous_stamp < end) {
+            self.rejections.count(Rejection::OutOfOrder);
+            return Err(Rejection::OutOfOrder);
+        }
+        self.initialise_at(step.previous_stamp)?;
+        let event = Event::Motion { start: step.previous_stamp, end: step.stamp, twist: step.twist, covariance };
+        self.insert(event)?;
+        self.accepted.wheel += 1;
+        Ok(())
+    }
+
+    /// One LiDAR odometry step.
+    pub fn lidar(&mut self, step: &LidarStep) -> Result<(), Rejection> {
+        let covariance = step.keyframe_covariance * self.config.lidar_covariance_scale;
+        let z = crate::se2::to_vector(&step.keyframe_from_base);
+        let covariance = match crate::fusion::gate::check_measurement(&z, &covariance) {
+            Ok(c) => c,
+            // The first scan of a keyframe carries no measurement, only the clone.
+            Err(_) if step.starts_keyframe.is_some() && step.keyframe_covariance == Matrix3::zeros() => covariance,
+            Err(r) => {
+                self.rejections.count(r);
+                return Err(r);
+            }
+        };
+        self.initialise_at(step.stamp)?;
+        let event = Event::Lidar {
+            stamp: step.stamp,
+            keyframe: step.keyframe_id,
+            starts: step.starts_keyframe,
+            z: step.keyframe_from_base,
+            covariance,
+            update: true,
+        };
+        self.insert(event)?;
+        Ok(())
+    }
+
+    /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`.
+    pub fn ground_truth(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
+        let z = crate::se2::to_vector(pose);
+        let covariance =
+            crate::fusion::gate::check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
+        if self.base.is_none() && self.config.initial_pose.is_none() {
+            // The first fix founds the filter.
+            self.base = Some(Ekf::new(stamp, pose, &covariance));
+            self.accepted.ground_truth += 1;
+            return Ok(());
+        }
+        self.initialise_at(stamp)?;
+        self.insert(Event::Truth { stamp, z: *pose, covariance })?;
+        self.accepted.ground_truth += 1;
+        Ok(())
+    }
+
+    fn initialise_at(&mut self, stamp: Stamp) -> Result<(), Rejection> {
+        if self.base.is_some() {
+            return Ok(());
+        }
+        match &self.config.initial_pose {
+            Some((pose, covariance)) => {
+                self.base = Some(Ekf::new(stamp, pose, covariance));
+                Ok(())
+            }
+            None => {
+                self.rejections.count(Rejection::Uninitialised);
+                Err(Rejection::Uninitialised)
+            }
+        }
+    }
+
+    /// Places an event in time order, applies it (gated, for measurements) to the state at its
+    /// time, and replays the later events. A refused event changes nothing.
+    fn insert(&mut self, mut event: Event) -> Result<(), Rejection> {
+        let Some(base) = &self.base else {
+            self.rejections.count(Rejection::Uninitialised);
+            return Err(Rejection::Uninitialised);
+        };
+        let key = event.key();
+        if key < base.stamp {
+            self.rejections.count(Rejection::TooOld);
+            return Err(Rejection::TooOld);
+        }
+        let at = self.events.partition_point(|e| e.key() <= key);
+        let mut state = if at == 0 { base.clone() } else { self.states[at - 1].clone() };
+        let next_motion = self.events.get(at).cloned();
+        let updated = match self.apply(&mut state, &event, next_motion.as_ref(), true) {
+            Ok(updated) => updated,
+            Err(Rejection::Gated) if matches!(event, Event::Lidar { starts: Some(_), .. }) => {
+                // Keep the keyframe clone so that later scans can still be fused.
+                self.rejections.count(Rejection::Gated);
+                if let Event::Lidar { update, .. } = &mut event {
+                    *update = false;
+                }
+                state = if at == 0 { base.clone() } else { self.states[at - 1].clone() };
+                self.apply(&mut state, &event, next_motion.as_ref(), false)?;
+                self.commit(at, event, state);
+                return Err(Rejection::Gated);
+            }
+            Err(r) => {
+                self.rejections.count(r);
+                return Err(r);
+            }
+        };
+        if updated && matches!(event, Event::Lidar { .. }) {
+            self.accepted.lidar += 1;
+        }
+        self.commit(at, event, state);
+        Ok(())
+    }
+
+    /// Stores an applied event and its state at `at`, replays the events after it, and trims
+    /// the history.
+    fn commit(&mut self, at: usize, event: Event, state: Ekf) {
+        self.events.insert(at, event);
+        self.states.insert(at, state);
+        for i in at + 1..self.events.len() {
+            let mut next = self.states[i - 1].clone();
+            let following = self.events.get(i + 1).cloned();
+            let event = self.events[i].clone();
+            // Re-applied as accepted before: no gating now.
+            let _ = self.apply(&mut next, &event, following.as_ref(), false);
+            self.states[i] = next;
+        }
+        let latest = self.events.back().map(Event::key).unwrap_or_default();
+        let horizon = latest.as_nanos().saturating_sub((self.config.history_s * 1e9) as u64);
+        while self.events.len() > 1 && self.events.front().is_some_and(|e| e.key().as_nanos() < horizon) {
+            self.events.pop_front();
+            self.base = self.states.pop_front();
+        }
+    }
+
+    /// Applies one event to `state`; `next` is the event after it, whose motion (if it covers
+    /// the event's time) carries the state there.
+    /// Returns whether a measurement update was made.
+    fn apply(&self, state: &mut Ekf, event: &Event, next: Option<&Event>, gated: bool) -> Result<bool, Rejection> {
+        let gate = if gated { self.gate } else { f64::INFINITY };
+        let q = &self.config.process;
+        match event {
+            Event::Motion { start, end, twist, covariance } => {
+                if state.stamp < *start {
+                    state.predict_constant_velocity(start.seconds_since(state.stamp), q);
+                    state.stamp = *start;
+                }
+                if state.stamp < *end {
+                    let full = end.seconds_since(*start);
+                    let part = end.seconds_since(state.stamp);
+                    let f = (part / full).clamp(1e-9, 1.0);
+                    state.predict_with_twist(twist, &(covariance / f), part, q);
+                    state.stamp = *end;
+                }
+                Ok(false)
+            }
+            Event::Lidar { stamp, keyframe, starts, z, covariance, update } => {
+                let mut moved = state.clone();
+                advance(&mut moved, *stamp, next, q);
+                let updated = *update && moved.clone_keyframe == Some(*keyframe);
+                if updated {
+                    moved.update_relative(z, covariance, gate)?;
+                } else if starts.is_none() {
+                    return Err(Rejection::UnknownKeyframe);
+                }
+                if let Some(k) = starts {
+                    moved.clone_pose(*k);
+                }
+                *state = moved;
+                Ok(updated)
+            }
+            Event::Truth { stamp, z, covariance } => {
+                let mut moved = state.clone();
+                advance(&mut moved, *stamp, next, q);
+                moved.update_pose(z, covariance, gate)?;
+                *state = moved;
+                Ok(true)
+            }
+        }
+    }
+}
+
+/// Carries `state` forward to `stamp`: along the next motion segment when it covers the gap,
+/// else at constant velocity.
+fn advance(state: &mut Ekf, stamp: Stamp, next: Option<&Event>, q: &ProcessNoise) {
+    if stamp <= state.stamp {
+        return;
+    }
+    match next {
+        Some(Event::Motion { start, end, twist, covariance }) if *start <= state.stamp && stamp <= *end => {
+            let full = end.seconds_since(*start);
+            let part = stamp.seconds_since(state.stamp);
+            let f = (part / full).clamp(1e-9, 1.0);
+            state.predict_with_twist(twist, &(covariance / f), part, q);
+        }
+        _ => state.predict_constant_velocity(stamp.seconds_since(state.stamp), q),
+    }
+    state.stamp = stamp;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(k: u64, vx: f64) -> OdometryStep {
+        OdometryStep {
+            previous_stamp: Stamp(k * 20_000_000),
+            stamp: Stamp((k + 1) * 20_000_000),
+            pose: Pose2::default(),
+            covariance: Matrix3::zeros(),
+            twist: BodyTwist { vx_m_s: vx, vy_m_s: 0.0, omega_rad_s: 0.0 },
+            twist_covariance: Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)),
+            wheel_speeds_rad_s: vec![],
+            slip_statistic: 0.0,
+            bridging: false,
+        }
+    }
+
+    fn started() -> Fusion {
+        Fusion::new(FusionConfig {
+            initial_pose: Some((Pose2::default(), Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)))),
+            ..FusionConfig::default()
+        })
+    }
+
+    #[test]
+    fn a_late_measurement_lands_where_it_was_captured() {
+        let truth = Pose2::new(0.1 * 0.3 + 0.004, -0.003, 0.002);
+        let r = Matrix3::from_diagonal(&Vector3::new(4e-6, 4e-6, 1e-5));
+        // In order: the fix captured at 100 ms is applied right after the step ending there.
+        let mut in_order = started();
+        for k in 0..5 {
+            in_order.wheel(&step(k, 0.3)).expect("step");
+        }
+        in_order.ground_truth(Stamp(100_000_000), &truth, &r).expect("fix");
+        for k in 5..10 {
+            in_order.wheel(&step(k, 0.3)).expect("step");
+        }
+        // Late: the same fix arrives 100 ms after its capture.
+        let mut late = started();
+        for k in 0..10 {
+            late.wheel(&step(k, 0.3)).expect("step");
+        }
+        late.ground_truth(Stamp(100_000_000), &truth, &r).expect("late fix");
+        let (a, b) = (in_order.estimate().expect("a"), late.estimate().expect("b"));
+        assert!((a.pose.x - b.pose.x).abs() < 1e-12 && (a.pose.y - b.pose.y).abs() < 1e-12, "{a:?} {b:?}");
+        assert!((a.covariance - b.covariance).abs().max() < 1e-15);
+        assert_eq!(late.accepted().ground_truth, 1);
+        // A fix captured mid-step splits the step: 90 ms lies inside 80..100 ms.
+        late.ground_truth(Stamp(90_000_000), &truth, &r).expect("mid-step fix");
+        assert_eq!(late.accepted().ground_truth, 2);
+    }
+
+    #[test]
+    fn refused_inputs_are_counted_and_change_nothing() {
+        let mut f = started();
+        for k in 0..100 {
+            f.wheel(&step(k, 0.3)).expect("step");
+        }
+        let before = f.estimate();
+        let r = Matrix3::from_diagonal(&Vector3::new(4e-6, 4e-6, 1e-5));
+        assert_eq!(f.ground_truth(Stamp(0), &Pose2::default(), &r), Err(Rejection::TooOld));
+        assert_eq!(f.ground_truth(Stamp(1_990_000_000), &Pose2::new(9.0, 9.0, 0.0), &r), Err(Rejection::Gated));
+        let mut skew = r;
+        skew[(0, 1)] = 1e-3;
+        assert_eq!(f.ground_truth(Stamp(1_990_000_000), &Pose2::default(), &skew), Err(Rejection::NotSymmetric));
+        assert_eq!(f.wheel(&step(50, 0.3)), Err(Rejection::OutOfOrder));
+        assert_eq!(f.estimate(), before);
+        let counts = f.rejections();
+        assert_eq!((counts.too_old, counts.gated, counts.not_symmetric, counts.out_of_order), (1, 1, 1, 1));
+    }
+
+    #[test]
+    fn without_an_initial_pose_the_first_fix_starts_the_filter() {
+        let mut f = Fusion::new(FusionConfig::default());
+        assert_eq!(f.wheel(&step(0, 0.3)), Err(Rejection::Uninitialised));
+        let r = Matrix3::from_diagonal(&Vector3::new(4e-6, 4e-6, 1e-5));
+        f.ground_truth(Stamp(20_000_000), &Pose2::new(1.0, 2.0, 0.5), &r).expect("founds the filter");
+        f.wheel(&step(1, 0.3)).expect("step");
+        let e = f.estimate().expect("estimate");
+        assert!((e.pose.x - (1.0 + 0.006 * 0.5f64.cos())).abs() < 1e-9, "{e:?}");
+    }
+}
