@@ -12,5 +12,6 @@ pub mod encoders;
 pub mod fusion;
 pub mod kinematics;
 pub mod lidar;
+pub mod localizer;
 pub mod odometry;
 pub mod se2;

@@ -11,4 +11,5 @@ pub mod timeline;
 
 pub use ekf::{Ekf, Estimate};
 pub use gate::{Rejection, Rejections};
+pub use timeline::Accepted;
 pub use timeline::{Fusion, FusionConfig};

@@ -36,7 +36,7 @@ impl Default for FusionConfig {
             gate_probability: 0.999,
             process: ProcessNoise::default(),
             initial_pose: None,
-            lidar_covariance_scale: 1.0,
+            lidar_covariance_scale: 10.0,
         }
     }
 }

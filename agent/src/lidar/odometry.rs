@@ -11,7 +11,7 @@ use crate::lidar::cloud::{transform, Cloud};
 use crate::lidar::icp::{register, IcpConfig, IcpError};
 use crate::lidar::normals::{normal_at, NormalConfig};
 use crate::lidar::threshold::AdaptiveThreshold;
-use crate::lidar::voxel::{downsample, MapPoint, VoxelMap};
+use crate::lidar::voxel::{downsample_mean, MapPoint, VoxelMap};
 use crate::se2;
 
 /// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
@@ -249,8 +249,7 @@ impl LidarOdometry {
             });
         };
 
-        let source: Vec<[f64; 2]> =
-            downsample(&deskewed, self.config.source_spacing_m).into_iter().map(|i| deskewed[i]).collect();
+        let source = downsample_mean(&deskewed, self.config.source_spacing_m);
         let guess = se2::compose(&last_pose, &guess_motion);
         let sigma = self.threshold.sigma_m();
         let max_correspondence_m =
@@ -295,15 +294,16 @@ impl LidarOdometry {
         })
     }
 
-    /// Adds a deskewed scan seen from `odom_from_base` to the map, with normals.
+    /// Adds a deskewed scan seen from `odom_from_base` to the map: cell means at the map
+    /// spacing, each with the normal of the line through its neighbours.
     fn insert(&mut self, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
         let (s, c) = odom_from_base.theta.sin_cos();
         let normals = &self.config.normals;
-        let points: Vec<MapPoint> = downsample(deskewed, self.config.map_spacing_m)
-            .into_iter()
+        let means = downsample_mean(deskewed, self.config.map_spacing_m);
+        let points: Vec<MapPoint> = (0..means.len())
             .map(|i| MapPoint {
-                xy: transform(odom_from_base, deskewed[i]),
-                normal: normal_at(deskewed, i, normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+                xy: transform(odom_from_base, means[i]),
+                normal: normal_at(&means, i, normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
             })
             .collect();
         self.map.add(points);

@@ -54,6 +54,25 @@ pub fn downsample(points: &[[f64; 2]], size: f64) -> Vec<usize> {
     kept
 }
 
+/// The mean of the points in each cell of `size` metres, in the order the cells are first met
+/// (a scan in bearing order stays in bearing order). Averaging the dense returns of a cell
+/// divides their range noise by the square root of their number.
+pub fn downsample_mean(points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
+    let mut cells: VoxelHashMap<usize> = VoxelHashMap::with_capacity_and_hasher(points.len(), Default::default());
+    let mut sums: Vec<([f64; 2], f64)> = Vec::new();
+    for p in points {
+        let index = *cells.entry(VoxelKey::of(*p, size)).or_insert_with(|| {
+            sums.push(([0.0, 0.0], 0.0));
+            sums.len() - 1
+        });
+        let (sum, n) = &mut sums[index];
+        sum[0] += p[0];
+        sum[1] += p[1];
+        *n += 1.0;
+    }
+    sums.into_iter().map(|(sum, n)| [sum[0] / n, sum[1] / n]).collect()
+}
+
 /// A point of the map, with the unit normal of the surface it was seen on when the scan showed
 /// a line there.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,6 +177,15 @@ mod tests {
     fn downsample_keeps_one_point_per_cell() {
         let points = [[0.01, 0.01], [0.02, 0.03], [0.11, 0.0], [-0.01, 0.0]];
         assert_eq!(downsample(&points, 0.1), vec![0, 2, 3]);
+    }
+
+    #[test]
+    fn mean_downsampling_averages_each_cell_in_first_seen_order() {
+        let points = [[0.11, 0.0], [0.01, 0.01], [0.03, 0.03], [0.13, 0.02]];
+        let means = downsample_mean(&points, 0.1);
+        assert_eq!(means.len(), 2);
+        assert!((means[0][0] - 0.12).abs() < 1e-12 && (means[0][1] - 0.01).abs() < 1e-12);
+        assert!((means[1][0] - 0.02).abs() < 1e-12 && (means[1][1] - 0.02).abs() < 1e-12);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 pub mod carmen;
 pub mod metrics;
+pub mod replay;
 
 /// The median of some values (`None` when there are none).
 pub fn median(values: &[f64]) -> Option<f64> {

@@ -2,6 +2,7 @@
 //! on recorded simulator runs. Each command prints one JSON line on stdout.
 
 mod carmen;
+mod odometry;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -18,6 +19,9 @@ enum Command {
     /// LiDAR odometry over a CARMEN log (FLASER and ROBOTLASER1 lines, plain or gzip), with the
     /// log's wheel odometry as the prior; compares with the log's reference poses.
     Carmen(carmen::CarmenArgs),
+    /// Wheel and LiDAR odometry, and with --ground-truth the fusion with simulated overhead
+    /// fixes, over a `swarm-sim record` folder; writes DIR/estimate.traj.
+    Odometry(odometry::OdometryArgs),
 }
 
 fn main() -> Result<()> {
@@ -30,5 +34,6 @@ fn main() -> Result<()> {
         .init();
     match Cli::parse().command {
         Command::Carmen(args) => carmen::run(args),
+        Command::Odometry(args) => odometry::run(args),
     }
 }
