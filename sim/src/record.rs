@@ -47,6 +47,8 @@ pub struct RecordOptions {
     pub robot: Option<RobotId>,
     /// The long pairs of run.relations are this far apart, seconds.
     pub relation_gap_s: f64,
+    /// The scripted drive's limits.
+    pub script: ScriptConfig,
 }
 
 /// What a recording wrote.
@@ -205,7 +207,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         .map_err(|source| RecordError::Io { path: options.out.display().to_string(), source })?;
     let started = Instant::now();
     let config = options.sim.clone();
-    let mut driver = ScriptedDriver::new(world, options.trajectory, ScriptConfig::default(), &config)?;
+    let mut driver = ScriptedDriver::new(world, options.trajectory, options.script.clone(), &config)?;
     driver.keep_odometry(robot);
     let base_from_laser = config.lidar.base_from_laser;
     let mut sim = Sim::new(world.clone(), config)?;
@@ -347,6 +349,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         "seed": options.sim.seed,
         "trajectory": options.trajectory.to_string(),
         "seconds": summary.sim_seconds,
+        "max_speed_m_s": options.script.max_speed_m_s,
         "robot": robot.0,
         "robots": world.robots.iter().map(|r| r.id.0).collect::<Vec<_>>(),
         "lidar": {

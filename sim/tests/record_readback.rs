@@ -9,7 +9,7 @@ use swarm_sim::engine::SimConfig;
 use swarm_sim::logs::carmen::parse_log;
 use swarm_sim::logs::relations::parse_relations;
 use swarm_sim::record::{pose_at, record, RecordOptions};
-use swarm_sim::script::Trajectory;
+use swarm_sim::script::{ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
 fn out_dir(name: &str) -> PathBuf {
@@ -29,6 +29,7 @@ fn options(out: &Path, seconds: f64, trajectory: Trajectory, seed: u64) -> Recor
         sim: SimConfig { seed, ..SimConfig::default() },
         robot: None,
         relation_gap_s: 10.0,
+        script: ScriptConfig::default(),
     }
 }
 

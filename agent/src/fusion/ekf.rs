@@ -1,9 +1,12 @@
 //! The filter's algebra: a 9-dimensional state (pose x, y, θ in the map frame; body velocity
-//! vx, vy, ω; and a clone of the pose at the current LiDAR keyframe), predicted with wheel
-//! odometry or constant velocity, updated with absolute poses and keyframe-relative poses.
+//! vx, vy, ω; and the anchor `map_from_lidar`, where the LiDAR odometry's own frame lies in the
+//! map), predicted with wheel odometry or constant velocity, updated with absolute poses and
+//! with LiDAR poses in the LiDAR's frame.
 //!
-//! The clone makes a LiDAR measurement `keyframe_from_base` a function of the state, so the
-//! filter fuses it with its correlation to the past pose instead of as a fresh absolute fix.
+//! LiDAR odometry registers each scan to its local map, so its poses are anchored to that map
+//! and their errors do not chain from scan to scan. The anchor state turns such a pose into a
+//! measurement of the map pose; it is found at the first scan and may wander slowly (process
+//! noise) as the LiDAR's map drifts over long distances.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use swarm_protocols::{Pose2, Stamp};
@@ -45,8 +48,8 @@ pub struct Ekf {
     pub x: State,
     /// Its covariance.
     pub p: Cov,
-    /// The LiDAR keyframe the clone belongs to.
-    pub clone_keyframe: Option<u64>,
+    /// Whether the LiDAR anchor has been set.
+    pub anchored: bool,
 }
 
 /// Noise the models leave out.
@@ -60,6 +63,10 @@ pub struct ProcessNoise {
     pub velocity_m2_per_s3: f64,
     /// Turn-rate random walk: (rad/s)²/s.
     pub turn_rate_rad2_per_s3: f64,
+    /// Random walk of the LiDAR anchor (the LiDAR map's drift): position m²/s.
+    pub anchor_position_m2_per_s: f64,
+    /// Heading rad²/s.
+    pub anchor_heading_rad2_per_s: f64,
 }
 
 impl Default for ProcessNoise {
@@ -69,6 +76,8 @@ impl Default for ProcessNoise {
             heading_rad2_per_s: 1e-6,
             velocity_m2_per_s3: 0.25,
             turn_rate_rad2_per_s3: 1.0,
+            anchor_position_m2_per_s: 1e-8,
+            anchor_heading_rad2_per_s: 1e-8,
         }
     }
 }
@@ -81,7 +90,7 @@ impl Ekf {
         let mut p = Cov::zeros();
         p.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(covariance);
         p.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.01)));
-        Self { stamp, x, p, clone_keyframe: None }
+        Self { stamp, x, p, anchored: false }
     }
 
     /// The pose.
@@ -148,21 +157,46 @@ impl Ekf {
         self.p[(0, 0)] += q.position_m2_per_s * dt_s;
         self.p[(1, 1)] += q.position_m2_per_s * dt_s;
         self.p[(2, 2)] += q.heading_rad2_per_s * dt_s;
+        if self.anchored {
+            self.p[(6, 6)] += q.anchor_position_m2_per_s * dt_s;
+            self.p[(7, 7)] += q.anchor_position_m2_per_s * dt_s;
+            self.p[(8, 8)] += q.anchor_heading_rad2_per_s * dt_s;
+        }
     }
 
     fn symmetrize(&mut self) {
         self.p = (self.p + self.p.transpose()) * 0.5;
     }
 
-    /// Copies the pose into the clone, for LiDAR keyframe `keyframe`.
-    pub fn clone_pose(&mut self, keyframe: u64) {
-        let pose = self.x.fixed_rows::<3>(POSE).into_owned();
-        self.x.fixed_rows_mut::<3>(CLONE).copy_from(&pose);
-        let rows = self.p.fixed_rows::<3>(POSE).into_owned();
-        self.p.fixed_rows_mut::<3>(CLONE).copy_from(&rows);
-        let cols = self.p.fixed_columns::<3>(POSE).into_owned();
-        self.p.fixed_columns_mut::<3>(CLONE).copy_from(&cols);
-        self.clone_keyframe = Some(keyframe);
+    /// Sets the anchor from the first LiDAR pose `z` (`lidar_from_base`): `map_from_lidar =
+    /// map_from_base ∘ z⁻¹`, correlated with the pose (z itself is taken as exact: the first
+    /// scan founds the LiDAR's frame).
+    pub fn anchor(&mut self, z: &Pose2) {
+        let pose = self.pose();
+        let z_inv = se2::inverse(z);
+        let anchor = se2::compose(&pose, &z_inv);
+        // ∂anchor/∂pose for a ∘ b with b fixed: the lever arm of b rotated into the map.
+        let (s, c) = pose.theta.sin_cos();
+        let arm = (c * z_inv.x - s * z_inv.y, s * z_inv.x + c * z_inv.y);
+        let j = Matrix3::new(1.0, 0.0, -arm.1, 0.0, 1.0, arm.0, 0.0, 0.0, 1.0);
+        let mut t = Cov::identity();
+        t.fixed_view_mut::<3, 3>(CLONE, CLONE).fill(0.0);
+        t.fixed_view_mut::<3, 3>(CLONE, POSE).copy_from(&j);
+        self.p = t * self.p * t.transpose();
+        self.x.fixed_rows_mut::<3>(CLONE).copy_from(&se2::to_vector(&anchor));
+        self.anchored = true;
+        self.symmetrize();
+    }
+
+    /// Updates the body velocity with the wheels' twist (a measurement of (vx, vy, ω)), ungated:
+    /// slip shows in the residual but the wheels are the only velocity sensor.
+    pub fn update_velocity(&mut self, twist: &BodyTwist, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
+        let z = Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s);
+        let r = check_measurement(&z, covariance)?;
+        let mut h = SMatrix::<f64, 3, N>::zeros();
+        h.fixed_view_mut::<3, 3>(0, VEL).copy_from(&Matrix3::identity());
+        let y = z - self.x.fixed_rows::<3>(VEL).into_owned();
+        self.update(&y, &h, &r, f64::INFINITY).map(|_| ())
     }
 
     /// Updates with an absolute pose `map_from_base` (overhead ground truth). Returns the
@@ -178,9 +212,9 @@ impl Ekf {
         self.update(&y, &h, &r, gate)
     }
 
-    /// Updates with `keyframe_from_base` measured by LiDAR odometry against the clone's
-    /// keyframe. Returns the squared Mahalanobis distance of the innovation.
-    pub fn update_relative(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+    /// Updates with `lidar_from_base` measured by LiDAR odometry (its pose in its own frame).
+    /// Returns the squared Mahalanobis distance of the innovation.
+    pub fn update_lidar(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
         let zv = se2::to_vector(z);
         let r = check_measurement(&zv, covariance)?;
         let (px, py, pt) = (self.x[0], self.x[1], self.x[2]);
@@ -273,19 +307,32 @@ mod tests {
     }
 
     #[test]
-    fn a_relative_update_constrains_the_motion_since_the_clone() {
-        // Clone at the origin with a 1 cm σ, drive 1 m on wheels with large noise, then a
+    fn a_lidar_update_constrains_the_motion_since_the_anchor() {
+        // Anchor at the origin with a 1 cm σ, drive 1 m on wheels with large noise, then a
         // precise LiDAR measurement says the motion was 0.95 m.
         let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)));
-        ekf.clone_pose(0);
+        ekf.anchor(&Pose2::default());
         let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 };
         ekf.predict_with_twist(&twist, &Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2)), 1.0, &noise());
         let r = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
-        ekf.update_relative(&Pose2::new(0.95, 0.0, 0.0), &r, 1e9).expect("accepted");
+        ekf.update_lidar(&Pose2::new(0.95, 0.0, 0.0), &r, 1e9).expect("accepted");
         // The relative motion now matches, and the absolute pose keeps the clone's uncertainty.
         let motion = se2::compose(&se2::inverse(&Pose2::new(ekf.x[6], ekf.x[7], ekf.x[8])), &ekf.pose());
         assert!((motion.x - 0.95).abs() < 1e-4, "{motion:?}");
-        assert!(ekf.p[(0, 0)] > 0.5e-4, "the pose cannot be surer than the clone: {}", ekf.p[(0, 0)]);
+        assert!(ekf.p[(0, 0)] > 0.5e-4, "the pose cannot be surer than the anchor: {}", ekf.p[(0, 0)]);
+    }
+
+    #[test]
+    fn the_anchor_maps_the_lidar_frame_into_the_map() {
+        // The robot at (1, 2, 90°) in the map sees itself at (0.5, 0, 0) in the LiDAR frame: the
+        // LiDAR frame's origin lies 0.5 m behind it, at (1, 1.5, 90°).
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2), &Matrix3::identity());
+        ekf.anchor(&Pose2::new(0.5, 0.0, 0.0));
+        assert!((ekf.x[6] - 1.0).abs() < 1e-12 && (ekf.x[7] - 1.5).abs() < 1e-12);
+        assert!((ekf.x[8] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // The same measurement again is no news.
+        let d2 = ekf.update_lidar(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-6), 16.0).expect("fits");
+        assert!(d2 < 1e-9, "{d2}");
     }
 
     #[test]

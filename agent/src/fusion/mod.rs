@@ -12,4 +12,4 @@ pub mod timeline;
 pub use ekf::{Ekf, Estimate};
 pub use gate::{Rejection, Rejections};
 pub use timeline::Accepted;
-pub use timeline::{Fusion, FusionConfig};
+pub use timeline::{Fusion, FusionConfig, WheelModel};

@@ -14,6 +14,17 @@ use crate::kinematics::BodyTwist;
 use crate::lidar::LidarStep;
 use crate::odometry::OdometryStep;
 
+/// How wheel odometry enters the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WheelModel {
+    /// The wheels' twist drives the prediction (the velocity state is replaced by it).
+    Input,
+    /// Constant-velocity prediction, the wheels' twist a measurement of the velocity with the
+    /// slip variance added: LiDAR updates then correct the velocity too, so the pose carried
+    /// between scans inherits less of the wheels' slip.
+    Velocity,
+}
+
 /// Tuning of the fusion.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FusionConfig {
@@ -27,6 +38,13 @@ pub struct FusionConfig {
     pub initial_pose: Option<(Pose2, Matrix3<f64>)>,
     /// Factor on the LiDAR measurement covariance.
     pub lidar_covariance_scale: f64,
+    /// Variances added to every LiDAR measurement (x m², y m², θ rad²).
+    pub lidar_covariance_floor: [f64; 3],
+    /// How the wheels enter.
+    pub wheel_model: WheelModel,
+    /// Under [`WheelModel::Velocity`], variances added to the wheels' twist for slip
+    /// ((m/s)², (m/s)², (rad/s)²).
+    pub wheel_slip_variance: [f64; 3],
 }
 
 impl Default for FusionConfig {
@@ -37,6 +55,9 @@ impl Default for FusionConfig {
             process: ProcessNoise::default(),
             initial_pose: None,
             lidar_covariance_scale: 10.0,
+            lidar_covariance_floor: [1e-6, 1e-6, 1e-6],
+            wheel_model: WheelModel::Input,
+            wheel_slip_variance: [4e-4, 4e-4, 2e-2],
         }
     }
 }
@@ -56,8 +77,8 @@ pub struct Accepted {
 enum Event {
     /// The wheels' twist over `start..end`.
     Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64> },
-    /// A LiDAR measurement; `update` is false when only its keyframe clone is kept.
-    Lidar { stamp: Stamp, keyframe: u64, starts: Option<u64>, z: Pose2, covariance: Matrix3<f64>, update: bool },
+    /// A LiDAR pose in the LiDAR's own frame (the first one anchors that frame).
+    Lidar { stamp: Stamp, z: Pose2, covariance: Matrix3<f64> },
     /// An absolute pose.
     Truth { stamp: Stamp, z: Pose2, covariance: Matrix3<f64> },
 }
@@ -123,6 +144,13 @@ impl Fusion {
         self.state().map(Ekf::estimate)
     }
 
+    /// The estimate right after the input stamped `stamp`, while it is in the history (the
+    /// filter's view of that moment given everything received since).
+    pub fn estimate_after_input(&self, stamp: Stamp) -> Option<Estimate> {
+        let i = self.events.iter().rposition(|e| e.key() == stamp)?;
+        self.states.get(i).map(Ekf::estimate)
+    }
+
     /// The estimate carried forward to `stamp` at constant velocity (for publishing between
     /// inputs); the latest estimate when `stamp` is not later.
     pub fn estimate_at(&self, stamp: Stamp) -> Option<Estimate> {
@@ -160,28 +188,13 @@ impl Fusion {
 
     /// One LiDAR odometry step.
     pub fn lidar(&mut self, step: &LidarStep) -> Result<(), Rejection> {
-        let covariance = step.keyframe_covariance * self.config.lidar_covariance_scale;
-        let z = crate::se2::to_vector(&step.keyframe_from_base);
-        let covariance = match crate::fusion::gate::check_measurement(&z, &covariance) {
-            Ok(c) => c,
-            // The first scan of a keyframe carries no measurement, only the clone.
-            Err(_) if step.starts_keyframe.is_some() && step.keyframe_covariance == Matrix3::zeros() => covariance,
-            Err(r) => {
-                self.rejections.count(r);
-                return Err(r);
-            }
-        };
+        let floor = Matrix3::from_diagonal(&Vector3::from(self.config.lidar_covariance_floor));
+        let covariance = step.covariance * self.config.lidar_covariance_scale + floor;
+        let z = crate::se2::to_vector(&step.pose);
+        let covariance =
+            crate::fusion::gate::check_measurement(&z, &covariance).inspect_err(|r| self.rejections.count(*r))?;
         self.initialise_at(step.stamp)?;
-        let event = Event::Lidar {
-            stamp: step.stamp,
-            keyframe: step.keyframe_id,
-            starts: step.starts_keyframe,
-            z: step.keyframe_from_base,
-            covariance,
-            update: true,
-        };
-        self.insert(event)?;
-        Ok(())
+        self.insert(Event::Lidar { stamp: step.stamp, z: step.pose, covariance })
     }
 
     /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`.
@@ -196,9 +209,7 @@ impl Fusion {
             return Ok(());
         }
         self.initialise_at(stamp)?;
-        self.insert(Event::Truth { stamp, z: *pose, covariance })?;
-        self.accepted.ground_truth += 1;
-        Ok(())
+        self.insert(Event::Truth { stamp, z: *pose, covariance })
     }
 
     fn initialise_at(&mut self, stamp: Stamp) -> Result<(), Rejection> {
@@ -219,7 +230,7 @@ impl Fusion {
 
     /// Places an event in time order, applies it (gated, for measurements) to the state at its
     /// time, and replays the later events. A refused event changes nothing.
-    fn insert(&mut self, mut event: Event) -> Result<(), Rejection> {
+    fn insert(&mut self, event: Event) -> Result<(), Rejection> {
         let Some(base) = &self.base else {
             self.rejections.count(Rejection::Uninitialised);
             return Err(Rejection::Uninitialised);
@@ -232,26 +243,13 @@ impl Fusion {
         let at = self.events.partition_point(|e| e.key() <= key);
         let mut state = if at == 0 { base.clone() } else { self.states[at - 1].clone() };
         let next_motion = self.events.get(at).cloned();
-        let updated = match self.apply(&mut state, &event, next_motion.as_ref(), true) {
-            Ok(updated) => updated,
-            Err(Rejection::Gated) if matches!(event, Event::Lidar { starts: Some(_), .. }) => {
-                // Keep the keyframe clone so that later scans can still be fused.
-                self.rejections.count(Rejection::Gated);
-                if let Event::Lidar { update, .. } = &mut event {
-                    *update = false;
-                }
-                state = if at == 0 { base.clone() } else { self.states[at - 1].clone() };
-                self.apply(&mut state, &event, next_motion.as_ref(), false)?;
-                self.commit(at, event, state);
-                return Err(Rejection::Gated);
+        let updated = self.apply(&mut state, &event, next_motion.as_ref(), true).inspect_err(|r| self.rejections.count(*r))?;
+        if updated {
+            match event {
+                Event::Lidar { .. } => self.accepted.lidar += 1,
+                Event::Truth { .. } => self.accepted.ground_truth += 1,
+                Event::Motion { .. } => {}
             }
-            Err(r) => {
-                self.rejections.count(r);
-                return Err(r);
-            }
-        };
-        if updated && matches!(event, Event::Lidar { .. }) {
-            self.accepted.lidar += 1;
         }
         self.commit(at, event, state);
         Ok(())
@@ -285,38 +283,46 @@ impl Fusion {
         let gate = if gated { self.gate } else { f64::INFINITY };
         let q = &self.config.process;
         match event {
-            Event::Motion { start, end, twist, covariance } => {
-                if state.stamp < *start {
-                    state.predict_constant_velocity(start.seconds_since(state.stamp), q);
-                    state.stamp = *start;
+            Event::Motion { start, end, twist, covariance } => match self.config.wheel_model {
+                WheelModel::Input => {
+                    if state.stamp < *start {
+                        state.predict_constant_velocity(start.seconds_since(state.stamp), q);
+                        state.stamp = *start;
+                    }
+                    if state.stamp < *end {
+                        let full = end.seconds_since(*start);
+                        let part = end.seconds_since(state.stamp);
+                        let f = (part / full).clamp(1e-9, 1.0);
+                        state.predict_with_twist(twist, &(covariance / f), part, q);
+                        state.stamp = *end;
+                    }
+                    Ok(false)
                 }
-                if state.stamp < *end {
-                    let full = end.seconds_since(*start);
-                    let part = end.seconds_since(state.stamp);
-                    let f = (part / full).clamp(1e-9, 1.0);
-                    state.predict_with_twist(twist, &(covariance / f), part, q);
-                    state.stamp = *end;
+                WheelModel::Velocity => {
+                    if state.stamp < *end {
+                        state.predict_constant_velocity(end.seconds_since(state.stamp), q);
+                        state.stamp = *end;
+                    }
+                    let slip = Matrix3::from_diagonal(&Vector3::from(self.config.wheel_slip_variance));
+                    state.update_velocity(twist, &(covariance + slip))?;
+                    Ok(false)
                 }
-                Ok(false)
-            }
-            Event::Lidar { stamp, keyframe, starts, z, covariance, update } => {
+            },
+            Event::Lidar { stamp, z, covariance } => {
                 let mut moved = state.clone();
-                advance(&mut moved, *stamp, next, q);
-                let updated = *update && moved.clone_keyframe == Some(*keyframe);
+                advance(&mut moved, *stamp, next, self.config.wheel_model, q);
+                let updated = moved.anchored;
                 if updated {
-                    moved.update_relative(z, covariance, gate)?;
-                } else if starts.is_none() {
-                    return Err(Rejection::UnknownKeyframe);
-                }
-                if let Some(k) = starts {
-                    moved.clone_pose(*k);
+                    moved.update_lidar(z, covariance, gate)?;
+                } else {
+                    moved.anchor(z);
                 }
                 *state = moved;
                 Ok(updated)
             }
             Event::Truth { stamp, z, covariance } => {
                 let mut moved = state.clone();
-                advance(&mut moved, *stamp, next, q);
+                advance(&mut moved, *stamp, next, self.config.wheel_model, q);
                 moved.update_pose(z, covariance, gate)?;
                 *state = moved;
                 Ok(true)
@@ -327,12 +333,14 @@ impl Fusion {
 
 /// Carries `state` forward to `stamp`: along the next motion segment when it covers the gap,
 /// else at constant velocity.
-fn advance(state: &mut Ekf, stamp: Stamp, next: Option<&Event>, q: &ProcessNoise) {
+fn advance(state: &mut Ekf, stamp: Stamp, next: Option<&Event>, model: WheelModel, q: &ProcessNoise) {
     if stamp <= state.stamp {
         return;
     }
     match next {
-        Some(Event::Motion { start, end, twist, covariance }) if *start <= state.stamp && stamp <= *end => {
+        Some(Event::Motion { start, end, twist, covariance })
+            if model == WheelModel::Input && *start <= state.stamp && stamp <= *end =>
+        {
             let full = end.seconds_since(*start);
             let part = stamp.seconds_since(state.stamp);
             let f = (part / full).clamp(1e-9, 1.0);

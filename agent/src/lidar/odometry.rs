@@ -64,7 +64,7 @@ impl Default for LidarOdometryConfig {
             range_min_m: 0.1,
             range_max_m: 12.0,
             voxel_m: 0.05,
-            max_points_per_voxel: 8,
+            max_points_per_voxel: 20,
             map_spacing_m: 0.02,
             source_spacing_m: 0.03,
             map_radius_m: 12.0,
@@ -73,8 +73,8 @@ impl Default for LidarOdometryConfig {
             min_correspondence_m: 0.05,
             max_correspondence_m: 0.15,
             min_kernel_m: 0.01,
-            keyframe_distance_m: 0.1,
-            keyframe_angle_rad: 5f64.to_radians(),
+            keyframe_distance_m: 0.05,
+            keyframe_angle_rad: 2.5f64.to_radians(),
             covariance_scale: 4.0,
             normals: NormalConfig::default(),
             icp: IcpConfig::default(),
@@ -255,7 +255,18 @@ impl LidarOdometry {
         let max_correspondence_m =
             (3.0 * sigma).max(self.config.min_correspondence_m).min(self.config.max_correspondence_m);
         let kernel_m = (sigma / 3.0).max(self.config.min_kernel_m);
-        let registration = register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp)?;
+        let mut registration = register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp)?;
+        let mut deskewed = deskewed;
+        if prior.twist.is_none() && dt_s > 0.0 {
+            // No measured twist: deskew again with the motion just registered, and refine.
+            let motion = se2::compose(&se2::inverse(&last_pose), &registration.pose);
+            let twist =
+                BodyTwist { vx_m_s: motion.x / dt_s, vy_m_s: motion.y / dt_s, omega_rad_s: motion.theta / dt_s };
+            deskewed = cloud.deskewed(&self.config.base_from_laser, &twist);
+            let source = downsample_mean(&deskewed, self.config.source_spacing_m);
+            let start = registration.pose;
+            registration = register(&source, &self.map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
+        }
 
         let pose = registration.pose;
         let motion = se2::compose(&se2::inverse(&last_pose), &pose);

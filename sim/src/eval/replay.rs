@@ -85,8 +85,13 @@ pub enum ReplayError {
 /// What a replay produced.
 #[derive(Debug, Clone)]
 pub struct Replay {
-    /// The fused estimate after each wheel step (what the agent would publish).
+    /// The fused estimate after each wheel step, as the agent has it then (what it publishes).
     pub estimate: Trajectory,
+    /// The fused estimate at each wheel step a fixed lag later (every scan of that moment
+    /// received): the filter's trajectory.
+    pub fixed_lag: Trajectory,
+    /// Its covariance at each sample.
+    pub fixed_lag_covariances: Vec<Matrix3<f64>>,
     /// Its covariance at each estimate sample.
     pub covariances: Vec<Matrix3<f64>>,
     /// The robot's true poses.
@@ -95,6 +100,8 @@ pub struct Replay {
     pub wheel_only: Trajectory,
     /// LiDAR odometry alone at each scan, started at the true pose (diagnostic).
     pub lidar_only: Trajectory,
+    /// The fused estimate at each scan's stamp, as the filter saw it when the scan arrived.
+    pub fused_at_scans: Trajectory,
     /// Milliseconds of LiDAR odometry and fusion per scan.
     pub ms_per_scan: Vec<f64>,
     /// Scans LiDAR odometry refused, wheel readings wheel odometry refused.
@@ -141,6 +148,10 @@ pub fn localizer_config(initial_pose: Option<Pose2>) -> Result<LocalizerConfig, 
         },
     })
 }
+
+/// The lag of the fixed-lag trajectory: two scan periods, so that the scan covering a moment
+/// has arrived and been fused.
+pub const FIXED_LAG_NS: u64 = 250_000_000;
 
 enum Input {
     Wheels(WheelReadings),
@@ -225,9 +236,12 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
     let mut out = Replay {
         estimate: Trajectory::new(),
         covariances: Vec::new(),
+        fixed_lag: Trajectory::new(),
+        fixed_lag_covariances: Vec::new(),
         truth,
         wheel_only: Trajectory::new(),
         lidar_only: Trajectory::new(),
+        fused_at_scans: Trajectory::new(),
         ms_per_scan: Vec::new(),
         lidar_failures: 0,
         wheel_failures: 0,
@@ -236,6 +250,7 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
         accepted: Accepted::default(),
     };
     let (mut wheel_start, mut lidar_start) = (None, None);
+    let mut lagged = std::collections::VecDeque::new();
     for (_, _, input) in &inputs {
         match input {
             Input::Wheels(w) => {
@@ -254,6 +269,15 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
                         out.covariances.push(e.covariance);
                     }
                 }
+                lagged.push_back(w.stamp_ns);
+                while lagged.front().is_some_and(|t| t.as_nanos() + FIXED_LAG_NS <= w.stamp_ns.as_nanos()) {
+                    let Some(t) = lagged.pop_front() else { break };
+                    if let Some(e) = localizer.fusion().estimate_after_input(t) {
+                        if out.fixed_lag.push(t.as_secs_f64(), e.pose) {
+                            out.fixed_lag_covariances.push(e.covariance);
+                        }
+                    }
+                }
             }
             Input::Scan(s) => {
                 let started = Instant::now();
@@ -262,6 +286,9 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
                 match &result {
                     Err(LocalizeError::Lidar(_)) => out.lidar_failures += 1,
                     _ => {}
+                }
+                if let Some(e) = localizer.fusion().estimate_after_input(s.stamp_ns) {
+                    out.fused_at_scans.push(s.stamp_ns.as_secs_f64(), e.pose);
                 }
                 if let Some(pose) = localizer.lidar_odometry().pose() {
                     let start = *lidar_start.get_or_insert_with(|| out.truth.pose_at(s.stamp_ns.as_secs_f64()));
@@ -285,10 +312,10 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
 /// time: (x, y, θ), 3 degrees of freedom.
 pub fn nees(replay: &Replay) -> Vec<(f64, f64)> {
     replay
-        .estimate
+        .fixed_lag
         .samples()
         .iter()
-        .zip(&replay.covariances)
+        .zip(&replay.fixed_lag_covariances)
         .filter_map(|((t, p), c)| {
             let q = replay.truth.pose_at(*t)?;
             let e = Vector3::new(p.x - q.x, p.y - q.y, se2::wrap_angle(p.theta - q.theta));

@@ -60,14 +60,16 @@ pub fn run(args: OdometryArgs) -> Result<()> {
     let camera = args.ground_truth.then_some(CameraModel { withheld, ..CameraModel::default() });
     let result = replay(&args.run, robot, camera.as_ref(), args.seed)?;
     let out = args.run.join("estimate.traj");
-    std::fs::write(&out, result.estimate.to_text()).with_context(|| format!("cannot write {}", out.display()))?;
+    std::fs::write(&out, result.fixed_lag.to_text()).with_context(|| format!("cannot write {}", out.display()))?;
 
     for (name, trajectory) in [("lidar-only.traj", &result.lidar_only), ("wheel-only.traj", &result.wheel_only)] {
         let path = args.run.join(name);
         std::fs::write(&path, trajectory.to_text()).with_context(|| format!("cannot write {}", path.display()))?;
     }
-    let absolute = absolute_error(&result.estimate, &result.truth);
-    let relative = relative_error(&result.estimate, &result.truth, 10.0, 0.05);
+    let absolute = absolute_error(&result.fixed_lag, &result.truth);
+    let relative = relative_error(&result.fixed_lag, &result.truth, 10.0, 0.05);
+    let online_absolute = absolute_error(&result.estimate, &result.truth);
+    let online_relative = relative_error(&result.estimate, &result.truth, 10.0, 0.05);
     let mut report = json!({
         "run": args.run.display().to_string(),
         "robot": robot.0,
@@ -82,6 +84,12 @@ pub fn run(args: OdometryArgs) -> Result<()> {
         "final_error_m": absolute.map(|a| a.final_error_m),
         "final_heading_error_deg": absolute.map(|a| a.final_heading_error_deg),
         "ms_per_scan_median": median(&result.ms_per_scan),
+        "online": {
+            "rpe_10s_pct": online_relative.map(|r| r.mean_pct),
+            "rpe_deg_per_10m": online_relative.map(|r| r.mean_deg_per_10m),
+            "ate_rmse_m": online_absolute.map(|a| a.ate_rmse_m),
+            "max_error_m": online_absolute.map(|a| a.max_error_m),
+        },
         "scans": result.ms_per_scan.len(),
         "lidar_failures": result.lidar_failures,
         "wheel_failures": result.wheel_failures,
@@ -92,6 +100,7 @@ pub fn run(args: OdometryArgs) -> Result<()> {
         "diagnostic": {
             "wheel_only": relative_error(&result.wheel_only, &result.truth, 10.0, 0.05),
             "lidar_only": relative_error(&result.lidar_only, &result.truth, 10.0, 0.05),
+            "fused_at_scans": relative_error(&result.fused_at_scans, &result.truth, 10.0, 0.05),
             "wheel_only_final_error_m": absolute_error(&result.wheel_only, &result.truth).map(|a| a.final_error_m),
             "lidar_only_final_error_m": absolute_error(&result.lidar_only, &result.truth).map(|a| a.final_error_m),
         },
@@ -99,7 +108,7 @@ pub fn run(args: OdometryArgs) -> Result<()> {
     if let Some((start, duration)) = withheld {
         let in_gap = |t: f64| t >= start && t < start + duration;
         let mut gap = Trajectory::new();
-        for (t, p) in result.estimate.samples().iter().filter(|(t, _)| in_gap(*t)) {
+        for (t, p) in result.fixed_lag.samples().iter().filter(|(t, _)| in_gap(*t)) {
             gap.push(*t, *p);
         }
         let gap_error = absolute_error(&gap, &result.truth);

@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use swarm_protocols::RobotId;
 use swarm_sim::engine::SimConfig;
 use swarm_sim::record::{record, RecordOptions};
-use swarm_sim::script::Trajectory;
+use swarm_sim::script::{ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
 #[derive(Parser)]
@@ -54,6 +54,9 @@ struct RecordArgs {
     /// The long pairs of run.relations are this many seconds apart.
     #[arg(long, default_value_t = 10.0)]
     relation_gap_s: f64,
+    /// Peak speed of the scripted drive, m/s.
+    #[arg(long, default_value_t = ScriptConfig::default().max_speed_m_s)]
+    max_speed_m_s: f64,
 }
 
 /// The world file, or the default arena.
@@ -68,6 +71,9 @@ pub(crate) fn load_world(path: Option<&PathBuf>) -> Result<(World, String)> {
 }
 
 fn run_record(args: RecordArgs) -> Result<()> {
+    if !(args.max_speed_m_s > 0.0 && args.max_speed_m_s.is_finite()) {
+        anyhow::bail!("--max-speed-m-s must be a positive speed, got {}", args.max_speed_m_s);
+    }
     let (world, world_source) = load_world(args.world.as_ref())?;
     let options = RecordOptions {
         world,
@@ -78,6 +84,7 @@ fn run_record(args: RecordArgs) -> Result<()> {
         sim: SimConfig { seed: args.seed, ..SimConfig::default() },
         robot: args.robot.map(RobotId),
         relation_gap_s: args.relation_gap_s,
+        script: ScriptConfig { max_speed_m_s: args.max_speed_m_s, ..ScriptConfig::default() },
     };
     tracing::info!(world = %options.world.name, seconds = args.seconds, trajectory = %args.trajectory, out = %args.out.display(), "recording");
     let summary = record(&options)?;
