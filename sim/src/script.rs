@@ -75,6 +75,9 @@ pub struct ScriptConfig {
     pub yaw_swing_rad: f64,
     /// The wheel speed loop.
     pub wheel_speed: WheelSpeedConfig,
+    /// The robots hold still this long before the drive starts, seconds (so that agents
+    /// started with the simulator can come up first).
+    pub hold_s: f64,
 }
 
 impl Default for ScriptConfig {
@@ -88,6 +91,7 @@ impl Default for ScriptConfig {
             max_excursion_m: 0.5,
             yaw_swing_rad: 0.8,
             wheel_speed: WheelSpeedConfig::default(),
+            hold_s: 0.0,
         }
     }
 }
@@ -330,7 +334,8 @@ impl ScriptedDriver {
         }
         let measured: Vec<Option<f64>> =
             robot.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
-        let twist = match robot.plan.at(t, &robot.room, config) {
+        let planned = if t < config.hold_s { None } else { robot.plan.at(t - config.hold_s, &robot.room, config) };
+        let twist = match planned {
             None => BodyTwist::default(),
             Some(planned) => steer(config, &planned, &world_from_base),
         };

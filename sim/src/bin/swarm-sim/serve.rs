@@ -37,6 +37,12 @@ pub struct ServeArgs {
     /// instead of obeying wheel commands from the bus.
     #[arg(long)]
     drive: Option<Trajectory>,
+    /// With --drive: peak speed of the scripted drive, m/s.
+    #[arg(long, default_value_t = ScriptConfig::default().max_speed_m_s)]
+    max_speed_m_s: f64,
+    /// With --drive: hold the robots still for this many sim seconds first.
+    #[arg(long, default_value_t = 0.0)]
+    drive_after_s: f64,
     /// Stop after this many sim seconds (default: run until SIGINT or SIGTERM).
     #[arg(long)]
     duration_s: Option<f64>,
@@ -60,6 +66,12 @@ pub fn run(args: ServeArgs) -> Result<()> {
     if !(args.rate.is_finite() && args.rate > 0.0 && args.rate <= 1000.0) {
         bail!("--rate must be in (0, 1000], got {}", args.rate);
     }
+    if !(args.max_speed_m_s.is_finite() && args.max_speed_m_s > 0.0) {
+        bail!("--max-speed-m-s must be a positive speed, got {}", args.max_speed_m_s);
+    }
+    if !(args.drive_after_s.is_finite() && args.drive_after_s >= 0.0) {
+        bail!("--drive-after-s must be zero or more seconds, got {}", args.drive_after_s);
+    }
     if let Some(d) = args.duration_s {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration-s must be positive, got {d}");
@@ -79,7 +91,11 @@ async fn serve(args: ServeArgs) -> Result<()> {
     let incarnation = incarnation_at(Stamp::now_wall_clock());
     let config = SimConfig { seed: args.seed, incarnation, ..SimConfig::default() };
     let mut driver = match args.drive {
-        Some(trajectory) => Some(ScriptedDriver::new(&world, trajectory, ScriptConfig::default(), &config)?),
+        Some(trajectory) => {
+            let script =
+                ScriptConfig { max_speed_m_s: args.max_speed_m_s, hold_s: args.drive_after_s, ..ScriptConfig::default() };
+            Some(ScriptedDriver::new(&world, trajectory, script, &config)?)
+        }
         None => None,
     };
     let robots: Vec<u32> = world.robots.iter().map(|r| r.id.0).collect();

@@ -1,0 +1,150 @@
+//! The agent's TOML configuration: every key optional, unknown keys refused.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use nalgebra::{Matrix3, Vector3};
+use serde::Deserialize;
+use swarm_agent::fusion::FusionConfig;
+use swarm_agent::kinematics::Drive;
+use swarm_agent::lidar::LidarOdometryConfig;
+use swarm_agent::localizer::LocalizerConfig;
+use swarm_agent::odometry::WheelOdometryConfig;
+use swarm_protocols::Pose2;
+
+/// The file's contents.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentFile {
+    /// Probes per second of sim (or wall) time.
+    pub probe_rate_hz: Option<f64>,
+    /// Where the robot starts, `[x, y, theta]` in the map frame; without it the agent waits for
+    /// its first overhead ground truth.
+    pub start_pose: Option<[f64; 3]>,
+    /// Standard deviations of the start pose, `[m, m, rad]`.
+    pub start_sigma: Option<[f64; 3]>,
+    /// The robot's geometry.
+    #[serde(default)]
+    pub robot: RobotSection,
+    /// LiDAR odometry.
+    #[serde(default)]
+    pub lidar: LidarSection,
+    /// Fusion.
+    #[serde(default)]
+    pub fusion: FusionSection,
+}
+
+/// `[robot]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// Wheel radius, metres.
+    pub wheel_radius_m: Option<f64>,
+    /// Centre to wheel, metres.
+    pub centre_to_wheel_m: Option<f64>,
+}
+
+/// `[lidar]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidarSection {
+    /// Map cell, metres.
+    pub voxel_m: Option<f64>,
+    /// Returns beyond this are dropped, metres.
+    pub range_max_m: Option<f64>,
+    /// `[x, y, theta]` of the laser on the robot.
+    pub base_from_laser: Option<[f64; 3]>,
+}
+
+/// `[fusion]`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FusionSection {
+    /// Late measurements reach back this far, seconds.
+    pub history_s: Option<f64>,
+    /// Chi-square gate probability.
+    pub gate_probability: Option<f64>,
+    /// Factor on LiDAR covariances.
+    pub lidar_covariance_scale: Option<f64>,
+}
+
+/// The default AX-12W omni base of seed 003.
+pub const WHEEL_RADIUS_M: f64 = 0.029;
+/// Its centre-to-wheel distance.
+pub const CENTRE_TO_WHEEL_M: f64 = 0.075;
+
+fn positive(name: &str, value: Option<f64>, default: f64) -> Result<f64> {
+    match value {
+        None => Ok(default),
+        Some(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Some(v) => bail!("{name} must be a positive number, got {v}"),
+    }
+}
+
+fn finite3(name: &str, v: [f64; 3]) -> Result<[f64; 3]> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(v)
+    } else {
+        bail!("{name} must hold three finite numbers, got {v:?}")
+    }
+}
+
+impl AgentFile {
+    /// Reads and checks a file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        toml::from_str(&text).with_context(|| format!("{} is not a valid agent config", path.display()))
+    }
+
+    /// The probe rate.
+    pub fn probe_rate_hz(&self) -> Result<f64> {
+        positive("probe_rate_hz", self.probe_rate_hz, 20.0)
+    }
+
+    /// The localizer's configuration, with `start` (from the command line) overriding the file.
+    pub fn localizer(&self, start: Option<[f64; 3]>) -> Result<LocalizerConfig> {
+        let drive = Drive::omni4_x(
+            positive("robot.wheel_radius_m", self.robot.wheel_radius_m, WHEEL_RADIUS_M)?,
+            positive("robot.centre_to_wheel_m", self.robot.centre_to_wheel_m, CENTRE_TO_WHEEL_M)?,
+        )
+        .context("the robot's geometry")?;
+        let defaults = LidarOdometryConfig::default();
+        let mut lidar = LidarOdometryConfig {
+            voxel_m: positive("lidar.voxel_m", self.lidar.voxel_m, defaults.voxel_m)?,
+            range_max_m: positive("lidar.range_max_m", self.lidar.range_max_m, defaults.range_max_m)?,
+            ..defaults
+        };
+        lidar.map_radius_m = lidar.range_max_m;
+        if let Some(m) = self.lidar.base_from_laser {
+            let m = finite3("lidar.base_from_laser", m)?;
+            lidar.base_from_laser = Pose2::new(m[0], m[1], m[2]);
+        }
+        let fusion_defaults = FusionConfig::default();
+        let start = match start.or(self.start_pose) {
+            Some(p) => {
+                let p = finite3("start_pose", p)?;
+                let sigma = finite3("start_sigma", self.start_sigma.unwrap_or([0.001, 0.001, 0.002]))?;
+                let covariance = Matrix3::from_diagonal(&Vector3::new(sigma[0].powi(2), sigma[1].powi(2), sigma[2].powi(2)));
+                Some((Pose2::new(p[0], p[1], p[2]), covariance))
+            }
+            None => None,
+        };
+        let gate_probability = self.fusion.gate_probability.unwrap_or(fusion_defaults.gate_probability);
+        if !(gate_probability > 0.0 && gate_probability < 1.0) {
+            bail!("fusion.gate_probability must lie in (0, 1), got {gate_probability}");
+        }
+        let fusion = FusionConfig {
+            history_s: positive("fusion.history_s", self.fusion.history_s, fusion_defaults.history_s)?,
+            gate_probability,
+            lidar_covariance_scale: positive(
+                "fusion.lidar_covariance_scale",
+                self.fusion.lidar_covariance_scale,
+                fusion_defaults.lidar_covariance_scale,
+            )?,
+            initial_pose: start,
+            ..fusion_defaults
+        };
+        let wheels = drive.wheel_count();
+        Ok(LocalizerConfig { drive, wheel: WheelOdometryConfig::new(wheels), lidar, fusion })
+    }
+}

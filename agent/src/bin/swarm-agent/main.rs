@@ -1,0 +1,92 @@
+//! `swarm-agent`: one robot's localization process. Thin glue around the sans-IO localizer:
+//! scans and wheel readings of its robot and its overhead ground truth in over Zenoh, the fused
+//! pose out as `Probe` at a fixed rate of the robot's clock, a liveliness token held while it
+//! runs.
+
+mod config;
+mod runtime;
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::{Parser, ValueEnum};
+use swarm_protocols::bus::zenoh_args::ZenohArgs;
+
+/// Where the sensor data comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Hardware {
+    /// `swarm-sim serve` over Zenoh; time is the sim clock.
+    Sim,
+    /// The RPLidar and AX-12W servos on serial ports (issue 8).
+    Real,
+}
+
+/// Options.
+#[derive(Debug, Parser)]
+#[command(name = "swarm-agent", version, about = "One robot's localization: wheel and LiDAR odometry fused in an EKF")]
+pub struct Args {
+    /// This robot's id.
+    #[arg(long)]
+    pub id: u32,
+    /// Sensor source.
+    #[arg(long, value_enum)]
+    pub hardware: Hardware,
+    /// TOML configuration (see config/agent.example.toml); every key has a default.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Start pose `x,y,theta` in the map frame (overrides the file's start_pose); without one
+    /// the agent waits for its first overhead ground truth.
+    #[arg(long, value_name = "X,Y,THETA", value_parser = parse_pose, allow_hyphen_values = true)]
+    pub start_pose: Option<[f64; 3]>,
+    /// Swarm name used in every key.
+    #[arg(long, default_value = "swarm")]
+    pub swarm: String,
+    /// Stop after this many seconds of the robot's clock (default: until SIGINT or SIGTERM).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// `x,y,theta` as three finite numbers.
+fn parse_pose(text: &str) -> Result<[f64; 3], String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f64>().map_err(|e| format!("{v:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match values[..] {
+        [x, y, theta] if values.iter().all(|v| v.is_finite()) => Ok([x, y, theta]),
+        _ => Err(format!("expected X,Y,THETA (three finite numbers), got {text:?}")),
+    }
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .init();
+    let args = Args::parse();
+    if args.hardware == Hardware::Real {
+        bail!("--hardware real needs the RPLidar and Dynamixel drivers, which are not built yet (issue 8)");
+    }
+    if let Some(d) = args.duration_s {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration-s must be positive, got {d}");
+        }
+    }
+    let file = match &args.config {
+        Some(path) => config::AgentFile::load(path)?,
+        None => config::AgentFile::default(),
+    };
+    let localizer = file.localizer(args.start_pose)?;
+    let probe_rate_hz = file.probe_rate_hz()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("starting the async runtime: {e}"))?;
+    runtime.block_on(runtime::run(args, localizer, probe_rate_hz))
+}
