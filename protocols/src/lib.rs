@@ -29,6 +29,8 @@ mod codec;
 pub mod error;
 pub mod examples;
 pub mod keys;
+#[cfg(feature = "cli")]
+pub mod logging;
 pub mod messages;
 mod receive;
 pub mod sequence;

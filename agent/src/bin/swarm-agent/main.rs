@@ -61,13 +61,7 @@ fn parse_pose(text: &str) -> Result<[f64; 3], String> {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .init();
+    swarm_protocols::logging::init("info,zenoh=warn");
     let args = Args::parse();
     if args.hardware == Hardware::Real {
         bail!("--hardware real needs the RPLidar and Dynamixel drivers, which are not built yet (issue 8)");

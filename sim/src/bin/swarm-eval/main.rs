@@ -25,13 +25,7 @@ enum Command {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    swarm_protocols::logging::init("info");
     match Cli::parse().command {
         Command::Carmen(args) => carmen::run(args),
         Command::Odometry(args) => odometry::run(args),

@@ -119,13 +119,7 @@ fn run_record(args: RecordArgs) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .init();
+    swarm_protocols::logging::init("info,zenoh=warn");
     match Cli::parse().command {
         Command::Serve(args) => serve::run(args),
         Command::Record(args) => run_record(args),

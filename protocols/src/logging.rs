@@ -1,0 +1,13 @@
+//! Logging set-up shared by the project's binaries: human-readable lines on stderr (stdout is
+//! kept for the JSON lines tools read), filtered by `RUST_LOG` or the binary's default.
+
+/// Installs the stderr subscriber; `default_filter` applies when `RUST_LOG` is unset.
+pub fn init(default_filter: &str) {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
+        )
+        .init();
+}
