@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 
 scripts/install-deps.sh
 cargo build --locked -p swarm-tests --bins
-cargo build --locked -p swarm-sim --bin swarm-sim
+cargo build --locked -p swarm-sim --bin swarm-sim --bin swarm-eval
 
 echo
 echo "== The swarm demo (simulator, agents, overhead camera, coordination) is not built yet."
@@ -18,6 +18,11 @@ out="runs/demo-$(date +%Y%m%d-%H%M%S)"
 echo "-- 1. The simulator: three robots drive figure eights in seed 003's arena for 20 s, recorded to $out:"
 target/debug/swarm-sim record --seconds 20 --trajectory figure-eight --out "$out" --seed 1
 ls -l "$out"
+echo
+echo "-- 1b. The agent's localizer (AX-12W wheel odometry + LiDAR odometry in the EKF, no camera) over that run:"
+target/debug/swarm-eval odometry --run "$out"
+echo "   and fused with a simulated overhead camera (2 mm, 0.2 deg, 30 Hz, 80 ms late, 2 % lost):"
+target/debug/swarm-eval odometry --run "$out" --ground-truth
 echo
 echo "-- 2. 20,000 probes from one process (as robots 1 and 2) to another, congestion control Block:"
 endpoint="tcp/127.0.0.1:$(( 20000 + RANDOM % 20000 ))"

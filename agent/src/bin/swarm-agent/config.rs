@@ -148,3 +148,26 @@ impl AgentFile {
         Ok(LocalizerConfig { drive, wheel: WheelOdometryConfig::new(wheels), lidar, fusion })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_example_config_loads_and_unknown_keys_are_refused() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/agent.example.toml");
+        let file = AgentFile::load(&path).expect("the example is valid");
+        assert_eq!(file.probe_rate_hz().expect("rate"), 20.0);
+        let config = file.localizer(None).expect("a localizer");
+        let (start, _) = config.fusion.initial_pose.expect("the example has a start pose");
+        assert_eq!((start.x, start.y), (-0.75, -0.45));
+        let overridden = file.localizer(Some([1.0, 2.0, 0.5])).expect("a localizer");
+        assert_eq!(overridden.fusion.initial_pose.expect("start").0, Pose2::new(1.0, 2.0, 0.5));
+
+        assert!(toml::from_str::<AgentFile>("probe_rate = 5").is_err(), "a misspelt key is an error");
+        let bad: AgentFile = toml::from_str("probe_rate_hz = -1.0").expect("parses");
+        assert!(bad.probe_rate_hz().is_err());
+        let nan: AgentFile = toml::from_str("start_pose = [0.0, nan, 0.0]").expect("parses");
+        assert!(nan.localizer(None).is_err());
+    }
+}

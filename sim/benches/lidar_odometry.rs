@@ -1,0 +1,87 @@
+//! Time per scan of the agent's LiDAR odometry on the simulator's 3,200-point RPLidar S3 scans
+//! (default arena, robot 1 driving a figure eight at 0.3 m/s), one core: the localizer's whole
+//! scan path (cloud, deskew, cell means, point-to-line ICP, threshold, keyframe rule) after the
+//! map has been built from the first second of scans. The wheel prior is the true motion
+//! between the scans, so the bench times the registration, not the wheel odometry.
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use swarm_agent::lidar::odometry::MotionPrior;
+use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
+use swarm_agent::se2;
+use swarm_protocols::{Pose2, RobotId, Scan, Stamp};
+use swarm_sim::engine::{Output, Sim, SimConfig};
+use swarm_sim::script::{ScriptConfig, ScriptedDriver, Trajectory};
+use swarm_sim::world::World;
+
+/// Robot 1's scans over `seconds`, each with the true pose at its stamp.
+fn scans(seconds: u64) -> Vec<(Scan, Pose2)> {
+    let world = World::default_arena().expect("the default arena is valid");
+    let config = SimConfig::default();
+    let script = ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() };
+    let mut driver = ScriptedDriver::new(&world, Trajectory::FigureEight, script, &config).expect("valid world");
+    let mut sim = Sim::new(world, config).expect("valid config");
+    let mut out = Vec::new();
+    driver.run(&mut sim, Stamp(seconds * 1_000_000_000), &mut out).expect("commands apply");
+    let truth: Vec<(Stamp, Pose2)> = out
+        .iter()
+        .filter_map(|o| match o {
+            Output::Truth(t) => t.robots.iter().find(|r| r.robot_id == RobotId(1)).map(|r| (t.stamp_ns, r.pose)),
+            _ => None,
+        })
+        .collect();
+    out.into_iter()
+        .filter_map(|o| match o {
+            Output::Scan(s) if s.robot_id == RobotId(1) => {
+                let pose = truth.iter().find(|(t, _)| *t >= s.stamp_ns).map(|(_, p)| *p)?;
+                Some((s, pose))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+fn cloud(scan: &Scan, config: &LidarOdometryConfig) -> Cloud {
+    Cloud::from_polar(
+        scan.points.0.iter().map(|p| (f64::from(p.angle_rad), f64::from(p.range_m), f64::from(p.offset_ns) * 1e-9)),
+        config.range_min_m,
+        config.range_max_m,
+    )
+}
+
+fn per_scan(c: &mut Criterion) {
+    let scans = scans(12);
+    let config = LidarOdometryConfig::default();
+    let mut odometry = LidarOdometry::new(config.clone());
+    let prior = |k: usize| MotionPrior {
+        motion: (k > 0).then(|| se2::compose(&se2::inverse(&scans[k - 1].1), &scans[k].1)),
+        twist: None,
+    };
+    // The first second builds the map; the bench then cycles through the following scans,
+    // each registered by a copy of the odometry as it stood before that scan.
+    let mut primed = Vec::new();
+    for (k, (scan, _)) in scans.iter().enumerate() {
+        if k >= 10 {
+            primed.push((odometry.clone(), k));
+        }
+        odometry.process(scan.stamp_ns, &cloud(scan, &config), &prior(k)).expect("registers");
+    }
+    let mut next = 0;
+    c.bench_function("lidar odometry: one 3,200-point scan, default arena, 0.3 m/s", |b| {
+        b.iter_batched(
+            || {
+                let (state, k) = primed[next % primed.len()].clone();
+                next += 1;
+                (state, cloud(&scans[k].0, &config), scans[k].0.stamp_ns, prior(k))
+            },
+            |(mut state, cloud, stamp, prior)| state.process(stamp, &cloud, &prior).expect("registers").iterations,
+            BatchSize::SmallInput,
+        )
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30);
+    targets = per_scan
+}
+criterion_main!(benches);
