@@ -4,7 +4,6 @@
 use swarm_protocols::Pose2;
 
 use crate::kinematics::BodyTwist;
-use crate::se2;
 
 /// One return in Cartesian form.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,16 +56,23 @@ impl Cloud {
     /// its own time through `base_from_laser` and the motion of a body holding `twist` (base
     /// frame) since the stamp. A zero twist only applies the mounting transform.
     pub fn deskewed(&self, base_from_laser: &Pose2, twist: &BodyTwist) -> Vec<[f64; 2]> {
-        let moving = twist.vx_m_s != 0.0 || twist.vy_m_s != 0.0 || twist.omega_rad_s != 0.0;
+        let (vx, vy, w) = (twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s);
+        let moving = vx != 0.0 || vy != 0.0 || w != 0.0;
         self.points
             .iter()
             .map(|p| {
-                let stamp_from_laser = if moving && p.t_s != 0.0 {
-                    se2::compose(&se2::twist_motion(twist, p.t_s), base_from_laser)
-                } else {
-                    *base_from_laser
-                };
-                transform(&stamp_from_laser, p.xy)
+                let q = transform(base_from_laser, p.xy);
+                if !moving || p.t_s == 0.0 {
+                    return q;
+                }
+                // exp(twist · t) applied to q, with one sin/cos: the rotation by u = ω·t and
+                // the exact translation t·(a·vx − b·vy, b·vx + a·vy), a = sin u / u,
+                // b = (1 − cos u) / u.
+                let t = p.t_s;
+                let u = w * t;
+                let (su, cu) = u.sin_cos();
+                let (a, b) = if u.abs() < 1e-4 { (1.0 - u * u / 6.0, u / 2.0 - u * u * u / 24.0) } else { (su / u, (1.0 - cu) / u) };
+                [cu * q[0] - su * q[1] + t * (a * vx - b * vy), su * q[0] + cu * q[1] + t * (b * vx + a * vy)]
             })
             .collect()
     }
@@ -91,6 +97,20 @@ mod tests {
         );
         assert_eq!(cloud.len(), 1);
         assert!((cloud.points[0].xy[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn deskew_matches_the_exponential_map_with_a_mounting_offset() {
+        let mount = Pose2::new(0.05, -0.02, 0.3);
+        let twist = BodyTwist { vx_m_s: 0.3, vy_m_s: -0.1, omega_rad_s: 0.8 };
+        let cloud = Cloud {
+            points: (0..50).map(|i| TimedPoint { xy: [1.0 + 0.01 * i as f64, -0.5], t_s: 0.002 * i as f64 }).collect(),
+        };
+        for (p, got) in cloud.points.iter().zip(cloud.deskewed(&mount, &twist)) {
+            let stamp_from_laser = crate::se2::compose(&crate::se2::twist_motion(&twist, p.t_s), &mount);
+            let want = transform(&stamp_from_laser, p.xy);
+            assert!((got[0] - want[0]).abs() < 1e-12 && (got[1] - want[1]).abs() < 1e-12, "{got:?} {want:?}");
+        }
     }
 
     #[test]
