@@ -64,7 +64,7 @@ impl Default for LidarOdometryConfig {
             range_min_m: 0.1,
             range_max_m: 12.0,
             voxel_m: 0.05,
-            max_points_per_voxel: 20,
+            max_points_per_voxel: 10,
             map_spacing_m: 0.02,
             source_spacing_m: 0.03,
             map_radius_m: 12.0,
@@ -270,7 +270,8 @@ impl LidarOdometry {
 
         let pose = registration.pose;
         let motion = se2::compose(&se2::inverse(&last_pose), &pose);
-        self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y));
+        let farthest = source.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
+        self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y), farthest);
         let covariance = registration.covariance * self.config.covariance_scale;
         let (keyframe_id, odom_from_keyframe) = self.keyframe;
         let keyframe_from_base = se2::compose(&se2::inverse(&odom_from_keyframe), &pose);

@@ -25,10 +25,13 @@ impl AdaptiveThreshold {
     }
 
     /// Learns from one scan: `predicted` and `registered` are the same scan's pose before and
-    /// after registration, `moved_m` how far the robot went since the previous scan.
-    pub fn update(&mut self, predicted: &Pose2, registered: &Pose2, moved_m: f64) {
+    /// after registration, `moved_m` how far the robot went since the previous scan, `range_m`
+    /// the farthest return the scan holds (a heading error displaces points by as much as it
+    /// turns at that range; capped at the configured maximum range).
+    pub fn update(&mut self, predicted: &Pose2, registered: &Pose2, moved_m: f64, range_m: f64) {
         let deviation = se2::compose(&se2::inverse(predicted), registered);
-        let error = 2.0 * self.max_range_m * (deviation.theta.abs() / 2.0).sin() + deviation.x.hypot(deviation.y);
+        let range = range_m.min(self.max_range_m);
+        let error = 2.0 * range * (deviation.theta.abs() / 2.0).sin() + deviation.x.hypot(deviation.y);
         if moved_m > self.min_motion_m && error.is_finite() {
             self.sum_squares += error * error;
             self.samples += 1;
@@ -53,12 +56,12 @@ mod tests {
     fn starts_at_the_initial_value_and_learns_only_from_motion() {
         let mut t = AdaptiveThreshold::new(0.5, 0.01, 10.0);
         assert_eq!(t.sigma_m(), 0.5);
-        t.update(&Pose2::default(), &Pose2::new(0.003, 0.004, 0.0), 0.001);
+        t.update(&Pose2::default(), &Pose2::new(0.003, 0.004, 0.0), 0.001, 10.0);
         assert_eq!(t.sigma_m(), 0.5, "a scan at rest teaches nothing");
-        t.update(&Pose2::default(), &Pose2::new(0.003, 0.004, 0.0), 0.1);
+        t.update(&Pose2::default(), &Pose2::new(0.003, 0.004, 0.0), 0.1, 10.0);
         assert!((t.sigma_m() - 0.005).abs() < 1e-12);
         // A heading error counts at the far end of the range: 2·10·sin(0.0005) ≈ 0.01.
-        t.update(&Pose2::default(), &Pose2::new(0.0, 0.0, 0.001), 0.1);
+        t.update(&Pose2::default(), &Pose2::new(0.0, 0.0, 0.001), 0.1, 30.0);
         let expected = ((0.005f64.powi(2) + (20.0 * 0.0005f64.sin()).powi(2)) / 2.0).sqrt();
         assert!((t.sigma_m() - expected).abs() < 1e-9);
     }

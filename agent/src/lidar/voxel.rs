@@ -132,20 +132,41 @@ impl VoxelMap {
     /// The map point nearest `query` within `max_distance_m` (searching the cells that can
     /// hold one), with its squared distance.
     pub fn nearest(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
-        let reach = (max_distance_m / self.voxel_m).ceil().max(1.0) as i32;
-        let home = VoxelKey::of(query, self.voxel_m);
+        let size = self.voxel_m;
+        let reach = (max_distance_m / size).ceil().max(1.0) as i32;
+        let home = VoxelKey::of(query, size);
+        // Offsets of the query inside its cell, for the distance to each neighbouring cell.
+        let fx = query[0] - f64::from(home.0) * size;
+        let fy = query[1] - f64::from(home.1) * size;
+        let gap = |d: i32, f: f64| -> f64 {
+            match d.signum() {
+                1 => f64::from(d) * size - f,
+                -1 => f - f64::from(d + 1) * size,
+                _ => 0.0,
+            }
+        };
         let mut best: Option<(MapPoint, f64)> = None;
         let mut best_d2 = max_distance_m * max_distance_m;
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                let Some(cell) = self.cells.get(&VoxelKey(home.0 + dx, home.1 + dy)) else {
-                    continue;
-                };
-                for p in cell {
-                    let d2 = distance2(p.xy, query);
-                    if d2 < best_d2 {
-                        best_d2 = d2;
-                        best = Some((*p, d2));
+        // Nearest cells first, so that the bound prunes the rest.
+        for ring in 0..=reach {
+            for dx in -ring..=ring {
+                for dy in -ring..=ring {
+                    if dx.abs() != ring && dy.abs() != ring {
+                        continue;
+                    }
+                    let (gx, gy) = (gap(dx, fx), gap(dy, fy));
+                    if gx * gx + gy * gy >= best_d2 {
+                        continue;
+                    }
+                    let Some(cell) = self.cells.get(&VoxelKey(home.0 + dx, home.1 + dy)) else {
+                        continue;
+                    };
+                    for p in cell {
+                        let d2 = distance2(p.xy, query);
+                        if d2 < best_d2 {
+                            best_d2 = d2;
+                            best = Some((*p, d2));
+                        }
                     }
                 }
             }
@@ -206,6 +227,33 @@ mod tests {
         assert!(map.nearest([0.3, 0.3], 0.05).is_none());
         // A limit wider than a cell searches wider.
         assert!(map.nearest([0.3, 0.3], 0.3).is_some());
+    }
+
+    #[test]
+    fn nearest_agrees_with_brute_force() {
+        let mut map = VoxelMap::new(0.05, 4);
+        let mut x = 0.123_f64;
+        let points: Vec<MapPoint> = (0..400)
+            .map(|_| {
+                x = (x * 9301.0 + 0.49297).fract();
+                let y = (x * 7.77).fract();
+                point(x * 0.6 - 0.3, y * 0.6 - 0.3)
+            })
+            .collect();
+        map.add(points);
+        let held: Vec<MapPoint> = map.points().copied().collect();
+        for i in 0..200 {
+            let q = [(i as f64 * 0.0137).sin() * 0.35, (i as f64 * 0.0291).cos() * 0.35];
+            for limit in [0.03, 0.05, 0.12] {
+                let brute = held
+                    .iter()
+                    .map(|p| distance2(p.xy, q))
+                    .filter(|&d2| d2 < limit * limit)
+                    .fold(None, |b: Option<f64>, d2| Some(b.map_or(d2, |b| b.min(d2))));
+                let found = map.nearest(q, limit).map(|(_, d2)| d2);
+                assert_eq!(found, brute, "query {q:?} limit {limit}");
+            }
+        }
     }
 
     #[test]
