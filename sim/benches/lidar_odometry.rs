@@ -2,9 +2,12 @@
 //! (default arena, robot 1 driving a figure eight at 0.3 m/s), one core: the localizer's whole
 //! scan path (cloud, deskew, cell means, point-to-line ICP, threshold, keyframe rule) after the
 //! map has been built from the first second of scans. The wheel prior is the true motion
-//! between the scans, so the bench times the registration, not the wheel odometry.
+//! between the scans and the deskew twist the true mean twist over the revolution (the
+//! localizer takes both from wheel odometry), so the bench times the registration, not the
+//! wheel odometry. The odometry state is cloned before and dropped after the timed part.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
 use swarm_agent::se2;
@@ -52,15 +55,19 @@ fn per_scan(c: &mut Criterion) {
     let scans = scans(12);
     let config = LidarOdometryConfig::default();
     let mut odometry = LidarOdometry::new(config.clone());
-    let prior = |k: usize| MotionPrior {
-        motion: (k > 0).then(|| se2::compose(&se2::inverse(&scans[k - 1].1), &scans[k].1)),
-        twist: None,
+    let prior = |k: usize| {
+        let motion = |a: usize, b: usize| se2::compose(&se2::inverse(&scans[a].1), &scans[b].1);
+        let twist = scans.get(k + 1).map(|_| {
+            let m = motion(k, k + 1);
+            BodyTwist { vx_m_s: m.x / 0.1, vy_m_s: m.y / 0.1, omega_rad_s: m.theta / 0.1 }
+        });
+        MotionPrior { motion: (k > 0).then(|| motion(k - 1, k)), twist }
     };
     // The first second builds the map; the bench then cycles through the following scans,
     // each registered by a copy of the odometry as it stood before that scan.
     let mut primed = Vec::new();
     for (k, (scan, _)) in scans.iter().enumerate() {
-        if k >= 10 {
+        if k >= 10 && k + 1 < scans.len() {
             primed.push((odometry.clone(), k));
         }
         odometry.process(scan.stamp_ns, &cloud(scan, &config), &prior(k)).expect("registers");
@@ -73,7 +80,10 @@ fn per_scan(c: &mut Criterion) {
                 next += 1;
                 (state, cloud(&scans[k].0, &config), scans[k].0.stamp_ns, prior(k))
             },
-            |(mut state, cloud, stamp, prior)| state.process(stamp, &cloud, &prior).expect("registers").iterations,
+            |(mut state, cloud, stamp, prior)| {
+                let iterations = state.process(stamp, &cloud, &prior).expect("registers").iterations;
+                (state, iterations)
+            },
             BatchSize::SmallInput,
         )
     });
