@@ -25,6 +25,11 @@ pub struct IcpConfig {
     /// neighbour search is most of the cost). 0 searches at every step: keeping them from
     /// 2 mm on made the default arena's heading error five times worse, so it is off.
     pub keep_pairs_below: f64,
+    /// Pair each point with its nearest cell summary (mean and normal) instead of its nearest
+    /// map point; cells without a normal (corners, clutter) are then not used. Measured in the
+    /// default arena: twice as fast and a better heading RPE, but a still robot's heading sits
+    /// 0.05° off where nearest points leave it at 0.001°, so it is off by default.
+    pub surfels: bool,
 }
 
 impl Default for IcpConfig {
@@ -35,6 +40,7 @@ impl Default for IcpConfig {
             min_correspondences: 12,
             degenerate_ratio: 1e-3,
             keep_pairs_below: 0.0,
+            surfels: false,
         }
     }
 }
@@ -90,6 +96,7 @@ fn accumulate(
     kernel_m: f64,
     pairs: &mut Vec<Option<MapPoint>>,
     search: bool,
+    surfels: bool,
 ) -> Normal {
     let (s, c) = pose.theta.sin_cos();
     let k2 = kernel_m * kernel_m;
@@ -102,7 +109,11 @@ fn accumulate(
         // A point-to-point pair anchors the point where it was found, so only pairs with a
         // normal (point-to-line, indifferent to sliding along the line) are kept.
         if search || pair.is_none_or(|q| q.normal.is_none()) {
-            *pair = map.nearest(w, max_distance_m).map(|(q, _)| q);
+            *pair = if surfels {
+                map.nearest_surfel(w, max_distance_m).map(|(q, _)| q).filter(|q| q.normal.is_some())
+            } else {
+                map.nearest(w, max_distance_m).map(|(q, _)| q)
+            };
         }
         let Some(q) = *pair else {
             continue;
@@ -156,7 +167,7 @@ pub fn register(
     let mut iterations = 0;
     let mut converged = false;
     let mut pairs = Vec::with_capacity(source.len());
-    let mut normal = accumulate(source, map, &pose, max_distance_m, kernel_m, &mut pairs, true);
+    let mut normal = accumulate(source, map, &pose, max_distance_m, kernel_m, &mut pairs, true, config.surfels);
     let mut degenerate = 0;
     while iterations < config.max_iterations {
         if normal.count < config.min_correspondences {
@@ -168,7 +179,7 @@ pub fn register(
         // Rotation about the robot's own position, then translation.
         pose = Pose2::new(pose.x + step[0], pose.y + step[1], wrap_angle(pose.theta + step[2]));
         let search = step.norm() >= config.keep_pairs_below;
-        normal = accumulate(source, map, &pose, max_distance_m, kernel_m, &mut pairs, search);
+        normal = accumulate(source, map, &pose, max_distance_m, kernel_m, &mut pairs, search, config.surfels);
         if step.norm() < config.convergence {
             converged = true;
             break;
@@ -329,5 +340,18 @@ mod tests {
             register(&far, &map, &Pose2::default(), 0.3, 0.1, &IcpConfig::default()),
             Err(IcpError::TooFewCorrespondences { .. })
         ));
+    }
+
+    #[test]
+    fn surfel_pairing_registers_a_room_too() {
+        let walls = room();
+        let map = map_of(&walls);
+        let truth = Pose2::new(0.03, -0.02, 0.02);
+        let source = seen_from(&walls.concat(), &truth);
+        let config = IcpConfig { surfels: true, ..IcpConfig::default() };
+        let result = register(&source, &map, &Pose2::default(), 0.1, 0.05, &config).expect("registers");
+        assert!((result.pose.x - truth.x).abs() < 1e-3, "{:?}", result.pose);
+        assert!((result.pose.y - truth.y).abs() < 1e-3, "{:?}", result.pose);
+        assert!((result.pose.theta - truth.theta).abs() < 1e-3, "{:?}", result.pose);
     }
 }

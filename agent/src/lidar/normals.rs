@@ -25,7 +25,6 @@ pub fn normal_at(points: &[[f64; 2]], i: usize, config: &NormalConfig) -> Option
     let from = i.saturating_sub(config.half_window);
     let to = (i + config.half_window + 1).min(points.len());
     let r2 = config.radius_m * config.radius_m;
-    let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
     let mut neighbours = [[0.0; 2]; 64];
     let mut count = 0;
     for p in &points[from..to] {
@@ -33,17 +32,24 @@ pub fn normal_at(points: &[[f64; 2]], i: usize, config: &NormalConfig) -> Option
         if dx * dx + dy * dy <= r2 && count < neighbours.len() {
             neighbours[count] = *p;
             count += 1;
-            n += 1.0;
-            sx += p[0];
-            sy += p[1];
         }
     }
     if count < 3 {
         return None;
     }
-    let (mx, my) = (sx / n, sy / n);
+    fit_normal(&neighbours[..count], config.max_flatness)
+}
+
+/// The unit normal of the total-least-squares line through `points`, when the small spread is
+/// at most `max_flatness` times the large one (`None` for fewer than two points or a blob).
+pub fn fit_normal(points: &[[f64; 2]], max_flatness: f64) -> Option<[f64; 2]> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mx, my) = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
     let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
-    for p in &neighbours[..count] {
+    for p in points {
         let (dx, dy) = (p[0] - mx, p[1] - my);
         cxx += dx * dx;
         cxy += dx * dy;
@@ -53,7 +59,7 @@ pub fn normal_at(points: &[[f64; 2]], i: usize, config: &NormalConfig) -> Option
     let half_trace = 0.5 * (cxx + cyy);
     let root = (0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy).sqrt();
     let (large, small) = (half_trace + root, half_trace - root);
-    if large <= 0.0 || small / large > config.max_flatness {
+    if large <= 0.0 || small / large > max_flatness {
         return None;
     }
     // Normal: the eigenvector of the small eigenvalue.

@@ -164,7 +164,7 @@ pub struct LidarOdometry {
 impl LidarOdometry {
     /// Odometry with an empty map.
     pub fn new(config: LidarOdometryConfig) -> Self {
-        let map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel);
+        let map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel).with_surfels(config.icp.surfels);
         let threshold = AdaptiveThreshold::new(config.initial_threshold_m, config.min_motion_m, config.range_max_m);
         Self {
             config,

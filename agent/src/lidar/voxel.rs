@@ -4,6 +4,8 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
+use crate::lidar::normals::fit_normal;
+
 /// A cell of the grid.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct VoxelKey(pub i32, pub i32);
@@ -88,13 +90,48 @@ pub struct MapPoint {
 pub struct VoxelMap {
     voxel_m: f64,
     max_points_per_voxel: usize,
-    cells: VoxelHashMap<Vec<MapPoint>>,
+    cells: VoxelHashMap<Cell>,
+    surfels: bool,
+}
+
+/// One cell: its points, and their summary (the surfel).
+#[derive(Debug, Clone, Default)]
+struct Cell {
+    points: Vec<MapPoint>,
+    surfel: Option<MapPoint>,
+}
+
+impl Cell {
+    /// The mean of the cell's points.
+    fn mean(&self) -> Option<[f64; 2]> {
+        let n = self.points.len() as f64;
+        (n > 0.0).then(|| {
+            let (sx, sy) = self.points.iter().fold((0.0, 0.0), |(x, y), p| (x + p.xy[0], y + p.xy[1]));
+            [sx / n, sy / n]
+        })
+    }
+}
+
+/// The normal of the line through `points`, when there are at least 4 of them spread along a
+/// line (the small spread under 10 % of the large one).
+fn line_normal(points: &[[f64; 2]]) -> Option<[f64; 2]> {
+    if points.len() < 4 {
+        return None;
+    }
+    fit_normal(points, 0.1)
 }
 
 impl VoxelMap {
     /// An empty map.
     pub fn new(voxel_m: f64, max_points_per_voxel: usize) -> Self {
-        Self { voxel_m, max_points_per_voxel: max_points_per_voxel.max(1), cells: VoxelHashMap::default() }
+        Self { voxel_m, max_points_per_voxel: max_points_per_voxel.max(1), cells: VoxelHashMap::default(), surfels: true }
+    }
+
+    /// A map that keeps cell summaries ([`Self::nearest_surfel`]) only when `surfels` is set
+    /// (they cost a line fit per touched cell at every insertion).
+    pub fn with_surfels(mut self, surfels: bool) -> Self {
+        self.surfels = surfels;
+        self
     }
 
     /// Cell size, metres.
@@ -109,29 +146,80 @@ impl VoxelMap {
 
     /// Number of points held.
     pub fn len(&self) -> usize {
-        self.cells.values().map(Vec::len).sum()
+        self.cells.values().map(|c| c.points.len()).sum()
     }
 
     /// Adds points, each to its cell unless the cell is full (the first points seen stay: a map
     /// revisited keeps its oldest, best-anchored points).
     pub fn add(&mut self, points: impl IntoIterator<Item = MapPoint>) {
+        let mut touched = Vec::new();
         for point in points {
-            let cell = self.cells.entry(VoxelKey::of(point.xy, self.voxel_m)).or_default();
-            if cell.len() < self.max_points_per_voxel {
-                cell.push(point);
+            let key = VoxelKey::of(point.xy, self.voxel_m);
+            let cell = self.cells.entry(key).or_default();
+            if cell.points.len() < self.max_points_per_voxel {
+                cell.points.push(point);
+                touched.push(key);
             }
         }
+        if !self.surfels {
+            return;
+        }
+        // A cell's summary depends on its neighbours' points: refresh the block around each
+        // touched cell.
+        let mut refresh: Vec<VoxelKey> = touched
+            .iter()
+            .flat_map(|k| (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| VoxelKey(k.0 + dx, k.1 + dy))))
+            .collect();
+        refresh.sort_unstable_by_key(|k| (k.0, k.1));
+        refresh.dedup();
+        for key in refresh {
+            let surfel = self.summarize(key);
+            if let Some(cell) = self.cells.get_mut(&key) {
+                cell.surfel = surfel;
+            }
+        }
+    }
+
+    /// A cell's summary: the mean of its points, with the normal of the line through the points
+    /// of its block of 3 × 3 cells that lie within one cell of that mean.
+    fn summarize(&self, key: VoxelKey) -> Option<MapPoint> {
+        let mean = self.cells.get(&key)?.mean()?;
+        let r2 = self.voxel_m * self.voxel_m;
+        let mut near = Vec::new();
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                if let Some(cell) = self.cells.get(&VoxelKey(key.0 + dx, key.1 + dy)) {
+                    near.extend(cell.points.iter().map(|p| p.xy).filter(|xy| distance2(*xy, mean) <= r2));
+                }
+            }
+        }
+        Some(MapPoint { xy: mean, normal: line_normal(&near) })
     }
 
     /// Drops the cells whose first point is farther than `radius_m` from `center`.
     pub fn trim(&mut self, center: [f64; 2], radius_m: f64) {
         let r2 = radius_m * radius_m;
-        self.cells.retain(|_, points| points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
+        self.cells.retain(|_, cell| cell.points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
     }
 
     /// The map point nearest `query` within `max_distance_m` (searching the cells that can
     /// hold one), with its squared distance.
     pub fn nearest(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
+        self.search(query, max_distance_m, |cell| &cell.points)
+    }
+
+    /// The cell summary (mean, and normal where the cell is one surface) nearest `query` within
+    /// `max_distance_m`: one candidate per cell, so a tenth of the work of [`Self::nearest`].
+    pub fn nearest_surfel(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
+        self.search(query, max_distance_m, |cell| cell.surfel.as_slice())
+    }
+
+    fn search<'a>(
+        &'a self,
+        query: [f64; 2],
+        max_distance_m: f64,
+        candidates: impl Fn(&'a Cell) -> &'a [MapPoint],
+    ) -> Option<(MapPoint, f64)> {
         let size = self.voxel_m;
         let reach = (max_distance_m / size).ceil().max(1.0) as i32;
         let home = VoxelKey::of(query, size);
@@ -161,7 +249,7 @@ impl VoxelMap {
                     let Some(cell) = self.cells.get(&VoxelKey(home.0 + dx, home.1 + dy)) else {
                         continue;
                     };
-                    for p in cell {
+                    for p in candidates(cell) {
                         let d2 = distance2(p.xy, query);
                         if d2 < best_d2 {
                             best_d2 = d2;
@@ -176,7 +264,7 @@ impl VoxelMap {
 
     /// Every point held (any order).
     pub fn points(&self) -> impl Iterator<Item = &MapPoint> {
-        self.cells.values().flatten()
+        self.cells.values().flat_map(|c| c.points.iter())
     }
 }
 
