@@ -83,6 +83,11 @@ fn positive(name: &'static str, value: f64) -> Result<f64, KinematicsError> {
 /// Singular values below this (relative to the largest) count as zero in the pseudo-inverse.
 const PSEUDO_INVERSE_EPS: f64 = 1e-12;
 
+/// Wheel radius of seed 003's robot (omni wheels on AX-12W servos), metres.
+pub const SEED_003_WHEEL_RADIUS_M: f64 = 0.029;
+/// Its centre-to-wheel distance, metres.
+pub const SEED_003_CENTRE_TO_WHEEL_M: f64 = 0.075;
+
 impl Drive {
     fn from_rows(kind: DriveKind, rows: &[[f64; 3]]) -> Self {
         let wheel_from_body = DMatrix::from_fn(rows.len(), 3, |i, j| rows[i][j]);

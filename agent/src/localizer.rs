@@ -28,6 +28,20 @@ pub struct LocalizerConfig {
     pub fusion: FusionConfig,
 }
 
+impl LocalizerConfig {
+    /// Default tuning of every part for `drive`, every wheel mounted the positive way, no start
+    /// pose (the filter waits for its first ground truth).
+    pub fn new(drive: Drive) -> Self {
+        let wheels = drive.wheel_count();
+        Self {
+            drive,
+            wheel: WheelOdometryConfig::new(wheels),
+            lidar: LidarOdometryConfig::default(),
+            fusion: FusionConfig::default(),
+        }
+    }
+}
+
 /// Why an input was not used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LocalizeError {
@@ -56,8 +70,8 @@ pub struct Localizer {
     fusion: Fusion,
     /// Wheel odometry poses (`odom_from_base`) by time.
     wheel_poses: VecDeque<(Stamp, Pose2)>,
-    /// The previous scan's stamp and the wheel pose then, if known.
-    last_scan: Option<(Stamp, Option<Pose2>)>,
+    /// The wheel pose at the previous scan, if there was one and the wheels covered it.
+    wheel_at_last_scan: Option<Pose2>,
 }
 
 impl Localizer {
@@ -68,7 +82,7 @@ impl Localizer {
             lidar: LidarOdometry::new(config.lidar),
             fusion: Fusion::new(config.fusion),
             wheel_poses: VecDeque::new(),
-            last_scan: None,
+            wheel_at_last_scan: None,
         }
     }
 
@@ -129,18 +143,12 @@ impl Localizer {
     /// One scan.
     pub fn on_scan(&mut self, scan: &Scan) -> Result<LidarStep, LocalizeError> {
         let config = self.lidar.config();
-        let cloud = Cloud::from_polar(
-            scan.points.0.iter().map(|p| (f64::from(p.angle_rad), f64::from(p.range_m), f64::from(p.offset_ns) * 1e-9)),
-            config.range_min_m.max(scan.range_min_m),
-            config.range_max_m.min(scan.range_max_m),
-        );
+        let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
         let duration_ns = scan.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
         let stamp = scan.stamp_ns;
         let wheel_now = self.wheel_pose_at(stamp);
-        let motion = match (self.last_scan, wheel_now) {
-            (Some((_, Some(before))), Some(now)) => Some(se2::compose(&se2::inverse(&before), &now)),
-            _ => None,
-        };
+        let motion =
+            self.wheel_at_last_scan.zip(wheel_now).map(|(before, now)| se2::compose(&se2::inverse(&before), &now));
         // The wheels' mean twist over the revolution, for deskewing: up to its end, or to the
         // latest readings when they stop short of it (a scan arrives as its revolution ends).
         let end = Stamp(stamp.as_nanos() + duration_ns);
@@ -155,7 +163,7 @@ impl Localizer {
             _ => None,
         };
         let step = self.lidar.process(stamp, &cloud, &MotionPrior { motion, twist })?;
-        self.last_scan = Some((stamp, wheel_now));
+        self.wheel_at_last_scan = wheel_now;
         self.fusion.lidar(&step)?;
         Ok(step)
     }

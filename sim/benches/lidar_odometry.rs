@@ -44,11 +44,7 @@ fn scans(seconds: u64) -> Vec<(Scan, Pose2)> {
 }
 
 fn cloud(scan: &Scan, config: &LidarOdometryConfig) -> Cloud {
-    Cloud::from_polar(
-        scan.points.0.iter().map(|p| (f64::from(p.angle_rad), f64::from(p.range_m), f64::from(p.offset_ns) * 1e-9)),
-        config.range_min_m,
-        config.range_max_m,
-    )
+    Cloud::from_scan(scan, config.range_min_m, config.range_max_m)
 }
 
 fn per_scan(c: &mut Criterion) {

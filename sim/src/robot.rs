@@ -47,8 +47,8 @@ pub struct RobotConfig {
 impl Default for RobotConfig {
     fn default() -> Self {
         Self {
-            wheel_radius_m: 0.029,
-            centre_to_wheel_m: 0.075,
+            wheel_radius_m: swarm_agent::kinematics::SEED_003_WHEEL_RADIUS_M,
+            centre_to_wheel_m: swarm_agent::kinematics::SEED_003_CENTRE_TO_WHEEL_M,
             slip: SlipConfig::default(),
             motor: MotorConfig::default(),
             encoder: EncoderConfig::default(),

@@ -115,7 +115,13 @@ impl Ekf {
 
     /// Moves the pose by `twist` held for `dt_s` (the wheels' measured twist with its
     /// covariance): the velocity becomes that twist.
-    pub fn predict_with_twist(&mut self, twist: &BodyTwist, twist_covariance: &Matrix3<f64>, dt_s: f64, q: &ProcessNoise) {
+    pub fn predict_with_twist(
+        &mut self,
+        twist: &BodyTwist,
+        twist_covariance: &Matrix3<f64>,
+        dt_s: f64,
+        q: &ProcessNoise,
+    ) {
         if dt_s <= 0.0 {
             return;
         }
@@ -193,30 +199,47 @@ impl Ekf {
     pub fn update_velocity(&mut self, twist: &BodyTwist, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
         let z = Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s);
         let r = check_measurement(&z, covariance)?;
+        self.update_velocity_valid(twist, &r)
+    }
+
+    /// [`Self::update_velocity`] for a covariance already through `check_measurement` (the
+    /// timeline checks each input once, not at every replay).
+    pub(crate) fn update_velocity_valid(&mut self, twist: &BodyTwist, r: &Matrix3<f64>) -> Result<(), Rejection> {
+        let z = Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s);
         let mut h = SMatrix::<f64, 3, N>::zeros();
         h.fixed_view_mut::<3, 3>(0, VEL).copy_from(&Matrix3::identity());
         let y = z - self.x.fixed_rows::<3>(VEL).into_owned();
-        self.update(&y, &h, &r, f64::INFINITY).map(|_| ())
+        self.update(&y, &h, r, f64::INFINITY).map(|_| ())
     }
 
     /// Updates with an absolute pose `map_from_base` (overhead ground truth). Returns the
     /// squared Mahalanobis distance of the innovation.
     pub fn update_pose(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+        let r = check_measurement(&se2::to_vector(z), covariance)?;
+        self.update_pose_valid(z, &r, gate)
+    }
+
+    /// [`Self::update_pose`] for a checked covariance.
+    pub(crate) fn update_pose_valid(&mut self, z: &Pose2, r: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
         let zv = se2::to_vector(z);
-        let r = check_measurement(&zv, covariance)?;
         let mut h = SMatrix::<f64, 3, N>::zeros();
         h.fixed_view_mut::<3, 3>(0, POSE).copy_from(&Matrix3::identity());
         let predicted = self.x.fixed_rows::<3>(POSE).into_owned();
         let mut y = zv - predicted;
         y[2] = se2::wrap_angle(y[2]);
-        self.update(&y, &h, &r, gate)
+        self.update(&y, &h, r, gate)
     }
 
     /// Updates with `lidar_from_base` measured by LiDAR odometry (its pose in its own frame).
     /// Returns the squared Mahalanobis distance of the innovation.
     pub fn update_lidar(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+        let r = check_measurement(&se2::to_vector(z), covariance)?;
+        self.update_lidar_valid(z, &r, gate)
+    }
+
+    /// [`Self::update_lidar`] for a checked covariance.
+    pub(crate) fn update_lidar_valid(&mut self, z: &Pose2, r: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
         let zv = se2::to_vector(z);
-        let r = check_measurement(&zv, covariance)?;
         let (px, py, pt) = (self.x[0], self.x[1], self.x[2]);
         let (cx, cy, ct) = (self.x[6], self.x[7], self.x[8]);
         let (s, c) = ct.sin_cos();
@@ -239,7 +262,7 @@ impl Ekf {
         h[(2, 8)] = -1.0;
         let mut y = zv - predicted;
         y[2] = se2::wrap_angle(y[2]);
-        self.update(&y, &h, &r, gate)
+        self.update(&y, &h, r, gate)
     }
 
     fn update(

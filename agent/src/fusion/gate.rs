@@ -26,9 +26,6 @@ pub enum Rejection {
     /// The filter has no initial pose yet.
     #[error("the filter is not initialised")]
     Uninitialised,
-    /// Measured against a LiDAR keyframe the filter holds no clone of.
-    #[error("relative to a keyframe the filter does not hold")]
-    UnknownKeyframe,
     /// Out of time order where order is required (wheel steps).
     #[error("out of time order")]
     OutOfOrder,
@@ -49,8 +46,6 @@ pub struct Rejections {
     pub too_old: u64,
     /// Before initialisation.
     pub uninitialised: u64,
-    /// Against an unknown keyframe.
-    pub unknown_keyframe: u64,
     /// Out of order.
     pub out_of_order: u64,
 }
@@ -65,7 +60,6 @@ impl Rejections {
             Rejection::Gated => &mut self.gated,
             Rejection::TooOld => &mut self.too_old,
             Rejection::Uninitialised => &mut self.uninitialised,
-            Rejection::UnknownKeyframe => &mut self.unknown_keyframe,
             Rejection::OutOfOrder => &mut self.out_of_order,
         };
         *counter += 1;
@@ -79,7 +73,6 @@ impl Rejections {
             + self.gated
             + self.too_old
             + self.uninitialised
-            + self.unknown_keyframe
             + self.out_of_order
     }
 }

@@ -9,7 +9,7 @@ use nalgebra::{Matrix3, Vector3};
 use swarm_protocols::{Pose2, Stamp};
 
 use crate::fusion::ekf::{Ekf, Estimate, ProcessNoise};
-use crate::fusion::gate::{chi_square_quantile, Rejection, Rejections};
+use crate::fusion::gate::{check_measurement, chi_square_quantile, Rejection, Rejections};
 use crate::kinematics::BodyTwist;
 use crate::lidar::LidarStep;
 use crate::odometry::OdometryStep;
@@ -165,8 +165,7 @@ impl Fusion {
     /// One wheel odometry step.
     pub fn wheel(&mut self, step: &OdometryStep) -> Result<(), Rejection> {
         let z = Vector3::new(step.twist.vx_m_s, step.twist.vy_m_s, step.twist.omega_rad_s);
-        let covariance = crate::fusion::gate::check_measurement(&z, &step.twist_covariance)
-            .inspect_err(|r| self.rejections.count(*r))?;
+        let covariance = check_measurement(&z, &step.twist_covariance).inspect_err(|r| self.rejections.count(*r))?;
         if step.stamp <= step.previous_stamp {
             self.rejections.count(Rejection::OutOfOrder);
             return Err(Rejection::OutOfOrder);
@@ -191,8 +190,7 @@ impl Fusion {
         let floor = Matrix3::from_diagonal(&Vector3::from(self.config.lidar_covariance_floor));
         let covariance = step.covariance * self.config.lidar_covariance_scale + floor;
         let z = crate::se2::to_vector(&step.pose);
-        let covariance =
-            crate::fusion::gate::check_measurement(&z, &covariance).inspect_err(|r| self.rejections.count(*r))?;
+        let covariance = check_measurement(&z, &covariance).inspect_err(|r| self.rejections.count(*r))?;
         self.initialise_at(step.stamp)?;
         self.insert(Event::Lidar { stamp: step.stamp, z: step.pose, covariance })
     }
@@ -200,8 +198,7 @@ impl Fusion {
     /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`.
     pub fn ground_truth(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
         let z = crate::se2::to_vector(pose);
-        let covariance =
-            crate::fusion::gate::check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
+        let covariance = check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
         if self.base.is_none() && self.config.initial_pose.is_none() {
             // The first fix founds the filter.
             self.base = Some(Ekf::new(stamp, pose, &covariance));
@@ -243,7 +240,8 @@ impl Fusion {
         let at = self.events.partition_point(|e| e.key() <= key);
         let mut state = if at == 0 { base.clone() } else { self.states[at - 1].clone() };
         let next_motion = self.events.get(at).cloned();
-        let updated = self.apply(&mut state, &event, next_motion.as_ref(), true).inspect_err(|r| self.rejections.count(*r))?;
+        let updated =
+            self.apply(&mut state, &event, next_motion.as_ref(), true).inspect_err(|r| self.rejections.count(*r))?;
         if updated {
             match event {
                 Event::Lidar { .. } => self.accepted.lidar += 1,
@@ -304,7 +302,7 @@ impl Fusion {
                         state.stamp = *end;
                     }
                     let slip = Matrix3::from_diagonal(&Vector3::from(self.config.wheel_slip_variance));
-                    state.update_velocity(twist, &(covariance + slip))?;
+                    state.update_velocity_valid(twist, &(covariance + slip))?;
                     Ok(false)
                 }
             },
@@ -313,7 +311,7 @@ impl Fusion {
                 advance(&mut moved, *stamp, next, self.config.wheel_model, q);
                 let updated = moved.anchored;
                 if updated {
-                    moved.update_lidar(z, covariance, gate)?;
+                    moved.update_lidar_valid(z, covariance, gate)?;
                 } else {
                     moved.anchor(z);
                 }
@@ -323,7 +321,7 @@ impl Fusion {
             Event::Truth { stamp, z, covariance } => {
                 let mut moved = state.clone();
                 advance(&mut moved, *stamp, next, self.config.wheel_model, q);
-                moved.update_pose(z, covariance, gate)?;
+                moved.update_pose_valid(z, covariance, gate)?;
                 *state = moved;
                 Ok(true)
             }

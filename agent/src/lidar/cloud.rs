@@ -1,7 +1,7 @@
 //! A scan as timed Cartesian points in the laser frame, and its deskewing into the robot's base
 //! frame at the scan's stamp.
 
-use swarm_protocols::Pose2;
+use swarm_protocols::{Pose2, Scan};
 
 use crate::kinematics::BodyTwist;
 
@@ -24,11 +24,7 @@ pub struct Cloud {
 impl Cloud {
     /// Keeps the returns whose range lies in `[range_min_m, range_max_m)` (a zero or non-finite
     /// range is no return) and turns them into points of the laser frame.
-    pub fn from_polar(
-        returns: impl IntoIterator<Item = (f64, f64, f64)>,
-        range_min_m: f64,
-        range_max_m: f64,
-    ) -> Self {
+    pub fn from_polar(returns: impl IntoIterator<Item = (f64, f64, f64)>, range_min_m: f64, range_max_m: f64) -> Self {
         let points = returns
             .into_iter()
             .filter(|&(angle, range, t)| {
@@ -40,6 +36,16 @@ impl Cloud {
             })
             .collect();
         Self { points }
+    }
+
+    /// The returns of a scan message within both its own range limits and `range_min_m ..
+    /// range_max_m`.
+    pub fn from_scan(scan: &Scan, range_min_m: f64, range_max_m: f64) -> Self {
+        Self::from_polar(
+            scan.points.0.iter().map(|p| (f64::from(p.angle_rad), f64::from(p.range_m), f64::from(p.offset_ns) * 1e-9)),
+            range_min_m.max(scan.range_min_m),
+            range_max_m.min(scan.range_max_m),
+        )
     }
 
     /// Number of points.
@@ -71,7 +77,11 @@ impl Cloud {
                 let t = p.t_s;
                 let u = w * t;
                 let (su, cu) = u.sin_cos();
-                let (a, b) = if u.abs() < 1e-4 { (1.0 - u * u / 6.0, u / 2.0 - u * u * u / 24.0) } else { (su / u, (1.0 - cu) / u) };
+                let (a, b) = if u.abs() < 1e-4 {
+                    (1.0 - u * u / 6.0, u / 2.0 - u * u * u / 24.0)
+                } else {
+                    (su / u, (1.0 - cu) / u)
+                };
                 [cu * q[0] - su * q[1] + t * (a * vx - b * vy), su * q[0] + cu * q[1] + t * (b * vx + a * vy)]
             })
             .collect()

@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use swarm_protocols::Pose2;
 
-use crate::lidar::voxel::{MapPoint, VoxelMap};
+use crate::lidar::voxel::VoxelMap;
 use crate::se2::wrap_angle;
 
 /// Iteration limits of ICP.
@@ -20,11 +20,6 @@ pub struct IcpConfig {
     /// Directions whose information is below this fraction of the strongest one are left at
     /// the initial guess (a corridor's length, a round room's heading).
     pub degenerate_ratio: f64,
-    /// Once a step moves less than this (metres, and radians times one metre), the
-    /// point-to-line correspondences are kept and only the residuals re-evaluated (the
-    /// neighbour search is most of the cost). 0 searches at every step: keeping them from
-    /// 2 mm on made the default arena's heading error five times worse, so it is off.
-    pub keep_pairs_below: f64,
     /// Pair each point with its nearest cell summary (mean and normal) instead of its nearest
     /// map point; cells without a normal (corners, clutter) are then not used. Measured in the
     /// default arena: twice as fast and a better heading RPE, but a still robot's heading sits
@@ -34,14 +29,7 @@ pub struct IcpConfig {
 
 impl Default for IcpConfig {
     fn default() -> Self {
-        Self {
-            max_iterations: 30,
-            convergence: 1e-5,
-            min_correspondences: 12,
-            degenerate_ratio: 1e-3,
-            keep_pairs_below: 0.0,
-            surfels: false,
-        }
+        Self { max_iterations: 30, convergence: 1e-5, min_correspondences: 12, degenerate_ratio: 1e-3, surfels: false }
     }
 }
 
@@ -86,36 +74,29 @@ struct Normal {
     count: usize,
 }
 
-/// One pass over every source point at `pose`: with `search`, each finds its nearest map
-/// point (remembered in `pairs`); without, the remembered pairs are used.
+/// One pass: every source point at `pose` paired with its nearest map point (or cell summary
+/// with a normal, with `surfels`).
 fn accumulate(
     source: &[[f64; 2]],
     map: &VoxelMap,
     pose: &Pose2,
     max_distance_m: f64,
     kernel_m: f64,
-    pairs: &mut Vec<Option<MapPoint>>,
-    search: bool,
     surfels: bool,
 ) -> Normal {
     let (s, c) = pose.theta.sin_cos();
     let k2 = kernel_m * kernel_m;
     let mut out = Normal { h: Matrix3::zeros(), g: Vector3::zeros(), weighted_r2: 0.0, weights: 0.0, count: 0 };
-    pairs.resize(source.len(), None);
-    for (p, pair) in source.iter().zip(pairs.iter_mut()) {
+    for p in source {
         // Lever arm from the robot, and the point in the odometry frame.
         let arm = [c * p[0] - s * p[1], s * p[0] + c * p[1]];
         let w = [pose.x + arm[0], pose.y + arm[1]];
-        // A point-to-point pair anchors the point where it was found, so only pairs with a
-        // normal (point-to-line, indifferent to sliding along the line) are kept.
-        if search || pair.is_none_or(|q| q.normal.is_none()) {
-            *pair = if surfels {
-                map.nearest_surfel(w, max_distance_m).map(|(q, _)| q).filter(|q| q.normal.is_some())
-            } else {
-                map.nearest(w, max_distance_m).map(|(q, _)| q)
-            };
-        }
-        let Some(q) = *pair else {
+        let pair = if surfels {
+            map.nearest_surfel(w, max_distance_m).map(|(q, _)| q).filter(|q| q.normal.is_some())
+        } else {
+            map.nearest(w, max_distance_m).map(|(q, _)| q)
+        };
+        let Some(q) = pair else {
             continue;
         };
         let d = [w[0] - q.xy[0], w[1] - q.xy[1]];
@@ -166,8 +147,7 @@ pub fn register(
     let mut pose = *guess;
     let mut iterations = 0;
     let mut converged = false;
-    let mut pairs = Vec::with_capacity(source.len());
-    let mut normal = accumulate(source, map, &pose, max_distance_m, kernel_m, &mut pairs, true, config.surfels);
+    let mut normal = accumulate(source, map, &pose, max_distance_m, kernel_m, config.surfels);
     let mut degenerate = 0;
     while iterations < config.max_iterations {
         if normal.count < config.min_correspondences {
@@ -178,8 +158,7 @@ pub fn register(
         iterations += 1;
         // Rotation about the robot's own position, then translation.
         pose = Pose2::new(pose.x + step[0], pose.y + step[1], wrap_angle(pose.theta + step[2]));
-        let search = step.norm() >= config.keep_pairs_below;
-        normal = accumulate(source, map, &pose, max_distance_m, kernel_m, &mut pairs, search, config.surfels);
+        normal = accumulate(source, map, &pose, max_distance_m, kernel_m, config.surfels);
         if step.norm() < config.convergence {
             converged = true;
             break;
@@ -240,6 +219,7 @@ fn pseudo_inverse(h: &Matrix3<f64>, ratio: f64) -> Matrix3<f64> {
 mod tests {
     use super::*;
     use crate::lidar::normals::{normal_at, NormalConfig};
+    use crate::lidar::voxel::MapPoint;
 
     /// Points every `step` metres along the segment a → b.
     fn segment(a: [f64; 2], b: [f64; 2], step: f64) -> Vec<[f64; 2]> {
@@ -252,8 +232,7 @@ mod tests {
         let mut map = VoxelMap::new(0.05, 20);
         for line in polylines {
             map.add(
-                (0..line.len())
-                    .map(|i| MapPoint { xy: line[i], normal: normal_at(line, i, &NormalConfig::default()) }),
+                (0..line.len()).map(|i| MapPoint { xy: line[i], normal: normal_at(line, i, &NormalConfig::default()) }),
             );
         }
         map

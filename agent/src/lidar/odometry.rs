@@ -126,14 +126,8 @@ pub struct LidarStep {
     pub covariance: Matrix3<f64>,
     /// `previous_from_current` since the previous scan.
     pub motion: Pose2,
-    /// The keyframe the scan was registered against (0 is the first scan).
+    /// The last keyframe before this scan (0 is the first scan).
     pub keyframe_id: u64,
-    /// That keyframe's pose, `odom_from_keyframe`.
-    pub odom_from_keyframe: Pose2,
-    /// `keyframe_from_base`: the measurement a filter fuses.
-    pub keyframe_from_base: Pose2,
-    /// Its covariance, in the keyframe's frame.
-    pub keyframe_covariance: Matrix3<f64>,
     /// The id of the keyframe this scan starts, when its points joined the map (the next
     /// scans are measured against it).
     pub starts_keyframe: Option<u64>,
@@ -237,9 +231,6 @@ impl LidarOdometry {
                 covariance: Matrix3::zeros(),
                 motion: Pose2::default(),
                 keyframe_id: 0,
-                odom_from_keyframe: pose,
-                keyframe_from_base: pose,
-                keyframe_covariance: Matrix3::zeros(),
                 starts_keyframe: Some(0),
                 points: 0,
                 correspondences: 0,
@@ -275,7 +266,6 @@ impl LidarOdometry {
         let covariance = registration.covariance * self.config.covariance_scale;
         let (keyframe_id, odom_from_keyframe) = self.keyframe;
         let keyframe_from_base = se2::compose(&se2::inverse(&odom_from_keyframe), &pose);
-        let keyframe_covariance = rotate_covariance(&covariance, -odom_from_keyframe.theta);
 
         let starts_new = keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
             || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad;
@@ -294,9 +284,6 @@ impl LidarOdometry {
             covariance,
             motion,
             keyframe_id,
-            odom_from_keyframe,
-            keyframe_from_base,
-            keyframe_covariance,
             starts_keyframe,
             points: source.len(),
             correspondences: registration.correspondences,
@@ -325,11 +312,4 @@ impl LidarOdometry {
 /// The motion scaled by `f` (same twist held `f` times as long, to first order).
 fn scale_motion(motion: &Pose2, f: f64) -> Pose2 {
     Pose2::new(motion.x * f, motion.y * f, se2::wrap_angle(motion.theta * f))
-}
-
-/// A pose covariance with its position block expressed in axes rotated by `angle`.
-fn rotate_covariance(covariance: &Matrix3<f64>, angle: f64) -> Matrix3<f64> {
-    let (s, c) = angle.sin_cos();
-    let r = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
-    r * covariance * r.transpose()
 }

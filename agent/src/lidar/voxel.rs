@@ -124,7 +124,12 @@ fn line_normal(points: &[[f64; 2]]) -> Option<[f64; 2]> {
 impl VoxelMap {
     /// An empty map.
     pub fn new(voxel_m: f64, max_points_per_voxel: usize) -> Self {
-        Self { voxel_m, max_points_per_voxel: max_points_per_voxel.max(1), cells: VoxelHashMap::default(), surfels: true }
+        Self {
+            voxel_m,
+            max_points_per_voxel: max_points_per_voxel.max(1),
+            cells: VoxelHashMap::default(),
+            surfels: true,
+        }
     }
 
     /// A map that keeps cell summaries ([`Self::nearest_surfel`]) only when `surfels` is set

@@ -49,7 +49,10 @@ impl LogScan {
     pub fn cloud(&self, range_min_m: f64, range_max_m: f64) -> Cloud {
         let limit = range_max_m.min(self.max_range_m);
         Cloud::from_polar(
-            self.ranges_m.iter().enumerate().map(|(i, &r)| (self.start_angle_rad + i as f64 * self.resolution_rad, r, 0.0)),
+            self.ranges_m
+                .iter()
+                .enumerate()
+                .map(|(i, &r)| (self.start_angle_rad + i as f64 * self.resolution_rad, r, 0.0)),
             range_min_m,
             limit,
         )

@@ -290,8 +290,7 @@ mod tests {
     #[test]
     fn relation_metric_counts_translation_and_rotation() {
         let truth = straight(0.3, 0.0);
-        let relations =
-            [Relation { t1_s: 1.0, t2_s: 2.0, t1_from_t2: Pose2::new(0.31, 0.0, 0.01) }];
+        let relations = [Relation { t1_s: 1.0, t2_s: 2.0, t1_from_t2: Pose2::new(0.31, 0.0, 0.01) }];
         let errors = relation_errors(&truth, &relations);
         assert_eq!(errors.len(), 1);
         assert!((errors[0].0 - 0.01).abs() < 1e-3, "{errors:?}");

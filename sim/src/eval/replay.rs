@@ -7,10 +7,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
-use swarm_agent::fusion::{Accepted, FusionConfig, Rejections};
-use swarm_agent::lidar::LidarOdometryConfig;
+use swarm_agent::fusion::{Accepted, Rejections};
 use swarm_agent::localizer::{LocalizeError, Localizer, LocalizerConfig};
-use swarm_agent::odometry::WheelOdometryConfig;
 use swarm_agent::se2;
 use swarm_protocols::{Covariance3, GroundTruth, Pose2, RobotId, Scan, SimMessage, Stamp, WheelReadings};
 
@@ -136,17 +134,9 @@ fn read_messages(dir: &Path, name: &str) -> Result<Vec<SimMessage>, ReplayError>
 /// The localizer configuration for a simulated robot.
 pub fn localizer_config(initial_pose: Option<Pose2>) -> Result<LocalizerConfig, ReplayError> {
     let robot = RobotConfig::default();
-    let drive = robot.drive().map_err(|e| ReplayError::Geometry(e.to_string()))?;
-    let wheels = drive.wheel_count();
-    Ok(LocalizerConfig {
-        drive,
-        wheel: WheelOdometryConfig::new(wheels),
-        lidar: LidarOdometryConfig::default(),
-        fusion: FusionConfig {
-            initial_pose: initial_pose.map(|p| (p, Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8)))),
-            ..FusionConfig::default()
-        },
-    })
+    let mut config = LocalizerConfig::new(robot.drive().map_err(|e| ReplayError::Geometry(e.to_string()))?);
+    config.fusion.initial_pose = initial_pose.map(|p| (p, Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8))));
+    Ok(config)
 }
 
 /// The lag of the fixed-lag trajectory: two scan periods, so that the scan covering a moment
@@ -256,7 +246,8 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
             Input::Wheels(w) => {
                 match localizer.on_wheels(w) {
                     Ok(Some(step)) => {
-                        let start = *wheel_start.get_or_insert_with(|| out.truth.pose_at(step.previous_stamp.as_secs_f64()));
+                        let start =
+                            *wheel_start.get_or_insert_with(|| out.truth.pose_at(step.previous_stamp.as_secs_f64()));
                         if let Some(start) = start {
                             out.wheel_only.push(step.stamp.as_secs_f64(), se2::compose(&start, &step.pose));
                         }

@@ -332,7 +332,8 @@ mod tests {
 
     #[test]
     fn odom_lines_are_read_in_file_order_with_the_laser_lines() {
-        let text = "PARAM x 1 nohost 0\nODOM 1 2 0.5 0 0 0 3.25 host 3.25\nFLASER 2 1.0 2.0 0 0 0 0 0 0 4.0 h 4.0\nODOM 0 0\n";
+        let text =
+            "PARAM x 1 nohost 0\nODOM 1 2 0.5 0 0 0 3.25 host 3.25\nFLASER 2 1.0 2.0 0 0 0 0 0 0 4.0 h 4.0\nODOM 0 0\n";
         let err = parse_entries(text).expect_err("a truncated ODOM line is an error");
         assert!(err.to_string().contains("line 4"), "{err}");
         let entries = parse_entries(&text.replace("ODOM 0 0\n", "")).expect("reads");

@@ -5,11 +5,8 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
-use swarm_agent::fusion::FusionConfig;
-use swarm_agent::kinematics::Drive;
-use swarm_agent::lidar::LidarOdometryConfig;
+use swarm_agent::kinematics::{Drive, SEED_003_CENTRE_TO_WHEEL_M, SEED_003_WHEEL_RADIUS_M};
 use swarm_agent::localizer::LocalizerConfig;
-use swarm_agent::odometry::WheelOdometryConfig;
 use swarm_protocols::Pose2;
 
 /// The file's contents.
@@ -68,11 +65,6 @@ pub struct FusionSection {
     pub lidar_covariance_scale: Option<f64>,
 }
 
-/// The default AX-12W omni base of seed 003.
-pub const WHEEL_RADIUS_M: f64 = 0.029;
-/// Its centre-to-wheel distance.
-pub const CENTRE_TO_WHEEL_M: f64 = 0.075;
-
 fn positive(name: &str, value: Option<f64>, default: f64) -> Result<f64> {
     match value {
         None => Ok(default),
@@ -104,48 +96,39 @@ impl AgentFile {
     /// The localizer's configuration, with `start` (from the command line) overriding the file.
     pub fn localizer(&self, start: Option<[f64; 3]>) -> Result<LocalizerConfig> {
         let drive = Drive::omni4_x(
-            positive("robot.wheel_radius_m", self.robot.wheel_radius_m, WHEEL_RADIUS_M)?,
-            positive("robot.centre_to_wheel_m", self.robot.centre_to_wheel_m, CENTRE_TO_WHEEL_M)?,
+            positive("robot.wheel_radius_m", self.robot.wheel_radius_m, SEED_003_WHEEL_RADIUS_M)?,
+            positive("robot.centre_to_wheel_m", self.robot.centre_to_wheel_m, SEED_003_CENTRE_TO_WHEEL_M)?,
         )
         .context("the robot's geometry")?;
-        let defaults = LidarOdometryConfig::default();
-        let mut lidar = LidarOdometryConfig {
-            voxel_m: positive("lidar.voxel_m", self.lidar.voxel_m, defaults.voxel_m)?,
-            range_max_m: positive("lidar.range_max_m", self.lidar.range_max_m, defaults.range_max_m)?,
-            ..defaults
-        };
+        let mut config = LocalizerConfig::new(drive);
+        let lidar = &mut config.lidar;
+        lidar.voxel_m = positive("lidar.voxel_m", self.lidar.voxel_m, lidar.voxel_m)?;
+        lidar.range_max_m = positive("lidar.range_max_m", self.lidar.range_max_m, lidar.range_max_m)?;
         lidar.map_radius_m = lidar.range_max_m;
         if let Some(m) = self.lidar.base_from_laser {
             let m = finite3("lidar.base_from_laser", m)?;
             lidar.base_from_laser = Pose2::new(m[0], m[1], m[2]);
         }
-        let fusion_defaults = FusionConfig::default();
-        let start = match start.or(self.start_pose) {
-            Some(p) => {
-                let p = finite3("start_pose", p)?;
-                let sigma = finite3("start_sigma", self.start_sigma.unwrap_or([0.001, 0.001, 0.002]))?;
-                let covariance = Matrix3::from_diagonal(&Vector3::new(sigma[0].powi(2), sigma[1].powi(2), sigma[2].powi(2)));
-                Some((Pose2::new(p[0], p[1], p[2]), covariance))
-            }
-            None => None,
-        };
-        let gate_probability = self.fusion.gate_probability.unwrap_or(fusion_defaults.gate_probability);
+        let fusion = &mut config.fusion;
+        if let Some(p) = start.or(self.start_pose) {
+            let p = finite3("start_pose", p)?;
+            let sigma = finite3("start_sigma", self.start_sigma.unwrap_or([0.001, 0.001, 0.002]))?;
+            let covariance =
+                Matrix3::from_diagonal(&Vector3::new(sigma[0].powi(2), sigma[1].powi(2), sigma[2].powi(2)));
+            fusion.initial_pose = Some((Pose2::new(p[0], p[1], p[2]), covariance));
+        }
+        let gate_probability = self.fusion.gate_probability.unwrap_or(fusion.gate_probability);
         if !(gate_probability > 0.0 && gate_probability < 1.0) {
             bail!("fusion.gate_probability must lie in (0, 1), got {gate_probability}");
         }
-        let fusion = FusionConfig {
-            history_s: positive("fusion.history_s", self.fusion.history_s, fusion_defaults.history_s)?,
-            gate_probability,
-            lidar_covariance_scale: positive(
-                "fusion.lidar_covariance_scale",
-                self.fusion.lidar_covariance_scale,
-                fusion_defaults.lidar_covariance_scale,
-            )?,
-            initial_pose: start,
-            ..fusion_defaults
-        };
-        let wheels = drive.wheel_count();
-        Ok(LocalizerConfig { drive, wheel: WheelOdometryConfig::new(wheels), lidar, fusion })
+        fusion.gate_probability = gate_probability;
+        fusion.history_s = positive("fusion.history_s", self.fusion.history_s, fusion.history_s)?;
+        fusion.lidar_covariance_scale = positive(
+            "fusion.lidar_covariance_scale",
+            self.fusion.lidar_covariance_scale,
+            fusion.lidar_covariance_scale,
+        )?;
+        Ok(config)
     }
 }
 

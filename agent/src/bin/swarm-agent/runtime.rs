@@ -39,7 +39,7 @@ struct Agent {
     swarm: SwarmName,
     localizer: Localizer,
     counters: Counters,
-    sequences: swarm_protocols::SequenceTracker<(Topic, u64)>,
+    sequences: swarm_protocols::SequenceTracker<Topic>,
     probe_counter: MessageCounter,
     probe_period_ns: u64,
     next_probe: Stamp,
@@ -47,20 +47,14 @@ struct Agent {
 }
 
 impl Agent {
-    /// Whether a message is this robot's and fresh; counts it when not.
-    fn admit(&mut self, topic: Topic, robot: Option<RobotId>, incarnation: u64, message_id: u64) -> bool {
-        if robot.is_some_and(|r| r != self.id) {
+    /// Whether a message is this robot's and fresh; counts it when not. Each topic is its own
+    /// sequence (the sim's streams share an incarnation but count apart).
+    fn admit(&mut self, topic: Topic, robot: RobotId, incarnation: u64, message_id: u64) -> bool {
+        if robot != self.id {
             self.counters.wrong_robot += 1;
             return false;
         }
-        // One sequence per stream (the sim's streams share an incarnation but count apart).
-        let stream = match topic {
-            Topic::SimScan(_) => 0,
-            Topic::SimWheels(_) => 1,
-            Topic::GroundTruth(_) => 2,
-            _ => 3,
-        };
-        if !self.sequences.observe((topic, stream), incarnation, message_id).is_fresh() {
+        if !self.sequences.observe(topic, incarnation, message_id).is_fresh() {
             self.counters.out_of_sequence += 1;
             return false;
         }
@@ -78,50 +72,37 @@ impl Agent {
         };
         match received {
             Received::Sim(SimMessage::Scan(scan)) => {
-                if !self.admit(topic, Some(scan.robot_id), scan.incarnation, scan.message_id) {
+                if !self.admit(topic, scan.robot_id, scan.incarnation, scan.message_id) {
                     return;
                 }
                 self.counters.scans += 1;
-                match self.localizer.on_scan(&scan) {
-                    Ok(_) => {}
-                    Err(err @ LocalizeError::Fusion(_)) => {
-                        self.counters.scans_not_fused += 1;
-                        log_refusal("scan", &err);
-                    }
-                    Err(err) => {
-                        self.counters.scans_refused += 1;
-                        log_refusal("scan", &err);
-                    }
+                match refusal("scan", self.localizer.on_scan(&scan)) {
+                    Some(Refused::ByFilter) => self.counters.scans_not_fused += 1,
+                    Some(Refused::ByOdometry) => self.counters.scans_refused += 1,
+                    None => {}
                 }
             }
             Received::Sim(SimMessage::WheelReadings(readings)) => {
-                if !self.admit(topic, Some(readings.robot_id), readings.incarnation, readings.message_id) {
+                if !self.admit(topic, readings.robot_id, readings.incarnation, readings.message_id) {
                     return;
                 }
                 self.counters.wheel_readings += 1;
-                match self.localizer.on_wheels(&readings) {
-                    Ok(_) => {}
-                    Err(err @ LocalizeError::Fusion(_)) => {
-                        self.counters.wheel_readings_not_fused += 1;
-                        log_refusal("wheel readings", &err);
-                    }
-                    Err(err) => {
-                        self.counters.wheel_readings_refused += 1;
-                        log_refusal("wheel readings", &err);
-                    }
+                match refusal("wheel readings", self.localizer.on_wheels(&readings)) {
+                    Some(Refused::ByFilter) => self.counters.wheel_readings_not_fused += 1,
+                    Some(Refused::ByOdometry) => self.counters.wheel_readings_refused += 1,
+                    None => {}
                 }
             }
             Received::Sim(SimMessage::SimClock(clock)) => {
                 self.clock = Some(self.clock.map_or(clock.stamp_ns, |c| c.max(clock.stamp_ns)));
             }
             Received::Swarm(SwarmMessage::GroundTruth(truth)) => {
-                if !self.admit(topic, Some(truth.robot_id), truth.incarnation, truth.message_id) {
+                if !self.admit(topic, truth.robot_id, truth.incarnation, truth.message_id) {
                     return;
                 }
                 self.counters.ground_truth += 1;
-                if let Err(err) = self.localizer.on_ground_truth(&truth) {
+                if refusal("ground truth", self.localizer.on_ground_truth(&truth)).is_some() {
                     self.counters.ground_truth_not_fused += 1;
-                    log_refusal("ground truth", &err);
                 }
             }
             other => {
@@ -172,10 +153,25 @@ impl Agent {
     }
 }
 
-fn log_refusal(what: &str, err: &LocalizeError) {
-    match err {
-        LocalizeError::Fusion(reason) => tracing::info!("{what} not fused: {reason}"),
-        other => tracing::warn!("{what} refused: {other}"),
+/// Who refused an input.
+enum Refused {
+    /// The filter (gate, age, covariance): the odometry took it.
+    ByFilter,
+    /// Wheel or LiDAR odometry.
+    ByOdometry,
+}
+
+/// Who refused `result`'s input, if anyone, after logging it.
+fn refusal<T>(what: &str, result: Result<T, LocalizeError>) -> Option<Refused> {
+    match result.err()? {
+        LocalizeError::Fusion(reason) => {
+            tracing::info!("{what} not fused: {reason}");
+            Some(Refused::ByFilter)
+        }
+        other => {
+            tracing::warn!("{what} refused: {other}");
+            Some(Refused::ByOdometry)
+        }
     }
 }
 

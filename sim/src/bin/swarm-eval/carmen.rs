@@ -7,8 +7,8 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use swarm_agent::lidar::LidarOdometryConfig;
 use swarm_sim::eval::carmen::{consecutive_errors, run as run_log, split};
-use swarm_sim::eval::metrics::{relation_errors, summarize_relations, Trajectory};
 use swarm_sim::eval::median;
+use swarm_sim::eval::metrics::{relation_errors, summarize_relations, Trajectory};
 use swarm_sim::logs::carmen::parse_entries;
 use swarm_sim::logs::relations::parse_relations;
 

@@ -46,7 +46,8 @@ fn run_robot(args: &OdometryArgs) -> Result<RobotId> {
     }
     let path = args.run.join("run.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let meta: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
     let id = meta["robot"].as_u64().with_context(|| format!("{} names no robot; pass --robot", path.display()))?;
     Ok(RobotId(u32::try_from(id).context("robot id out of range")?))
 }

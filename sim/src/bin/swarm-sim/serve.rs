@@ -92,8 +92,11 @@ async fn serve(args: ServeArgs) -> Result<()> {
     let config = SimConfig { seed: args.seed, incarnation, ..SimConfig::default() };
     let mut driver = match args.drive {
         Some(trajectory) => {
-            let script =
-                ScriptConfig { max_speed_m_s: args.max_speed_m_s, hold_s: args.drive_after_s, ..ScriptConfig::default() };
+            let script = ScriptConfig {
+                max_speed_m_s: args.max_speed_m_s,
+                hold_s: args.drive_after_s,
+                ..ScriptConfig::default()
+            };
             Some(ScriptedDriver::new(&world, trajectory, script, &config)?)
         }
         None => None,
