@@ -76,7 +76,7 @@ impl Cloud {
                 // b = (1 − cos u) / u.
                 let t = p.t_s;
                 let u = w * t;
-                let (su, cu) = u.sin_cos();
+                let (su, cu) = small_sin_cos(u);
                 let (a, b) = if u.abs() < 1e-4 {
                     (1.0 - u * u / 6.0, u / 2.0 - u * u * u / 24.0)
                 } else {
@@ -88,6 +88,23 @@ impl Cloud {
     }
 }
 
+/// `u.sin_cos()`, by its Taylor series where `|u| ≤ 0.5` (the turn over one revolution at up
+/// to 5 rad/s; error below 1e-12), as the libm call costs more than the rest of a deskew.
+fn small_sin_cos(u: f64) -> (f64, f64) {
+    if u.abs() > 0.5 {
+        return u.sin_cos();
+    }
+    let u2 = u * u;
+    // Horner form of the series to u¹³ and u¹².
+    let sin = u
+        * (1.0
+            - u2 / 6.0
+                * (1.0 - u2 / 20.0 * (1.0 - u2 / 42.0 * (1.0 - u2 / 72.0 * (1.0 - u2 / 110.0 * (1.0 - u2 / 156.0))))));
+    let cos = 1.0
+        - u2 / 2.0 * (1.0 - u2 / 12.0 * (1.0 - u2 / 30.0 * (1.0 - u2 / 56.0 * (1.0 - u2 / 90.0 * (1.0 - u2 / 132.0)))));
+    (sin, cos)
+}
+
 /// `a_from_b · p_b`.
 pub fn transform(a_from_b: &Pose2, p: [f64; 2]) -> [f64; 2] {
     let (s, c) = a_from_b.theta.sin_cos();
@@ -97,6 +114,15 @@ pub fn transform(a_from_b: &Pose2, p: [f64; 2]) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_angle_sin_cos_matches_libm() {
+        for i in -1000..=1000 {
+            let u = f64::from(i) * 0.0006;
+            let (s, c) = small_sin_cos(u);
+            assert!((s - u.sin()).abs() < 1e-12 && (c - u.cos()).abs() < 1e-12, "u {u}");
+        }
+    }
 
     #[test]
     fn polar_filter_drops_no_returns_and_out_of_range() {

@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use swarm_protocols::Pose2;
 
-use crate::lidar::voxel::VoxelMap;
+use crate::lidar::voxel::{MapPoint, VoxelMap};
 use crate::se2::wrap_angle;
 
 /// Iteration limits of ICP.
@@ -20,16 +20,21 @@ pub struct IcpConfig {
     /// Directions whose information is below this fraction of the strongest one are left at
     /// the initial guess (a corridor's length, a round room's heading).
     pub degenerate_ratio: f64,
-    /// Pair each point with its nearest cell summary (mean and normal) instead of its nearest
-    /// map point; cells without a normal (corners, clutter) are then not used. Measured in the
-    /// default arena: twice as fast and a better heading RPE, but a still robot's heading sits
-    /// 0.05° off where nearest points leave it at 0.001°, so it is off by default.
-    pub surfels: bool,
+    /// Pair a point whose nearest map point has no normal (a corner, clutter) point to point.
+    /// Off by default: measured in both simulated worlds, those pairs slow the convergence
+    /// (their tangential pull fights the lines') and cost heading accuracy.
+    pub point_to_point: bool,
 }
 
 impl Default for IcpConfig {
     fn default() -> Self {
-        Self { max_iterations: 30, convergence: 1e-5, min_correspondences: 12, degenerate_ratio: 1e-3, surfels: false }
+        Self {
+            max_iterations: 30,
+            convergence: 3e-4,
+            min_correspondences: 12,
+            degenerate_ratio: 1e-3,
+            point_to_point: false,
+        }
     }
 }
 
@@ -74,33 +79,46 @@ struct Normal {
     count: usize,
 }
 
-/// One pass: every source point at `pose` paired with its nearest map point (or cell summary
-/// with a normal, with `surfels`).
-fn accumulate(
+/// A source point (base frame) and the map point it was paired with.
+#[derive(Debug, Clone, Copy)]
+struct Pair {
+    source: [f64; 2],
+    map: MapPoint,
+}
+
+/// Every source point at `pose` paired with its nearest map point within `max_distance_m`,
+/// unless that point has no normal and point-to-point pairs are off.
+fn pair(
     source: &[[f64; 2]],
     map: &VoxelMap,
     pose: &Pose2,
     max_distance_m: f64,
-    kernel_m: f64,
-    surfels: bool,
-) -> Normal {
+    config: &IcpConfig,
+    out: &mut Vec<Pair>,
+) {
+    let (s, c) = pose.theta.sin_cos();
+    out.clear();
+    for p in source {
+        let w = [pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]];
+        if let Some((q, _)) = map.nearest(w, max_distance_m) {
+            if q.normal.is_some() || config.point_to_point {
+                out.push(Pair { source: *p, map: q });
+            }
+        }
+    }
+}
+
+/// The normal equations of the pairs at `pose`: point to line where the map point has a normal,
+/// point to point where it has none.
+fn accumulate(pairs: &[Pair], pose: &Pose2, kernel_m: f64) -> Normal {
     let (s, c) = pose.theta.sin_cos();
     let k2 = kernel_m * kernel_m;
-    let mut out = Normal { h: Matrix3::zeros(), g: Vector3::zeros(), weighted_r2: 0.0, weights: 0.0, count: 0 };
-    for p in source {
+    let mut out =
+        Normal { h: Matrix3::zeros(), g: Vector3::zeros(), weighted_r2: 0.0, weights: 0.0, count: pairs.len() };
+    for Pair { source: p, map: q } in pairs {
         // Lever arm from the robot, and the point in the odometry frame.
         let arm = [c * p[0] - s * p[1], s * p[0] + c * p[1]];
-        let w = [pose.x + arm[0], pose.y + arm[1]];
-        let pair = if surfels {
-            map.nearest_surfel(w, max_distance_m).map(|(q, _)| q).filter(|q| q.normal.is_some())
-        } else {
-            map.nearest(w, max_distance_m).map(|(q, _)| q)
-        };
-        let Some(q) = pair else {
-            continue;
-        };
-        let d = [w[0] - q.xy[0], w[1] - q.xy[1]];
-        out.count += 1;
+        let d = [pose.x + arm[0] - q.xy[0], pose.y + arm[1] - q.xy[1]];
         match q.normal {
             Some(n) => {
                 let r = n[0] * d[0] + n[1] * d[1];
@@ -133,6 +151,9 @@ fn kernel(r2: f64, k2: f64) -> f64 {
     k2 * k2 / (denominator * denominator)
 }
 
+/// Gauss–Newton steps on one set of pairs, at most.
+const INNER_STEPS: usize = 3;
+
 /// Registers `source` (points of the base frame at the scan's stamp) to `map`, starting from
 /// `guess` (`odom_from_base`). Correspondences farther than `max_distance_m` are ignored;
 /// residuals are weighed by a Geman–McClure kernel of scale `kernel_m`.
@@ -147,26 +168,42 @@ pub fn register(
     let mut pose = *guess;
     let mut iterations = 0;
     let mut converged = false;
-    let mut normal = accumulate(source, map, &pose, max_distance_m, kernel_m, config.surfels);
     let mut degenerate = 0;
+    let mut pairs = Vec::with_capacity(source.len());
+    let too_few = |found: usize| IcpError::TooFewCorrespondences { found, needed: config.min_correspondences };
+    // Outer steps pair the points (the costly part); inner Gauss–Newton steps solve those pairs,
+    // whose cost is all but quadratic, in a step or two. Converged once fresh pairs move the
+    // pose by less than the bound.
     while iterations < config.max_iterations {
-        if normal.count < config.min_correspondences {
-            return Err(IcpError::TooFewCorrespondences { found: normal.count, needed: config.min_correspondences });
+        pair(source, map, &pose, max_distance_m, config, &mut pairs);
+        if pairs.len() < config.min_correspondences {
+            return Err(too_few(pairs.len()));
         }
-        let (step, dropped) = solve(&normal.h, &normal.g, config.degenerate_ratio);
-        degenerate = dropped;
         iterations += 1;
-        // Rotation about the robot's own position, then translation.
-        pose = Pose2::new(pose.x + step[0], pose.y + step[1], wrap_angle(pose.theta + step[2]));
-        normal = accumulate(source, map, &pose, max_distance_m, kernel_m, config.surfels);
-        if step.norm() < config.convergence {
+        let mut first_step = f64::INFINITY;
+        for inner in 0..INNER_STEPS {
+            let normal = accumulate(&pairs, &pose, kernel_m);
+            let (step, dropped) = solve(&normal.h, &normal.g, config.degenerate_ratio);
+            degenerate = dropped;
+            // Rotation about the robot's own position, then translation.
+            pose = Pose2::new(pose.x + step[0], pose.y + step[1], wrap_angle(pose.theta + step[2]));
+            if inner == 0 {
+                first_step = step.norm();
+            }
+            if step.norm() < 0.1 * config.convergence {
+                break;
+            }
+        }
+        if first_step < config.convergence {
             converged = true;
             break;
         }
     }
-    if normal.count < config.min_correspondences {
-        return Err(IcpError::TooFewCorrespondences { found: normal.count, needed: config.min_correspondences });
+    pair(source, map, &pose, max_distance_m, config, &mut pairs);
+    if pairs.len() < config.min_correspondences {
+        return Err(too_few(pairs.len()));
     }
+    let normal = accumulate(&pairs, &pose, kernel_m);
     let dof = (normal.weights - 3.0).max(1.0);
     let sigma2 = normal.weighted_r2 / dof;
     let covariance = sigma2 * pseudo_inverse(&normal.h, config.degenerate_ratio);
@@ -319,18 +356,5 @@ mod tests {
             register(&far, &map, &Pose2::default(), 0.3, 0.1, &IcpConfig::default()),
             Err(IcpError::TooFewCorrespondences { .. })
         ));
-    }
-
-    #[test]
-    fn surfel_pairing_registers_a_room_too() {
-        let walls = room();
-        let map = map_of(&walls);
-        let truth = Pose2::new(0.03, -0.02, 0.02);
-        let source = seen_from(&walls.concat(), &truth);
-        let config = IcpConfig { surfels: true, ..IcpConfig::default() };
-        let result = register(&source, &map, &Pose2::default(), 0.1, 0.05, &config).expect("registers");
-        assert!((result.pose.x - truth.x).abs() < 1e-3, "{:?}", result.pose);
-        assert!((result.pose.y - truth.y).abs() < 1e-3, "{:?}", result.pose);
-        assert!((result.pose.theta - truth.theta).abs() < 1e-3, "{:?}", result.pose);
     }
 }

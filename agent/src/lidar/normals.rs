@@ -14,7 +14,7 @@ pub struct NormalConfig {
 
 impl Default for NormalConfig {
     fn default() -> Self {
-        Self { half_window: 4, radius_m: 0.1, max_flatness: 0.1 }
+        Self { half_window: 8, radius_m: 0.1, max_flatness: 0.1 }
     }
 }
 

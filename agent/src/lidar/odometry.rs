@@ -64,7 +64,7 @@ impl Default for LidarOdometryConfig {
             range_min_m: 0.1,
             range_max_m: 12.0,
             voxel_m: 0.05,
-            max_points_per_voxel: 10,
+            max_points_per_voxel: 5,
             map_spacing_m: 0.02,
             source_spacing_m: 0.03,
             map_radius_m: 12.0,
@@ -158,7 +158,7 @@ pub struct LidarOdometry {
 impl LidarOdometry {
     /// Odometry with an empty map.
     pub fn new(config: LidarOdometryConfig) -> Self {
-        let map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel).with_surfels(config.icp.surfels);
+        let map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel);
         let threshold = AdaptiveThreshold::new(config.initial_threshold_m, config.min_motion_m, config.range_max_m);
         Self {
             config,

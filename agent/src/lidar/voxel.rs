@@ -4,8 +4,6 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
-use crate::lidar::normals::fit_normal;
-
 /// A cell of the grid.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct VoxelKey(pub i32, pub i32);
@@ -13,7 +11,19 @@ pub struct VoxelKey(pub i32, pub i32);
 impl VoxelKey {
     /// The cell holding `p` for cells of `size` metres.
     pub fn of(p: [f64; 2], size: f64) -> Self {
-        Self((p[0] / size).floor() as i32, (p[1] / size).floor() as i32)
+        Self(floor_i32(p[0] / size), floor_i32(p[1] / size))
+    }
+}
+
+/// `v.floor() as i32` without the libm call (the baseline x86-64 target has no rounding
+/// instruction): truncate, then step down for negative non-integers. NaN gives 0 and values
+/// beyond the range saturate, as the cast does.
+fn floor_i32(v: f64) -> i32 {
+    let truncated = v as i32;
+    if f64::from(truncated) > v {
+        truncated.saturating_sub(1)
+    } else {
+        truncated
     }
 }
 
@@ -62,11 +72,18 @@ pub fn downsample(points: &[[f64; 2]], size: f64) -> Vec<usize> {
 pub fn downsample_mean(points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
     let mut cells: VoxelHashMap<usize> = VoxelHashMap::with_capacity_and_hasher(points.len(), Default::default());
     let mut sums: Vec<([f64; 2], f64)> = Vec::new();
+    // Neighbours in scan order mostly share a cell: the previous cell is checked before the hash.
+    let mut last: Option<(VoxelKey, usize)> = None;
     for p in points {
-        let index = *cells.entry(VoxelKey::of(*p, size)).or_insert_with(|| {
-            sums.push(([0.0, 0.0], 0.0));
-            sums.len() - 1
-        });
+        let key = VoxelKey::of(*p, size);
+        let index = match last {
+            Some((k, i)) if k == key => i,
+            _ => *cells.entry(key).or_insert_with(|| {
+                sums.push(([0.0, 0.0], 0.0));
+                sums.len() - 1
+            }),
+        };
+        last = Some((key, index));
         let (sum, n) = &mut sums[index];
         sum[0] += p[0];
         sum[1] += p[1];
@@ -86,57 +103,92 @@ pub struct MapPoint {
 }
 
 /// The local map: cells of `voxel_m` metres with at most `max_points_per_voxel` points each.
+/// The cells live in a hash map; after every change they are also laid out for search in a
+/// dense grid over their bounding box ([`GridIndex`]), where a cell is a range of one flat array.
 #[derive(Debug, Clone)]
 pub struct VoxelMap {
     voxel_m: f64,
     max_points_per_voxel: usize,
-    cells: VoxelHashMap<Cell>,
-    surfels: bool,
+    cells: VoxelHashMap<Vec<MapPoint>>,
+    index: Option<GridIndex>,
 }
 
-/// One cell: its points, and their summary (the surfel).
+/// Grids larger than this many cells are not built; the search then hashes every cell (a map
+/// trimmed to 12 m at 5 cm cells spans 230,000).
+const MAX_GRID_CELLS: i64 = 1 << 24;
+
+/// The map's points in cell order over a dense grid: cell `c` holds `points[starts[c]..starts[c
+/// + 1]]`.
 #[derive(Debug, Clone, Default)]
-struct Cell {
+struct GridIndex {
+    min: (i64, i64),
+    width: i64,
+    height: i64,
+    starts: Vec<u32>,
     points: Vec<MapPoint>,
-    surfel: Option<MapPoint>,
 }
 
-impl Cell {
-    /// The mean of the cell's points.
-    fn mean(&self) -> Option<[f64; 2]> {
-        let n = self.points.len() as f64;
-        (n > 0.0).then(|| {
-            let (sx, sy) = self.points.iter().fold((0.0, 0.0), |(x, y), p| (x + p.xy[0], y + p.xy[1]));
-            [sx / n, sy / n]
-        })
+impl GridIndex {
+    /// The index of `cells`, or `None` when there are none or their bounding box is too large.
+    fn build(cells: &VoxelHashMap<Vec<MapPoint>>) -> Option<Self> {
+        let mut keys = cells.keys();
+        let first = keys.next()?;
+        let (mut lo, mut hi) = ((i64::from(first.0), i64::from(first.1)), (i64::from(first.0), i64::from(first.1)));
+        for k in keys {
+            lo = (lo.0.min(i64::from(k.0)), lo.1.min(i64::from(k.1)));
+            hi = (hi.0.max(i64::from(k.0)), hi.1.max(i64::from(k.1)));
+        }
+        let (width, height) = (hi.0 - lo.0 + 1, hi.1 - lo.1 + 1);
+        let total: usize = cells.values().map(Vec::len).sum();
+        if width.saturating_mul(height) > MAX_GRID_CELLS || u32::try_from(total).is_err() {
+            return None;
+        }
+        let mut index = Self { min: lo, width, height, starts: Vec::new(), points: Vec::new() };
+        let slots = usize::try_from(width * height).ok()?;
+        // Counting sort: sizes, prefix sums, then each cell copied to its range.
+        let mut starts = vec![0u32; slots + 1];
+        for (key, points) in cells {
+            let slot = index.slot(*key)?;
+            starts[slot + 1] = points.len() as u32;
+        }
+        for i in 0..slots {
+            starts[i + 1] += starts[i];
+        }
+        let mut flat = vec![MapPoint { xy: [0.0; 2], normal: None }; total];
+        for (key, points) in cells {
+            let from = starts[index.slot(*key)?] as usize;
+            flat[from..from + points.len()].copy_from_slice(points);
+        }
+        index.starts = starts;
+        index.points = flat;
+        Some(index)
     }
-}
 
-/// The normal of the line through `points`, when there are at least 4 of them spread along a
-/// line (the small spread under 10 % of the large one).
-fn line_normal(points: &[[f64; 2]]) -> Option<[f64; 2]> {
-    if points.len() < 4 {
-        return None;
+    /// The position of cell `key` in the grid, if it lies inside.
+    fn slot(&self, key: VoxelKey) -> Option<usize> {
+        let (cx, cy) = (i64::from(key.0) - self.min.0, i64::from(key.1) - self.min.1);
+        if cx < 0 || cy < 0 || cx >= self.width || cy >= self.height {
+            return None;
+        }
+        usize::try_from(cy * self.width + cx).ok()
     }
-    fit_normal(points, 0.1)
+
+    /// The points of cell `key` (none outside the grid).
+    fn cell(&self, key: VoxelKey) -> &[MapPoint] {
+        match self.slot(key) {
+            Some(slot) => {
+                let (from, to) = (self.starts[slot] as usize, self.starts[slot + 1] as usize);
+                &self.points[from..to]
+            }
+            None => &[],
+        }
+    }
 }
 
 impl VoxelMap {
     /// An empty map.
     pub fn new(voxel_m: f64, max_points_per_voxel: usize) -> Self {
-        Self {
-            voxel_m,
-            max_points_per_voxel: max_points_per_voxel.max(1),
-            cells: VoxelHashMap::default(),
-            surfels: true,
-        }
-    }
-
-    /// A map that keeps cell summaries ([`Self::nearest_surfel`]) only when `surfels` is set
-    /// (they cost a line fit per touched cell at every insertion).
-    pub fn with_surfels(mut self, surfels: bool) -> Self {
-        self.surfels = surfels;
-        self
+        Self { voxel_m, max_points_per_voxel: max_points_per_voxel.max(1), cells: VoxelHashMap::default(), index: None }
     }
 
     /// Cell size, metres.
@@ -151,79 +203,45 @@ impl VoxelMap {
 
     /// Number of points held.
     pub fn len(&self) -> usize {
-        self.cells.values().map(|c| c.points.len()).sum()
+        self.cells.values().map(Vec::len).sum()
     }
 
     /// Adds points, each to its cell unless the cell is full (the first points seen stay: a map
     /// revisited keeps its oldest, best-anchored points).
     pub fn add(&mut self, points: impl IntoIterator<Item = MapPoint>) {
-        let mut touched = Vec::new();
         for point in points {
-            let key = VoxelKey::of(point.xy, self.voxel_m);
-            let cell = self.cells.entry(key).or_default();
-            if cell.points.len() < self.max_points_per_voxel {
-                cell.points.push(point);
-                touched.push(key);
+            let cell = self.cells.entry(VoxelKey::of(point.xy, self.voxel_m)).or_default();
+            if cell.len() < self.max_points_per_voxel {
+                cell.push(point);
             }
         }
-        if !self.surfels {
-            return;
-        }
-        // A cell's summary depends on its neighbours' points: refresh the block around each
-        // touched cell.
-        let mut refresh: Vec<VoxelKey> = touched
-            .iter()
-            .flat_map(|k| (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| VoxelKey(k.0 + dx, k.1 + dy))))
-            .collect();
-        refresh.sort_unstable_by_key(|k| (k.0, k.1));
-        refresh.dedup();
-        for key in refresh {
-            let surfel = self.summarize(key);
-            if let Some(cell) = self.cells.get_mut(&key) {
-                cell.surfel = surfel;
-            }
-        }
-    }
-
-    /// A cell's summary: the mean of its points, with the normal of the line through the points
-    /// of its block of 3 × 3 cells that lie within one cell of that mean.
-    fn summarize(&self, key: VoxelKey) -> Option<MapPoint> {
-        let mean = self.cells.get(&key)?.mean()?;
-        let r2 = self.voxel_m * self.voxel_m;
-        let mut near = Vec::new();
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                if let Some(cell) = self.cells.get(&VoxelKey(key.0 + dx, key.1 + dy)) {
-                    near.extend(cell.points.iter().map(|p| p.xy).filter(|xy| distance2(*xy, mean) <= r2));
-                }
-            }
-        }
-        Some(MapPoint { xy: mean, normal: line_normal(&near) })
+        self.index = GridIndex::build(&self.cells);
     }
 
     /// Drops the cells whose first point is farther than `radius_m` from `center`.
     pub fn trim(&mut self, center: [f64; 2], radius_m: f64) {
         let r2 = radius_m * radius_m;
-        self.cells.retain(|_, cell| cell.points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
+        let before = self.cells.len();
+        self.cells.retain(|_, cell| cell.first().is_some_and(|p| distance2(p.xy, center) <= r2));
+        if self.cells.len() != before {
+            self.index = GridIndex::build(&self.cells);
+        }
     }
 
     /// The map point nearest `query` within `max_distance_m` (searching the cells that can
     /// hold one), with its squared distance.
     pub fn nearest(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
-        self.search(query, max_distance_m, |cell| &cell.points)
-    }
-
-    /// The cell summary (mean, and normal where the cell is one surface) nearest `query` within
-    /// `max_distance_m`: one candidate per cell, so a tenth of the work of [`Self::nearest`].
-    pub fn nearest_surfel(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
-        self.search(query, max_distance_m, |cell| cell.surfel.as_slice())
+        match &self.index {
+            Some(index) => self.search(query, max_distance_m, |key| index.cell(key)),
+            None => self.search(query, max_distance_m, |key| self.cells.get(&key).map_or(&[][..], Vec::as_slice)),
+        }
     }
 
     fn search<'a>(
         &'a self,
         query: [f64; 2],
         max_distance_m: f64,
-        candidates: impl Fn(&'a Cell) -> &'a [MapPoint],
+        cell: impl Fn(VoxelKey) -> &'a [MapPoint],
     ) -> Option<(MapPoint, f64)> {
         let size = self.voxel_m;
         let reach = (max_distance_m / size).ceil().max(1.0) as i32;
@@ -251,10 +269,7 @@ impl VoxelMap {
                     if gx * gx + gy * gy >= best_d2 {
                         continue;
                     }
-                    let Some(cell) = self.cells.get(&VoxelKey(home.0 + dx, home.1 + dy)) else {
-                        continue;
-                    };
-                    for p in candidates(cell) {
+                    for p in cell(VoxelKey(home.0.saturating_add(dx), home.1.saturating_add(dy))) {
                         let d2 = distance2(p.xy, query);
                         if d2 < best_d2 {
                             best_d2 = d2;
@@ -269,7 +284,7 @@ impl VoxelMap {
 
     /// Every point held (any order).
     pub fn points(&self) -> impl Iterator<Item = &MapPoint> {
-        self.cells.values().flat_map(|c| c.points.iter())
+        self.cells.values().flatten()
     }
 }
 
@@ -347,6 +362,26 @@ mod tests {
                 assert_eq!(found, brute, "query {q:?} limit {limit}");
             }
         }
+    }
+
+    #[test]
+    fn fast_floor_matches_floor() {
+        for v in [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, -1.5, 2.999, -2.999, 1e12, -1e12, f64::NAN, f64::INFINITY] {
+            assert_eq!(floor_i32(v), v.floor() as i32, "{v}");
+        }
+    }
+
+    #[test]
+    fn a_map_too_wide_for_the_grid_still_searches_by_hash() {
+        let mut map = VoxelMap::new(0.05, 4);
+        map.add([point(0.0, 0.0), point(1.0e6, 1.0e6), point(0.02, 0.0)]);
+        assert!(map.index.is_none(), "a bounding box of 2e7 x 2e7 cells is not laid out");
+        let (p, _) = map.nearest([0.019, 0.001], 0.05).expect("found through the hash map");
+        assert_eq!(p.xy, [0.02, 0.0]);
+        map.trim([0.0, 0.0], 1.0);
+        assert!(map.index.is_some(), "once trimmed the grid is back");
+        assert_eq!(map.nearest([0.019, 0.001], 0.05).map(|(p, _)| p.xy), Some([0.02, 0.0]));
+        assert!(map.nearest([1.0e6, 1.0e6], 0.05).is_none());
     }
 
     #[test]
