@@ -5,9 +5,10 @@ the path driven, degrees per 10 m) and ATE against the recorded truth, and the m
 scan of `register_frame` on one thread.
 
 Settings, chosen for a small indoor space as issue 4 asks (KISS-ICP's defaults are for cars):
-voxel 0.1 m (KISS_VOXEL to change it), range 0.1-12 m, 20 points per voxel, initial threshold
-0.3 m, minimum motion 0.01 m, deskew on (KISS_DESKEW=0 turns it off; per-point times as fractions
-of the revolution), one thread. KISS-ICP has no wheel prior: it predicts with constant velocity,
+voxel 0.1 m, range 0.1-12 m, 20 points per voxel, initial threshold 0.3 m, minimum motion 0.01 m,
+deskew on (per-point times as fractions of the revolution), one thread. Each can be changed for a
+settings search: KISS_VOXEL, KISS_MAX_RANGE, KISS_POINTS_PER_VOXEL, KISS_INITIAL_THRESHOLD,
+KISS_MIN_MOTION, KISS_DESKEW=0. KISS-ICP has no wheel prior: it predicts with constant velocity,
 as it is designed to.
 
 Set-up:  python3 -m venv .venv-kiss && .venv-kiss/bin/pip install kiss-icp
@@ -29,6 +30,10 @@ from kiss_icp.kiss_icp import KissICP
 
 DESKEW = os.environ.get("KISS_DESKEW", "1") == "1"
 VOXEL = float(os.environ.get("KISS_VOXEL", "0.1"))
+INITIAL_THRESHOLD = float(os.environ.get("KISS_INITIAL_THRESHOLD", "0.3"))
+POINTS_PER_VOXEL = int(os.environ.get("KISS_POINTS_PER_VOXEL", "20"))
+MIN_MOTION = float(os.environ.get("KISS_MIN_MOTION", "0.01"))
+MAX_RANGE = float(os.environ.get("KISS_MAX_RANGE", "12.0"))
 
 
 def read_jsonl(path):
@@ -120,13 +125,13 @@ def main():
     )
 
     config = KISSConfig()
-    config.data.max_range = 12.0
+    config.data.max_range = MAX_RANGE
     config.data.min_range = 0.1
     config.data.deskew = DESKEW
     config.mapping.voxel_size = VOXEL
-    config.mapping.max_points_per_voxel = 20
-    config.adaptive_threshold.initial_threshold = 0.3
-    config.adaptive_threshold.min_motion_th = 0.01
+    config.mapping.max_points_per_voxel = POINTS_PER_VOXEL
+    config.adaptive_threshold.initial_threshold = INITIAL_THRESHOLD
+    config.adaptive_threshold.min_motion_th = MIN_MOTION
     config.registration.max_num_threads = 1
     odometry = KissICP(config)
 
@@ -167,11 +172,11 @@ def main():
                 "scans": len(times),
                 "settings": {
                     "voxel_m": VOXEL,
-                    "range_m": [0.1, 12.0],
-                    "max_points_per_voxel": 20,
-                    "initial_threshold_m": 0.3,
-                    "min_motion_m": 0.01,
-                    "deskew": True,
+                    "range_m": [0.1, MAX_RANGE],
+                    "max_points_per_voxel": POINTS_PER_VOXEL,
+                    "initial_threshold_m": INITIAL_THRESHOLD,
+                    "min_motion_m": MIN_MOTION,
+                    "deskew": DESKEW,
                     "threads": 1,
                 },
             }

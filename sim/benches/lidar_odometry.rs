@@ -12,35 +12,17 @@ use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
 use swarm_agent::se2;
 use swarm_protocols::{Pose2, RobotId, Scan, Stamp};
-use swarm_sim::engine::{Output, Sim, SimConfig};
-use swarm_sim::script::{ScriptConfig, ScriptedDriver, Trajectory};
+use swarm_sim::engine::SimConfig;
+use swarm_sim::script::{scans_with_truth, ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
 /// Robot 1's scans over `seconds`, each with the true pose at its stamp.
 fn scans(seconds: u64) -> Vec<(Scan, Pose2)> {
     let world = World::default_arena().expect("the default arena is valid");
-    let config = SimConfig::default();
     let script = ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() };
-    let mut driver = ScriptedDriver::new(&world, Trajectory::FigureEight, script, &config).expect("valid world");
-    let mut sim = Sim::new(world, config).expect("valid config");
-    let mut out = Vec::new();
-    driver.run(&mut sim, Stamp(seconds * 1_000_000_000), &mut out).expect("commands apply");
-    let truth: Vec<(Stamp, Pose2)> = out
-        .iter()
-        .filter_map(|o| match o {
-            Output::Truth(t) => t.robots.iter().find(|r| r.robot_id == RobotId(1)).map(|r| (t.stamp_ns, r.pose)),
-            _ => None,
-        })
-        .collect();
-    out.into_iter()
-        .filter_map(|o| match o {
-            Output::Scan(s) if s.robot_id == RobotId(1) => {
-                let pose = truth.iter().find(|(t, _)| *t >= s.stamp_ns).map(|(_, p)| *p)?;
-                Some((s, pose))
-            }
-            _ => None,
-        })
-        .collect()
+    let until = Stamp(seconds * 1_000_000_000);
+    scans_with_truth(world, SimConfig::default(), Trajectory::FigureEight, script, until, RobotId(1))
+        .expect("the drive runs")
 }
 
 fn cloud(scan: &Scan, config: &LidarOdometryConfig) -> Cloud {

@@ -412,3 +412,37 @@ fn eight_amplitude(room: &Room, start: &Pose2, config: &ScriptConfig) -> f64 {
         .find(|&a| (0..128).all(|k| room.allows(eight_point(start, a, f64::from(k) / 128.0 * std::f64::consts::TAU))))
         .unwrap_or(0.0)
 }
+
+/// Drives `trajectory` in `world` up to `until` and returns robot `robot`'s scans, each with its
+/// true pose at the scan's stamp (the first true pose at or after it; truth and scans share the
+/// physics clock). For benches and accuracy probes that need scans without writing a recording.
+pub fn scans_with_truth(
+    world: World,
+    config: SimConfig,
+    trajectory: Trajectory,
+    script: ScriptConfig,
+    until: Stamp,
+    robot: RobotId,
+) -> Result<Vec<(swarm_protocols::Scan, Pose2)>, SimError> {
+    let mut driver = ScriptedDriver::new(&world, trajectory, script, &config)?;
+    let mut sim = Sim::new(world, config)?;
+    let mut out = Vec::new();
+    driver.run(&mut sim, until, &mut out)?;
+    let truth: Vec<(Stamp, Pose2)> = out
+        .iter()
+        .filter_map(|o| match o {
+            Output::Truth(t) => t.robots.iter().find(|r| r.robot_id == robot).map(|r| (t.stamp_ns, r.pose)),
+            _ => None,
+        })
+        .collect();
+    Ok(out
+        .into_iter()
+        .filter_map(|o| match o {
+            Output::Scan(s) if s.robot_id == robot => {
+                let at = truth.partition_point(|(t, _)| *t < s.stamp_ns);
+                truth.get(at).map(|(_, p)| (s, *p))
+            }
+            _ => None,
+        })
+        .collect())
+}

@@ -57,7 +57,7 @@ async fn probes_track_the_truth_within_a_centimetre() {
     let mut agent = TestChild::spawn("swarm-agent", agent_command).expect("swarm-agent starts");
     agent.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("agent says ready");
 
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &[agent_endpoint.clone()])).await.expect("bus");
+    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], std::slice::from_ref(&agent_endpoint))).await.expect("bus");
     let mut alive = bus.watch_liveliness(&format!("swarm/{swarm_name}/alive/*")).await.expect("watch");
     wait_for(&mut alive, &Topic::Alive(RobotId(1)).key(&swarm), true, Duration::from_secs(10))
         .await

@@ -153,6 +153,9 @@ pub struct LidarOdometry {
     last_motion: Pose2,
     last_dt_s: f64,
     keyframe: (u64, Pose2),
+    /// The founding scan's cloud while the map rests on it undeskewed (it came without a
+    /// twist): the next scan's registered motion deskews it and the map is founded again.
+    provisional: Option<Cloud>,
 }
 
 impl LidarOdometry {
@@ -168,6 +171,7 @@ impl LidarOdometry {
             last_motion: Pose2::default(),
             last_dt_s: 0.0,
             keyframe: (0, Pose2::default()),
+            provisional: None,
         }
     }
 
@@ -225,6 +229,7 @@ impl LidarOdometry {
             self.insert(&deskewed, &pose);
             self.last = Some((stamp, pose));
             self.keyframe = (0, pose);
+            self.provisional = prior.twist.is_none().then(|| cloud.clone());
             return Ok(LidarStep {
                 stamp,
                 pose,
@@ -259,9 +264,30 @@ impl LidarOdometry {
             registration = register(&source, &self.map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
         }
 
+        let mut refounded = None;
+        let m = se2::compose(&se2::inverse(&last_pose), &registration.pose);
+        let farthest = source.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
+        // How far the founding scan's points moved over its revolution, at most.
+        let smear_m = m.x.hypot(m.y) + m.theta.abs() * farthest;
+        if let (Some(founding), true) = (&self.provisional, dt_s > 0.0 && smear_m > self.config.min_motion_m) {
+            // The map rests on a scan taken while the robot was moving: deskew it with the
+            // motion now registered (the twist held over its revolution), found the map again,
+            // and register this scan to that. A robot that was still keeps its map as it is.
+            let twist = BodyTwist { vx_m_s: m.x / dt_s, vy_m_s: m.y / dt_s, omega_rad_s: m.theta / dt_s };
+            let mut map = VoxelMap::new(self.config.voxel_m, self.config.max_points_per_voxel);
+            insert(&mut map, &self.config, &founding.deskewed(&self.config.base_from_laser, &twist), &last_pose);
+            let source = downsample_mean(&deskewed, self.config.source_spacing_m);
+            let start = registration.pose;
+            registration = register(&source, &map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
+            refounded = Some(map);
+        }
+        if let Some(map) = refounded {
+            self.map = map;
+        }
+        // Only the scan after the founding one can tell how the founding scan was smeared.
+        self.provisional = None;
         let pose = registration.pose;
         let motion = se2::compose(&se2::inverse(&last_pose), &pose);
-        let farthest = source.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
         self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y), farthest);
         let covariance = registration.covariance * self.config.covariance_scale;
         let (keyframe_id, odom_from_keyframe) = self.keyframe;
@@ -293,20 +319,24 @@ impl LidarOdometry {
         })
     }
 
-    /// Adds a deskewed scan seen from `odom_from_base` to the map: cell means at the map
-    /// spacing, each with the normal of the line through its neighbours.
+    /// Adds a deskewed scan seen from `odom_from_base` to the map.
     fn insert(&mut self, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
-        let (s, c) = odom_from_base.theta.sin_cos();
-        let normals = &self.config.normals;
-        let means = downsample_mean(deskewed, self.config.map_spacing_m);
-        let points: Vec<MapPoint> = (0..means.len())
-            .map(|i| MapPoint {
-                xy: transform(odom_from_base, means[i]),
-                normal: normal_at(&means, i, normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
-            })
-            .collect();
-        self.map.add(points);
+        insert(&mut self.map, &self.config, deskewed, odom_from_base);
     }
+}
+
+/// Adds a deskewed scan seen from `odom_from_base` to `map`: cell means at the map spacing, each
+/// with the normal of the line through its neighbours.
+fn insert(map: &mut VoxelMap, config: &LidarOdometryConfig, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
+    let (s, c) = odom_from_base.theta.sin_cos();
+    let means = downsample_mean(deskewed, config.map_spacing_m);
+    let points: Vec<MapPoint> = (0..means.len())
+        .map(|i| MapPoint {
+            xy: transform(odom_from_base, means[i]),
+            normal: normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+        })
+        .collect();
+    map.add(points);
 }
 
 /// The motion scaled by `f` (same twist held `f` times as long, to first order).

@@ -18,14 +18,16 @@ pub struct WheelOdometryConfig {
     /// when mounted the other way round.
     pub directions: Vec<f64>,
     /// Floor of each wheel's angle-increment variance, rad² per second (unmodelled slip and
-    /// backlash: the encoder's own variance says nothing of the ground).
+    /// backlash: the encoder's own variance says nothing of the ground). The default makes the
+    /// fused covariance cover the error of the simulated 2 % slip (NEES of 30 s camera gaps
+    /// near 3 on average, docs/ACCURACY.md).
     pub slip_variance_rad2_per_s: f64,
 }
 
 impl WheelOdometryConfig {
     /// Every wheel mounted the positive way.
     pub fn new(wheels: usize) -> Self {
-        Self { encoder: Ax12Config::default(), directions: vec![1.0; wheels], slip_variance_rad2_per_s: 0.02 }
+        Self { encoder: Ax12Config::default(), directions: vec![1.0; wheels], slip_variance_rad2_per_s: 0.004 }
     }
 }
 
@@ -158,13 +160,16 @@ impl WheelOdometry {
             .collect();
         let solution =
             self.drive.forward(&speeds).map_err(|_| WheelOdometryError::WheelCount { expected, got: speeds.len() })?;
-        // Variance of each wheel's speed over the interval: the angle variances at both ends
-        // (an upper bound; they are correlated) and the slip floor.
+        // Variance of each wheel's speed over the interval: what the tracked angle's variance
+        // gained or lost over it (the tracker's errors at consecutive readings are all but the
+        // same, so a steady variance adds nothing, while the growth over a blind-zone bridge and
+        // the correction that ends it do), and the slip floor.
         let wheel_variance = angles
             .iter()
             .zip(&previous)
             .map(|(a, b)| {
-                (a.angle_variance_rad2 + b.angle_variance_rad2) / (dt * dt) + self.config.slip_variance_rad2_per_s / dt
+                (a.angle_variance_rad2 - b.angle_variance_rad2).abs() / (dt * dt)
+                    + self.config.slip_variance_rad2_per_s / dt
             })
             .fold(0.0, f64::max);
         let twist_covariance = self.drive.twist_covariance(wheel_variance.sqrt());

@@ -274,9 +274,8 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
                 let started = Instant::now();
                 let result = localizer.on_scan(s);
                 out.ms_per_scan.push(started.elapsed().as_secs_f64() * 1e3);
-                match &result {
-                    Err(LocalizeError::Lidar(_)) => out.lidar_failures += 1,
-                    _ => {}
+                if let Err(LocalizeError::Lidar(_)) = &result {
+                    out.lidar_failures += 1;
                 }
                 if let Some(e) = localizer.fusion().estimate_after_input(s.stamp_ns) {
                     out.fused_at_scans.push(s.stamp_ns.as_secs_f64(), e.pose);
