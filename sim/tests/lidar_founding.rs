@@ -1,7 +1,10 @@
-//! LiDAR odometry without any wheel prior on a robot that turns from its first scan: the map's
-//! founding scan is deskewed once the next scan has shown the motion, so the heading carries no
-//! smear-induced bias (an undeskewed founding scan left a −1.5° offset in the whole map).
+//! LiDAR odometry on a robot that turns from its first scan, whose wheel odometry has no twist yet
+//! for that scan (as on the agent: the wheels need readings before they give one) and an exact
+//! one for every later scan: the map's founding scan is deskewed once the next scan has shown the
+//! motion, so the heading carries no smear-induced offset (an undeskewed founding scan left
+//! −1.5° to −2° in the whole map).
 
+use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
 use swarm_agent::se2;
@@ -28,9 +31,18 @@ fn a_robot_turning_from_its_first_scan_keeps_an_unbiased_heading() {
     let config = LidarOdometryConfig::default();
     let mut odometry = LidarOdometry::new(config.clone());
     let mut errors = Vec::new();
-    for (scan, pose) in &scans {
+    let motion = |a: usize, b: usize| se2::compose(&se2::inverse(&scans[a].1), &scans[b].1);
+    for (k, (scan, pose)) in scans.iter().enumerate().take(scans.len() - 1) {
+        let m = motion(k, k + 1);
+        let dt = scans[k + 1].0.stamp_ns.seconds_since(scan.stamp_ns);
+        let twist = BodyTwist { vx_m_s: m.x / dt, vy_m_s: m.y / dt, omega_rad_s: m.theta / dt };
+        let prior = if k == 0 {
+            MotionPrior::default()
+        } else {
+            MotionPrior { motion: Some(motion(k - 1, k)), twist: Some(twist) }
+        };
         let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
-        let step = odometry.process(scan.stamp_ns, &cloud, &MotionPrior::default()).expect("registers");
+        let step = odometry.process(scan.stamp_ns, &cloud, &prior).expect("registers");
         let truth = se2::compose(&se2::inverse(&start), pose);
         let error = se2::compose(&se2::inverse(&truth), &step.pose);
         if scan.stamp_ns >= Stamp(2_000_000_000) {

@@ -76,8 +76,8 @@ impl Default for ProcessNoise {
             heading_rad2_per_s: 1e-6,
             velocity_m2_per_s3: 0.25,
             turn_rate_rad2_per_s3: 1.0,
-            anchor_position_m2_per_s: 1e-7,
-            anchor_heading_rad2_per_s: 1e-7,
+            anchor_position_m2_per_s: 5e-9,
+            anchor_heading_rad2_per_s: 5e-9,
         }
     }
 }

@@ -36,7 +36,9 @@ pub struct FusionConfig {
     pub process: ProcessNoise,
     /// Where the robot starts, with its covariance; `None` waits for the first ground truth.
     pub initial_pose: Option<(Pose2, Matrix3<f64>)>,
-    /// Factor on the LiDAR measurement covariance.
+    /// Factor on the LiDAR measurement covariance. With the odometry's own factor of 4 the
+    /// claimed spread sits near the measured one; chosen with the anchor walk and the wheel slip
+    /// floor so that 30 s camera gaps have a NEES inside its 95 % bounds (docs/ACCURACY.md).
     pub lidar_covariance_scale: f64,
     /// Variances added to every LiDAR measurement (x m², y m², θ rad²).
     pub lidar_covariance_floor: [f64; 3],
@@ -54,7 +56,7 @@ impl Default for FusionConfig {
             gate_probability: 0.999,
             process: ProcessNoise::default(),
             initial_pose: None,
-            lidar_covariance_scale: 10.0,
+            lidar_covariance_scale: 2.0,
             lidar_covariance_floor: [1e-6, 1e-6, 1e-6],
             wheel_model: WheelModel::Input,
             wheel_slip_variance: [4e-4, 4e-4, 2e-2],

@@ -11,7 +11,7 @@ use crate::lidar::cloud::{transform, Cloud};
 use crate::lidar::icp::{register, IcpConfig, IcpError};
 use crate::lidar::normals::{normal_at, NormalConfig};
 use crate::lidar::threshold::AdaptiveThreshold;
-use crate::lidar::voxel::{downsample_mean, MapPoint, VoxelMap};
+use crate::lidar::voxel::{downsample_mean, downsample_mean_counted, MapPoint, VoxelMap};
 use crate::se2;
 
 /// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
@@ -325,18 +325,23 @@ impl LidarOdometry {
     }
 }
 
-/// Adds a deskewed scan seen from `odom_from_base` to `map`: cell means at the map spacing, each
+/// Adds a deskewed scan seen from `odom_from_base` to `map`: cell means at the map spacing, weighed
+/// by the returns behind them (a full cell trades its lightest point for a much heavier one), each
 /// with the normal of the line through its neighbours.
 fn insert(map: &mut VoxelMap, config: &LidarOdometryConfig, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
     let (s, c) = odom_from_base.theta.sin_cos();
-    let means = downsample_mean(deskewed, config.map_spacing_m);
-    let points: Vec<MapPoint> = (0..means.len())
-        .map(|i| MapPoint {
-            xy: transform(odom_from_base, means[i]),
-            normal: normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+    let counted = downsample_mean_counted(deskewed, config.map_spacing_m);
+    let means: Vec<[f64; 2]> = counted.iter().map(|(m, _)| *m).collect();
+    let points: Vec<(MapPoint, f64)> = (0..means.len())
+        .map(|i| {
+            let point = MapPoint {
+                xy: transform(odom_from_base, means[i]),
+                normal: normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+            };
+            (point, counted[i].1 as f64)
         })
         .collect();
-    map.add(points);
+    map.add_weighted(points);
 }
 
 /// The motion scaled by `f` (same twist held `f` times as long, to first order).

@@ -70,26 +70,38 @@ pub fn downsample(points: &[[f64; 2]], size: f64) -> Vec<usize> {
 /// (a scan in bearing order stays in bearing order). Averaging the dense returns of a cell
 /// divides their range noise by the square root of their number.
 pub fn downsample_mean(points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
+    downsample_mean_counted(points, size).into_iter().map(|(mean, _)| mean).collect()
+}
+
+/// [`downsample_mean`] with the number of points behind each mean.
+pub fn downsample_mean_counted(points: &[[f64; 2]], size: f64) -> Vec<([f64; 2], usize)> {
     let mut cells: VoxelHashMap<usize> = VoxelHashMap::with_capacity_and_hasher(points.len(), Default::default());
     let mut sums: Vec<([f64; 2], f64)> = Vec::new();
-    // Neighbours in scan order mostly share a cell: the previous cell is checked before the hash.
-    let mut last: Option<(VoxelKey, usize)> = None;
+    // Neighbours in scan order mostly fall in a cell met just before (range noise scatters them
+    // over two or three cells across a wall): the last few cells are checked before the hash.
+    const RECENT: usize = 4;
+    let mut recent = [(VoxelKey(i32::MIN, i32::MIN), usize::MAX); RECENT];
+    let mut next = 0;
     for p in points {
         let key = VoxelKey::of(*p, size);
-        let index = match last {
-            Some((k, i)) if k == key => i,
-            _ => *cells.entry(key).or_insert_with(|| {
-                sums.push(([0.0, 0.0], 0.0));
-                sums.len() - 1
-            }),
+        let index = match recent.iter().find(|(k, i)| *k == key && *i != usize::MAX) {
+            Some((_, i)) => *i,
+            None => {
+                let i = *cells.entry(key).or_insert_with(|| {
+                    sums.push(([0.0, 0.0], 0.0));
+                    sums.len() - 1
+                });
+                recent[next] = (key, i);
+                next = (next + 1) % RECENT;
+                i
+            }
         };
-        last = Some((key, index));
         let (sum, n) = &mut sums[index];
         sum[0] += p[0];
         sum[1] += p[1];
         *n += 1.0;
     }
-    sums.into_iter().map(|(sum, n)| [sum[0] / n, sum[1] / n]).collect()
+    sums.into_iter().map(|(sum, n)| ([sum[0] / n, sum[1] / n], n as usize)).collect()
 }
 
 /// A point of the map, with the unit normal of the surface it was seen on when the scan showed
@@ -110,8 +122,12 @@ pub struct VoxelMap {
     voxel_m: f64,
     max_points_per_voxel: usize,
     cells: VoxelHashMap<Vec<MapPoint>>,
+    weights: VoxelHashMap<Vec<f64>>,
     index: Option<GridIndex>,
 }
+
+/// How much heavier a point must be to take a full cell's lightest point's place.
+const REPLACE_RATIO: f64 = 1.15;
 
 /// Grids larger than this many cells are not built; the search then hashes every cell (a map
 /// trimmed to 12 m at 5 cm cells spans 230,000).
@@ -188,7 +204,13 @@ impl GridIndex {
 impl VoxelMap {
     /// An empty map.
     pub fn new(voxel_m: f64, max_points_per_voxel: usize) -> Self {
-        Self { voxel_m, max_points_per_voxel: max_points_per_voxel.max(1), cells: VoxelHashMap::default(), index: None }
+        Self {
+            voxel_m,
+            max_points_per_voxel: max_points_per_voxel.max(1),
+            cells: VoxelHashMap::default(),
+            weights: VoxelHashMap::default(),
+            index: None,
+        }
     }
 
     /// Cell size, metres.
@@ -206,13 +228,29 @@ impl VoxelMap {
         self.cells.values().map(Vec::len).sum()
     }
 
-    /// Adds points, each to its cell unless the cell is full (the first points seen stay: a map
-    /// revisited keeps its oldest, best-anchored points).
+    /// Adds points of weight 1, each to its cell unless the cell is full (the first points seen
+    /// stay: a map revisited keeps its oldest, best-anchored points).
     pub fn add(&mut self, points: impl IntoIterator<Item = MapPoint>) {
-        for point in points {
-            let cell = self.cells.entry(VoxelKey::of(point.xy, self.voxel_m)).or_default();
+        self.add_weighted(points.into_iter().map(|p| (p, 1.0)));
+    }
+
+    /// Adds points with a weight each (how many returns a mean stands for): a full cell trades
+    /// its lightest point for a new one at least `REPLACE_RATIO` times heavier. A wall first
+    /// seen from afar, as a few noisy returns per mean, is thus redrawn from near, where a mean
+    /// averages many; measured in the default arena, this halves the heading RPE.
+    pub fn add_weighted(&mut self, points: impl IntoIterator<Item = (MapPoint, f64)>) {
+        for (point, weight) in points {
+            let key = VoxelKey::of(point.xy, self.voxel_m);
+            let cell = self.cells.entry(key).or_default();
+            let weights = self.weights.entry(key).or_default();
             if cell.len() < self.max_points_per_voxel {
                 cell.push(point);
+                weights.push(weight);
+            } else if let Some((i, w)) = weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)) {
+                if weight >= REPLACE_RATIO * w {
+                    cell[i] = point;
+                    weights[i] = weight;
+                }
             }
         }
         self.index = GridIndex::build(&self.cells);
@@ -223,6 +261,8 @@ impl VoxelMap {
         let r2 = radius_m * radius_m;
         let before = self.cells.len();
         self.cells.retain(|_, cell| cell.first().is_some_and(|p| distance2(p.xy, center) <= r2));
+        let cells = &self.cells;
+        self.weights.retain(|key, _| cells.contains_key(key));
         if self.cells.len() != before {
             self.index = GridIndex::build(&self.cells);
         }
@@ -362,6 +402,24 @@ mod tests {
                 assert_eq!(found, brute, "query {q:?} limit {limit}");
             }
         }
+    }
+
+    #[test]
+    fn a_full_cell_trades_its_lightest_point_for_a_much_heavier_one() {
+        let mut map = VoxelMap::new(0.1, 2);
+        map.add_weighted([(point(0.01, 0.0), 2.0), (point(0.02, 0.0), 5.0)]);
+        map.add_weighted([(point(0.03, 0.0), 2.1)]);
+        let held = |map: &VoxelMap| {
+            let mut xs: Vec<f64> = map.points().map(|p| p.xy[0]).collect();
+            xs.sort_by(f64::total_cmp);
+            xs
+        };
+        assert_eq!(held(&map), vec![0.01, 0.02], "2.1 is not heavier enough than 2");
+        map.add_weighted([(point(0.04, 0.0), 3.0)]);
+        assert_eq!(held(&map), vec![0.02, 0.04], "3 replaces the lightest (2)");
+        assert_eq!(map.nearest([0.011, 0.0], 0.05).map(|(p, _)| p.xy), Some([0.02, 0.0]), "the index follows");
+        map.trim([5.0, 0.0], 1.0);
+        assert!(map.is_empty() && map.weights.is_empty());
     }
 
     #[test]

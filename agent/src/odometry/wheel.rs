@@ -18,16 +18,16 @@ pub struct WheelOdometryConfig {
     /// when mounted the other way round.
     pub directions: Vec<f64>,
     /// Floor of each wheel's angle-increment variance, rad² per second (unmodelled slip and
-    /// backlash: the encoder's own variance says nothing of the ground). The default makes the
-    /// fused covariance cover the error of the simulated 2 % slip (NEES of 30 s camera gaps
-    /// near 3 on average, docs/ACCURACY.md).
+    /// backlash: the encoder's own variance says nothing of the ground). The default, with the
+    /// fusion's LiDAR scale and anchor walk, makes the fused covariance cover the error of the
+    /// simulated 2 % slip (NEES of 30 s camera gaps near 3, docs/ACCURACY.md).
     pub slip_variance_rad2_per_s: f64,
 }
 
 impl WheelOdometryConfig {
     /// Every wheel mounted the positive way.
     pub fn new(wheels: usize) -> Self {
-        Self { encoder: Ax12Config::default(), directions: vec![1.0; wheels], slip_variance_rad2_per_s: 0.004 }
+        Self { encoder: Ax12Config::default(), directions: vec![1.0; wheels], slip_variance_rad2_per_s: 0.002 }
     }
 }
 
