@@ -11,7 +11,13 @@ pub struct VoxelKey(pub i32, pub i32);
 impl VoxelKey {
     /// The cell holding `p` for cells of `size` metres.
     pub fn of(p: [f64; 2], size: f64) -> Self {
-        Self(floor_i32(p[0] / size), floor_i32(p[1] / size))
+        Self::of_inverse(p, 1.0 / size)
+    }
+
+    /// The cell holding `p` for cells of `1 / inverse_size` metres (a multiplication where
+    /// [`Self::of`] would divide, in the loops that bin every return).
+    pub fn of_inverse(p: [f64; 2], inverse_size: f64) -> Self {
+        Self(floor_i32(p[0] * inverse_size), floor_i32(p[1] * inverse_size))
     }
 }
 
@@ -82,8 +88,9 @@ pub fn downsample_mean_counted(points: &[[f64; 2]], size: f64) -> Vec<([f64; 2],
     const RECENT: usize = 4;
     let mut recent = [(VoxelKey(i32::MIN, i32::MIN), usize::MAX); RECENT];
     let mut next = 0;
+    let inverse = 1.0 / size;
     for p in points {
-        let key = VoxelKey::of(*p, size);
+        let key = VoxelKey::of_inverse(*p, inverse);
         let index = match recent.iter().find(|(k, i)| *k == key && *i != usize::MAX) {
             Some((_, i)) => *i,
             None => {
@@ -121,6 +128,7 @@ pub struct MapPoint {
 pub struct VoxelMap {
     voxel_m: f64,
     max_points_per_voxel: usize,
+    inverse_voxel: f64,
     cells: VoxelHashMap<Vec<MapPoint>>,
     weights: VoxelHashMap<Vec<f64>>,
     index: Option<GridIndex>,
@@ -207,6 +215,7 @@ impl VoxelMap {
         Self {
             voxel_m,
             max_points_per_voxel: max_points_per_voxel.max(1),
+            inverse_voxel: 1.0 / voxel_m,
             cells: VoxelHashMap::default(),
             weights: VoxelHashMap::default(),
             index: None,
@@ -240,7 +249,7 @@ impl VoxelMap {
     /// averages many; measured in the default arena, this halves the heading RPE.
     pub fn add_weighted(&mut self, points: impl IntoIterator<Item = (MapPoint, f64)>) {
         for (point, weight) in points {
-            let key = VoxelKey::of(point.xy, self.voxel_m);
+            let key = VoxelKey::of_inverse(point.xy, self.inverse_voxel);
             let cell = self.cells.entry(key).or_default();
             let weights = self.weights.entry(key).or_default();
             if cell.len() < self.max_points_per_voxel {
@@ -285,7 +294,7 @@ impl VoxelMap {
     ) -> Option<(MapPoint, f64)> {
         let size = self.voxel_m;
         let reach = (max_distance_m / size).ceil().max(1.0) as i32;
-        let home = VoxelKey::of(query, size);
+        let home = VoxelKey::of_inverse(query, self.inverse_voxel);
         // Offsets of the query inside its cell, for the distance to each neighbouring cell.
         let fx = query[0] - f64::from(home.0) * size;
         let fy = query[1] - f64::from(home.1) * size;
