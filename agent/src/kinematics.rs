@@ -3,6 +3,7 @@
 //! slip detection), and wheel-noise propagation into the twist covariance. Sans-IO.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use swarm_protocols::Pose2;
 
 /// A velocity of the base in its own frame (`base_link`, REP-103).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -19,6 +20,12 @@ impl BodyTwist {
     /// The twist (vx, vy, ω).
     pub const fn new(vx_m_s: f64, vy_m_s: f64, omega_rad_s: f64) -> Self {
         Self { vx_m_s, vy_m_s, omega_rad_s }
+    }
+
+    /// The mean twist of a body that moved by `motion` (`start_from_end`) in `dt_s` seconds, to
+    /// first order: the motion divided by the time.
+    pub fn covering(motion: &Pose2, dt_s: f64) -> Self {
+        Self::new(motion.x / dt_s, motion.y / dt_s, motion.theta / dt_s)
     }
 
     fn to_vector(self) -> Vector3<f64> {

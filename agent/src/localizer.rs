@@ -158,7 +158,7 @@ impl Localizer {
                 let b = self.wheel_pose_at(until).unwrap_or(a);
                 let m = se2::compose(&se2::inverse(&a), &b);
                 let dt = until.seconds_since(stamp);
-                Some(BodyTwist { vx_m_s: m.x / dt, vy_m_s: m.y / dt, omega_rad_s: m.theta / dt })
+                Some(BodyTwist::covering(&m, dt))
             }
             _ => None,
         };

@@ -7,13 +7,10 @@
 //! wheel odometry. The odometry state is cloned before and dropped after the timed part.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use swarm_agent::kinematics::BodyTwist;
-use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
-use swarm_agent::se2;
 use swarm_protocols::{Pose2, RobotId, Scan, Stamp};
 use swarm_sim::engine::SimConfig;
-use swarm_sim::script::{scans_with_truth, ScriptConfig, Trajectory};
+use swarm_sim::script::{scans_with_truth, true_motion_prior, ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
 /// Robot 1's scans over `seconds`, each with the true pose at its stamp.
@@ -33,14 +30,7 @@ fn per_scan(c: &mut Criterion) {
     let scans = scans(12);
     let config = LidarOdometryConfig::default();
     let mut odometry = LidarOdometry::new(config.clone());
-    let prior = |k: usize| {
-        let motion = |a: usize, b: usize| se2::compose(&se2::inverse(&scans[a].1), &scans[b].1);
-        let twist = scans.get(k + 1).map(|_| {
-            let m = motion(k, k + 1);
-            BodyTwist { vx_m_s: m.x / 0.1, vy_m_s: m.y / 0.1, omega_rad_s: m.theta / 0.1 }
-        });
-        MotionPrior { motion: (k > 0).then(|| motion(k - 1, k)), twist }
-    };
+    let prior = |k: usize| true_motion_prior(&scans, k).expect("scan k exists");
     // The first second builds the map; the bench then cycles through the following scans,
     // each registered by a copy of the odometry as it stood before that scan.
     let mut primed = Vec::new();

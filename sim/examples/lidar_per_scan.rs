@@ -13,13 +13,11 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use swarm_agent::fusion::timeline::FusionConfig;
-use swarm_agent::kinematics::BodyTwist;
-use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
 use swarm_agent::se2;
 use swarm_protocols::{RobotId, Stamp};
 use swarm_sim::engine::SimConfig;
-use swarm_sim::script::{scans_with_truth, ScriptConfig, Trajectory};
+use swarm_sim::script::{scans_with_truth, true_motion_prior, ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
 #[derive(Parser)]
@@ -58,14 +56,10 @@ fn main() -> Result<()> {
     let scale = FusionConfig::default().lidar_covariance_scale;
     let mut odometry = LidarOdometry::new(lidar.clone());
     let start = scans[0].1;
-    let motion = |a: usize, b: usize| se2::compose(&se2::inverse(&scans[a].1), &scans[b].1);
     let (mut heading, mut position, mut claimed_heading, mut claimed_x) = (Vec::new(), Vec::new(), 0.0, 0.0);
     for k in 0..scans.len() - 1 {
         let (scan, pose) = &scans[k];
-        let m = motion(k, k + 1);
-        let period_s = scans[k + 1].0.stamp_ns.seconds_since(scan.stamp_ns);
-        let twist = BodyTwist { vx_m_s: m.x / period_s, vy_m_s: m.y / period_s, omega_rad_s: m.theta / period_s };
-        let prior = MotionPrior { motion: (k > 0).then(|| motion(k - 1, k)), twist: Some(twist) };
+        let prior = true_motion_prior(&scans, k).context("scan k exists")?;
         let cloud = Cloud::from_scan(scan, lidar.range_min_m, lidar.range_max_m);
         let step = odometry.process(scan.stamp_ns, &cloud, &prior)?;
         let error = se2::compose(&se2::inverse(&se2::compose(&se2::inverse(&start), pose)), &step.pose);

@@ -4,13 +4,12 @@
 //! motion, so the heading carries no smear-induced offset (an undeskewed founding scan left
 //! −1.5° to −2° in the whole map).
 
-use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
 use swarm_agent::se2;
 use swarm_protocols::{Pose2, RobotId, Scan, Stamp};
 use swarm_sim::engine::SimConfig;
-use swarm_sim::script::{scans_with_truth, ScriptConfig, Trajectory};
+use swarm_sim::script::{scans_with_truth, true_motion_prior, ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
 /// Robot 1's scans over the first `seconds` of a 0.3 m/s figure eight, each with its true pose.
@@ -31,16 +30,8 @@ fn a_robot_turning_from_its_first_scan_keeps_an_unbiased_heading() {
     let config = LidarOdometryConfig::default();
     let mut odometry = LidarOdometry::new(config.clone());
     let mut errors = Vec::new();
-    let motion = |a: usize, b: usize| se2::compose(&se2::inverse(&scans[a].1), &scans[b].1);
     for (k, (scan, pose)) in scans.iter().enumerate().take(scans.len() - 1) {
-        let m = motion(k, k + 1);
-        let dt = scans[k + 1].0.stamp_ns.seconds_since(scan.stamp_ns);
-        let twist = BodyTwist { vx_m_s: m.x / dt, vy_m_s: m.y / dt, omega_rad_s: m.theta / dt };
-        let prior = if k == 0 {
-            MotionPrior::default()
-        } else {
-            MotionPrior { motion: Some(motion(k - 1, k)), twist: Some(twist) }
-        };
+        let prior = if k == 0 { MotionPrior::default() } else { true_motion_prior(&scans, k).expect("scan k exists") };
         let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
         let step = odometry.process(scan.stamp_ns, &cloud, &prior).expect("registers");
         let truth = se2::compose(&se2::inverse(&start), pose);

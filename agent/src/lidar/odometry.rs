@@ -209,11 +209,7 @@ impl LidarOdometry {
         });
         let twist = prior.twist.unwrap_or_else(|| {
             if dt_s > 0.0 {
-                BodyTwist {
-                    vx_m_s: guess_motion.x / dt_s,
-                    vy_m_s: guess_motion.y / dt_s,
-                    omega_rad_s: guess_motion.theta / dt_s,
-                }
+                BodyTwist::covering(&guess_motion, dt_s)
             } else {
                 BodyTwist::default()
             }
@@ -252,37 +248,36 @@ impl LidarOdometry {
             (3.0 * sigma).max(self.config.min_correspondence_m).min(self.config.max_correspondence_m);
         let kernel_m = (sigma / 3.0).max(self.config.min_kernel_m);
         let mut registration = register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp)?;
+        let farthest = source.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
         let mut deskewed = deskewed;
+        // The points last registered: the first pass's, or the second deskew's.
+        let mut refined = None;
         if prior.twist.is_none() && dt_s > 0.0 {
             // No measured twist: deskew again with the motion just registered, and refine.
             let motion = se2::compose(&se2::inverse(&last_pose), &registration.pose);
-            let twist =
-                BodyTwist { vx_m_s: motion.x / dt_s, vy_m_s: motion.y / dt_s, omega_rad_s: motion.theta / dt_s };
-            deskewed = cloud.deskewed(&self.config.base_from_laser, &twist);
-            let source = downsample_mean(&deskewed, self.config.source_spacing_m);
+            deskewed = cloud.deskewed(&self.config.base_from_laser, &BodyTwist::covering(&motion, dt_s));
+            let again = downsample_mean(&deskewed, self.config.source_spacing_m);
             let start = registration.pose;
-            registration = register(&source, &self.map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
+            registration = register(&again, &self.map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
+            refined = Some(again);
         }
 
-        let mut refounded = None;
-        let m = se2::compose(&se2::inverse(&last_pose), &registration.pose);
-        let farthest = source.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
-        // How far the founding scan's points moved over its revolution, at most.
-        let smear_m = m.x.hypot(m.y) + m.theta.abs() * farthest;
-        if let (Some(founding), true) = (&self.provisional, dt_s > 0.0 && smear_m > self.config.min_motion_m) {
-            // The map rests on a scan taken while the robot was moving: deskew it with the
-            // motion now registered (the twist held over its revolution), found the map again,
-            // and register this scan to that. A robot that was still keeps its map as it is.
-            let twist = BodyTwist { vx_m_s: m.x / dt_s, vy_m_s: m.y / dt_s, omega_rad_s: m.theta / dt_s };
-            let mut map = VoxelMap::new(self.config.voxel_m, self.config.max_points_per_voxel);
-            insert(&mut map, &self.config, &founding.deskewed(&self.config.base_from_laser, &twist), &last_pose);
-            let source = downsample_mean(&deskewed, self.config.source_spacing_m);
-            let start = registration.pose;
-            registration = register(&source, &map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
-            refounded = Some(map);
-        }
-        if let Some(map) = refounded {
-            self.map = map;
+        if let Some(founding) = &self.provisional {
+            let m = se2::compose(&se2::inverse(&last_pose), &registration.pose);
+            // How far the founding scan's points moved over its revolution, at most.
+            let smear_m = m.x.hypot(m.y) + m.theta.abs() * farthest;
+            if dt_s > 0.0 && smear_m > self.config.min_motion_m {
+                // The map rests on a scan taken while the robot was moving: deskew it with the
+                // motion now registered (the twist held over its revolution), found the map
+                // again, and register this scan to that. A robot that was still keeps its map.
+                let mut map = VoxelMap::new(self.config.voxel_m, self.config.max_points_per_voxel);
+                let founding = founding.deskewed(&self.config.base_from_laser, &BodyTwist::covering(&m, dt_s));
+                insert(&mut map, &self.config, &founding, &last_pose);
+                let start = registration.pose;
+                let points = refined.as_deref().unwrap_or(&source);
+                registration = register(points, &map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
+                self.map = map;
+            }
         }
         // Only the scan after the founding one can tell how the founding scan was smeared.
         self.provisional = None;

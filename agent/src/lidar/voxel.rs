@@ -86,19 +86,19 @@ pub fn downsample_mean_counted(points: &[[f64; 2]], size: f64) -> Vec<([f64; 2],
     // Neighbours in scan order mostly fall in a cell met just before (range noise scatters them
     // over two or three cells across a wall): the last few cells are checked before the hash.
     const RECENT: usize = 4;
-    let mut recent = [(VoxelKey(i32::MIN, i32::MIN), usize::MAX); RECENT];
+    let mut recent: [Option<(VoxelKey, usize)>; RECENT] = [None; RECENT];
     let mut next = 0;
     let inverse = 1.0 / size;
     for p in points {
         let key = VoxelKey::of_inverse(*p, inverse);
-        let index = match recent.iter().find(|(k, i)| *k == key && *i != usize::MAX) {
+        let index = match recent.iter().flatten().find(|(k, _)| *k == key) {
             Some((_, i)) => *i,
             None => {
                 let i = *cells.entry(key).or_insert_with(|| {
                     sums.push(([0.0, 0.0], 0.0));
                     sums.len() - 1
                 });
-                recent[next] = (key, i);
+                recent[next] = Some((key, i));
                 next = (next + 1) % RECENT;
                 i
             }
@@ -129,9 +129,15 @@ pub struct VoxelMap {
     voxel_m: f64,
     max_points_per_voxel: usize,
     inverse_voxel: f64,
-    cells: VoxelHashMap<Vec<MapPoint>>,
-    weights: VoxelHashMap<Vec<f64>>,
+    cells: VoxelHashMap<Cell>,
     index: Option<GridIndex>,
+}
+
+/// One cell: its points, each with its weight.
+#[derive(Debug, Clone, Default)]
+struct Cell {
+    points: Vec<MapPoint>,
+    weights: Vec<f64>,
 }
 
 /// How much heavier a point must be to take a full cell's lightest point's place.
@@ -154,7 +160,7 @@ struct GridIndex {
 
 impl GridIndex {
     /// The index of `cells`, or `None` when there are none or their bounding box is too large.
-    fn build(cells: &VoxelHashMap<Vec<MapPoint>>) -> Option<Self> {
+    fn build(cells: &VoxelHashMap<Cell>) -> Option<Self> {
         let mut keys = cells.keys();
         let first = keys.next()?;
         let (mut lo, mut hi) = ((i64::from(first.0), i64::from(first.1)), (i64::from(first.0), i64::from(first.1)));
@@ -163,7 +169,7 @@ impl GridIndex {
             hi = (hi.0.max(i64::from(k.0)), hi.1.max(i64::from(k.1)));
         }
         let (width, height) = (hi.0 - lo.0 + 1, hi.1 - lo.1 + 1);
-        let total: usize = cells.values().map(Vec::len).sum();
+        let total: usize = cells.values().map(|c| c.points.len()).sum();
         if width.saturating_mul(height) > MAX_GRID_CELLS || u32::try_from(total).is_err() {
             return None;
         }
@@ -171,17 +177,17 @@ impl GridIndex {
         let slots = usize::try_from(width * height).ok()?;
         // Counting sort: sizes, prefix sums, then each cell copied to its range.
         let mut starts = vec![0u32; slots + 1];
-        for (key, points) in cells {
+        for (key, cell) in cells {
             let slot = index.slot(*key)?;
-            starts[slot + 1] = points.len() as u32;
+            starts[slot + 1] = cell.points.len() as u32;
         }
         for i in 0..slots {
             starts[i + 1] += starts[i];
         }
         let mut flat = vec![MapPoint { xy: [0.0; 2], normal: None }; total];
-        for (key, points) in cells {
+        for (key, cell) in cells {
             let from = starts[index.slot(*key)?] as usize;
-            flat[from..from + points.len()].copy_from_slice(points);
+            flat[from..from + cell.points.len()].copy_from_slice(&cell.points);
         }
         index.starts = starts;
         index.points = flat;
@@ -217,7 +223,6 @@ impl VoxelMap {
             max_points_per_voxel: max_points_per_voxel.max(1),
             inverse_voxel: 1.0 / voxel_m,
             cells: VoxelHashMap::default(),
-            weights: VoxelHashMap::default(),
             index: None,
         }
     }
@@ -234,7 +239,7 @@ impl VoxelMap {
 
     /// Number of points held.
     pub fn len(&self) -> usize {
-        self.cells.values().map(Vec::len).sum()
+        self.cells.values().map(|c| c.points.len()).sum()
     }
 
     /// Adds points of weight 1, each to its cell unless the cell is full (the first points seen
@@ -251,14 +256,13 @@ impl VoxelMap {
         for (point, weight) in points {
             let key = VoxelKey::of_inverse(point.xy, self.inverse_voxel);
             let cell = self.cells.entry(key).or_default();
-            let weights = self.weights.entry(key).or_default();
-            if cell.len() < self.max_points_per_voxel {
-                cell.push(point);
-                weights.push(weight);
-            } else if let Some((i, w)) = weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)) {
+            if cell.points.len() < self.max_points_per_voxel {
+                cell.points.push(point);
+                cell.weights.push(weight);
+            } else if let Some((i, w)) = cell.weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)) {
                 if weight >= REPLACE_RATIO * w {
-                    cell[i] = point;
-                    weights[i] = weight;
+                    cell.points[i] = point;
+                    cell.weights[i] = weight;
                 }
             }
         }
@@ -269,9 +273,7 @@ impl VoxelMap {
     pub fn trim(&mut self, center: [f64; 2], radius_m: f64) {
         let r2 = radius_m * radius_m;
         let before = self.cells.len();
-        self.cells.retain(|_, cell| cell.first().is_some_and(|p| distance2(p.xy, center) <= r2));
-        let cells = &self.cells;
-        self.weights.retain(|key, _| cells.contains_key(key));
+        self.cells.retain(|_, cell| cell.points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
         if self.cells.len() != before {
             self.index = GridIndex::build(&self.cells);
         }
@@ -282,7 +284,7 @@ impl VoxelMap {
     pub fn nearest(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
         match &self.index {
             Some(index) => self.search(query, max_distance_m, |key| index.cell(key)),
-            None => self.search(query, max_distance_m, |key| self.cells.get(&key).map_or(&[][..], Vec::as_slice)),
+            None => self.search(query, max_distance_m, |key| self.cells.get(&key).map_or(&[][..], |c| &c.points)),
         }
     }
 
@@ -333,7 +335,7 @@ impl VoxelMap {
 
     /// Every point held (any order).
     pub fn points(&self) -> impl Iterator<Item = &MapPoint> {
-        self.cells.values().flatten()
+        self.cells.values().flat_map(|c| c.points.iter())
     }
 }
 
@@ -428,7 +430,7 @@ mod tests {
         assert_eq!(held(&map), vec![0.02, 0.04], "3 replaces the lightest (2)");
         assert_eq!(map.nearest([0.011, 0.0], 0.05).map(|(p, _)| p.xy), Some([0.02, 0.0]), "the index follows");
         map.trim([5.0, 0.0], 1.0);
-        assert!(map.is_empty() && map.weights.is_empty());
+        assert!(map.is_empty());
     }
 
     #[test]
