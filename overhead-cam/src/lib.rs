@@ -1,5 +1,14 @@
-//! Overhead camera ground truth: it will own ArUco/AprilTag detection, camera calibration, arena
-//! registration, parallax-corrected planar marker poses and the ground-truth service (issue 5).
-//!
-//! Nothing lives here yet; the crate exists so the workspace has its final shape.
+//! Overhead camera ground truth: ArUco/AprilTag detection, camera calibration, arena
+//! registration, parallax-corrected planar marker poses, the renderer that stands in for the
+//! camera in the simulator and the tests, and the ground-truth service.
 #![warn(missing_docs)]
+
+pub mod calibration;
+pub mod camera;
+pub mod cv;
+pub mod detect;
+pub mod effects;
+pub mod gate;
+pub mod image;
+pub mod planar;
+pub mod render;

@@ -1,0 +1,33 @@
+//! `overhead-cam`: the overhead camera's ground truth. Subcommands detect markers in image
+//! files, calibrate a camera from ChArUco views, evaluate the whole pipeline on rendered frames
+//! and run the service that publishes `GroundTruth` over Zenoh.
+
+mod calibrate;
+mod detect;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+/// Options.
+#[derive(Debug, Parser)]
+#[command(name = "overhead-cam", version, about = "Overhead camera ground truth: calibrated, parallax-corrected marker poses")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Detect markers in image files: one line per image.
+    Detect(detect::DetectArgs),
+    /// Calibrate a camera from a folder of ChArUco images; writes OpenCV's YAML.
+    Calibrate(calibrate::CalibrateArgs),
+}
+
+fn main() -> Result<()> {
+    swarm_protocols::logging::init("info,zenoh=warn");
+    match Args::parse().command {
+        Command::Detect(args) => detect::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
+    }
+}

@@ -1,0 +1,163 @@
+//! What a real camera adds to a perfect rendering: uneven light (vignetting and a gradient
+//! across the frame), Gaussian blur and Gaussian sensor noise, from a seeded generator.
+
+use crate::image::GrayImage;
+
+/// How much the camera degrades a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Effects {
+    /// Gaussian blur σ in pixels (0: none).
+    pub blur_sigma_px: f64,
+    /// Sensor noise σ in grey levels (0: none).
+    pub noise_sigma: f64,
+    /// Light lost at the image corners relative to the centre (0.3: 30 % darker).
+    pub vignetting: f64,
+    /// Light difference from the left edge to the right edge (0.2: the right is 20 % brighter).
+    pub gradient: f64,
+}
+
+impl Effects {
+    /// The camera: blur σ 1 px, noise σ 3 grey levels, uneven light.
+    pub const OVERHEAD: Effects = Effects { blur_sigma_px: 1.0, noise_sigma: 3.0, vignetting: 0.3, gradient: 0.2 };
+    /// No degradation.
+    pub const NONE: Effects = Effects { blur_sigma_px: 0.0, noise_sigma: 0.0, vignetting: 0.0, gradient: 0.0 };
+
+    /// Applies light, blur and noise in that order; `seed` fixes the noise.
+    pub fn apply(&self, image: &mut GrayImage, seed: u64) {
+        let (w, h) = (image.width(), image.height());
+        let mut values: Vec<f32> = image.pixels().iter().map(|&p| f32::from(p)).collect();
+        if self.vignetting != 0.0 || self.gradient != 0.0 {
+            let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+            let r2_max = cx * cx + cy * cy;
+            for v in 0..h {
+                for u in 0..w {
+                    let r2 = ((u as f64 - cx).powi(2) + (v as f64 - cy).powi(2)) / r2_max;
+                    let gain = (1.0 - self.vignetting * r2) * (1.0 + self.gradient * (u as f64 / w as f64 - 0.5));
+                    values[v * w + u] *= gain as f32;
+                }
+            }
+        }
+        if self.blur_sigma_px > 0.0 {
+            values = gaussian_blur(&values, w, h, self.blur_sigma_px);
+        }
+        let mut rng = SplitMix::new(seed);
+        for (out, value) in image.pixels_mut().iter_mut().zip(&values) {
+            let noisy = if self.noise_sigma > 0.0 { f64::from(*value) + self.noise_sigma * rng.normal() } else { f64::from(*value) };
+            *out = noisy.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+/// A separable Gaussian blur with the kernel cut at 3σ and the border clamped.
+fn gaussian_blur(values: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
+    let radius = (3.0 * sigma).ceil() as isize;
+    let mut kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+    let sum: f32 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= sum);
+    let mut tmp = vec![0f32; values.len()];
+    for v in 0..h {
+        let row = &values[v * w..(v + 1) * w];
+        for u in 0..w {
+            let mut acc = 0.0;
+            for (k, weight) in kernel.iter().enumerate() {
+                let x = (u as isize + k as isize - radius).clamp(0, w as isize - 1) as usize;
+                acc += weight * row[x];
+            }
+            tmp[v * w + u] = acc;
+        }
+    }
+    let mut out = vec![0f32; values.len()];
+    for v in 0..h {
+        for (k, weight) in kernel.iter().enumerate() {
+            let y = (v as isize + k as isize - radius).clamp(0, h as isize - 1) as usize;
+            let src = &tmp[y * w..(y + 1) * w];
+            let dst = &mut out[v * w..(v + 1) * w];
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d += weight * s;
+            }
+        }
+    }
+    out
+}
+
+/// SplitMix64 with Box–Muller normals: small, seeded, reproducible across platforms.
+#[derive(Debug, Clone)]
+pub struct SplitMix {
+    state: u64,
+    spare: Option<f64>,
+}
+
+impl SplitMix {
+    /// A generator from a seed.
+    pub fn new(seed: u64) -> Self {
+        SplitMix { state: seed ^ 0x9E37_79B9_7F4A_7C15, spare: None }
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+
+    /// Standard normal.
+    pub fn normal(&mut self) -> f64 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_has_the_configured_sigma() {
+        let mut image = GrayImage::filled(200, 200, 128);
+        Effects { noise_sigma: 3.0, ..Effects::NONE }.apply(&mut image, 7);
+        let n = image.pixels().len() as f64;
+        let mean = image.pixels().iter().map(|&p| f64::from(p)).sum::<f64>() / n;
+        let var = image.pixels().iter().map(|&p| (f64::from(p) - mean).powi(2)).sum::<f64>() / n;
+        assert!((mean - 128.0).abs() < 0.1, "{mean}");
+        assert!((var.sqrt() - 3.0).abs() < 0.1, "{}", var.sqrt());
+    }
+
+    #[test]
+    fn blur_keeps_the_mean_and_spreads_an_edge() {
+        let mut pixels = vec![0u8; 64 * 8];
+        for row in pixels.chunks_mut(64) {
+            row[32..].fill(200);
+        }
+        let mut image = GrayImage::from_pixels(64, 8, pixels).expect("sized");
+        Effects { blur_sigma_px: 1.0, ..Effects::NONE }.apply(&mut image, 0);
+        let row: Vec<u8> = (0..64).map(|u| image.get(u, 4)).collect();
+        assert_eq!((row[0], row[63]), (0, 200));
+        assert!(row[31] > 20 && row[31] < 100 && row[32] > 100 && row[32] < 180, "{row:?}");
+    }
+
+    #[test]
+    fn corners_are_darker_than_the_centre() {
+        let mut image = GrayImage::filled(100, 60, 200);
+        Effects { vignetting: 0.3, ..Effects::NONE }.apply(&mut image, 0);
+        assert!(image.get(0, 0) < 150 && image.get(50, 30) >= 199);
+    }
+}
