@@ -293,6 +293,11 @@ fn floor_shade(scene: &Scene, x: f64, y: f64) -> f64 {
 /// The print's grey level at world (x, y) when the point falls on it. Texture columns run along
 /// the marker's −y (the printed image's right), rows along its −x (downwards in the print).
 fn sample_print(print: &MarkerPrint, world_from_marker: &PlanarPose, x: f64, y: f64) -> Option<f64> {
+    // Far from the print's centre (beyond its half-diagonal): no trigonometry needed.
+    let reach = print.printed_size_m * std::f64::consts::FRAC_1_SQRT_2;
+    if (x - world_from_marker.x).powi(2) + (y - world_from_marker.y).powi(2) > reach * reach {
+        return None;
+    }
     let local = world_from_marker.inverse().compose(&PlanarPose::new(x, y, 0.0));
     let half = print.printed_size_m / 2.0;
     let u = (half - local.y) / print.printed_size_m;

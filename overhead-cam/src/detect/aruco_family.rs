@@ -5,7 +5,7 @@ use opencv::core::{FileStorage, FileStorage_READ, Mat, Point2f, Ptr, Vector};
 use opencv::prelude::*;
 use opencv::aruco;
 
-use super::{Detection, DetectError, DetectorConfig, FamilySpec, ARUCO_DICTIONARIES};
+use super::{ArucoRefinement, Detection, DetectError, DetectorConfig, FamilySpec, ARUCO_DICTIONARIES};
 use crate::image::GrayImage;
 use crate::render::Texture;
 
@@ -56,7 +56,11 @@ impl ArucoDetector {
         let dictionary = dictionary(family)?;
         let mut parameters = aruco::DetectorParameters::create()?;
         if config.refine {
-            parameters.set_corner_refinement_method(aruco::CORNER_REFINE_SUBPIX);
+            parameters.set_corner_refinement_method(match config.aruco_refinement {
+                ArucoRefinement::Subpix => aruco::CORNER_REFINE_SUBPIX,
+                ArucoRefinement::Contour => aruco::CORNER_REFINE_CONTOUR,
+                ArucoRefinement::Apriltag => aruco::CORNER_REFINE_APRILTAG,
+            });
             parameters.set_corner_refinement_win_size(config.refine_window_px.max(1));
             parameters.set_corner_refinement_max_iterations(50);
             parameters.set_corner_refinement_min_accuracy(0.01);

@@ -124,11 +124,38 @@ pub struct DetectorConfig {
     pub max_bit_errors: u8,
     /// ArUco: half-size of the sub-pixel refinement window, pixels.
     pub refine_window_px: i32,
+    /// ArUco: how corners are refined when `refine` is on.
+    pub aruco_refinement: ArucoRefinement,
+}
+
+/// OpenCV's ArUco corner refinement methods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArucoRefinement {
+    /// `cornerSubPix` around each corner.
+    Subpix,
+    /// Lines fitted to the marker's contour.
+    Contour,
+    /// AprilTag's edge refinement.
+    Apriltag,
+}
+
+impl FromStr for ArucoRefinement {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "subpix" => Ok(ArucoRefinement::Subpix),
+            "contour" => Ok(ArucoRefinement::Contour),
+            "apriltag" => Ok(ArucoRefinement::Apriltag),
+            other => Err(format!("{other}: expected subpix, contour or apriltag")),
+        }
+    }
 }
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        DetectorConfig { decimation: 2.0, threads: 1, refine: true, quad_sigma: 0.0, max_bit_errors: 2, refine_window_px: 3 }
+        DetectorConfig { decimation: 2.0, threads: 1, refine: true, quad_sigma: 0.0, max_bit_errors: 2, refine_window_px: 3, aruco_refinement: ArucoRefinement::Contour }
     }
 }
 

@@ -4,6 +4,7 @@
 
 mod calibrate;
 mod detect;
+mod eval;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -22,6 +23,8 @@ enum Command {
     Detect(detect::DetectArgs),
     /// Calibrate a camera from a folder of ChArUco images; writes OpenCV's YAML.
     Calibrate(calibrate::CalibrateArgs),
+    /// Measure the whole pipeline on rendered frames: one JSON line of errors and timings.
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> Result<()> {
@@ -29,5 +32,6 @@ fn main() -> Result<()> {
     match Args::parse().command {
         Command::Detect(args) => detect::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
+        Command::Eval(args) => eval::run(&args),
     }
 }

@@ -1,0 +1,67 @@
+//! `overhead-cam eval`: the whole pipeline on rendered frames, one JSON line of figures.
+
+use anyhow::Result;
+use overhead_cam::detect::{DetectorConfig, FamilySpec};
+use overhead_cam::eval::{evaluate, EvalConfig};
+
+/// Options of `eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Frames of robots at random poses.
+    #[arg(long, default_value_t = 500)]
+    frames: usize,
+    /// The robots' marker family (tag36h11, aruco:DICT_6X6_250…).
+    #[arg(long, default_value = "tag36h11")]
+    family: String,
+    /// Robots per frame.
+    #[arg(long, default_value_t = 4)]
+    robots: usize,
+    /// Seed of poses, views and noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Fit the markers on the floor plane (shows what the height correction buys).
+    #[arg(long)]
+    ignore_height: bool,
+    /// AprilTag quad decimation.
+    #[arg(long, default_value_t = DetectorConfig::default().decimation)]
+    decimation: f32,
+    /// Library threads.
+    #[arg(long, default_value_t = 1)]
+    threads: u8,
+    /// ArUco corner refinement: subpix, contour or apriltag.
+    #[arg(long, default_value = "contour")]
+    aruco_refinement: overhead_cam::detect::ArucoRefinement,
+    /// ArUco sub-pixel window half-size, pixels.
+    #[arg(long, default_value_t = DetectorConfig::default().refine_window_px)]
+    refine_window_px: i32,
+    /// Print the JSON line only (the default prints it too, after a summary on stderr).
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    let family: FamilySpec = args.family.parse()?;
+    let mut config = EvalConfig::standard(family, args.frames);
+    config.robots = args.robots;
+    config.seed = args.seed;
+    config.ignore_height = args.ignore_height;
+    config.detector.decimation = args.decimation;
+    config.detector.threads = args.threads;
+    config.detector.aruco_refinement = args.aruco_refinement;
+    config.detector.refine_window_px = args.refine_window_px;
+    let report = evaluate(&config)?;
+    if !args.json {
+        eprintln!(
+            "{}: position median {:.2} mm, p99 {:.2} mm; heading median {:.3}°; {} of {} markers; {:.1} ms per frame",
+            report.family,
+            report.position_err_mm_median,
+            report.position_err_mm_p99,
+            report.heading_err_deg_median,
+            report.detected,
+            report.expected,
+            report.ms_per_frame_median
+        );
+    }
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}

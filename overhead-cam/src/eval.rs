@@ -1,0 +1,267 @@
+//! The whole pipeline measured on rendered frames: calibrate the simulated camera from rendered
+//! ChArUco views, register it from rendered floor anchors (the steps a user runs, never the
+//! renderer's own numbers), then detect and fit robots at random poses and compare with truth.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::calibration::{calibrate_charuco, CalibrationError, CharucoBoard};
+use crate::detect::{DetectError, DetectorConfig, FamilySpec, MarkerDetector};
+use crate::effects::{Effects, SplitMix};
+use crate::gate::GateConfig;
+use crate::image::GrayImage;
+use crate::pipeline::{FramePipeline, PipelineConfig, RobotMarker};
+use crate::planar::{wrap_angle, PlanarPose};
+use crate::registration::{register, RegistrationError};
+use crate::render::{Renderer, Scene};
+use crate::rig::{board_in_view, ArenaSpec, MarkerPrinter, RigSpec};
+
+/// What to evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalConfig {
+    /// The robots' (and anchors') marker family.
+    pub family: FamilySpec,
+    /// Frames of robots at random poses.
+    pub frames: usize,
+    /// Robots per frame.
+    pub robots: usize,
+    /// Seeds poses, views and noise.
+    pub seed: u64,
+    /// Fit markers on the floor plane instead of at their height.
+    pub ignore_height: bool,
+    /// Detector parameters.
+    pub detector: DetectorConfig,
+    /// The simulated camera.
+    pub rig: RigSpec,
+    /// Blur, noise and light.
+    pub effects: Effects,
+    /// Side of the robots' black squares, metres.
+    pub marker_size_m: f64,
+    /// Height of the robots' markers, metres.
+    pub marker_height_m: f64,
+    /// ChArUco views rendered for calibration.
+    pub calibration_views: usize,
+}
+
+impl EvalConfig {
+    /// The set-up for `family`: 1280×720 at 2.5 m, tilted 3°, 8 cm markers 10 cm above the
+    /// floor, blur σ 1 px, noise σ 3, uneven light, four robots per frame.
+    pub fn standard(family: FamilySpec, frames: usize) -> Self {
+        EvalConfig {
+            family,
+            frames,
+            robots: 4,
+            seed: 1,
+            ignore_height: false,
+            detector: DetectorConfig::default(),
+            rig: RigSpec::OVERHEAD,
+            effects: Effects::OVERHEAD,
+            marker_size_m: 0.08,
+            marker_height_m: 0.10,
+            calibration_views: 24,
+        }
+    }
+}
+
+/// The evaluation's result (the JSON line of `overhead-cam eval`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// The family evaluated.
+    pub family: String,
+    /// Frames rendered.
+    pub frames: usize,
+    /// Median position error, millimetres.
+    pub position_err_mm_median: f64,
+    /// 99th percentile of the position error, millimetres.
+    pub position_err_mm_p99: f64,
+    /// Largest position error, millimetres.
+    pub position_err_mm_max: f64,
+    /// Median heading error, degrees.
+    pub heading_err_deg_median: f64,
+    /// 99th percentile of the heading error, degrees.
+    pub heading_err_deg_p99: f64,
+    /// Median time of detection and pose per frame, milliseconds (single thread unless the
+    /// detector's threads say otherwise).
+    pub ms_per_frame_median: f64,
+    /// Robot markers found and fitted.
+    pub detected: usize,
+    /// Robot markers in the frames.
+    pub expected: usize,
+    /// Detections whose id is no robot's and no anchor's (misreads).
+    pub misread: u64,
+    /// Position errors divided by the reported σ: their RMS should be near 1.
+    pub position_nees_rms: f64,
+    /// Calibration's RMS reprojection error, pixels.
+    pub calibration_rms_px: f64,
+    /// Calibrated focal length error, relative.
+    pub calibration_focal_err: f64,
+    /// Registration's RMS reprojection error on the anchors, pixels.
+    pub registration_rms_px: f64,
+    /// Registered camera position error, millimetres.
+    pub registration_position_err_mm: f64,
+    /// Milliseconds to render one frame (median, for the record).
+    pub ms_per_render_median: f64,
+}
+
+/// Why an evaluation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// Detection failed.
+    #[error(transparent)]
+    Detect(#[from] DetectError),
+    /// Calibration failed.
+    #[error("calibration: {0}")]
+    Calibration(#[from] CalibrationError),
+    /// Registration failed.
+    #[error("registration: {0}")]
+    Registration(#[from] RegistrationError),
+}
+
+/// The board used for calibration views: 9 × 6 squares of 6 cm, 4.5 cm DICT_5X5_100 markers.
+pub fn calibration_board() -> CharucoBoard {
+    CharucoBoard { squares_x: 9, squares_y: 6, square_m: 0.06, marker_m: 0.045, dictionary: FamilySpec::ArucoPredefined("DICT_5X5_100".into()) }
+}
+
+/// First anchor id: anchors and robots share the family, so anchors sit above the robots' ids.
+pub const FIRST_ANCHOR_ID: u32 = 40;
+
+/// Renders `scene` and applies the camera's effects.
+fn frame(renderer: &Renderer, scene: &Scene, effects: &Effects, seed: u64) -> GrayImage {
+    let mut image = renderer.render(scene);
+    effects.apply(&mut image, seed);
+    image
+}
+
+/// Renders the calibration views: the board at distances of 0.7–1.4 m across the image, tilted
+/// up to ±35°.
+pub fn calibration_views(renderer: &Renderer, board: &CharucoBoard, count: usize, effects: &Effects, rng: &mut SplitMix) -> Result<Vec<GrayImage>, EvalError> {
+    let texture = Arc::new(board.texture(140)?);
+    let (w, h) = (f64::from(board.squares_x) * board.square_m, f64::from(board.squares_y) * board.square_m);
+    let camera = renderer.camera();
+    let (half_x, half_y) = (camera.cx / camera.fx * 0.7, camera.cy / camera.fy * 0.7);
+    let mut views = Vec::with_capacity(count);
+    for i in 0..count {
+        // Cycle through a 3 × 3 grid of places in the image, then jitter.
+        let (gx, gy) = ((i % 3) as f64 - 1.0, ((i / 3) % 3) as f64 - 1.0);
+        let nx = gx * half_x + rng.range(-0.05, 0.05);
+        let ny = gy * half_y + rng.range(-0.05, 0.05);
+        let plane = board_in_view(
+            renderer.world_from_camera(),
+            texture.clone(),
+            w,
+            h,
+            nx,
+            ny,
+            rng.range(0.7, 1.4),
+            rng.range(-0.6, 0.6),
+            rng.range(-0.6, 0.6),
+            rng.range(-0.4, 0.4),
+        );
+        let scene = Scene { planes: vec![plane], ..Scene::default() };
+        views.push(frame(renderer, &scene, effects, rng.next_u64()));
+    }
+    Ok(views)
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (q * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
+}
+
+/// Runs the evaluation.
+pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
+    let mut rng = SplitMix::new(config.seed);
+    let true_camera = config.rig.camera();
+    let renderer = Renderer::new(true_camera, config.rig.world_from_camera());
+
+    // 1. Calibrate from rendered ChArUco views, as a user would with `overhead-cam calibrate`.
+    let board = calibration_board();
+    let views = calibration_views(&renderer, &board, config.calibration_views, &config.effects, &mut rng)?;
+    let calibration = calibrate_charuco(&views, &board)?;
+    let camera = calibration.camera;
+
+    // 2. Register from the floor anchors of an empty arena (three frames).
+    let mut detector = MarkerDetector::new(&config.family, &config.detector)?;
+    let arena = ArenaSpec::default_arena(FIRST_ANCHOR_ID);
+    let mut printer = MarkerPrinter::default();
+    let empty = arena.scene(&detector, &mut printer, &[])?;
+    let mut observations = Vec::new();
+    for _ in 0..3 {
+        let image = frame(&renderer, &empty, &config.effects, rng.next_u64());
+        for detection in detector.detect(&image)? {
+            if let Some(anchor) = arena.anchors.iter().find(|a| a.id == detection.id) {
+                observations.push((*anchor, detector.canonical_corners(&detection)));
+            }
+        }
+    }
+    let registration = register(&camera, &observations)?;
+    let true_position = config.rig.world_from_camera().translation.vector;
+    let registration_position_err_mm = (registration.world_from_camera.translation.vector - true_position).norm() * 1e3;
+
+    // 3. Robots at random poses, the whole pipeline per frame.
+    let robots: Vec<RobotMarker> = (1..=config.robots as u32)
+        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: config.marker_size_m, height_m: config.marker_height_m, robot_from_marker: [0.0; 3] })
+        .collect();
+    let pipeline_config = PipelineConfig {
+        ignore_height: config.ignore_height,
+        // Every frame is a new random placement: no gate.
+        gate: GateConfig { max_speed_m_s: f64::INFINITY, max_turn_rad_s: f64::INFINITY, ..GateConfig::default() },
+        ..PipelineConfig::default()
+    };
+    let eval_detector = MarkerDetector::new(&config.family, &config.detector)?;
+    let mut pipeline = FramePipeline::new(eval_detector, camera, registration.world_from_camera, &robots, pipeline_config);
+    let (mut position_errors, mut heading_errors, mut times, mut render_times, mut nees) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut expected = 0;
+    let mut misread = 0;
+    let known: Vec<u32> = robots.iter().map(|r| r.marker_id).chain(arena.anchors.iter().map(|a| a.id)).collect();
+    for index in 0..config.frames {
+        let poses = arena.random_poses(config.robots, &mut rng);
+        let placed: Vec<(RobotMarker, PlanarPose)> = robots.iter().copied().zip(poses.iter().copied()).collect();
+        expected += placed.len();
+        let scene = arena.scene(&detector, &mut printer, &placed)?;
+        let started = Instant::now();
+        let image = frame(&renderer, &scene, &config.effects, rng.next_u64());
+        render_times.push(started.elapsed().as_secs_f64() * 1e3);
+        let started = Instant::now();
+        let detections = pipeline.detector_mut().detect(&image)?;
+        let found = pipeline.observe(&detections, index as i64 * 33_000_000);
+        times.push(started.elapsed().as_secs_f64() * 1e3);
+        misread += detections.iter().filter(|d| !known.contains(&d.id)).count() as u64;
+        for observation in &found {
+            let Some((_, truth)) = placed.iter().find(|(r, _)| r.robot_id == observation.robot_id) else { continue };
+            let error = (observation.pose.x - truth.x).hypot(observation.pose.y - truth.y);
+            position_errors.push(error * 1e3);
+            heading_errors.push(wrap_angle(observation.pose.theta - truth.theta).abs().to_degrees());
+            let sigma = ((observation.covariance[(0, 0)] + observation.covariance[(1, 1)]) / 2.0).sqrt();
+            nees.push((error / sigma).powi(2) / 2.0);
+        }
+    }
+    for v in [&mut position_errors, &mut heading_errors, &mut times, &mut render_times] {
+        v.sort_by(f64::total_cmp);
+    }
+    let nees_rms = (nees.iter().sum::<f64>() / nees.len().max(1) as f64).sqrt();
+    Ok(EvalReport {
+        family: config.family.to_string(),
+        frames: config.frames,
+        position_err_mm_median: percentile(&position_errors, 0.5),
+        position_err_mm_p99: percentile(&position_errors, 0.99),
+        position_err_mm_max: position_errors.last().copied().unwrap_or(f64::NAN),
+        heading_err_deg_median: percentile(&heading_errors, 0.5),
+        heading_err_deg_p99: percentile(&heading_errors, 0.99),
+        ms_per_frame_median: percentile(&times, 0.5),
+        detected: position_errors.len(),
+        expected,
+        misread,
+        position_nees_rms: nees_rms,
+        calibration_rms_px: calibration.rms_px,
+        calibration_focal_err: (camera.fx - true_camera.fx) / true_camera.fx,
+        registration_rms_px: registration.rms_px,
+        registration_position_err_mm,
+        ms_per_render_median: percentile(&render_times, 0.5),
+    })
+}
