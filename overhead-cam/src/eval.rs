@@ -265,3 +265,111 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
         ms_per_render_median: percentile(&render_times, 0.5),
     })
 }
+
+/// The tracking run's result (`overhead-cam eval --tracking`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackingReport {
+    /// The family.
+    pub family: String,
+    /// Frames processed.
+    pub frames: usize,
+    /// Frames searched whole.
+    pub full_searches: u64,
+    /// Median processing time per frame (search, detection, pose), milliseconds.
+    pub ms_per_frame_median: f64,
+    /// 99th percentile, milliseconds.
+    pub ms_per_frame_p99: f64,
+    /// Mean, milliseconds.
+    pub ms_per_frame_mean: f64,
+    /// Frames per second the service sustains: frames over total processing time.
+    pub sustained_fps: f64,
+    /// Robot poses published.
+    pub detected: usize,
+    /// Robot markers in the frames.
+    pub expected: usize,
+    /// Median position error, millimetres.
+    pub position_err_mm_median: f64,
+    /// 99th percentile of the position error, millimetres.
+    pub position_err_mm_p99: f64,
+}
+
+/// The robots' smooth drive for the tracking run: robot `i` circles its own quarter of the arena
+/// at `speed` m/s, turning as it goes.
+pub fn circling_pose(i: usize, t: f64, speed: f64) -> PlanarPose {
+    let centres = [(-0.5, -0.3), (0.5, -0.3), (0.5, 0.3), (-0.5, 0.3)];
+    let (cx, cy) = centres[i % 4];
+    let radius = 0.18;
+    let phase = speed / radius * t + i as f64;
+    PlanarPose::new(cx + radius * phase.cos(), cy + radius * phase.sin(), wrap_angle(phase + std::f64::consts::FRAC_PI_2))
+}
+
+/// Runs the service core on a 30 frames/s sequence of robots driving smoothly, timing only the
+/// service's own work (frames are rendered before the clock starts).
+pub fn evaluate_tracking(config: &EvalConfig, tracking: crate::tracker::TrackerConfig, speed_m_s: f64) -> Result<TrackingReport, EvalError> {
+    use crate::service::GroundTruthService;
+    use swarm_protocols::Stamp;
+
+    let mut rng = SplitMix::new(config.seed);
+    let renderer = Renderer::new(config.rig.camera(), config.rig.world_from_camera());
+    let board = calibration_board();
+    let views = calibration_views(&renderer, &board, config.calibration_views, &config.effects, &mut rng)?;
+    let camera = calibrate_charuco(&views, &board)?.camera;
+    let detector = MarkerDetector::new(&config.family, &config.detector)?;
+    let arena = ArenaSpec::default_arena(FIRST_ANCHOR_ID);
+    let mut printer = MarkerPrinter::default();
+    let empty = arena.scene(&detector, &mut printer, &[])?;
+    let image = frame(&renderer, &empty, &config.effects, rng.next_u64());
+    let mut anchor_detector = MarkerDetector::new(&config.family, &config.detector)?;
+    let observations: Vec<_> = anchor_detector
+        .detect(&image)?
+        .into_iter()
+        .filter_map(|d| arena.anchors.iter().find(|a| a.id == d.id).map(|a| (*a, detector.canonical_corners(&d))))
+        .collect();
+    let registration = register(&camera, &observations)?;
+    let robots: Vec<RobotMarker> = (1..=config.robots as u32)
+        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: config.marker_size_m, height_m: config.marker_height_m, robot_from_marker: [0.0; 3] })
+        .collect();
+    let pipeline = FramePipeline::new(
+        MarkerDetector::new(&config.family, &config.detector)?,
+        camera,
+        registration.world_from_camera,
+        &robots,
+        PipelineConfig { ignore_height: config.ignore_height, ..PipelineConfig::default() },
+    );
+    let mut service = GroundTruthService::new(pipeline, tracking, 0, 1);
+    let (mut times, mut errors) = (Vec::new(), Vec::new());
+    let mut expected = 0;
+    for index in 0..config.frames {
+        let t = index as f64 / 30.0;
+        let placed: Vec<(RobotMarker, PlanarPose)> =
+            robots.iter().enumerate().map(|(i, r)| (*r, circling_pose(i, t, speed_m_s))).collect();
+        expected += placed.len();
+        let scene = arena.scene(&detector, &mut printer, &placed)?;
+        let image = frame(&renderer, &scene, &config.effects, rng.next_u64());
+        let started = Instant::now();
+        let messages = service.on_frame(&image, Stamp((t * 1e9) as u64))?;
+        times.push(started.elapsed().as_secs_f64() * 1e3);
+        for m in &messages {
+            if let Some((_, truth)) = placed.iter().find(|(r, _)| r.robot_id == m.robot_id.0) {
+                errors.push((m.pose.x - truth.x).hypot(m.pose.y - truth.y) * 1e3);
+            }
+        }
+    }
+    let total: f64 = times.iter().sum();
+    let mean = total / times.len().max(1) as f64;
+    times.sort_by(f64::total_cmp);
+    errors.sort_by(f64::total_cmp);
+    Ok(TrackingReport {
+        family: config.family.to_string(),
+        frames: config.frames,
+        full_searches: service.stats().full_searches,
+        ms_per_frame_median: percentile(&times, 0.5),
+        ms_per_frame_p99: percentile(&times, 0.99),
+        ms_per_frame_mean: mean,
+        sustained_fps: 1e3 / mean,
+        detected: errors.len(),
+        expected,
+        position_err_mm_median: percentile(&errors, 0.5),
+        position_err_mm_p99: percentile(&errors, 0.99),
+    })
+}

@@ -16,3 +16,5 @@ pub mod planar;
 pub mod registration;
 pub mod render;
 pub mod rig;
+pub mod service;
+pub mod tracker;

@@ -155,7 +155,7 @@ impl FromStr for ArucoRefinement {
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        DetectorConfig { decimation: 2.0, threads: 1, refine: true, quad_sigma: 0.0, max_bit_errors: 2, refine_window_px: 3, aruco_refinement: ArucoRefinement::Contour }
+        DetectorConfig { decimation: 2.0, threads: 1, refine: true, quad_sigma: 0.0, max_bit_errors: 2, refine_window_px: 2, aruco_refinement: ArucoRefinement::Subpix }
     }
 }
 

@@ -29,11 +29,18 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 1)]
     threads: u8,
     /// ArUco corner refinement: subpix, contour or apriltag.
-    #[arg(long, default_value = "contour")]
+    #[arg(long, default_value = "subpix")]
     aruco_refinement: overhead_cam::detect::ArucoRefinement,
     /// ArUco sub-pixel window half-size, pixels.
     #[arg(long, default_value_t = DetectorConfig::default().refine_window_px)]
     refine_window_px: i32,
+    /// Measure the tracking service instead: robots circling smoothly at 30 frames/s, search
+    /// windows around predicted markers, full-frame searches every so often.
+    #[arg(long)]
+    tracking: bool,
+    /// With --tracking: the robots' speed, m/s.
+    #[arg(long, default_value_t = 0.4)]
+    speed_m_s: f64,
     /// Print the JSON line only (the default prints it too, after a summary on stderr).
     #[arg(long)]
     json: bool,
@@ -49,6 +56,17 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     config.detector.threads = args.threads;
     config.detector.aruco_refinement = args.aruco_refinement;
     config.detector.refine_window_px = args.refine_window_px;
+    if args.tracking {
+        let report = overhead_cam::eval::evaluate_tracking(&config, overhead_cam::tracker::TrackerConfig::default(), args.speed_m_s)?;
+        if !args.json {
+            eprintln!(
+                "{} tracking: {:.2} ms per frame median, {:.2} p99, sustained {:.0} frames/s; {} of {} poses; {} full searches",
+                report.family, report.ms_per_frame_median, report.ms_per_frame_p99, report.sustained_fps, report.detected, report.expected, report.full_searches
+            );
+        }
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
     let report = evaluate(&config)?;
     if !args.json {
         eprintln!(
