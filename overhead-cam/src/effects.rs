@@ -22,18 +22,21 @@ impl Effects {
     /// No degradation.
     pub const NONE: Effects = Effects { blur_sigma_px: 0.0, noise_sigma: 0.0, vignetting: 0.0, gradient: 0.0 };
 
+    /// The light's gain at pixel (`u`, `v`) of a `w`×`h` frame.
+    pub fn gain(&self, u: usize, v: usize, w: usize, h: usize) -> f32 {
+        let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+        let r2 = ((u as f64 - cx).powi(2) + (v as f64 - cy).powi(2)) / (cx * cx + cy * cy);
+        ((1.0 - self.vignetting * r2) * (1.0 + self.gradient * (u as f64 / w as f64 - 0.5))) as f32
+    }
+
     /// Applies light, blur and noise in that order; `seed` fixes the noise.
     pub fn apply(&self, image: &mut GrayImage, seed: u64) {
         let (w, h) = (image.width(), image.height());
         let mut values: Vec<f32> = image.pixels().iter().map(|&p| f32::from(p)).collect();
         if self.vignetting != 0.0 || self.gradient != 0.0 {
-            let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
-            let r2_max = cx * cx + cy * cy;
             for v in 0..h {
                 for u in 0..w {
-                    let r2 = ((u as f64 - cx).powi(2) + (v as f64 - cy).powi(2)) / r2_max;
-                    let gain = (1.0 - self.vignetting * r2) * (1.0 + self.gradient * (u as f64 / w as f64 - 0.5));
-                    values[v * w + u] *= gain as f32;
+                    values[v * w + u] *= self.gain(u, v, w, h);
                 }
             }
         }
@@ -49,7 +52,7 @@ impl Effects {
 }
 
 /// A separable Gaussian blur with the kernel cut at 3σ and the border clamped.
-fn gaussian_blur(values: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
+pub fn gaussian_blur(values: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
     let radius = (3.0 * sigma).ceil() as isize;
     let mut kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
     let sum: f32 = kernel.iter().sum();

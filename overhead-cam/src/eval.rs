@@ -335,7 +335,8 @@ pub fn evaluate_tracking(config: &EvalConfig, tracking: crate::tracker::TrackerC
         registration.world_from_camera,
         &robots,
         PipelineConfig { ignore_height: config.ignore_height, ..PipelineConfig::default() },
-    );
+    )
+    .with_ignored_ids(arena.anchors.iter().map(|a| a.id));
     let mut service = GroundTruthService::new(pipeline, tracking, 0, 1);
     let (mut times, mut errors) = (Vec::new(), Vec::new());
     let mut expected = 0;

@@ -17,4 +17,5 @@ pub mod registration;
 pub mod render;
 pub mod rig;
 pub mod service;
+pub mod sim_camera;
 pub mod tracker;

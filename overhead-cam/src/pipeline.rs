@@ -89,6 +89,8 @@ pub struct FramePipeline {
     gates: HashMap<u32, Gate>,
     config: PipelineConfig,
     drops: DropCounters,
+    /// Markers that belong to the arena (anchors): seen, expected, not reported.
+    ignored: Vec<u32>,
 }
 
 impl FramePipeline {
@@ -108,7 +110,14 @@ impl FramePipeline {
             gates: robots.iter().map(|r| (r.robot_id, Gate::new(config.gate))).collect(),
             config,
             drops: DropCounters::default(),
+            ignored: Vec::new(),
         }
+    }
+
+    /// Markers to pass over without counting them unknown (the anchors).
+    pub fn with_ignored_ids(mut self, ids: impl IntoIterator<Item = u32>) -> Self {
+        self.ignored = ids.into_iter().collect();
+        self
     }
 
     /// What was dropped so far.
@@ -156,7 +165,9 @@ impl FramePipeline {
         let mut out: Vec<Observation> = Vec::new();
         for detection in detections {
             let Some(robot) = self.robots.get(&detection.id).copied() else {
-                self.drops.unknown_id += 1;
+                if !self.ignored.contains(&detection.id) {
+                    self.drops.unknown_id += 1;
+                }
                 continue;
             };
             if out.iter().any(|o| o.marker_id == detection.id) {

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 
 use crate::camera::CameraModel;
-use crate::image::GrayImage;
+use crate::image::{GrayImage, Window};
 use crate::planar::PlanarPose;
 
 /// A grey texture mapped onto a rectangle, sampled nearest-neighbour (markers and boards have
@@ -166,6 +166,18 @@ impl Renderer {
     /// Renders the scene (no blur, noise or light falloff: see `effects`).
     pub fn render(&self, scene: &Scene) -> GrayImage {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let values = self.render_window(scene, &Window { x: 0, y: 0, width: w, height: h });
+        let pixels = values.iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
+        GrayImage::from_pixels(w, h, pixels).unwrap_or_else(|| GrayImage::filled(w, h, 0))
+    }
+
+    /// Renders the pixels inside `window` (clipped to the image) as unquantized grey levels,
+    /// row-major over the clipped window.
+    pub fn render_window(&self, scene: &Scene, window: &Window) -> Vec<f32> {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let (x0, y0) = (window.x.min(w), window.y.min(h));
+        let (x1, y1) = ((window.x + window.width).min(w), (window.y + window.height).min(h));
+        let (ww, wh) = (x1 - x0, y1 - y0);
         let origin = Point3::from(self.world_from_camera.translation.vector);
         let rotation = self.world_from_camera.rotation.to_rotation_matrix();
         let shade = |n: [f64; 2]| -> f64 {
@@ -175,33 +187,35 @@ impl Renderer {
             let direction = rotation * Vector3::new(n[0], n[1], 1.0);
             shade_ray(scene, &origin, &direction)
         };
-        let mut first = vec![0f64; w * h];
-        for (value, n) in first.iter_mut().zip(&self.rays) {
-            *value = shade(*n);
+        let mut first = vec![0f64; ww * wh];
+        for v in 0..wh {
+            for u in 0..ww {
+                first[v * ww + u] = shade(self.rays[(v + y0) * w + u + x0]);
+            }
         }
-        let mut out = GrayImage::filled(w, h, 0);
         const SUB: usize = 4;
-        let pixels = out.pixels_mut();
-        for v in 0..h {
-            for u in 0..w {
-                let centre = first[v * w + u];
+        let mut out = vec![0f32; ww * wh];
+        for v in 0..wh {
+            for u in 0..ww {
+                let centre = first[v * ww + u];
                 let mut lo = centre;
                 let mut hi = centre;
                 for (dv, du) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
                     let (x, y) = (u as isize + du, v as isize + dv);
-                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
-                        let s = first[y as usize * w + x as usize];
+                    if x >= 0 && y >= 0 && (x as usize) < ww && (y as usize) < wh {
+                        let s = first[y as usize * ww + x as usize];
                         lo = lo.min(s);
                         hi = hi.max(s);
                     }
                 }
                 let value = if hi - lo > 4.0 {
                     // An edge runs through or next to this pixel: average a 4×4 grid of rays.
+                    let (pu, pv) = ((u + x0) as f64, (v + y0) as f64);
                     let mut sum = 0.0;
                     for i in 0..SUB {
                         for j in 0..SUB {
-                            let su = u as f64 + (j as f64 + 0.5) / SUB as f64 - 0.5;
-                            let sv = v as f64 + (i as f64 + 0.5) / SUB as f64 - 0.5;
+                            let su = pu + (j as f64 + 0.5) / SUB as f64 - 0.5;
+                            let sv = pv + (i as f64 + 0.5) / SUB as f64 - 0.5;
                             sum += shade(self.ray_at(su, sv));
                         }
                     }
@@ -209,10 +223,35 @@ impl Renderer {
                 } else {
                     centre
                 };
-                pixels[v * w + u] = value.round().clamp(0.0, 255.0) as u8;
+                out[v * ww + u] = value as f32;
             }
         }
         out
+    }
+
+    /// The image box that holds everything of an upright cylinder (a robot's body), with a
+    /// margin; `None` when it is out of view.
+    pub fn cylinder_window(&self, x: f64, y: f64, radius: f64, height: f64, margin_px: f64) -> Option<Window> {
+        let (mut lo_u, mut lo_v, mut hi_u, mut hi_v) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for z in [0.0, height] {
+            for k in 0..16 {
+                let a = k as f64 * std::f64::consts::TAU / 16.0;
+                // The polygon through these points circumscribes the circle.
+                let r = radius / (std::f64::consts::PI / 16.0).cos();
+                let p = Point3::new(x + r * a.cos(), y + r * a.sin(), z);
+                let pixel = self.camera.project(&self.world_from_camera.inverse_transform_point(&p))?;
+                lo_u = lo_u.min(pixel.x);
+                hi_u = hi_u.max(pixel.x);
+                lo_v = lo_v.min(pixel.y);
+                hi_v = hi_v.max(pixel.y);
+            }
+        }
+        let (w, h) = (f64::from(self.camera.width), f64::from(self.camera.height));
+        let x0 = (lo_u - margin_px).floor().max(0.0);
+        let y0 = (lo_v - margin_px).floor().max(0.0);
+        let x1 = (hi_u + margin_px).ceil().min(w);
+        let y1 = (hi_v + margin_px).ceil().min(h);
+        (x1 > x0 && y1 > y0).then(|| Window { x: x0 as usize, y: y0 as usize, width: (x1 - x0) as usize, height: (y1 - y0) as usize })
     }
 }
 

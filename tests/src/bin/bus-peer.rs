@@ -64,6 +64,18 @@ enum Command {
         timeout_s: u64,
     },
     /// Hold a liveliness token until killed.
+    /// Print every message on the given key expressions as a JSON line
+    /// `{"event":"sample","key":…,"payload":…}` (payload as received), then a count at the end.
+    Echo {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        /// Key expression to subscribe to (repeatable).
+        #[arg(long = "key", required = true)]
+        keys: Vec<String>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration_s: f64,
+    },
     Alive {
         #[command(flatten)]
         zenoh: ZenohArgs,
@@ -107,11 +119,44 @@ async fn main() -> Result<()> {
         Command::Source { zenoh, count, robots, wait_for, timeout_s } => {
             source(&swarm, &zenoh.to_config(), count, robots, RobotId(wait_for), timeout_s).await
         }
+        Command::Echo { zenoh, keys, duration_s } => echo(&zenoh.to_config(), &keys, duration_s).await,
         Command::Alive { zenoh, id } => alive(&swarm, &zenoh.to_config(), RobotId(id)).await,
         Command::LivelinessDetect { signal, lease_ms, timeout_s, repeat } => {
             detect_repeatedly(&swarm, signal, lease_ms, timeout_s, repeat).await
         }
     }
+}
+
+/// Subscribes to `keys` and prints every sample until `duration_s` has passed.
+async fn echo(config: &ZenohConfig, keys: &[String], duration_s: f64) -> Result<()> {
+    let bus = ZenohBus::open(config).await?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    for key in keys {
+        let mut subscriber = bus.subscribe(key).await?;
+        let tx = tx.clone();
+        tokio::spawn(async move {
+            while let Some(sample) = subscriber.recv().await {
+                if tx.send(sample).is_err() {
+                    break;
+                }
+            }
+        });
+    }
+    print(json!({"event": "ready", "keys": keys, "zenoh_id": bus.id()}));
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(duration_s);
+    let mut count = 0u64;
+    loop {
+        tokio::select! {
+            sample = rx.recv() => {
+                let Some(sample) = sample else { break };
+                count += 1;
+                print(json!({"event": "sample", "key": sample.key, "payload": String::from_utf8_lossy(&sample.payload)}));
+            }
+            _ = tokio::time::sleep_until(deadline) => break,
+        }
+    }
+    print(json!({"event": "done", "samples": count}));
+    Ok(())
 }
 
 fn print(value: serde_json::Value) {

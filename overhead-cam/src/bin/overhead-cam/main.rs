@@ -3,8 +3,12 @@
 //! and run the service that publishes `GroundTruth` over Zenoh.
 
 mod calibrate;
+mod config;
 mod detect;
 mod eval;
+mod render_views;
+mod run;
+mod sources;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -25,6 +29,10 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Measure the whole pipeline on rendered frames: one JSON line of errors and timings.
     Eval(eval::EvalArgs),
+    /// Write the ChArUco calibration views the simulated camera of a config sees.
+    RenderViews(render_views::RenderViewsArgs),
+    /// Run the ground-truth service: frames in, GroundTruth on Zenoh out.
+    Run(run::RunArgs),
 }
 
 fn main() -> Result<()> {
@@ -33,5 +41,7 @@ fn main() -> Result<()> {
         Command::Detect(args) => detect::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Run(args) => run::run(args),
+        Command::RenderViews(args) => render_views::run(&args),
     }
 }

@@ -1,0 +1,230 @@
+//! The service's TOML configuration (config/overhead-cam.example.toml documents every key).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use overhead_cam::detect::DetectorConfig;
+use overhead_cam::effects::Effects;
+use overhead_cam::gate::GateConfig;
+use overhead_cam::pipeline::RobotMarker;
+use overhead_cam::registration::Anchor;
+use overhead_cam::rig::RigSpec;
+use overhead_cam::tracker::TrackerConfig;
+use serde::Deserialize;
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServiceFile {
+    /// Swarm name in every key.
+    #[serde(default = "default_swarm")]
+    pub swarm: String,
+    /// This camera's id in the messages.
+    #[serde(default)]
+    pub camera_id: u32,
+    /// The markers' family (tag36h11, aruco:DICT_6X6_250, aruco:FILE.yml).
+    #[serde(default = "default_family")]
+    pub family: String,
+    /// OpenCV YAML calibration, relative to this file.
+    pub calibration: PathBuf,
+    /// Frames per second of folder and sim sources (cameras and videos set their own).
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Corner noise the covariance assumes at least, pixels.
+    #[serde(default = "default_corner_sigma")]
+    pub corner_sigma_px: f64,
+    /// Frames with anchors used for registration at start.
+    #[serde(default = "default_registration_frames")]
+    pub registration_frames: usize,
+    /// Detector parameters.
+    #[serde(default)]
+    pub detector: DetectorConfig,
+    /// Search windows and full-frame searches.
+    #[serde(default)]
+    pub tracking: TrackerConfig,
+    /// Per-robot plausibility gate.
+    #[serde(default)]
+    pub gate: GateFile,
+    /// Anchors on the floor at surveyed places.
+    #[serde(default)]
+    pub anchors: Vec<Anchor>,
+    /// The robots' markers.
+    #[serde(default)]
+    pub robots: Vec<RobotMarker>,
+    /// The simulated camera of `--source sim`.
+    #[serde(default)]
+    pub sim: SimFile,
+}
+
+/// `[gate]`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GateFile {
+    /// Top speed of any robot, m/s.
+    pub max_speed_m_s: f64,
+    /// Top turn rate, rad/s.
+    pub max_turn_rad_s: f64,
+    /// Noise slack, metres.
+    pub slack_m: f64,
+    /// Noise slack, radians.
+    pub slack_rad: f64,
+    /// A refused place that holds this long is accepted (a robot carried elsewhere), seconds.
+    pub reacquire_after_s: f64,
+}
+
+impl Default for GateFile {
+    fn default() -> Self {
+        let d = GateConfig::default();
+        GateFile { max_speed_m_s: d.max_speed_m_s, max_turn_rad_s: d.max_turn_rad_s, slack_m: d.slack_m, slack_rad: d.slack_rad, reacquire_after_s: d.reacquire_after_s }
+    }
+}
+
+/// `[sim]`: the simulated camera (its true lens and pose; the service still uses the
+/// calibration file and registers from the anchors like with a real camera).
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimFile {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Focal length, pixels.
+    pub focal_px: f64,
+    /// Distortion k1 k2 p1 p2 k3.
+    pub distortion: [f64; 5],
+    /// Lens height above the floor, metres.
+    pub height_m: f64,
+    /// Tilt from vertical, degrees.
+    pub tilt_deg: f64,
+    /// Image rotation about the vertical, degrees.
+    pub yaw_deg: f64,
+    /// Blur σ, pixels.
+    pub blur_sigma_px: f64,
+    /// Noise σ, grey levels.
+    pub noise_sigma: f64,
+    /// Light lost at the corners.
+    pub vignetting: f64,
+    /// Light gradient across the frame.
+    pub gradient: f64,
+    /// Robot body radius, metres.
+    pub robot_radius_m: f64,
+    /// Arena floor (min x, min y, max x, max y), metres.
+    pub arena: [f64; 4],
+    /// Noise seed.
+    pub seed: u64,
+}
+
+impl Default for SimFile {
+    fn default() -> Self {
+        let r = RigSpec::OVERHEAD;
+        let e = Effects::OVERHEAD;
+        SimFile {
+            width: r.width,
+            height: r.height,
+            focal_px: r.focal_px,
+            distortion: r.distortion,
+            height_m: r.height_m,
+            tilt_deg: r.tilt_deg,
+            yaw_deg: r.yaw_deg,
+            blur_sigma_px: e.blur_sigma_px,
+            noise_sigma: e.noise_sigma,
+            vignetting: e.vignetting,
+            gradient: e.gradient,
+            robot_radius_m: 0.1,
+            arena: [-1.05, -0.7, 1.05, 0.7],
+            seed: 1,
+        }
+    }
+}
+
+impl SimFile {
+    pub fn rig(&self) -> RigSpec {
+        RigSpec {
+            width: self.width,
+            height: self.height,
+            focal_px: self.focal_px,
+            distortion: self.distortion,
+            height_m: self.height_m,
+            tilt_deg: self.tilt_deg,
+            yaw_deg: self.yaw_deg,
+        }
+    }
+
+    pub fn effects(&self) -> Effects {
+        Effects { blur_sigma_px: self.blur_sigma_px, noise_sigma: self.noise_sigma, vignetting: self.vignetting, gradient: self.gradient }
+    }
+}
+
+fn default_swarm() -> String {
+    "swarm".into()
+}
+fn default_family() -> String {
+    "tag36h11".into()
+}
+fn default_rate() -> f64 {
+    30.0
+}
+fn default_corner_sigma() -> f64 {
+    0.15
+}
+fn default_registration_frames() -> usize {
+    3
+}
+
+impl ServiceFile {
+    /// Reads and checks a file; the calibration path becomes relative to the file's folder.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut file: ServiceFile = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        if file.calibration.is_relative() {
+            file.calibration = path.parent().unwrap_or(Path::new(".")).join(&file.calibration);
+        }
+        file.check().with_context(|| format!("checking {}", path.display()))?;
+        Ok(file)
+    }
+
+    fn check(&self) -> Result<()> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 240.0) {
+            bail!("rate_hz must be in (0, 240], got {}", self.rate_hz);
+        }
+        if !(self.corner_sigma_px.is_finite() && self.corner_sigma_px > 0.0) {
+            bail!("corner_sigma_px must be positive, got {}", self.corner_sigma_px);
+        }
+        if self.robots.is_empty() {
+            bail!("no [[robots]]: the service has nobody to report");
+        }
+        for r in &self.robots {
+            let values = [r.size_m, r.height_m, r.robot_from_marker[0], r.robot_from_marker[1], r.robot_from_marker[2]];
+            if values.iter().any(|v| !v.is_finite()) || r.size_m <= 0.0 || r.height_m < 0.0 {
+                bail!("robot {}: size_m must be positive, height_m ≥ 0 and every value finite", r.robot_id);
+            }
+            if self.robots.iter().filter(|o| o.marker_id == r.marker_id || o.robot_id == r.robot_id).count() > 1 {
+                bail!("robot {} / marker {} appears twice in [[robots]]", r.robot_id, r.marker_id);
+            }
+            if self.anchors.iter().any(|a| a.id == r.marker_id) {
+                bail!("marker {} is both a robot's and an anchor's", r.marker_id);
+            }
+        }
+        for a in &self.anchors {
+            if a.pose.iter().chain([a.size_m, a.height_m].iter()).any(|v| !v.is_finite()) || a.size_m <= 0.0 {
+                bail!("anchor {}: pose and size must be finite, size positive", a.id);
+            }
+        }
+        if self.anchors.len() < 2 {
+            bail!("{} [[anchors]]: registration needs at least 2 (4 spread over the arena are better)", self.anchors.len());
+        }
+        let g = &self.gate;
+        if [g.max_speed_m_s, g.max_turn_rad_s, g.slack_m, g.slack_rad, g.reacquire_after_s].iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            bail!("[gate] values must be finite and non-negative");
+        }
+        if self.tracking.full_search_every == 0 || self.tracking.lost_search_every == 0 {
+            bail!("[tracking] full_search_every and lost_search_every must be at least 1");
+        }
+        Ok(())
+    }
+
+    pub fn gate(&self) -> GateConfig {
+        let g = &self.gate;
+        GateConfig { max_speed_m_s: g.max_speed_m_s, max_turn_rad_s: g.max_turn_rad_s, slack_m: g.slack_m, slack_rad: g.slack_rad, reacquire_after_s: g.reacquire_after_s }
+    }
+}
