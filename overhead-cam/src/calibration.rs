@@ -158,6 +158,8 @@ pub struct Calibration {
     pub rms_px: f64,
     /// ChArUco corners found in each view (0 for views left out).
     pub corners_per_view: Vec<usize>,
+    /// Standard deviations OpenCV estimates for (fx, fy, cx, cy, k1, k2, p1, p2, k3).
+    pub std_devs: [f64; 9],
 }
 
 /// Calibrates a camera from views of a ChArUco board (OpenCV's default model: k1 k2 p1 p2 k3).
@@ -216,7 +218,8 @@ pub fn calibrate_charuco(views: &[GrayImage], board: &CharucoBoard) -> Result<Ca
     let mut rvecs: Vector<Mat> = Vector::new();
     let mut tvecs: Vector<Mat> = Vector::new();
     let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, f64::EPSILON)?;
-    let rms = aruco::calibrate_camera_charuco(
+    let mut std_intrinsics = Mat::default();
+    let rms = aruco::calibrate_camera_charuco_extended(
         &all_corners,
         &all_ids,
         &cv_board,
@@ -225,9 +228,18 @@ pub fn calibrate_charuco(views: &[GrayImage], board: &CharucoBoard) -> Result<Ca
         &mut dist,
         &mut rvecs,
         &mut tvecs,
+        &mut std_intrinsics,
+        &mut opencv::core::no_array(),
+        &mut opencv::core::no_array(),
         0,
         criteria,
     )?;
+    let mut std_devs = [f64::NAN; 9];
+    for (i, slot) in std_devs.iter_mut().enumerate() {
+        if (i as i32) < std_intrinsics.rows() {
+            *slot = *std_intrinsics.at::<f64>(i as i32)?;
+        }
+    }
     let camera = camera_from_mats(expected.0 as u32, expected.1 as u32, &k, &dist)?;
-    Ok(Calibration { camera, rms_px: rms, corners_per_view })
+    Ok(Calibration { camera, rms_px: rms, corners_per_view, std_devs })
 }

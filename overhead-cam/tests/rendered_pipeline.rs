@@ -1,0 +1,34 @@
+//! The whole pipeline on rendered frames (calibration from rendered ChArUco views, registration
+//! from rendered floor anchors, then robots at random poses): millimetre poses for both marker
+//! families, and centimetres lost when the marker's height is ignored, so the parallax
+//! correction is real.
+
+use overhead_cam::detect::FamilySpec;
+use overhead_cam::eval::{evaluate, EvalConfig};
+
+fn quick(family: &str, ignore_height: bool) -> overhead_cam::eval::EvalReport {
+    let mut config = EvalConfig::standard(family.parse::<FamilySpec>().expect("family"), 4);
+    config.calibration_views = 15;
+    config.ignore_height = ignore_height;
+    evaluate(&config).expect("the pipeline runs")
+}
+
+#[test]
+fn apriltag_poses_are_millimetre_accurate_and_ignoring_height_costs_centimetres() {
+    let corrected = quick("tag36h11", false);
+    assert_eq!(corrected.detected, corrected.expected, "{corrected:?}");
+    assert_eq!(corrected.misread, 0, "{corrected:?}");
+    assert!(corrected.position_err_mm_median < 3.0 && corrected.position_err_mm_max < 6.0, "{corrected:?}");
+    assert!(corrected.heading_err_deg_median < 0.3, "{corrected:?}");
+    let flat = quick("tag36h11", true);
+    assert!(flat.position_err_mm_median > 10.0, "ignoring the 10 cm height only cost {} mm", flat.position_err_mm_median);
+    assert!(flat.position_err_mm_max > 30.0, "{flat:?}");
+}
+
+#[test]
+fn aruco_poses_are_millimetre_accurate() {
+    let report = quick("aruco:DICT_6X6_250", false);
+    assert_eq!(report.detected, report.expected, "{report:?}");
+    assert!(report.position_err_mm_median < 3.0 && report.position_err_mm_max < 6.0, "{report:?}");
+    assert!(report.heading_err_deg_median < 0.3, "{report:?}");
+}
