@@ -82,8 +82,10 @@ impl Gate {
     fn plausible(&self, from: &PlanarPose, to: &PlanarPose, dt: f64) -> bool {
         let distance = ((to.x - from.x).powi(2) + (to.y - from.y).powi(2)).sqrt();
         let turn = wrap_angle(to.theta - from.theta).abs();
-        distance <= self.config.max_speed_m_s * dt + self.config.slack_m
-            && turn <= self.config.max_turn_rad_s * dt + self.config.slack_rad
+        // An infinite limit allows anything, even over no time (∞ · 0 would be NaN).
+        let reach = |limit: f64| if limit.is_infinite() { f64::INFINITY } else { limit * dt };
+        distance <= reach(self.config.max_speed_m_s) + self.config.slack_m
+            && turn <= reach(self.config.max_turn_rad_s) + self.config.slack_rad
     }
 }
 
@@ -117,6 +119,13 @@ mod tests {
         // 1 s of steady refusals at 30 frames/s.
         assert!((29..=32).contains(&first_accept), "{first_accept}");
         assert_eq!(verdicts[first_accept + 1], Verdict::Accept);
+    }
+
+    #[test]
+    fn infinite_limits_accept_everything() {
+        let mut gate = Gate::new(GateConfig { max_speed_m_s: f64::INFINITY, max_turn_rad_s: f64::INFINITY, ..GateConfig::default() });
+        gate.check(5, &PlanarPose::new(0.0, 0.0, 0.0));
+        assert_eq!(gate.check(5, &PlanarPose::new(3.0, 1.0, 3.0)), Verdict::Accept, "same stamp, far away");
     }
 
     #[test]
