@@ -273,8 +273,10 @@ pub struct TrackingReport {
     pub family: String,
     /// Frames processed.
     pub frames: usize,
-    /// Frames searched whole.
+    /// Full searches (sweeps of tiles over consecutive frames) started.
     pub full_searches: u64,
+    /// Frames that searched a tile of a sweep.
+    pub sweep_tiles: u64,
     /// Median processing time per frame (search, detection, pose), milliseconds.
     pub ms_per_frame_median: f64,
     /// 99th percentile, milliseconds.
@@ -364,6 +366,7 @@ pub fn evaluate_tracking(config: &EvalConfig, tracking: crate::tracker::TrackerC
         family: config.family.to_string(),
         frames: config.frames,
         full_searches: service.stats().full_searches,
+        sweep_tiles: service.stats().sweep_tiles,
         ms_per_frame_median: percentile(&times, 0.5),
         ms_per_frame_p99: percentile(&times, 0.99),
         ms_per_frame_mean: mean,

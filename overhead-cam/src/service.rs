@@ -16,8 +16,10 @@ use crate::tracker::{SearchPlan, Tracker, TrackerConfig};
 pub struct ServiceStats {
     /// Frames processed.
     pub frames: u64,
-    /// Frames searched whole.
+    /// Full searches started (whole frames, or sweeps over several frames).
     pub full_searches: u64,
+    /// Frames that searched one tile of a sweep.
+    pub sweep_tiles: u64,
     /// Ground-truth messages produced.
     pub published: u64,
     /// Fits whose covariance could not be expressed (non-finite): dropped.
@@ -61,20 +63,19 @@ impl GroundTruthService {
     pub fn on_frame(&mut self, image: &GrayImage, stamp: Stamp) -> Result<Vec<GroundTruth>, DetectError> {
         let stamp_ns = i64::try_from(stamp.0).unwrap_or(i64::MAX);
         let plan = self.tracker.plan(stamp_ns);
-        let windows = match &plan {
-            SearchPlan::Full => Vec::new(),
-            SearchPlan::Windows(windows) => windows.clone(),
-        };
-        let observations = if matches!(plan, SearchPlan::Windows(ref w) if w.is_empty()) {
-            Vec::new()
-        } else {
-            self.pipeline.process(image, stamp_ns, &windows)?
-        };
+        let observations = if plan.is_idle() { Vec::new() } else { self.pipeline.process(image, stamp_ns, plan.windows())? };
         let found: Vec<(u32, [nalgebra::Vector2<f64>; 4])> = observations.iter().map(|o| (o.marker_id, o.corners_px)).collect();
         self.tracker.update(stamp_ns, &plan, &found);
         self.stats.frames += 1;
-        if plan == SearchPlan::Full {
-            self.stats.full_searches += 1;
+        match plan {
+            SearchPlan::Full => self.stats.full_searches += 1,
+            SearchPlan::Sweep { tile, .. } => {
+                self.stats.sweep_tiles += 1;
+                if tile == 0 {
+                    self.stats.full_searches += 1;
+                }
+            }
+            SearchPlan::Windows(_) => {}
         }
         let mut messages = Vec::with_capacity(observations.len());
         for o in &observations {

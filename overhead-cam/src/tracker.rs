@@ -21,11 +21,16 @@ pub struct TrackerConfig {
     pub margin_px: f64,
     /// Frames a marker may go unseen in its window before its track is dropped.
     pub max_misses: u32,
+    /// A full search is spread over this many consecutive frames, one tile of the frame each
+    /// (1: the whole frame in one go), so that no frame costs more than a frame period.
+    pub full_search_tiles: u32,
+    /// Overlap of neighbouring tiles, pixels: at least a marker's extent in the image.
+    pub tile_overlap_px: usize,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        TrackerConfig { full_search_every: 30, lost_search_every: 5, margin_px: 24.0, max_misses: 2 }
+        TrackerConfig { full_search_every: 30, lost_search_every: 5, margin_px: 24.0, max_misses: 2, full_search_tiles: 4, tile_overlap_px: 64 }
     }
 }
 
@@ -36,6 +41,28 @@ pub enum SearchPlan {
     Full,
     /// Only these windows (possibly none: nothing is tracked and no full search is due).
     Windows(Vec<Window>),
+    /// The windows and one tile of a full search spread over several frames.
+    Sweep {
+        /// Windows, the tile merged in.
+        windows: Vec<Window>,
+        /// Which tile (0-based) of how many.
+        tile: u32,
+    },
+}
+
+impl SearchPlan {
+    /// The windows to search; empty for the whole frame.
+    pub fn windows(&self) -> &[Window] {
+        match self {
+            SearchPlan::Full => &[],
+            SearchPlan::Windows(w) | SearchPlan::Sweep { windows: w, .. } => w,
+        }
+    }
+
+    /// Nothing to search at all.
+    pub fn is_idle(&self) -> bool {
+        matches!(self, SearchPlan::Windows(w) if w.is_empty())
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -54,6 +81,8 @@ pub struct Tracker {
     expected: Vec<u32>,
     tracks: HashMap<u32, Track>,
     frames_since_full: u32,
+    /// The next tile of a sweep in progress.
+    sweep: Option<u32>,
     width: usize,
     height: usize,
 }
@@ -61,7 +90,7 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker for the markers `expected` in `width`×`height` frames.
     pub fn new(config: TrackerConfig, expected: &[u32], width: usize, height: usize) -> Self {
-        Tracker { config, expected: expected.to_vec(), tracks: HashMap::new(), frames_since_full: u32::MAX, width, height }
+        Tracker { config, expected: expected.to_vec(), tracks: HashMap::new(), frames_since_full: u32::MAX, sweep: None, width, height }
     }
 
     /// Markers tracked now.
@@ -74,7 +103,13 @@ impl Tracker {
         let lost = self.expected.iter().any(|id| !self.tracks.contains_key(id));
         let due = self.frames_since_full >= self.config.full_search_every.saturating_sub(1)
             || (lost && self.frames_since_full >= self.config.lost_search_every.saturating_sub(1));
-        if due {
+        let tiles = self.config.full_search_tiles.max(1);
+        let tile = match self.sweep {
+            Some(next) => Some(next),
+            None if due => Some(0),
+            None => None,
+        };
+        if tiles == 1 && tile.is_some() {
             return SearchPlan::Full;
         }
         let mut windows: Vec<Window> = Vec::new();
@@ -87,13 +122,47 @@ impl Tracker {
                 windows.push(window);
             }
         }
-        SearchPlan::Windows(merge_overlapping(windows))
+        match tile {
+            Some(tile) => {
+                windows.push(self.tile(tile, tiles));
+                SearchPlan::Sweep { windows: merge_overlapping(windows), tile }
+            }
+            None => SearchPlan::Windows(merge_overlapping(windows)),
+        }
+    }
+
+    /// Tile `index` of a `tiles`-tile grid over the frame, with the configured overlap.
+    fn tile(&self, index: u32, tiles: u32) -> Window {
+        let (w, h) = (self.width as f64, self.height as f64);
+        // Columns: the divisor of `tiles` nearest to square tiles.
+        let ideal = (f64::from(tiles) * w / h.max(1.0)).sqrt();
+        let cols = (1..=tiles).filter(|c| tiles % c == 0).min_by(|a, b| (f64::from(*a) - ideal).abs().total_cmp(&(f64::from(*b) - ideal).abs())).unwrap_or(1);
+        let rows = tiles / cols;
+        let (col, row) = (index % cols, (index / cols).min(rows - 1));
+        let overlap = self.config.tile_overlap_px as f64 / 2.0;
+        let span = |i: u32, n: u32, size: f64| {
+            let lo = (f64::from(i) * size / f64::from(n) - overlap).max(0.0).floor();
+            let hi = (f64::from(i + 1) * size / f64::from(n) + overlap).min(size).ceil();
+            (lo as usize, (hi - lo) as usize)
+        };
+        let (x, width) = span(col, cols, w);
+        let (y, height) = span(row, rows, h);
+        Window { x, y, width, height }
     }
 
     /// What the frame's search found: marker id and its corners in pixels.
     pub fn update(&mut self, stamp_ns: i64, plan: &SearchPlan, found: &[(u32, [Vector2<f64>; 4])]) {
+        let tiles = self.config.full_search_tiles.max(1);
         self.frames_since_full = match plan {
             SearchPlan::Full => 0,
+            SearchPlan::Sweep { tile, .. } if tile + 1 >= tiles => {
+                self.sweep = None;
+                0
+            }
+            SearchPlan::Sweep { tile, .. } => {
+                self.sweep = Some(tile + 1);
+                self.frames_since_full.saturating_add(1)
+            }
             SearchPlan::Windows(_) => self.frames_since_full.saturating_add(1),
         };
         for track in self.tracks.values_mut() {
@@ -158,9 +227,13 @@ mod tests {
         [Vector2::new(cx - 16.0, cy - 16.0), Vector2::new(cx + 16.0, cy - 16.0), Vector2::new(cx + 16.0, cy + 16.0), Vector2::new(cx - 16.0, cy + 16.0)]
     }
 
+    fn whole_frame() -> TrackerConfig {
+        TrackerConfig { full_search_tiles: 1, ..TrackerConfig::default() }
+    }
+
     #[test]
     fn windows_follow_a_moving_marker_between_full_searches() {
-        let mut tracker = Tracker::new(TrackerConfig::default(), &[1], 1280, 720);
+        let mut tracker = Tracker::new(whole_frame(), &[1], 1280, 720);
         assert_eq!(tracker.plan(0), SearchPlan::Full, "nothing tracked yet");
         let mut fulls = 0;
         for frame in 0..90i64 {
@@ -185,7 +258,7 @@ mod tests {
 
     #[test]
     fn a_lost_marker_brings_full_searches_back() {
-        let mut tracker = Tracker::new(TrackerConfig::default(), &[1, 2], 1280, 720);
+        let mut tracker = Tracker::new(whole_frame(), &[1, 2], 1280, 720);
         let plan = tracker.plan(0);
         tracker.update(0, &plan, &[(1, square(100.0, 100.0))]);
         let mut plans = Vec::new();
@@ -208,6 +281,36 @@ mod tests {
             tracker.update(frame * FRAME_NS, &plan, &[]);
         }
         assert_eq!(tracker.tracked(), 0);
+    }
+
+    #[test]
+    fn a_sweep_covers_the_frame_in_overlapping_tiles_over_consecutive_frames() {
+        let config = TrackerConfig::default();
+        let mut tracker = Tracker::new(config, &[1], 1280, 720);
+        let mut tiles = Vec::new();
+        for frame in 0..4 {
+            let plan = tracker.plan(frame * FRAME_NS);
+            match &plan {
+                SearchPlan::Sweep { windows, tile } => {
+                    assert_eq!(*tile, frame as u32);
+                    tiles.push(windows[0]);
+                }
+                other => panic!("frame {frame}: {other:?}"),
+            }
+            tracker.update(frame * FRAME_NS, &plan, &[]);
+        }
+        assert!(tracker.plan(4 * FRAME_NS).is_idle(), "the sweep is over and nothing is tracked");
+        // Every pixel in some tile, and every 64-px square wholly inside one.
+        for v in (0..720).step_by(8) {
+            for u in (0..1280).step_by(8) {
+                let inside = |w: &Window, x: usize, y: usize| x >= w.x && x < w.x + w.width && y >= w.y && y < w.y + w.height;
+                assert!(tiles.iter().any(|t| inside(t, u, v)), "({u}, {v}) in no tile: {tiles:?}");
+                let (u1, v1) = ((u + 63).min(1279), (v + 63).min(719));
+                assert!(tiles.iter().any(|t| inside(t, u, v) && inside(t, u1, v1)), "a marker at ({u}, {v}) is split: {tiles:?}");
+            }
+        }
+        let largest = tiles.iter().map(Window::area).max().expect("tiles");
+        assert!(largest < 1280 * 720 / 3, "tile of {largest} px");
     }
 
     #[test]
