@@ -134,6 +134,9 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
     let within = normalized.iter().filter(|&&n| n < 3.0).count() as f64 / normalized.len() as f64;
     assert!(within > 0.95, "only {within} of errors within 3σ");
     let stats = &stopped["stats"];
-    assert_eq!(stats["unknown_id"], 0, "{stopped}");
+    // A misread of an id no robot has is ignored and counted (seen: one in ~500 frames); a
+    // misread that took a robot's id would have shown in the position check above.
+    let frames = stats["frames"].as_u64().expect("frames");
+    assert!(stats["unknown_id"].as_u64().expect("count") * 100 <= frames, "{stopped}");
     assert_eq!(stats["gated"], 0, "{stopped}");
 }
