@@ -6,6 +6,7 @@ mod calibrate;
 mod config;
 mod detect;
 mod eval;
+mod render_frames;
 mod render_views;
 mod run;
 mod sources;
@@ -31,6 +32,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Write the ChArUco calibration views the simulated camera of a config sees.
     RenderViews(render_views::RenderViewsArgs),
+    /// Write frames of the simulated camera (robots circling) as PNG files and a video.
+    RenderFrames(render_frames::RenderFramesArgs),
     /// Run the ground-truth service: frames in, GroundTruth on Zenoh out.
     Run(run::RunArgs),
 }
@@ -43,5 +46,6 @@ fn main() -> Result<()> {
         Command::Eval(args) => eval::run(&args),
         Command::Run(args) => run::run(args),
         Command::RenderViews(args) => render_views::run(&args),
+        Command::RenderFrames(args) => render_frames::run(&args),
     }
 }
