@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::baselines::{pnp_marker_pose, LinearMap};
 use crate::calibration::{calibrate_charuco, CalibrationError, CharucoBoard};
 use crate::detect::{DetectError, DetectorConfig, FamilySpec, MarkerDetector};
 use crate::effects::{Effects, SplitMix};
@@ -18,9 +19,35 @@ use crate::registration::{register, RegistrationError};
 use crate::render::{Renderer, Scene};
 use crate::rig::{board_in_view, ArenaSpec, MarkerPrinter, RigSpec};
 
+/// How marker corners become poses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvalMethod {
+    /// Ours: undistorted rays met with the plane at the marker's height, a rigid 2D fit.
+    Plane,
+    /// A 6-DoF PnP per marker (IPPE for squares), then the registration.
+    Pnp,
+    /// The seed team's: an affine pixel-to-floor map fitted to the anchors' centres.
+    Linear,
+}
+
+impl std::str::FromStr for EvalMethod {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "plane" => Ok(EvalMethod::Plane),
+            "pnp" => Ok(EvalMethod::Pnp),
+            "linear" => Ok(EvalMethod::Linear),
+            other => Err(format!("{other}: expected plane, pnp or linear")),
+        }
+    }
+}
+
 /// What to evaluate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvalConfig {
+    /// How poses are computed (ours, or a baseline to compare with).
+    pub method: EvalMethod,
     /// The robots' (and anchors') marker family.
     pub family: FamilySpec,
     /// Frames of robots at random poses.
@@ -50,6 +77,7 @@ impl EvalConfig {
     /// floor, blur σ 1 px, noise σ 3, uneven light, four robots per frame.
     pub fn standard(family: FamilySpec, frames: usize) -> Self {
         EvalConfig {
+            method: EvalMethod::Plane,
             family,
             frames,
             robots: 4,
@@ -70,6 +98,8 @@ impl EvalConfig {
 pub struct EvalReport {
     /// The family evaluated.
     pub family: String,
+    /// The method (plane: ours).
+    pub method: String,
     /// Frames rendered.
     pub frames: usize,
     /// Median position error, millimetres.
@@ -200,6 +230,12 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
         }
     }
     let registration = register(&camera, &observations)?;
+    // The seed team's map, fitted to the anchors' centres (pixel → floor).
+    let linear = {
+        let centres: Vec<nalgebra::Vector2<f64>> = observations.iter().map(|(_, c)| c.iter().sum::<nalgebra::Vector2<f64>>() / 4.0).collect();
+        let world: Vec<nalgebra::Vector2<f64>> = observations.iter().map(|(a, _)| nalgebra::Vector2::new(a.pose[0], a.pose[1])).collect();
+        LinearMap::fit(&centres, &world)
+    };
     let true_position = config.rig.world_from_camera().translation.vector;
     let registration_position_err_mm = (registration.world_from_camera.translation.vector - true_position).norm() * 1e3;
 
@@ -229,16 +265,35 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
         render_times.push(started.elapsed().as_secs_f64() * 1e3);
         let started = Instant::now();
         let detections = pipeline.detector_mut().detect(&image)?;
-        let found = pipeline.observe(&detections, index as i64 * 33_000_000);
+        let found: Vec<(u32, PlanarPose, Option<f64>)> = match config.method {
+            EvalMethod::Plane => pipeline
+                .observe(&detections, index as i64 * 33_000_000)
+                .iter()
+                .map(|o| (o.robot_id, o.pose, Some(((o.covariance[(0, 0)] + o.covariance[(1, 1)]) / 2.0).sqrt())))
+                .collect(),
+            EvalMethod::Pnp | EvalMethod::Linear => detections
+                .iter()
+                .filter(|d| robots.iter().any(|r| r.marker_id == d.id))
+                .filter_map(|d| {
+                    let corners = detector.canonical_corners(d);
+                    let pose = match config.method {
+                        EvalMethod::Linear => linear.as_ref().map(|map| map.marker_pose(&corners)),
+                        _ => pnp_marker_pose(&camera, &registration.world_from_camera, &corners, config.marker_size_m).ok(),
+                    };
+                    pose.map(|p| (d.id, p, None))
+                })
+                .collect(),
+        };
         times.push(started.elapsed().as_secs_f64() * 1e3);
         misread += detections.iter().filter(|d| !known.contains(&d.id)).count() as u64;
-        for observation in &found {
-            let Some((_, truth)) = placed.iter().find(|(r, _)| r.robot_id == observation.robot_id) else { continue };
-            let error = (observation.pose.x - truth.x).hypot(observation.pose.y - truth.y);
+        for (robot_id, pose, sigma) in &found {
+            let Some((_, truth)) = placed.iter().find(|(r, _)| r.robot_id == *robot_id) else { continue };
+            let error = (pose.x - truth.x).hypot(pose.y - truth.y);
             position_errors.push(error * 1e3);
-            heading_errors.push(wrap_angle(observation.pose.theta - truth.theta).abs().to_degrees());
-            let sigma = ((observation.covariance[(0, 0)] + observation.covariance[(1, 1)]) / 2.0).sqrt();
-            nees.push((error / sigma).powi(2) / 2.0);
+            heading_errors.push(wrap_angle(pose.theta - truth.theta).abs().to_degrees());
+            if let Some(sigma) = sigma {
+                nees.push((error / sigma).powi(2) / 2.0);
+            }
         }
     }
     for v in [&mut position_errors, &mut heading_errors, &mut times, &mut render_times] {
@@ -247,6 +302,7 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
     let nees_rms = (nees.iter().sum::<f64>() / nees.len().max(1) as f64).sqrt();
     Ok(EvalReport {
         family: config.family.to_string(),
+        method: format!("{:?}", config.method).to_lowercase(),
         frames: config.frames,
         position_err_mm_median: percentile(&position_errors, 0.5),
         position_err_mm_p99: percentile(&position_errors, 0.99),

@@ -3,6 +3,7 @@
 //! camera in the simulator and the tests, and the ground-truth service.
 #![warn(missing_docs)]
 
+pub mod baselines;
 pub mod calibration;
 pub mod camera;
 pub mod cv;

@@ -19,6 +19,10 @@ pub struct EvalArgs {
     /// Seed of poses, views and noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// plane (ours), or a baseline to compare with: pnp (6-DoF PnP per marker, IPPE_SQUARE) or
+    /// linear (the seed team's affine pixel-to-floor map from the anchors).
+    #[arg(long, default_value = "plane")]
+    method: overhead_cam::eval::EvalMethod,
     /// Fit the markers on the floor plane (shows what the height correction buys).
     #[arg(long)]
     ignore_height: bool,
@@ -52,6 +56,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     config.robots = args.robots;
     config.seed = args.seed;
     config.ignore_height = args.ignore_height;
+    config.method = args.method;
     config.detector.decimation = args.decimation;
     config.detector.threads = args.threads;
     config.detector.aruco_refinement = args.aruco_refinement;
@@ -70,8 +75,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let report = evaluate(&config)?;
     if !args.json {
         eprintln!(
-            "{}: position median {:.2} mm, p99 {:.2} mm; heading median {:.3}°; {} of {} markers; {:.1} ms per frame",
+            "{} ({:?}): position median {:.2} mm, p99 {:.2} mm; heading median {:.3}°; {} of {} markers; {:.1} ms per frame",
             report.family,
+            args.method,
             report.position_err_mm_median,
             report.position_err_mm_p99,
             report.heading_err_deg_median,
