@@ -1,9 +1,10 @@
 //! The per-robot agent: omni-wheel kinematics, encoder handling, LiDAR odometry, EKF fusion,
 //! the RPLidar and Dynamixel drivers and the agent runtime.
 //!
-//! Here so far (issue 3): [`kinematics`], [`se2`], [`encoders`], [`control`] (the wheel
-//! speed loop) and [`odometry`] (wheel odometry). LiDAR odometry, fusion, the drivers and the
-//! runtime come with issues 4 and 8.
+//! Here so far: [`kinematics`], [`se2`], [`encoders`], [`control`] (the wheel speed loop),
+//! [`odometry`] (wheel odometry), [`lidar`] (LiDAR odometry), [`fusion`] (the EKF) and
+//! [`localizer`] (one robot's pipeline), and the `swarm-agent` binary for the simulator. The
+//! RPLidar and Dynamixel drivers come with issue 8.
 #![warn(missing_docs)]
 
 pub mod ax12w;

@@ -121,7 +121,8 @@ pub struct EvalReport {
     pub expected: usize,
     /// Detections whose id is no robot's and no anchor's (misreads).
     pub misread: u64,
-    /// Position errors divided by the reported σ: their RMS should be near 1.
+    /// Position errors divided by the reported σ: their RMS should be near 1 (null for the
+    /// baselines, which report no covariance).
     pub position_nees_rms: f64,
     /// Calibration's RMS reprojection error, pixels.
     pub calibration_rms_px: f64,
@@ -203,19 +204,25 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank.min(sorted.len() - 1)]
 }
 
-/// Runs the evaluation.
-pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
-    let mut rng = SplitMix::new(config.seed);
-    let true_camera = config.rig.camera();
-    let renderer = Renderer::new(true_camera, config.rig.world_from_camera());
+/// The simulated camera as a user would set it up: calibrated from rendered ChArUco views,
+/// registered from three rendered frames of the empty arena's anchors.
+struct SetUp {
+    renderer: Renderer,
+    calibration: crate::calibration::Calibration,
+    registration: crate::registration::Registration,
+    /// Anchor observations the registration used.
+    observations: Vec<(crate::registration::Anchor, [nalgebra::Vector2<f64>; 4])>,
+    detector: MarkerDetector,
+    arena: ArenaSpec,
+    printer: MarkerPrinter,
+    robots: Vec<RobotMarker>,
+}
 
-    // 1. Calibrate from rendered ChArUco views, as a user would with `overhead-cam calibrate`.
+fn set_up(config: &EvalConfig, rng: &mut SplitMix) -> Result<SetUp, EvalError> {
+    let renderer = Renderer::new(config.rig.camera(), config.rig.world_from_camera());
     let board = calibration_board();
-    let views = calibration_views(&renderer, &board, config.calibration_views, &config.effects, &mut rng)?;
+    let views = calibration_views(&renderer, &board, config.calibration_views, &config.effects, rng)?;
     let calibration = calibrate_charuco(&views, &board)?;
-    let camera = calibration.camera;
-
-    // 2. Register from the floor anchors of an empty arena (three frames).
     let mut detector = MarkerDetector::new(&config.family, &config.detector)?;
     let arena = ArenaSpec::default_arena(FIRST_ANCHOR_ID);
     let mut printer = MarkerPrinter::default();
@@ -229,7 +236,19 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
             }
         }
     }
-    let registration = register(&camera, &observations)?;
+    let registration = register(&calibration.camera, &observations)?;
+    let robots = (1..=config.robots as u32)
+        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: config.marker_size_m, height_m: config.marker_height_m, robot_from_marker: [0.0; 3] })
+        .collect();
+    Ok(SetUp { renderer, calibration, registration, observations, detector, arena, printer, robots })
+}
+
+/// Runs the evaluation.
+pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
+    let mut rng = SplitMix::new(config.seed);
+    let true_camera = config.rig.camera();
+    let SetUp { renderer, calibration, registration, observations, detector, arena, mut printer, robots } = set_up(config, &mut rng)?;
+    let camera = calibration.camera;
     // The seed team's map, fitted to the anchors' centres (pixel → floor).
     let linear = {
         let centres: Vec<nalgebra::Vector2<f64>> = observations.iter().map(|(_, c)| c.iter().sum::<nalgebra::Vector2<f64>>() / 4.0).collect();
@@ -239,10 +258,7 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
     let true_position = config.rig.world_from_camera().translation.vector;
     let registration_position_err_mm = (registration.world_from_camera.translation.vector - true_position).norm() * 1e3;
 
-    // 3. Robots at random poses, the whole pipeline per frame.
-    let robots: Vec<RobotMarker> = (1..=config.robots as u32)
-        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: config.marker_size_m, height_m: config.marker_height_m, robot_from_marker: [0.0; 3] })
-        .collect();
+    // Robots at random poses, the whole pipeline per frame.
     let pipeline_config = PipelineConfig {
         ignore_height: config.ignore_height,
         // Every frame is a new random placement: no gate.
@@ -299,7 +315,8 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
     for v in [&mut position_errors, &mut heading_errors, &mut times, &mut render_times] {
         v.sort_by(f64::total_cmp);
     }
-    let nees_rms = (nees.iter().sum::<f64>() / nees.len().max(1) as f64).sqrt();
+    // Baselines report no covariance: no NEES (null in the JSON).
+    let nees_rms = if nees.is_empty() { f64::NAN } else { (nees.iter().sum::<f64>() / nees.len() as f64).sqrt() };
     Ok(EvalReport {
         family: config.family.to_string(),
         method: format!("{:?}", config.method).to_lowercase(),
@@ -368,25 +385,8 @@ pub fn evaluate_tracking(config: &EvalConfig, tracking: crate::tracker::TrackerC
     use swarm_protocols::Stamp;
 
     let mut rng = SplitMix::new(config.seed);
-    let renderer = Renderer::new(config.rig.camera(), config.rig.world_from_camera());
-    let board = calibration_board();
-    let views = calibration_views(&renderer, &board, config.calibration_views, &config.effects, &mut rng)?;
-    let camera = calibrate_charuco(&views, &board)?.camera;
-    let detector = MarkerDetector::new(&config.family, &config.detector)?;
-    let arena = ArenaSpec::default_arena(FIRST_ANCHOR_ID);
-    let mut printer = MarkerPrinter::default();
-    let empty = arena.scene(&detector, &mut printer, &[])?;
-    let image = frame(&renderer, &empty, &config.effects, rng.next_u64());
-    let mut anchor_detector = MarkerDetector::new(&config.family, &config.detector)?;
-    let observations: Vec<_> = anchor_detector
-        .detect(&image)?
-        .into_iter()
-        .filter_map(|d| arena.anchors.iter().find(|a| a.id == d.id).map(|a| (*a, detector.canonical_corners(&d))))
-        .collect();
-    let registration = register(&camera, &observations)?;
-    let robots: Vec<RobotMarker> = (1..=config.robots as u32)
-        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: config.marker_size_m, height_m: config.marker_height_m, robot_from_marker: [0.0; 3] })
-        .collect();
+    let SetUp { renderer, calibration, registration, detector, arena, mut printer, robots, .. } = set_up(config, &mut rng)?;
+    let camera = calibration.camera;
     let pipeline = FramePipeline::new(
         MarkerDetector::new(&config.family, &config.detector)?,
         camera,

@@ -85,7 +85,8 @@ impl SimCamera {
                 }
             }
         }
-        let offset = (self.rng.next_u64() as usize) % (NOISE_BANK - w * h.min(NOISE_BANK / w.max(1)));
+        // A fresh stretch of the bank each frame (it wraps around).
+        let offset = (self.rng.next_u64() % NOISE_BANK as u64) as usize;
         let pixels = values
             .iter()
             .enumerate()
