@@ -8,6 +8,7 @@
 //! [`odometry`] (the per-scan pipeline).
 
 pub mod cloud;
+pub mod cylinders;
 pub mod icp;
 pub mod normals;
 pub mod odometry;
