@@ -1,5 +1,8 @@
-//! Swarm coordination, sans-IO: it will own the peer table, the task state machine of seed 003,
-//! the task-master election, formation and path planning, and path following (issue 6).
-//!
-//! Nothing lives here yet; the crate exists so the workspace has its final shape.
+//! Swarm coordination without a central server, sans-IO: events and time in, messages and
+//! commands out. Here so far (issue 6): [`formation`] (slots around the object and the optimal
+//! assignment of robots to them) and [`paths`] (collision-free, time-coordinated paths through
+//! the arena). The peer table, the task state machine, the election and path following come next.
 #![warn(missing_docs)]
+
+pub mod formation;
+pub mod paths;
