@@ -20,4 +20,5 @@ pub mod record;
 pub mod rng;
 pub mod robot;
 pub mod script;
+pub mod twist_drive;
 pub mod world;

@@ -8,16 +8,17 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::Arc;
 
-use swarm_agent::control::{WheelSpeedConfig, WheelSpeedController};
-use swarm_agent::kinematics::{BodyTwist, Drive};
+use swarm_agent::control::WheelSpeedConfig;
+use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::odometry::MotionPrior;
-use swarm_agent::odometry::{OdometryStep, WheelOdometry, WheelOdometryConfig};
+use swarm_agent::odometry::OdometryStep;
 use swarm_agent::se2::{compose, inverse, wrap_angle};
-use swarm_protocols::{MessageCounter, Point2, Pose2, RobotId, Stamp, WheelCommands, WheelReadings};
+use swarm_protocols::{Point2, Pose2, RobotId, Stamp, WheelCommands, WheelReadings};
 
 use crate::engine::{Output, Sim, SimConfig, SimError};
 use crate::geometry::{Circle, Scene};
 use crate::rng::SimRng;
+use crate::twist_drive::TwistDrive;
 use crate::world::World;
 
 /// What the robots do.
@@ -210,20 +211,15 @@ struct Driven {
     id: RobotId,
     plan: Plan,
     room: Room,
-    drive: Drive,
-    odometry: WheelOdometry,
+    wheels: TwistDrive,
     /// Odometry steps kept for the caller, if asked for.
     kept: Option<Vec<OdometryStep>>,
-    controllers: Vec<WheelSpeedController>,
-    last_stamp: Option<f64>,
-    counter: MessageCounter,
 }
 
 /// Drives every robot of a world along a trajectory.
 pub struct ScriptedDriver {
     config: ScriptConfig,
     robots: Vec<Driven>,
-    incarnation: u64,
 }
 
 impl fmt::Debug for ScriptedDriver {
@@ -236,7 +232,6 @@ impl ScriptedDriver {
     /// A driver for every robot in `world`, each with its own random stream from `seed`.
     pub fn new(world: &World, trajectory: Trajectory, config: ScriptConfig, sim: &SimConfig) -> Result<Self, SimError> {
         let scene = Arc::new(world.scene());
-        let incarnation = sim.incarnation;
         let mut rng = SimRng::new(sim.seed ^ 0x5c41_97e0);
         let mut robots = Vec::new();
         for spec in &world.robots {
@@ -276,21 +271,15 @@ impl ScriptedDriver {
                     rng: rng.fork(u64::from(spec.id.0)),
                 },
             };
-            let drive = sim.robot.drive()?;
-            let wheels = drive.wheel_count();
             robots.push(Driven {
                 id: spec.id,
                 plan,
                 room,
-                odometry: WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(wheels)),
+                wheels: TwistDrive::new(spec.id, sim, &config.wheel_speed)?,
                 kept: None,
-                drive,
-                controllers: (0..wheels).map(|_| WheelSpeedController::new(config.wheel_speed.clone())).collect(),
-                last_stamp: None,
-                counter: MessageCounter::new(incarnation),
             });
         }
-        Ok(Self { config, robots, incarnation })
+        Ok(Self { config, robots })
     }
 
     /// The figure eight's size for each robot, metres (0: too cramped, it stands still).
@@ -313,7 +302,7 @@ impl ScriptedDriver {
     /// started (`None` until every wheel is tracked).
     pub fn take_odometry(&mut self, id: RobotId) -> (Option<Stamp>, Vec<OdometryStep>) {
         match self.robots.iter_mut().find(|r| r.id == id) {
-            Some(robot) => (robot.odometry.origin(), robot.kept.as_mut().map(std::mem::take).unwrap_or_default()),
+            Some(robot) => (robot.wheels.odometry_origin(), robot.kept.as_mut().map(std::mem::take).unwrap_or_default()),
             None => (None, Vec::new()),
         }
     }
@@ -323,40 +312,16 @@ impl ScriptedDriver {
         let config = &self.config;
         let robot = self.robots.iter_mut().find(|r| r.id == readings.robot_id)?;
         let t = readings.stamp_ns.as_nanos() as f64 * 1e-9;
-        let dt = robot.last_stamp.map_or(0.0, |last| t - last);
-        robot.last_stamp = Some(t);
-        // The odometry runs the wheels' unwrappers; each wheel's own speed estimate closes its
-        // loop (a wheel not tracked yet, say stopped in its blind zone, runs open loop).
-        // (The sim's readings are in order and complete, so an update error cannot happen.)
-        if let Ok(Some(step)) = robot.odometry.update(readings) {
-            if let Some(kept) = robot.kept.as_mut() {
-                kept.push(step);
-            }
-        }
-        let measured: Vec<Option<f64>> =
-            robot.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
         let planned = if t < config.hold_s { None } else { robot.plan.at(t - config.hold_s, &robot.room, config) };
         let twist = match planned {
             None => BodyTwist::default(),
             Some(planned) => steer(config, &planned, &world_from_base),
         };
-        let targets = robot.drive.inverse(&twist);
-        let words = robot
-            .controllers
-            .iter_mut()
-            .zip(targets.iter().zip(&measured))
-            .map(|(c, (&target, speed))| match speed {
-                Some(speed) if dt > 0.0 => c.step(target, *speed, dt),
-                _ => c.open_loop(target),
-            })
-            .collect();
-        Some(WheelCommands {
-            robot_id: robot.id,
-            incarnation: self.incarnation,
-            message_id: robot.counter.next_id(),
-            stamp_ns: readings.stamp_ns,
-            moving_speed_raw: words,
-        })
+        let (command, step) = robot.wheels.command(readings, &twist);
+        if let (Some(step), Some(kept)) = (step, robot.kept.as_mut()) {
+            kept.push(step);
+        }
+        Some(command)
     }
 }
 
