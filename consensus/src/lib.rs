@@ -7,4 +7,6 @@
 
 pub mod follow;
 pub mod formation;
+pub mod netsim;
 pub mod paths;
+pub mod task;
