@@ -1,8 +1,9 @@
 //! Swarm coordination without a central server, sans-IO: events and time in, messages and
-//! commands out. Here so far (issue 6): [`formation`] (slots around the object and the optimal
-//! assignment of robots to them) and [`paths`] (collision-free, time-coordinated paths through
-//! the arena) and [`follow`] (holonomic path following to a body twist). The peer table, the task
-//! state machine and the election come next.
+//! commands out. Here so far (issue 6): [`task`] (the task state machine and the majority
+//! election), [`netsim`] (the protocol over a seeded faulty network, for `consensus-sim`),
+//! [`formation`] (slots around the object and the optimal assignment), [`paths`]
+//! (collision-free, time-coordinated paths) and [`follow`] (holonomic path following to a body
+//! twist). The peer table and the wiring into the agent come next.
 #![warn(missing_docs)]
 
 pub mod follow;

@@ -55,6 +55,8 @@ pub struct RunReport {
     pub master: Option<Id>,
     /// Its term.
     pub term: u64,
+    /// Every state change any robot made.
+    pub transitions: std::collections::BTreeSet<(crate::task::State, crate::task::State)>,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
@@ -201,6 +203,7 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
         let Some(node) = nodes[i].as_mut() else { continue };
         // Keep the persistent state on "disk" as it changes.
         disks[i] = node.persistent().clone();
+        report.transitions.extend(node.take_transitions());
         for command in node.take_commands() {
             match command {
                 Command::Drive { master, term } => {

@@ -421,7 +421,9 @@ impl TaskNode {
             if self.persistent.object.is_none() {
                 self.persistent.object = Some(*object);
                 self.waiting_since_ms = now_ms;
-                self.set_state(State::Consensus);
+                if self.state == State::Idle {
+                    self.set_state(State::Consensus);
+                }
             }
         }
         self.adopt_term(message.term, now_ms);
