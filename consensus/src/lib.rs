@@ -3,11 +3,12 @@
 //! election), [`netsim`] (the protocol over a seeded faulty network, for `consensus-sim`),
 //! [`formation`] (slots around the object and the optimal assignment), [`paths`]
 //! (collision-free, time-coordinated paths) and [`follow`] (holonomic path following to a body
-//! twist). The peer table and the wiring into the agent come next.
+//! twist) and [`peers`] (the peer table). The wiring into the agent comes next.
 #![warn(missing_docs)]
 
 pub mod follow;
 pub mod formation;
 pub mod netsim;
 pub mod paths;
+pub mod peers;
 pub mod task;
