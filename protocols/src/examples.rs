@@ -8,7 +8,7 @@ use crate::messages::sim::{
 };
 use crate::messages::swarm::{
     GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
-    TaskSuccessful,
+    TaskDone, TaskProgress, TaskSuccessful, TaskVote,
 };
 use crate::types::{Covariance, Point2, Pose2, RobotId, Stamp};
 
@@ -117,6 +117,36 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 ],
             }
             .into(),
+        ),
+        (
+            Topic::Task(RobotId(2)),
+            TaskVote {
+                robot_id: RobotId(2),
+                incarnation: 1_764_999_100,
+                message_id: 311,
+                term: 1,
+                stamp_ns: Stamp(T0 + 8_000_000),
+                candidate: RobotId(1),
+                granted: true,
+            }
+            .into(),
+        ),
+        (
+            Topic::Task(RobotId(2)),
+            TaskProgress {
+                robot_id: RobotId(2),
+                incarnation: 1_764_999_100,
+                message_id: 312,
+                term: 1,
+                stamp_ns: Stamp(T0 + 13_000_000),
+                task_master: RobotId(1),
+                arrived: false,
+            }
+            .into(),
+        ),
+        (
+            Topic::Task(RobotId(1)),
+            TaskDone { robot_id: RobotId(1), incarnation: 1_764_999_000, message_id: 990, term: 1, stamp_ns: Stamp(T0 + 2_500_000_000) }.into(),
         ),
     ]
 }

@@ -46,7 +46,7 @@ pub use messages::sim::{
 };
 pub use messages::swarm::{
     GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
-    TaskSuccessful, MAX_PATH_WAYPOINTS, MAX_SWARM_ROBOTS,
+    TaskDone, TaskProgress, TaskSuccessful, TaskVote, MAX_PATH_WAYPOINTS, MAX_SWARM_ROBOTS,
 };
 pub use receive::{allowed_kinds, decode_on_key, Received};
 pub use sequence::{incarnation_at, Arrival, MessageCounter, SequenceTracker};

@@ -19,7 +19,16 @@ pub enum Received {
 pub fn allowed_kinds(topic: &Topic) -> &'static [&'static str] {
     match topic {
         Topic::Probe(_) => &["probe"],
-        Topic::Task(_) => &["object_detected", "task", "task_conflict", "task_successful", "path_following"],
+        Topic::Task(_) => &[
+            "object_detected",
+            "task",
+            "task_conflict",
+            "task_successful",
+            "path_following",
+            "task_vote",
+            "task_progress",
+            "task_done",
+        ],
         Topic::GroundTruth(_) => &["ground_truth"],
         Topic::Alive(_) => &[],
         Topic::SimScan(_) => &["scan"],

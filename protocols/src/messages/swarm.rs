@@ -232,6 +232,82 @@ impl Validate for TaskSuccessful {
 }
 
 wire_struct! {
+    /// A vote in the task-master election: granted or refused to `candidate` for `term`. Each
+    /// robot grants at most one vote per term.
+    pub struct TaskVote {
+        /// The voter.
+        pub robot_id: RobotId,
+        /// The sender's incarnation.
+        pub incarnation: u64,
+        /// Grows by one per message within the incarnation.
+        pub message_id: u64,
+        /// The voter's term.
+        pub term: u64,
+        /// When the vote was cast.
+        pub stamp_ns: Stamp,
+        /// The candidate voted on.
+        pub candidate: RobotId,
+        /// Granted or refused.
+        pub granted: bool,
+    }
+}
+
+impl Validate for TaskVote {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+wire_struct! {
+    /// A robot's answer to its master's `path_following` (or `task_successful`): it follows,
+    /// and whether it is in its slot. The master's majority lease counts these.
+    pub struct TaskProgress {
+        /// The robot answering.
+        pub robot_id: RobotId,
+        /// The sender's incarnation.
+        pub incarnation: u64,
+        /// Grows by one per message within the incarnation.
+        pub message_id: u64,
+        /// The robot's term.
+        pub term: u64,
+        /// When it answered.
+        pub stamp_ns: Stamp,
+        /// The master answered.
+        pub task_master: RobotId,
+        /// In its slot.
+        pub arrived: bool,
+    }
+}
+
+impl Validate for TaskProgress {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+wire_struct! {
+    /// The master: every robot is in its slot, the formation of `term` is complete.
+    pub struct TaskDone {
+        /// The master.
+        pub robot_id: RobotId,
+        /// The sender's incarnation.
+        pub incarnation: u64,
+        /// Grows by one per message within the incarnation.
+        pub message_id: u64,
+        /// The master's term.
+        pub term: u64,
+        /// When the formation was complete.
+        pub stamp_ns: Stamp,
+    }
+}
+
+impl Validate for TaskDone {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+wire_struct! {
     /// One robot's path: waypoints in the world frame, each with the heading to hold there.
     pub struct RobotPath {
         /// The robot that must follow it.
@@ -281,6 +357,9 @@ message_family! {
     "task_conflict" => TaskConflict(TaskConflict),
     "task_successful" => TaskSuccessful(TaskSuccessful),
     "path_following" => PathFollowing(PathFollowing),
+    "task_vote" => TaskVote(TaskVote),
+    "task_progress" => TaskProgress(TaskProgress),
+    "task_done" => TaskDone(TaskDone),
 }
 
 impl SwarmMessage {
@@ -295,6 +374,9 @@ impl SwarmMessage {
             Self::TaskConflict(m) => m.robot_id,
             Self::TaskSuccessful(m) => m.robot_id,
             Self::PathFollowing(m) => m.robot_id,
+            Self::TaskVote(m) => m.robot_id,
+            Self::TaskProgress(m) => m.robot_id,
+            Self::TaskDone(m) => m.robot_id,
         }
     }
 
@@ -307,6 +389,9 @@ impl SwarmMessage {
             Self::TaskConflict(m) => Some(m.term),
             Self::TaskSuccessful(m) => Some(m.term),
             Self::PathFollowing(m) => Some(m.term),
+            Self::TaskVote(m) => Some(m.term),
+            Self::TaskProgress(m) => Some(m.term),
+            Self::TaskDone(m) => Some(m.term),
         }
     }
 
@@ -320,6 +405,9 @@ impl SwarmMessage {
             Self::TaskConflict(m) => (m.incarnation, m.message_id),
             Self::TaskSuccessful(m) => (m.incarnation, m.message_id),
             Self::PathFollowing(m) => (m.incarnation, m.message_id),
+            Self::TaskVote(m) => (m.incarnation, m.message_id),
+            Self::TaskProgress(m) => (m.incarnation, m.message_id),
+            Self::TaskDone(m) => (m.incarnation, m.message_id),
         }
     }
 }
