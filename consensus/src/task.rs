@@ -60,8 +60,8 @@ pub enum Body {
     },
     /// The sender is master of the message's term.
     TaskSuccessful {
-        /// The object.
-        object: [f64; 2],
+        /// The object, when the sender attaches it (the wire message does not carry it).
+        object: Option<[f64; 2]>,
     },
     /// The master's command, repeated as its heartbeat: every robot to its slot.
     PathFollowing {
@@ -70,6 +70,8 @@ pub enum Body {
     },
     /// A robot's answer to the master: it is following, and whether it is in its slot.
     Progress {
+        /// The master answered.
+        master: Id,
         /// In its slot.
         arrived: bool,
     },
@@ -367,9 +369,7 @@ impl TaskNode {
         self.answers = votes.iter().map(|&id| (id, (now_ms, false))).collect();
         // The first term had no master before it; later ones may have had one still driving.
         self.command_from_ms = if self.persistent.term > 1 { now_ms + self.config.takeover_wait_ms() } else { now_ms };
-        if let Some(object) = self.persistent.object {
-            self.send(Body::TaskSuccessful { object });
-        }
+        self.send(Body::TaskSuccessful { object: self.persistent.object });
         // Planning is instantaneous here (the formation planner runs in the agent): command.
         self.heartbeat(now_ms);
         self.set_state(if self.arrived { State::Task } else { State::PathFollowing });
@@ -390,9 +390,7 @@ impl TaskNode {
         }
         if now_ms < self.command_from_ms {
             // Taking over: announce, gather answers, command nobody yet.
-            if let Some(object) = self.persistent.object {
-                self.send(Body::TaskSuccessful { object });
-            }
+            self.send(Body::TaskSuccessful { object: self.persistent.object });
             return;
         }
         self.send(Body::PathFollowing { slots: self.swarm.clone() });
@@ -417,9 +415,14 @@ impl TaskNode {
             return;
         }
         self.depth = self.depth.max(message.depth);
-        if let Body::ObjectDetected { object } | Body::Task { object } | Body::TaskSuccessful { object } = &message.body {
+        let learned = match &message.body {
+            Body::ObjectDetected { object } | Body::Task { object } => Some(*object),
+            Body::TaskSuccessful { object } => *object,
+            _ => None,
+        };
+        if let Some(object) = learned {
             if self.persistent.object.is_none() {
-                self.persistent.object = Some(*object);
+                self.persistent.object = Some(object);
                 self.waiting_since_ms = now_ms;
                 if self.state == State::Idle {
                     self.set_state(State::Consensus);
@@ -467,7 +470,7 @@ impl TaskNode {
                 self.master = Some((message.from, now_ms));
                 self.waiting_since_ms = now_ms;
                 if let Body::TaskSuccessful { .. } = message.body {
-                    self.send(Body::Progress { arrived: self.arrived });
+                    self.send(Body::Progress { master: message.from, arrived: self.arrived });
                 }
                 if let Body::PathFollowing { .. } = message.body {
                     if self.driving.map(|(m, t, _)| (m, t)) != Some((message.from, term)) {
@@ -477,11 +480,11 @@ impl TaskNode {
                     if matches!(self.state, State::Consensus | State::Reassign | State::Idle) {
                         self.set_state(if self.arrived { State::Task } else { State::PathFollowing });
                     }
-                    self.send(Body::Progress { arrived: self.arrived });
+                    self.send(Body::Progress { master: message.from, arrived: self.arrived });
                 }
             }
-            Body::Progress { arrived } => {
-                if message.term == term && self.is_master() {
+            Body::Progress { master, arrived } => {
+                if message.term == term && *master == self.me && self.is_master() {
                     self.answers.insert(message.from, (now_ms, *arrived));
                 }
             }
