@@ -3,7 +3,8 @@
 //! election), [`netsim`] (the protocol over a seeded faulty network, for `consensus-sim`),
 //! [`formation`] (slots around the object and the optimal assignment), [`paths`]
 //! (collision-free, time-coordinated paths) and [`follow`] (holonomic path following to a body
-//! twist) and [`peers`] (the peer table). The wiring into the agent comes next.
+//! twist), [`peers`] (the peer table) and [`wire`] (the node's messages as the wire's). The
+//! wiring into the agent comes next.
 #![warn(missing_docs)]
 
 pub mod follow;
@@ -12,3 +13,4 @@ pub mod netsim;
 pub mod paths;
 pub mod peers;
 pub mod task;
+pub mod wire;
