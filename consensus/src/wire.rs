@@ -59,7 +59,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
                         .iter()
                         .find(|p| p.robot_id == RobotId(id))
                         .cloned()
-                        .unwrap_or(RobotPath { robot_id: RobotId(id), waypoints: Vec::new() })
+                        .unwrap_or(RobotPath { robot_id: RobotId(id), depart_ns: Stamp(0), waypoints: Vec::new() })
                 })
                 .collect();
             PathFollowing { robot_id, incarnation, message_id, term, stamp_ns, paths }.into()
@@ -113,7 +113,7 @@ mod tests {
             Body::TaskDone,
         ];
         let mut counter = MessageCounter::new(7);
-        let paths = [RobotPath { robot_id: RobotId(2), waypoints: vec![swarm_protocols::Pose2::new(0.1, 0.2, 0.3)] }];
+        let paths = [RobotPath { robot_id: RobotId(2), depart_ns: Stamp(5_000), waypoints: vec![swarm_protocols::Pose2::new(0.1, 0.2, 0.3)] }];
         let outgoing = Outgoing {
             stamp: Stamp(1_000),
             object_estimate: (Covariance2::from_diagonal([1e-4, 1e-4]).expect("valid"), 0.055, 1e-6),

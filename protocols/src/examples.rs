@@ -110,10 +110,11 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 stamp_ns: Stamp(T0 + 12_000_000),
                 paths: vec![
                     RobotPath {
+                        depart_ns: Stamp(T0 + 12_000_000),
                         robot_id: RobotId(2),
                         waypoints: vec![Pose2::new(0.3, 0.3, 0.0), Pose2::new(0.75, 0.7, 0.0)],
                     },
-                    RobotPath { robot_id: r3, waypoints: vec![Pose2::new(1.2, 0.44, 2.094)] },
+                    RobotPath { robot_id: r3, depart_ns: Stamp(T0 + 512_000_000), waypoints: vec![Pose2::new(1.2, 0.44, 2.094)] },
                 ],
             }
             .into(),

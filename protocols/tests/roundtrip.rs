@@ -142,6 +142,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             paths: (0..rng.below(4))
                 .map(|_| RobotPath {
                     robot_id: RobotId(rng.next_u64() as u32),
+                    depart_ns: Stamp(rng.next_u64()),
                     waypoints: (0..rng.below(40)).map(|_| random_pose(rng)).collect(),
                 })
                 .collect(),

@@ -308,10 +308,13 @@ impl Validate for TaskDone {
 }
 
 wire_struct! {
-    /// One robot's path: waypoints in the world frame, each with the heading to hold there.
+    /// One robot's path: waypoints in the world frame, each with the heading to hold there, and
+    /// when to leave (the master times the departures so that no two robots meet).
     pub struct RobotPath {
         /// The robot that must follow it.
         pub robot_id: RobotId,
+        /// When to leave the first waypoint (0: at once), on the swarm's clock.
+        pub depart_ns: Stamp,
         /// At most [`MAX_PATH_WAYPOINTS`] poses, first to last.
         pub waypoints: Vec<Pose2>,
     }
