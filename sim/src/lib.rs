@@ -20,5 +20,4 @@ pub mod record;
 pub mod rng;
 pub mod robot;
 pub mod script;
-pub mod twist_drive;
 pub mod world;

@@ -8,7 +8,7 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::Arc;
 
-use swarm_agent::control::WheelSpeedConfig;
+use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
 use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::odometry::OdometryStep;
@@ -18,7 +18,6 @@ use swarm_protocols::{Point2, Pose2, RobotId, Stamp, WheelCommands, WheelReading
 use crate::engine::{Output, Sim, SimConfig, SimError};
 use crate::geometry::{Circle, Scene};
 use crate::rng::SimRng;
-use crate::twist_drive::TwistDrive;
 use crate::world::World;
 
 /// What the robots do.
@@ -275,7 +274,7 @@ impl ScriptedDriver {
                 id: spec.id,
                 plan,
                 room,
-                wheels: TwistDrive::new(spec.id, sim, &config.wheel_speed)?,
+                wheels: TwistDrive::new(spec.id, sim.robot.drive()?, sim.incarnation, &config.wheel_speed),
                 kept: None,
             });
         }

@@ -7,14 +7,13 @@
 //! under test, not the localizer (the agent's own estimate is within a centimetre, see
 //! docs/ACCURACY.md).
 
-use swarm_agent::control::WheelSpeedConfig;
+use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
 use swarm_agent::kinematics::BodyTwist;
 use swarm_consensus::follow::{FollowStatus, FollowerConfig, PathFollower};
 use swarm_consensus::formation::{plan, FormationConfig};
 use swarm_consensus::paths::{ArenaMap, PlannerConfig};
 use swarm_protocols::Stamp;
 use swarm_sim::engine::{Output, Sim, SimConfig};
-use swarm_sim::twist_drive::TwistDrive;
 use swarm_sim::world::World;
 
 #[test]
@@ -28,7 +27,7 @@ fn every_robot_reaches_its_slot_within_2_cm_and_2_degrees() {
         .expect("a formation");
     let config = SimConfig::default();
     let ids: Vec<_> = world.robots.iter().map(|r| r.id).collect();
-    let mut drives: Vec<TwistDrive> = ids.iter().map(|&id| TwistDrive::new(id, &config, &WheelSpeedConfig::default()).expect("drive")).collect();
+    let mut drives: Vec<TwistDrive> = ids.iter().map(|&id| TwistDrive::new(id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())).collect();
     let mut followers: Vec<PathFollower> = formation
         .paths
         .iter()

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use swarm_agent::control::WheelSpeedConfig;
+use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
 use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::cloud::Cloud;
 use swarm_agent::lidar::cylinders::{classify, detect, fit_circle, CylinderConfig, Identity};
@@ -20,7 +20,6 @@ use swarm_consensus::paths::{ArenaMap, PlannerConfig};
 use swarm_consensus::task::{Command, Message, Persistent, TaskConfig, TaskNode};
 use swarm_protocols::Stamp;
 use swarm_sim::engine::{Output, Sim, SimConfig};
-use swarm_sim::twist_drive::TwistDrive;
 use swarm_sim::world::World;
 
 #[test]
@@ -31,7 +30,7 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
     let map = ArenaMap { bounds: [-half_w, -half_h, half_w, half_h], obstacles: vec![] };
     let ids: Vec<u32> = world.robots.iter().map(|r| r.id.0).collect();
     let config = SimConfig::default();
-    let mut drives: Vec<TwistDrive> = world.robots.iter().map(|r| TwistDrive::new(r.id, &config, &WheelSpeedConfig::default()).expect("drive")).collect();
+    let mut drives: Vec<TwistDrive> = world.robots.iter().map(|r| TwistDrive::new(r.id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())).collect();
     let mut nodes: Vec<TaskNode> = ids.iter().map(|&id| TaskNode::new(id, &ids, TaskConfig::default(), Persistent::default(), 0)).collect();
     let mut followers: Vec<Option<PathFollower>> = vec![None; ids.len()];
     let mut driving = vec![false; ids.len()];

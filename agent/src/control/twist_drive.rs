@@ -2,12 +2,11 @@
 //! tracks each wheel's speed, the inverse kinematics turn the twist into wheel speeds, and one
 //! wheel speed loop per wheel turns those into AX-12W moving-speed words.
 
-use swarm_agent::control::{WheelSpeedConfig, WheelSpeedController};
-use swarm_agent::kinematics::{BodyTwist, Drive};
-use swarm_agent::odometry::{OdometryStep, WheelOdometry, WheelOdometryConfig};
 use swarm_protocols::{MessageCounter, RobotId, Stamp, WheelCommands, WheelReadings};
 
-use crate::engine::{SimConfig, SimError};
+use crate::control::{WheelSpeedConfig, WheelSpeedController};
+use crate::kinematics::{BodyTwist, Drive};
+use crate::odometry::{OdometryStep, WheelOdometry, WheelOdometryConfig};
 
 /// A robot's wheel loop.
 pub struct TwistDrive {
@@ -27,19 +26,18 @@ impl std::fmt::Debug for TwistDrive {
 }
 
 impl TwistDrive {
-    /// The loop for robot `id` of a simulation configured by `sim`.
-    pub fn new(id: RobotId, sim: &SimConfig, wheel_speed: &WheelSpeedConfig) -> Result<Self, SimError> {
-        let drive = sim.robot.drive()?;
+    /// The loop for robot `id` with its drive, sending commands of process `incarnation`.
+    pub fn new(id: RobotId, drive: Drive, incarnation: u64, wheel_speed: &WheelSpeedConfig) -> Self {
         let wheels = drive.wheel_count();
-        Ok(TwistDrive {
+        TwistDrive {
             id,
-            incarnation: sim.incarnation,
+            incarnation,
             odometry: WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(wheels)),
             drive,
             controllers: (0..wheels).map(|_| WheelSpeedController::new(wheel_speed.clone())).collect(),
             last_stamp: None,
-            counter: MessageCounter::new(sim.incarnation),
-        })
+            counter: MessageCounter::new(incarnation),
+        }
     }
 
     /// The robot.
