@@ -2,9 +2,10 @@
 //! the RPLidar and Dynamixel drivers and the agent runtime.
 //!
 //! Here so far: [`kinematics`], [`se2`], [`encoders`], [`control`] (the wheel speed loop),
-//! [`odometry`] (wheel odometry), [`lidar`] (LiDAR odometry), [`fusion`] (the EKF) and
-//! [`localizer`] (one robot's pipeline), and the `swarm-agent` binary for the simulator. The
-//! RPLidar and Dynamixel drivers come with issue 8.
+//! [`odometry`] (wheel odometry), [`lidar`] (LiDAR odometry and the cylinder detector),
+//! [`fusion`] (the EKF), [`localizer`] (one robot's pipeline), [`task_loop`] (its part in the
+//! swarm's task) and the `swarm-agent` binary for the simulator. The RPLidar and Dynamixel
+//! drivers come with issue 8.
 #![warn(missing_docs)]
 
 pub mod ax12w;
@@ -16,3 +17,4 @@ pub mod lidar;
 pub mod localizer;
 pub mod odometry;
 pub mod se2;
+pub mod task_loop;

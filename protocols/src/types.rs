@@ -138,6 +138,9 @@ pub type Covariance2 = Covariance<2>;
 const PSD_RELATIVE_TOLERANCE: f64 = 1e-9;
 
 impl<const N: usize> Covariance<N> {
+    /// The zero covariance: a value known exactly.
+    pub const ZERO: Self = Covariance([[0.0; N]; N]);
+
     /// A validated covariance, or the rule `rows` breaks.
     pub fn new(rows: [[f64; N]; N]) -> Result<Self, DecodeError> {
         let out = Covariance(rows);

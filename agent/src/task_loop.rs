@@ -1,0 +1,263 @@
+//! The robot's part in the swarm's task, sans-IO: its LiDAR cylinder detector confirms the
+//! target over a few scans, its task node (swarm-consensus) takes part in the election, as
+//! master it plans the formation from the peers' shared poses, and it follows the path its
+//! master sent. Scans, probes, liveliness, task messages and time in; task messages and the
+//! body twist to drive out.
+
+use std::collections::BTreeMap;
+
+use swarm_consensus::follow::{FollowStatus, FollowerConfig, PathFollower, Twist};
+use swarm_consensus::formation::{plan, FormationConfig};
+use swarm_consensus::paths::{ArenaMap, PlannerConfig};
+use swarm_consensus::peers::{PeerConfig, PeerTable};
+use swarm_consensus::task::{Command, Persistent, State, TaskConfig, TaskNode};
+use swarm_consensus::wire::{from_wire, to_wire, Outgoing};
+use swarm_protocols::{Covariance2, MessageCounter, Pose2, Probe, RobotId, RobotPath, Stamp, SwarmMessage};
+
+use crate::lidar::cylinders::{classify, detect, fit_circle, fuse, CylinderConfig, Identity};
+
+/// Everything the task loop needs to know.
+#[derive(Debug, Clone)]
+pub struct TaskLoopConfig {
+    /// The configured swarm (a majority of it elects the master).
+    pub swarm: Vec<u32>,
+    /// The target's radius, metres.
+    pub target_radius_m: f64,
+    /// How far a fitted radius may be from it, metres.
+    pub radius_tolerance_m: f64,
+    /// A circle within this of a peer's shared pose is that peer, metres.
+    pub peer_gate_m: f64,
+    /// Sightings fused before the target counts as detected.
+    pub sightings: usize,
+    /// The arena for planning.
+    pub arena: ArenaMap,
+    /// Formation parameters.
+    pub formation: FormationConfig,
+    /// Path planner parameters.
+    pub planner: PlannerConfig,
+    /// Path follower parameters.
+    pub follower: FollowerConfig,
+    /// Election timing.
+    pub task: TaskConfig,
+    /// Peer table parameters.
+    pub peers: PeerConfig,
+    /// Detector parameters.
+    pub detector: CylinderConfig,
+}
+
+/// One robot's task loop.
+#[derive(Debug)]
+pub struct TaskLoop {
+    me: RobotId,
+    config: TaskLoopConfig,
+    node: TaskNode,
+    peers: PeerTable,
+    counter: MessageCounter,
+    sightings: Vec<([f64; 2], [[f64; 2]; 2])>,
+    object_estimate: (Covariance2, f64, f64),
+    /// As master: the paths planned for each term.
+    plans: BTreeMap<u64, Vec<RobotPath>>,
+    /// The path the master of each term sent for this robot.
+    paths: BTreeMap<u64, RobotPath>,
+    follower: Option<(u64, PathFollower)>,
+    driving: Option<u64>,
+    last_step_ms: Option<u64>,
+    status: Option<FollowStatus>,
+    outgoing: Vec<SwarmMessage>,
+    own_pose: Option<Pose2>,
+}
+
+fn rotate(covariance: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
+    let (s, c) = theta.sin_cos();
+    let r = [[c, -s], [s, c]];
+    let mut out = [[0.0; 2]; 2];
+    for (i, row) in out.iter_mut().enumerate() {
+        for (j, value) in row.iter_mut().enumerate() {
+            *value = (0..2).map(|a| (0..2).map(|b| r[i][a] * covariance[a][b] * r[j][b]).sum::<f64>()).sum();
+        }
+    }
+    out
+}
+
+impl TaskLoop {
+    /// A loop for robot `me`, its node restored from `persistent`, its messages of process
+    /// `incarnation`.
+    pub fn new(me: RobotId, config: TaskLoopConfig, persistent: Persistent, incarnation: u64, now_ms: u64) -> Self {
+        let node = TaskNode::new(me.0, &config.swarm, config.task, persistent, now_ms);
+        let peers = PeerTable::new(me, config.peers);
+        let object_estimate = (Covariance2::ZERO, config.target_radius_m, 0.0);
+        TaskLoop {
+            me,
+            config,
+            node,
+            peers,
+            counter: MessageCounter::new(incarnation),
+            sightings: Vec::new(),
+            object_estimate,
+            plans: BTreeMap::new(),
+            paths: BTreeMap::new(),
+            follower: None,
+            driving: None,
+            last_step_ms: None,
+            status: None,
+            outgoing: Vec::new(),
+            own_pose: None,
+        }
+    }
+
+    /// The node's state.
+    pub fn state(&self) -> State {
+        self.node.state()
+    }
+
+    /// The node (term, master, completion).
+    pub fn node(&self) -> &TaskNode {
+        &self.node
+    }
+
+    /// The follower's last status.
+    pub fn status(&self) -> Option<FollowStatus> {
+        self.status
+    }
+
+    /// One scan's points in the base frame, with the robot's pose when it was taken.
+    pub fn on_scan(&mut self, points_in_base: &[[f64; 2]], world_from_base: &Pose2, now_ms: u64) {
+        if self.node.persistent().object.is_some() {
+            return;
+        }
+        let (s, c) = world_from_base.theta.sin_cos();
+        let to_world = |p: [f64; 2]| [world_from_base.x + c * p[0] - s * p[1], world_from_base.y + s * p[0] + c * p[1]];
+        let peers: Vec<(u32, [f64; 2])> = self
+            .peers
+            .present(now_ms)
+            .iter()
+            .filter_map(|(id, _)| self.peers.get(*id).and_then(|p| p.probe.as_ref()).map(|p| (id.0, [p.pose.x, p.pose.y])))
+            .collect();
+        let d = &self.config.detector;
+        for circle in detect(points_in_base, d) {
+            if classify(to_world(circle.centre), &circle, self.config.target_radius_m, self.config.radius_tolerance_m, &peers, self.config.peer_gate_m) != Identity::Target {
+                continue;
+            }
+            let run: Vec<[f64; 2]> =
+                points_in_base.iter().filter(|p| (p[0] - circle.centre[0]).hypot(p[1] - circle.centre[1]) < circle.radius_m + 0.05).copied().collect();
+            if let Some(refined) = fit_circle(&run, Some(self.config.target_radius_m), d.range_sigma_m) {
+                self.sightings.push((to_world(refined.centre), rotate(refined.centre_covariance, world_from_base.theta)));
+            }
+        }
+        if self.sightings.len() >= self.config.sightings.max(1) {
+            if let Some((centre, covariance)) = fuse(&self.sightings) {
+                if let Ok(cov) = Covariance2::symmetrized(covariance) {
+                    self.object_estimate = (cov, self.config.target_radius_m, 0.0);
+                }
+                self.node.on_object_detected(centre, now_ms);
+            }
+        }
+    }
+
+    /// A peer's probe.
+    pub fn on_probe(&mut self, probe: &Probe, now_ms: u64) {
+        self.peers.on_probe(probe, now_ms);
+    }
+
+    /// A peer's liveliness token appeared or vanished.
+    pub fn on_liveliness(&mut self, id: RobotId, alive: bool, now_ms: u64) {
+        self.peers.on_liveliness(id, alive, now_ms);
+    }
+
+    /// A message from a task key.
+    pub fn on_task_message(&mut self, message: &SwarmMessage, now_ms: u64) {
+        if let SwarmMessage::PathFollowing(m) = message {
+            if let Some(path) = m.paths.iter().find(|p| p.robot_id == self.me && !p.waypoints.is_empty()) {
+                self.paths.entry(m.term).or_insert_with(|| path.clone());
+            }
+        }
+        if let Some(decoded) = from_wire(message) {
+            self.node.on_message(&decoded, now_ms);
+        }
+    }
+
+    /// Plans the formation as the master of the current term, once the poses of the whole swarm
+    /// are known.
+    fn plan_as_master(&mut self, now_ms: u64, stamp: Stamp) {
+        let term = self.node.term();
+        if !self.node.commanding(now_ms) || self.plans.contains_key(&term) {
+            return;
+        }
+        let Some(object) = self.node.persistent().object else { return };
+        let mut starts = Vec::with_capacity(self.config.swarm.len());
+        for &id in &self.config.swarm {
+            let pose = if id == self.me.0 { self.own_pose } else { self.peers.get(RobotId(id)).and_then(|p| p.probe.as_ref()).map(|p| p.pose) };
+            let Some(pose) = pose else { return };
+            starts.push([pose.x, pose.y]);
+        }
+        let Ok(formation) = plan(&self.config.arena, object, self.config.target_radius_m, &starts, &self.config.formation, &self.config.planner) else {
+            return;
+        };
+        let paths: Vec<RobotPath> = self
+            .config
+            .swarm
+            .iter()
+            .enumerate()
+            .map(|(i, &id)| {
+                let slot = formation.slots[formation.slot_of[i]];
+                let timed = &formation.paths[i];
+                RobotPath {
+                    robot_id: RobotId(id),
+                    depart_ns: Stamp(stamp.0 + (timed.depart_s * 1e9) as u64),
+                    waypoints: timed.waypoints.iter().map(|w| Pose2::new(w[0], w[1], slot.theta)).collect(),
+                }
+            })
+            .collect();
+        if let Some(mine) = paths.iter().find(|p| p.robot_id == self.me) {
+            self.paths.insert(term, mine.clone());
+        }
+        self.plans.insert(term, paths);
+    }
+
+    /// Time passes: the robot at `pose` (covariance row-major) at `now_ms`, `stamp` on the
+    /// swarm's clock. Returns the twist to drive.
+    pub fn step(&mut self, pose: &Pose2, covariance: &[[f64; 3]; 3], now_ms: u64, stamp: Stamp) -> Twist {
+        self.own_pose = Some(*pose);
+        self.peers.on_tick(now_ms);
+        self.peers.take_events();
+        self.node.on_tick(now_ms);
+        self.plan_as_master(now_ms, stamp);
+        for command in self.node.take_commands() {
+            match command {
+                Command::Drive { term, .. } => self.driving = Some(term),
+                Command::Stop => self.driving = None,
+            }
+        }
+        let dt_s = self.last_step_ms.map_or(0.0, |last| now_ms.saturating_sub(last) as f64 * 1e-3);
+        self.last_step_ms = Some(now_ms);
+        let mut twist = Twist::default();
+        if let Some(term) = self.driving {
+            if self.follower.as_ref().is_none_or(|(t, _)| *t != term) {
+                if let Some(path) = self.paths.get(&term) {
+                    let waypoints: Vec<[f64; 2]> = path.waypoints.iter().map(|w| [w.x, w.y]).collect();
+                    let heading = path.waypoints.last().map_or(pose.theta, |w| w.theta);
+                    let follower = PathFollower::new(self.config.follower, waypoints, heading, path.depart_ns.as_secs_f64());
+                    self.follower = Some((term, follower));
+                }
+            }
+            if let Some((_, follower)) = self.follower.as_mut() {
+                let (t, status) = follower.step([pose.x, pose.y, pose.theta], covariance, stamp.as_secs_f64(), dt_s);
+                twist = t;
+                self.status = Some(status);
+                self.node.on_arrived(status == FollowStatus::Arrived, now_ms);
+            }
+        }
+        let term = self.node.term();
+        let paths = self.plans.get(&term).cloned().unwrap_or_default();
+        let outgoing = Outgoing { stamp, object_estimate: self.object_estimate.clone(), paths: &paths };
+        for message in self.node.take_messages() {
+            self.outgoing.push(to_wire(&message, &mut self.counter, &outgoing));
+        }
+        twist
+    }
+
+    /// Task messages to publish on this robot's task key.
+    pub fn take_outgoing(&mut self) -> Vec<SwarmMessage> {
+        std::mem::take(&mut self.outgoing)
+    }
+}
