@@ -4,7 +4,7 @@
 //! [`formation`] (slots around the object and the optimal assignment), [`paths`]
 //! (collision-free, time-coordinated paths) and [`follow`] (holonomic path following to a body
 //! twist), [`peers`] (the peer table) and [`wire`] (the node's messages as the wire's). The
-//! wiring into the agent comes next.
+//! agent's `task_loop` joins them for one robot.
 #![warn(missing_docs)]
 
 pub mod follow;

@@ -29,6 +29,9 @@ pub struct AgentFile {
     /// Fusion.
     #[serde(default)]
     pub fusion: FusionSection,
+    /// The swarm's task (election, formation, path following); without it the agent only
+    /// localizes.
+    pub task: Option<TaskSection>,
 }
 
 /// `[robot]`.
@@ -63,6 +66,27 @@ pub struct FusionSection {
     pub gate_probability: Option<f64>,
     /// Factor on LiDAR covariances.
     pub lidar_covariance_scale: Option<f64>,
+}
+
+/// `[task]`: the collaborative-transport task.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSection {
+    /// Every robot of the swarm (a majority of them elects the task master).
+    pub swarm: Vec<u32>,
+    /// The target cylinder's radius, metres.
+    pub target_radius_m: Option<f64>,
+    /// The arena's walls (min x, min y, max x, max y), metres.
+    pub arena: Option<[f64; 4]>,
+    /// Robot radius, metres.
+    pub robot_radius_m: Option<f64>,
+    /// Gap between the target and the robots in formation, metres.
+    pub standoff_m: Option<f64>,
+    /// Top speed while following a path, m/s.
+    pub max_speed_m_s: Option<f64>,
+    /// Publish wheel commands to the simulator (`sim/{swarm}/robot/{id}/cmd`).
+    #[serde(default)]
+    pub drive_sim: bool,
 }
 
 fn positive(name: &str, value: Option<f64>, default: f64) -> Result<f64> {
@@ -129,6 +153,44 @@ impl AgentFile {
             fusion.lidar_covariance_scale,
         )?;
         Ok(config)
+    }
+
+    /// The task loop's configuration, when the file has a `[task]` table.
+    pub fn task(&self, me: u32) -> Result<Option<swarm_agent::task_loop::TaskLoopConfig>> {
+        use swarm_consensus::{follow::FollowerConfig, formation::FormationConfig, paths::{ArenaMap, PlannerConfig}};
+        let Some(task) = &self.task else { return Ok(None) };
+        let mut swarm = task.swarm.clone();
+        swarm.sort_unstable();
+        swarm.dedup();
+        if !swarm.contains(&me) {
+            bail!("task.swarm {:?} must list this robot ({me})", task.swarm);
+        }
+        let arena = task.arena.unwrap_or([-1.05, -0.7, 1.05, 0.7]);
+        if !(arena.iter().all(|v| v.is_finite()) && arena[0] < arena[2] && arena[1] < arena[3]) {
+            bail!("task.arena must be [min_x, min_y, max_x, max_y], got {arena:?}");
+        }
+        let robot_radius_m = positive("task.robot_radius_m", task.robot_radius_m, 0.1)?;
+        let formation = FormationConfig { standoff_m: positive("task.standoff_m", task.standoff_m, 0.05)?, robot_radius_m, ..FormationConfig::default() };
+        let follower = FollowerConfig { max_speed_m_s: positive("task.max_speed_m_s", task.max_speed_m_s, 0.25)?, ..FollowerConfig::default() };
+        Ok(Some(swarm_agent::task_loop::TaskLoopConfig {
+            swarm,
+            target_radius_m: positive("task.target_radius_m", task.target_radius_m, 0.055)?,
+            radius_tolerance_m: 0.02,
+            peer_gate_m: robot_radius_m + 0.02,
+            sightings: 3,
+            arena: ArenaMap { bounds: arena, obstacles: Vec::new() },
+            formation,
+            planner: PlannerConfig::default(),
+            follower,
+            task: Default::default(),
+            peers: Default::default(),
+            detector: Default::default(),
+        }))
+    }
+
+    /// Whether the agent drives the simulator's robot.
+    pub fn drive_sim(&self) -> bool {
+        self.task.as_ref().is_some_and(|t| t.drive_sim)
     }
 }
 

@@ -77,10 +77,12 @@ fn main() -> Result<()> {
     };
     let localizer = file.localizer(args.start_pose)?;
     let probe_rate_hz = file.probe_rate_hz()?;
+    let task = file.task(args.id)?;
+    let drive_sim = file.drive_sim();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .map_err(|e| anyhow::anyhow!("starting the async runtime: {e}"))?;
-    runtime.block_on(runtime::run(args, localizer, probe_rate_hz))
+    runtime.block_on(runtime::run(args, localizer, probe_rate_hz, task, drive_sim))
 }

@@ -5,11 +5,16 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use serde::Serialize;
+use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
+use swarm_agent::kinematics::BodyTwist;
+use swarm_agent::lidar::cloud::{transform, Cloud};
 use swarm_agent::localizer::{LocalizeError, Localizer, LocalizerConfig};
+use swarm_agent::task_loop::{TaskLoop, TaskLoopConfig};
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::{
-    decode_on_key, incarnation_at, Bus, Covariance3, MessageCounter, PoseSource, Probe, Received, RobotId, Sample,
-    SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
+    decode_on_key, incarnation_at, Bus, Covariance3, Liveliness, LivelinessWatcher, MessageCounter, Pattern,
+    PoseSource, Pose2, Probe, Received, RobotId, Sample, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName,
+    Topic,
 };
 
 use crate::Args;
@@ -32,6 +37,20 @@ struct Counters {
     out_of_sequence: u64,
     probes: u64,
     probes_skipped_uninitialised: u64,
+    peer_probes: u64,
+    task_messages_in: u64,
+    task_messages_out: u64,
+    wheel_commands: u64,
+}
+
+/// The swarm task, when the config has one.
+struct TaskPart {
+    task: TaskLoop,
+    /// The wheel loop, when the agent drives the simulator's robot.
+    drive: Option<TwistDrive>,
+    twist: BodyTwist,
+    base_from_laser: Pose2,
+    range_max_m: f64,
 }
 
 struct Agent {
@@ -44,6 +63,9 @@ struct Agent {
     probe_period_ns: u64,
     next_probe: Stamp,
     clock: Option<Stamp>,
+    task: Option<TaskPart>,
+    /// Messages to publish: key and payload.
+    outgoing: Vec<(String, Vec<u8>)>,
 }
 
 impl Agent {
@@ -81,6 +103,14 @@ impl Agent {
                     Some(Refused::ByOdometry) => self.counters.scans_refused += 1,
                     None => {}
                 }
+                if let (Some(part), Some(estimate)) = (self.task.as_mut(), self.localizer.estimate_at(scan.stamp_ns)) {
+                    let points: Vec<[f64; 2]> = Cloud::from_scan(&scan, 0.05, part.range_max_m)
+                        .points
+                        .iter()
+                        .map(|p| transform(&part.base_from_laser, p.xy))
+                        .collect();
+                    part.task.on_scan(&points, &estimate.pose, scan.stamp_ns.as_nanos() / 1_000_000);
+                }
             }
             Received::Sim(SimMessage::WheelReadings(readings)) => {
                 if !self.admit(topic, readings.robot_id, readings.incarnation, readings.message_id) {
@@ -92,6 +122,7 @@ impl Agent {
                     Some(Refused::ByOdometry) => self.counters.wheel_readings_refused += 1,
                     None => {}
                 }
+                self.step_task(&readings);
             }
             Received::Sim(SimMessage::SimClock(clock)) => {
                 self.clock = Some(self.clock.map_or(clock.stamp_ns, |c| c.max(clock.stamp_ns)));
@@ -105,9 +136,83 @@ impl Agent {
                     self.counters.ground_truth_not_fused += 1;
                 }
             }
+            Received::Swarm(SwarmMessage::Probe(probe)) if self.task.is_some() && probe.robot_id != self.id => {
+                if !self.sequences.observe(topic, probe.incarnation, probe.message_id).is_fresh() {
+                    self.counters.out_of_sequence += 1;
+                    return;
+                }
+                self.counters.peer_probes += 1;
+                let now_ms = self.clock.map_or(0, |c| c.as_nanos() / 1_000_000);
+                if let Some(part) = self.task.as_mut() {
+                    part.task.on_probe(&probe, now_ms);
+                }
+            }
+            Received::Swarm(message) if self.task.is_some() && matches!(topic, Topic::Task(_)) => {
+                if message.robot_id() == self.id {
+                    return;
+                }
+                let (incarnation, message_id) = message.sequence();
+                if !self.sequences.observe(topic, incarnation, message_id).is_fresh() {
+                    self.counters.out_of_sequence += 1;
+                    return;
+                }
+                self.counters.task_messages_in += 1;
+                let now_ms = self.clock.map_or(0, |c| c.as_nanos() / 1_000_000);
+                if let Some(part) = self.task.as_mut() {
+                    part.task.on_task_message(&message, now_ms);
+                }
+            }
+            Received::Swarm(SwarmMessage::Probe(probe)) if probe.robot_id == self.id => {}
             other => {
                 self.counters.malformed += 1;
                 tracing::warn!(key = %sample.key, "unexpected message: {other:?}");
+            }
+        }
+    }
+
+    /// A liveliness change of a peer.
+    fn on_liveliness(&mut self, change: &Liveliness) {
+        let (key, alive) = match change {
+            Liveliness::Alive(k) => (k, true),
+            Liveliness::Gone(k) => (k, false),
+        };
+        let Ok(Topic::Alive(id)) = Topic::parse(&self.swarm, key) else { return };
+        let now_ms = self.clock.map_or(0, |c| c.as_nanos() / 1_000_000);
+        if let Some(part) = self.task.as_mut() {
+            part.task.on_liveliness(id, alive, now_ms);
+        }
+    }
+
+    /// At each wheel reading (the robot's control rate): the task loop's step, its messages, and
+    /// the wheel command for its twist.
+    fn step_task(&mut self, readings: &swarm_protocols::WheelReadings) {
+        let Some(part) = self.task.as_mut() else { return };
+        let stamp = readings.stamp_ns;
+        if let Some(estimate) = self.localizer.estimate_at(stamp) {
+            let covariance: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| estimate.covariance[(i, j)]));
+            let t = part.task.step(&estimate.pose, &covariance, stamp.as_nanos() / 1_000_000, stamp);
+            part.twist = BodyTwist { vx_m_s: t.vx_m_s, vy_m_s: t.vy_m_s, omega_rad_s: t.omega_rad_s };
+        } else {
+            part.twist = BodyTwist::default();
+        }
+        let key = Topic::Task(self.id).key(&self.swarm);
+        for message in part.task.take_outgoing() {
+            match message.encode() {
+                Ok(payload) => {
+                    self.outgoing.push((key.clone(), payload));
+                    self.counters.task_messages_out += 1;
+                }
+                Err(e) => tracing::error!("refused to publish a task message: {e}"),
+            }
+        }
+        if let Some(drive) = part.drive.as_mut() {
+            let (command, _) = drive.command(readings, &part.twist);
+            match SimMessage::WheelCommands(command).encode() {
+                Ok(payload) => {
+                    self.outgoing.push((Topic::SimCommand(self.id).key(&self.swarm), payload));
+                    self.counters.wheel_commands += 1;
+                }
+                Err(e) => tracing::error!("refused to publish a wheel command: {e}"),
             }
         }
     }
@@ -149,6 +254,14 @@ impl Agent {
             "fusion_accepted": fusion.accepted(),
             "fusion_rejections": fusion.rejections(),
             "estimate": self.localizer.estimate().map(|e| [e.pose.x, e.pose.y, e.pose.theta]),
+            "task": self.task.as_ref().map(|p| serde_json::json!({
+                "state": format!("{:?}", p.task.state()),
+                "term": p.task.node().term(),
+                "master": p.task.node().master(),
+                "done": p.task.node().done(),
+                "object": p.task.node().persistent().object,
+                "follow": p.task.status().map(|s| format!("{s:?}")),
+            })),
         })
     }
 }
@@ -175,8 +288,24 @@ fn refusal<T>(what: &str, result: Result<T, LocalizeError>) -> Option<Refused> {
     }
 }
 
+/// The next sample of an optional subscription (pending forever without one).
+async fn recv_optional<S: Subscriber>(subscriber: &mut Option<S>) -> Option<Sample> {
+    match subscriber {
+        Some(s) => s.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
+/// The next change of an optional liveliness watch (pending forever without one).
+async fn watch_optional<W: LivelinessWatcher>(watcher: &mut Option<W>) -> Option<Liveliness> {
+    match watcher {
+        Some(w) => w.recv().await,
+        None => std::future::pending().await,
+    }
+}
+
 /// Runs the agent until a signal or `--duration-s`.
-pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64) -> Result<()> {
+pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64, task: Option<TaskLoopConfig>, drive_sim: bool) -> Result<()> {
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
     let id = RobotId(args.id);
     let bus = ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?;
@@ -185,6 +314,18 @@ pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64) -> Res
     let mut clock = bus.subscribe(&Topic::SimClock.key(&swarm)).await?;
     let mut truth = bus.subscribe(&Topic::GroundTruth(id).key(&swarm)).await?;
     let token = bus.declare_liveliness(&Topic::Alive(id).key(&swarm)).await?;
+    let with_task = task.is_some();
+    let mut peer_probes = if with_task { Some(bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?) } else { None };
+    let mut tasks = if with_task { Some(bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?) } else { None };
+    let mut alive = if with_task { Some(bus.watch_liveliness(&Pattern::AllAlive.key_expr(&swarm)).await?) } else { None };
+    let incarnation = incarnation_at(Stamp::now_wall_clock());
+    let task = task.map(|task_config| TaskPart {
+        task: TaskLoop::new(id, task_config, Default::default(), incarnation, 0),
+        drive: drive_sim.then(|| TwistDrive::new(id, config.drive.clone(), incarnation, &WheelSpeedConfig::default())),
+        twist: BodyTwist::default(),
+        base_from_laser: config.lidar.base_from_laser,
+        range_max_m: config.lidar.range_max_m,
+    });
     let probe_key = Topic::Probe(id).key(&swarm);
     let mut agent = Agent {
         id,
@@ -192,10 +333,12 @@ pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64) -> Res
         localizer: Localizer::new(config),
         counters: Counters::default(),
         sequences: swarm_protocols::SequenceTracker::new(),
-        probe_counter: MessageCounter::new(incarnation_at(Stamp::now_wall_clock())),
+        probe_counter: MessageCounter::new(incarnation),
         probe_period_ns: (1e9 / probe_rate_hz).round().max(1.0) as u64,
         next_probe: Stamp(0),
         clock: None,
+        task,
+        outgoing: Vec::new(),
     };
     println!(
         "{}",
@@ -212,11 +355,23 @@ pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64) -> Res
             s = wheels.recv() => s,
             s = clock.recv() => s,
             s = truth.recv() => s,
+            s = recv_optional(&mut peer_probes) => s,
+            s = recv_optional(&mut tasks) => s,
+            change = watch_optional(&mut alive) => {
+                match change {
+                    Some(change) => agent.on_liveliness(&change),
+                    None => break "the Zenoh session closed",
+                }
+                continue;
+            }
             _ = tokio::signal::ctrl_c() => break "SIGINT",
             _ = sigterm.recv() => break "SIGTERM",
         };
         let Some(sample) = sample else { break "the Zenoh session closed" };
         agent.on_sample(&sample);
+        for (key, payload) in std::mem::take(&mut agent.outgoing) {
+            bus.publish(&key, payload).await?;
+        }
         if let Some(probe) = agent.due_probe() {
             let payload = SwarmMessage::Probe(probe).encode().context("encoding a probe")?;
             bus.publish(&probe_key, payload).await?;

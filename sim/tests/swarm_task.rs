@@ -1,0 +1,99 @@
+//! The swarm's task with real processes on loopback Zenoh: `swarm-sim serve` (robots obeying
+//! wheel commands) and three `swarm-agent`s with the task configured. Each agent localizes,
+//! runs its cylinder detector, takes part in the election over the task keys, and drives its
+//! robot through its wheel loop; the master plans the formation from the probes. In the end every
+//! robot stands in formation around the target (on the ring within 2 cm, facing it), under one
+//! master, with the task done.
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+
+use serde_json::Value;
+use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::{decode_on_key, Bus, Received, RobotId, SimMessage, Subscriber, SwarmName, Topic};
+use swarm_sim::world::World;
+use swarm_tests::net::free_loopback_endpoint;
+use swarm_tests::process::TestChild;
+
+const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");
+const DURATION_S: f64 = 30.0;
+
+fn swarm_agent() -> PathBuf {
+    let path = PathBuf::from(SWARM_SIM).with_file_name("swarm-agent");
+    assert!(path.exists(), "{} is missing: build the workspace first (scripts/test.sh does)", path.display());
+    path
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn three_agents_elect_a_master_and_form_up_around_the_target() {
+    let swarm_name = "tasktest";
+    let swarm = SwarmName::new(swarm_name).expect("valid");
+    let world = World::default_arena().expect("valid");
+    let target = world.cylinders.iter().find(|c| c.target).expect("a target").circle;
+    let config = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/agent-task.example.toml");
+    let sim_endpoint = free_loopback_endpoint().expect("port");
+    let endpoints: Vec<String> = (0..3).map(|_| free_loopback_endpoint().expect("port")).collect();
+    let mut agents = Vec::new();
+    for (i, robot) in world.robots.iter().enumerate() {
+        let mut command = Command::new(swarm_agent());
+        command
+            .args(["--id", &robot.id.0.to_string(), "--hardware", "sim", "--swarm", swarm_name, "--config"])
+            .arg(&config)
+            .arg(format!("--start-pose={},{},{}", robot.start.x, robot.start.y, robot.start.theta))
+            .args(["--listen", &endpoints[i], "--connect", &sim_endpoint]);
+        for other in &endpoints[..i] {
+            command.args(["--connect", other]);
+        }
+        let agent = TestChild::spawn(&format!("swarm-agent {}", robot.id.0), command).expect("starts");
+        agent.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("ready");
+        agents.push(agent);
+    }
+    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], std::slice::from_ref(&sim_endpoint))).await.expect("bus");
+    let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
+    let mut sim_command = Command::new(SWARM_SIM);
+    sim_command.args(["serve", "--swarm", swarm_name, "--rate", "1", "--duration-s", &DURATION_S.to_string(), "--listen", &sim_endpoint]);
+    let sim = TestChild::spawn("swarm-sim serve", sim_command).expect("starts");
+    sim.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve ready");
+    let mut last;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(DURATION_S * 3.0 + 30.0);
+    loop {
+        let sample = tokio::select! {
+            s = truth.recv() => s.expect("the session stays open"),
+            _ = tokio::time::sleep_until(deadline) => panic!("the run did not finish in time"),
+        };
+        if let Ok((_, Received::Sim(SimMessage::TruePoses(t)))) = decode_on_key(&swarm, &sample.key, &sample.payload) {
+            let done = t.stamp_ns.as_secs_f64() >= DURATION_S - 0.2;
+            last = Some(t);
+            if done {
+                break;
+            }
+        }
+    }
+    let stopped = sim.wait_line(Duration::from_secs(30), |l| l.contains("\"stopped\"")).expect("serve stops");
+    let stopped: Value = serde_json::from_str(stopped.split_once('{').map(|(_, r)| format!("{{{r}")).as_deref().unwrap_or("{}")).unwrap_or(Value::Null);
+    let mut masters = Vec::new();
+    for agent in agents.iter_mut() {
+        agent.signal(libc::SIGTERM).expect("signal");
+        let summary = agent.wait_line(Duration::from_secs(20), |l| l.contains("\"stopped\"")).expect("summary");
+        let summary: Value = serde_json::from_str(&summary).expect("JSON");
+        let task = &summary["task"];
+        assert_eq!(task["done"], true, "{summary}");
+        masters.push(task["master"].clone());
+        assert_eq!(summary["counters"]["malformed"], 0, "{summary}");
+        assert!(agent.wait_exit(Duration::from_secs(10)).expect("exits").success());
+    }
+    assert!(masters.iter().all(|m| *m == masters[0] && !m.is_null()), "one master: {masters:?}");
+    let truth = last.expect("true poses");
+    let ring = target.radius_m + 0.05 + 0.1;
+    for robot in &truth.robots {
+        let (dx, dy) = (target.center.x - robot.pose.x, target.center.y - robot.pose.y);
+        let off_ring = (dx.hypot(dy) - ring).abs();
+        let facing = (dy.atan2(dx) - robot.pose.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        eprintln!("robot {}: {:.1} mm off the ring, {:.2}° from facing the target", robot.robot_id.0, off_ring * 1e3, facing.to_degrees());
+        assert!(off_ring <= 0.02, "robot {}: {off_ring} m off the ring", robot.robot_id.0);
+        assert!(facing.abs().to_degrees() <= 4.0, "robot {}: {}°", robot.robot_id.0, facing.to_degrees());
+    }
+    assert_eq!(stopped["contacts"], 0, "{stopped}");
+    let _ = RobotId(0);
+}
