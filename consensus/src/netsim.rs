@@ -47,7 +47,8 @@ pub struct RunReport {
     pub convergence_ms: Option<u64>,
     /// From the detection to the first master elected, ms.
     pub election_ms: Option<u64>,
-    /// Message rounds of the first election (depth of the first master's announcement).
+    /// Message rounds of the first election: from the winner's first `task` to its
+    /// `task_successful`, counted by causal depth.
     pub election_rounds: Option<u32>,
     /// Messages sent.
     pub messages: u64,
@@ -134,24 +135,26 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
             last_fault_end = last_fault_end.max(end);
         }
     }
-    // Robot 1's detector sees the object at 50 ms (any robot may; the lowest id is the
-    // worst case for a crash of the first candidate).
-    let detector = rng.below(n as u64) as usize;
+    // One to three robots' detectors see the object within the same 10 ms, from 50 ms on
+    // (several robots seeing it at once must not split the vote).
+    let mut detectors: Vec<(u64, usize)> = (0..1 + rng.below(3.min(n as u64))).map(|k| (50 + rng.below(10) * u64::from(k > 0), rng.below(n as u64) as usize)).collect();
+    detectors.sort_unstable();
     let detect_at = 50;
-    let mut detected = false;
     // The partition in force: a side per robot.
     let mut side: Vec<u64> = vec![0; n];
     let mut report = RunReport::default();
     // Masters that commanded, per term.
     let mut commanders: BTreeMap<u64, Id> = BTreeMap::new();
+    // Depth of each candidate's first `task` per term.
+    let mut candidacies: BTreeMap<(Id, u64), u32> = BTreeMap::new();
     let mut completed_at = None;
     while let Some(Reverse((now, _, event))) = queue.pop() {
         if now > config.deadline_ms {
             break;
         }
-        if !detected && now >= detect_at {
-            detected = true;
-            if let Some(node) = nodes[detector].as_mut() {
+        while detectors.first().is_some_and(|(at, _)| now >= *at) {
+            let (_, who) = detectors.remove(0);
+            if let Some(node) = nodes[who].as_mut() {
                 node.on_object_detected([0.45, 0.2], now);
             }
         }
@@ -235,10 +238,16 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                     report.violations.push(format!("robot {} commanded term {term} without a majority lease", message.from));
                 }
             }
+            if let crate::task::Body::Task { .. } = message.body {
+                candidacies.entry((message.from, message.term)).or_insert(message.depth);
+            }
             if let crate::task::Body::TaskSuccessful { .. } = message.body {
                 if report.election_ms.is_none() {
                     report.election_ms = Some(now.saturating_sub(detect_at));
-                    report.election_rounds = Some(message.depth);
+                    // Rounds of the election itself: from the winner's first `task` of the term
+                    // to its announcement.
+                    let started = candidacies.get(&(message.from, message.term)).copied().unwrap_or(1);
+                    report.election_rounds = Some(message.depth + 1 - started);
                 }
             }
             report.messages += 1;

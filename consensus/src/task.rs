@@ -126,6 +126,10 @@ pub struct TaskConfig {
     pub candidacy_ms: u64,
     /// Longest a message takes, milliseconds (network bound assumed by the safety waits).
     pub max_delay_ms: u64,
+    /// A robot whose own detector saw the object stands after this much per rank, unless a
+    /// lower-ranked detector's candidacy reached it first (more than a message delay apart, so
+    /// robots that detect together do not split the vote).
+    pub detect_rank_step_ms: u64,
 }
 
 impl TaskConfig {
@@ -150,6 +154,7 @@ impl Default for TaskConfig {
             rank_step_ms: 250,
             candidacy_ms: 400,
             max_delay_ms: 50,
+            detect_rank_step_ms: 60,
         }
     }
 }
@@ -186,6 +191,8 @@ pub struct TaskNode {
     last_heartbeat_ms: u64,
     /// As master: no command before this time (see `TaskConfig::takeover_wait_ms`).
     command_from_ms: u64,
+    /// Our own detector saw the object: stand at this time unless someone else stands first.
+    stand_at_ms: Option<u64>,
     /// Driving for the master of this term, since the command at this time.
     driving: Option<(Id, u64, u64)>,
     arrived: bool,
@@ -217,6 +224,7 @@ impl TaskNode {
             answers: BTreeMap::new(),
             last_heartbeat_ms: 0,
             command_from_ms: 0,
+            stand_at_ms: None,
             driving: None,
             arrived: false,
             done: false,
@@ -324,15 +332,24 @@ impl TaskNode {
         }
     }
 
-    /// The robot's own detector saw the object: announce it and stand at once.
+    /// The robot's own detector saw the object: announce it (the first time) and stand after
+    /// its rank's delay (at once for the lowest rank), unless a candidate or a master of the
+    /// current term is heard first.
     pub fn on_object_detected(&mut self, object: [f64; 2], now_ms: u64) {
-        if self.persistent.object.is_some() {
+        if self.persistent.object.is_none() {
+            self.persistent.object = Some(object);
+            self.send(Body::ObjectDetected { object });
+            self.set_state(State::Consensus);
+        }
+        if self.master.is_some() || self.candidacy.is_some() || self.stand_at_ms.is_some() || self.persistent.voted_for.is_some() {
             return;
         }
-        self.persistent.object = Some(object);
-        self.send(Body::ObjectDetected { object });
-        self.set_state(State::Consensus);
-        self.stand(now_ms);
+        let at = now_ms + self.rank() * self.config.detect_rank_step_ms;
+        if at <= now_ms {
+            self.stand(now_ms);
+        } else {
+            self.stand_at_ms = Some(at);
+        }
     }
 
     /// The robot reached (or left) its slot.
@@ -344,6 +361,7 @@ impl TaskNode {
     }
 
     fn stand(&mut self, now_ms: u64) {
+        self.stand_at_ms = None;
         let Some(object) = self.persistent.object else { return };
         self.persistent.term += 1;
         self.persistent.voted_for = Some(self.me);
@@ -449,6 +467,7 @@ impl TaskNode {
                 if granted {
                     // A live candidate: no need to stand ourselves yet.
                     self.waiting_since_ms = now_ms;
+                    self.stand_at_ms = None;
                 } else if let Some(v) = self.persistent.voted_for {
                     self.send(Body::TaskConflict { priority_queue: vec![v, message.from] });
                 }
@@ -467,6 +486,7 @@ impl TaskNode {
                     return;
                 }
                 self.candidacy = None;
+                self.stand_at_ms = None;
                 self.master = Some((message.from, now_ms));
                 self.waiting_since_ms = now_ms;
                 if let Body::TaskSuccessful { .. } = message.body {
@@ -520,6 +540,12 @@ impl TaskNode {
                     self.waiting_since_ms = now_ms;
                     self.set_state(State::Reassign);
                 }
+            }
+            return;
+        }
+        if let Some(at) = self.stand_at_ms {
+            if now_ms >= at {
+                self.stand(now_ms);
             }
             return;
         }
