@@ -249,7 +249,7 @@ impl TaskLoop {
         }
         let term = self.node.term();
         let paths = self.plans.get(&term).cloned().unwrap_or_default();
-        let outgoing = Outgoing { stamp, object_estimate: self.object_estimate.clone(), paths: &paths };
+        let outgoing = Outgoing { stamp, object_estimate: self.object_estimate, paths: &paths };
         for message in self.node.take_messages() {
             self.outgoing.push(to_wire(&message, &mut self.counter, &outgoing));
         }

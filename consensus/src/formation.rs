@@ -216,7 +216,9 @@ pub fn plan(
     map.obstacles.push(Obstacle::Circle { centre: object, radius_m: object_radius_m });
     let r = config.robot_radius_m;
     let ring = object_radius_m + config.standoff_m + r;
-    let mut candidates: Vec<(f64, Vec<Slot>, Vec<usize>, Vec<Vec<f64>>)> = Vec::new();
+    // (total travel, slots, assignment, travel matrix) per feasible ring rotation.
+    type Candidate = (f64, Vec<Slot>, Vec<usize>, Vec<Vec<f64>>);
+    let mut candidates: Vec<Candidate> = Vec::new();
     for k in 0..config.phases.max(1) {
         let phase = std::f64::consts::TAU / n.max(1) as f64 * k as f64 / config.phases.max(1) as f64;
         let candidate = slots(object, ring, n, phase);

@@ -444,7 +444,7 @@ mod tests {
         let config = PlannerConfig::default();
         let path = plan_path(&map, 0.1, [-0.8, 0.0], [0.8, 0.0], &[], &config).expect("a way around");
         let timed = TimedPath { waypoints: path.clone(), depart_s: 0.0, speed_m_s: 0.2 };
-        assert!(check_paths(&map, 0.1, &[timed.clone()], 0.01).is_ok());
+        assert!(check_paths(&map, 0.1, std::slice::from_ref(&timed), 0.01).is_ok());
         // Around a 0.2 m obstacle with a 0.1 m robot: longer than the straight 1.6 m, not much.
         assert!(timed.length_m() > 1.6 && timed.length_m() < 2.0, "{} m: {path:?}", timed.length_m());
         assert!(path.len() <= 6, "line of sight keeps few waypoints: {path:?}");

@@ -32,7 +32,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
     let (term, stamp_ns) = (message.term, outgoing.stamp);
     match &message.body {
         Body::ObjectDetected { object } => {
-            let (position_covariance, radius_m, radius_variance_m2) = outgoing.object_estimate.clone();
+            let (position_covariance, radius_m, radius_variance_m2) = outgoing.object_estimate;
             ObjectDetected { robot_id, incarnation, message_id, term, stamp_ns, position: point(*object), position_covariance, radius_m, radius_variance_m2 }
                 .into()
         }

@@ -38,7 +38,7 @@ impl Window {
         let y0 = (cy - half).floor().max(0.0);
         let x1 = (cx + half).ceil().min(width as f64);
         let y1 = (cy + half).ceil().min(height as f64);
-        (x1 - x0 >= 8.0 && y1 - y0 >= 8.0).then(|| Window {
+        (x1 - x0 >= 8.0 && y1 - y0 >= 8.0).then_some(Window {
             x: x0 as usize,
             y: y0 as usize,
             width: (x1 - x0) as usize,

@@ -251,7 +251,7 @@ impl Renderer {
         let y0 = (lo_v - margin_px).floor().max(0.0);
         let x1 = (hi_u + margin_px).ceil().min(w);
         let y1 = (hi_v + margin_px).ceil().min(h);
-        (x1 > x0 && y1 > y0).then(|| Window { x: x0 as usize, y: y0 as usize, width: (x1 - x0) as usize, height: (y1 - y0) as usize })
+        (x1 > x0 && y1 > y0).then_some(Window { x: x0 as usize, y: y0 as usize, width: (x1 - x0) as usize, height: (y1 - y0) as usize })
     }
 }
 

@@ -35,7 +35,7 @@ pub struct CalibrateArgs {
 }
 
 /// The image files of a folder in name order.
-pub fn images_in(folder: &PathBuf) -> Result<Vec<PathBuf>> {
+pub fn images_in(folder: &std::path::Path) -> Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(folder)
         .with_context(|| format!("reading {}", folder.display()))?
         .filter_map(|entry| entry.ok().map(|e| e.path()))

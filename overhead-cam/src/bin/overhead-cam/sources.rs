@@ -4,7 +4,7 @@
 //! a frame that arrives while the previous one is still being processed replaces nothing and
 //! is counted as dropped, so the service always works on the newest frame.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
@@ -140,8 +140,8 @@ pub fn camera(device: &str, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<()
 }
 
 /// Replays a video file in real time; stamps are the wall clock at start plus the frame's time.
-pub fn video(path: &PathBuf, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<()> {
-    let mut capture = videoio::VideoCapture::from_file(&path.display().to_string(), videoio::CAP_ANY)?;
+pub fn video(path: &Path, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<()> {
+    let mut capture = videoio::VideoCapture::from_file(path.as_os_str(), videoio::CAP_ANY)?;
     if !capture.is_opened()? {
         bail!("cannot open video {}", path.display());
     }
@@ -166,7 +166,7 @@ pub fn video(path: &PathBuf, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<(
 }
 
 /// Plays a folder of images at `rate_hz`; stamps are the wall clock when each is played.
-pub fn folder(dir: &PathBuf, rate_hz: f64, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<()> {
+pub fn folder(dir: &Path, rate_hz: f64, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<()> {
     let files = crate::calibrate::images_in(dir)?;
     if files.is_empty() {
         bail!("no images in {}", dir.display());
