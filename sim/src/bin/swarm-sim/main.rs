@@ -1,6 +1,7 @@
 //! `swarm-sim`: the simulated arena. `serve` runs a world over Zenoh in (scaled) real time;
 //! `record` drives a scripted trajectory without Zenoh and writes the run to a folder.
 
+mod demo;
 mod serve;
 
 use std::path::PathBuf;
@@ -28,6 +29,9 @@ enum Command {
     /// Drive a scripted trajectory without Zenoh and write scans, wheel readings, true poses,
     /// a CARMEN log (run.clf) and relative-motion truth (run.relations) to a folder.
     Record(RecordArgs),
+    /// The collaborative-transport scenario, every part a separate process on loopback Zenoh:
+    /// serve, the agents, the overhead camera; a report and recordings in the output folder.
+    Demo(demo::DemoArgs),
 }
 
 /// Options of `record`.
@@ -123,5 +127,6 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Serve(args) => serve::run(args),
         Command::Record(args) => run_record(args),
+        Command::Demo(args) => demo::run(args),
     }
 }

@@ -1,0 +1,371 @@
+//! `swarm-sim demo`: the collaborative-transport scenario with every part a separate process on
+//! loopback Zenoh: `swarm-sim serve`, one `swarm-agent` per robot (starting from the overhead
+//! camera's first ground truth), and `overhead-cam` with the sim source. It watches the run over
+//! its own Zenoh session, ends when the task is done (or at its time limit, or when a process
+//! fails), stops every process it started, prints a per-robot table and the consensus timeline,
+//! and writes summary.json, TUM trajectories and an SVG plot to the output folder.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::{decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic};
+use swarm_sim::eval::metrics::{absolute_error, Trajectory};
+
+use crate::load_world;
+
+/// Options of `demo`.
+#[derive(Debug, clap::Args)]
+pub struct DemoArgs {
+    /// Robots (the world must have at least this many).
+    #[arg(long, default_value_t = 3)]
+    robots: usize,
+    /// World file (TOML); the default arena of seed 003 when omitted.
+    #[arg(long)]
+    world: Option<PathBuf>,
+    /// Output folder (default: runs/demo-<time> under the current folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seed of the simulator's random streams.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Serve the Foxglove WebSocket while it runs (not built yet: refused).
+    #[arg(long)]
+    live: bool,
+    /// Give up after this many seconds of wall time.
+    #[arg(long, default_value_t = 90.0)]
+    timeout_s: f64,
+    /// Swarm name in every key (runs with different names do not hear each other).
+    #[arg(long, default_value = "demo")]
+    swarm: String,
+}
+
+/// The processes the demo started: stopped (SIGTERM, then SIGKILL) whatever happens.
+struct Processes {
+    children: Vec<(String, Child)>,
+}
+
+impl Processes {
+    fn spawn(&mut self, name: &str, mut command: Command, log: &Path) -> Result<()> {
+        let file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let err = file.try_clone()?;
+        command.stdout(Stdio::from(file)).stderr(Stdio::from(err)).stdin(Stdio::null());
+        let child = command.spawn().with_context(|| format!("starting {name}"))?;
+        self.children.push((name.to_owned(), child));
+        Ok(())
+    }
+
+    /// The first process that has exited, with its status.
+    fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
+        self.children.iter_mut().find_map(|(name, child)| child.try_wait().ok().flatten().map(|s| (name.clone(), s)))
+    }
+
+    fn stop(&mut self) {
+        for (_, child) in &self.children {
+            // SAFETY: kill(2) with a pid we own and a signal number; no memory is touched.
+            unsafe {
+                libc::kill(child.id() as i32, libc::SIGTERM);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        for (name, child) in &mut self.children {
+            loop {
+                match child.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
+                    _ => {
+                        tracing::warn!("{name} did not stop on SIGTERM: killing it");
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        break;
+                    }
+                }
+            }
+        }
+        self.children.clear();
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+fn free_endpoint() -> Result<String> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
+}
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let me = std::env::current_exe().context("locating swarm-sim")?;
+    let path = me.with_file_name(name);
+    if !path.exists() {
+        bail!("{} is missing: build the workspace (cargo build --workspace)", path.display());
+    }
+    Ok(path)
+}
+
+fn repo_file(relative: &str) -> Result<PathBuf> {
+    let candidates = [PathBuf::from(relative), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)];
+    candidates.into_iter().find(|p| p.exists()).with_context(|| format!("{relative} not found (run from the repository)"))
+}
+
+/// One robot's record.
+#[derive(Default)]
+struct RobotRecord {
+    estimate: Trajectory,
+    truth: Trajectory,
+    last_covariance: Option<[f64; 3]>,
+}
+
+/// Runs the demo.
+pub fn run(args: DemoArgs) -> Result<()> {
+    if args.live {
+        bail!("--live (the Foxglove WebSocket) is not built yet (issue 7)");
+    }
+    if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
+        bail!("--timeout-s must be positive, got {}", args.timeout_s);
+    }
+    let (world, world_name) = load_world(args.world.as_ref())?;
+    if args.robots == 0 || args.robots > world.robots.len() {
+        bail!("--robots {}: {world_name} has {} robots", args.robots, world.robots.len());
+    }
+    let out = match &args.out {
+        Some(dir) => dir.clone(),
+        None => PathBuf::from(format!("runs/demo-{}", swarm_protocols::Stamp::now_wall_clock().as_nanos() / 1_000_000_000)),
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    runtime.block_on(demo(args, world, out))
+}
+
+async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> Result<()> {
+    let swarm_name = args.swarm.as_str();
+    let swarm = SwarmName::new(swarm_name).with_context(|| format!("--swarm {swarm_name:?}"))?;
+    let ids: Vec<u32> = world.robots.iter().take(args.robots).map(|r| r.id.0).collect();
+    let target = world.cylinders.iter().find(|c| c.target).map(|c| c.circle);
+    let (sim_ep, cam_ep) = (free_endpoint()?, free_endpoint()?);
+    let agent_eps: Vec<String> = ids.iter().map(|_| free_endpoint()).collect::<Result<_>>()?;
+    // The agents' task config for this swarm.
+    let task_config = out.join("agent-task.toml");
+    let swarm_list = ids.iter().map(|id| id.to_string()).collect::<Vec<_>>().join(", ");
+    let (hw, hh) = (world.width_m / 2.0, world.height_m / 2.0);
+    let target_radius = target.map_or(0.055, |t| t.radius_m);
+    std::fs::write(
+        &task_config,
+        format!("probe_rate_hz = 20.0\n\n[task]\nswarm = [{swarm_list}]\ntarget_radius_m = {target_radius}\narena = [{}, {}, {hw}, {hh}]\nrobot_radius_m = 0.1\nstandoff_m = 0.05\nmax_speed_m_s = 0.25\ndrive_sim = true\n", -hw, -hh),
+    )?;
+    let mut processes = Processes { children: Vec::new() };
+    let started = Instant::now();
+    let mut cam = Command::new(sibling("overhead-cam")?);
+    cam.args(["run", "--config"]).arg(repo_file("config/overhead-cam.example.toml")?).args(["--source", "sim", "--swarm", swarm_name, "--listen", &cam_ep, "--connect", &sim_ep]);
+    processes.spawn("overhead-cam", cam, &out.join("overhead-cam.log"))?;
+    for (i, id) in ids.iter().enumerate() {
+        let mut agent = Command::new(sibling("swarm-agent")?);
+        agent.args(["--id", &id.to_string(), "--hardware", "sim", "--swarm", swarm_name, "--config"]).arg(&task_config);
+        agent.args(["--listen", &agent_eps[i], "--connect", &cam_ep, "--connect", &sim_ep]);
+        for other in &agent_eps[..i] {
+            agent.args(["--connect", other]);
+        }
+        processes.spawn(&format!("swarm-agent {id}"), agent, &out.join(format!("agent-{id}.log")))?;
+    }
+    // Our own session: truth, probes, task messages.
+    let mut connect = vec![sim_ep.clone(), cam_ep.clone()];
+    connect.extend(agent_eps.iter().cloned());
+    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &connect)).await.context("the demo's Zenoh session")?;
+    let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await?;
+    let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?;
+    let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let mut serve = Command::new(std::env::current_exe()?);
+    serve.args(["serve", "--swarm", swarm_name, "--seed", &args.seed.to_string(), "--duration-s", &(args.timeout_s + 5.0).to_string(), "--listen", &sim_ep]);
+    if let Some(w) = &args.world {
+        serve.arg("--world").arg(w);
+    }
+    processes.spawn("swarm-sim serve", serve, &out.join("serve.log"))?;
+    println!("demo: {} robots, logs in {}", ids.len(), out.display());
+
+    let mut records: BTreeMap<u32, RobotRecord> = ids.iter().map(|&id| (id, RobotRecord::default())).collect();
+    let mut timeline: Vec<(f64, String)> = Vec::new();
+    let mut master: Option<(u32, u64)> = None;
+    let mut completed = false;
+    let mut seen_kinds: BTreeMap<(String, u32, u64), ()> = BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(args.timeout_s);
+    let mut check = tokio::time::interval(Duration::from_millis(200));
+    let mut sim_t = 0.0;
+    let reason = loop {
+        let sample = tokio::select! {
+            s = truth.recv() => s,
+            s = probes.recv() => s,
+            s = tasks.recv() => s,
+            _ = check.tick() => {
+                if let Some((name, status)) = processes.exited() {
+                    break format!("{name} exited ({status})");
+                }
+                continue;
+            }
+            _ = tokio::signal::ctrl_c() => break "SIGINT".to_owned(),
+            _ = tokio::time::sleep_until(deadline) => break format!("time limit of {} s", args.timeout_s),
+        };
+        let Some(sample) = sample else { break "the Zenoh session closed".to_owned() };
+        let Ok((_, received)) = decode_on_key(&swarm, &sample.key, &sample.payload) else { continue };
+        match received {
+            Received::Sim(SimMessage::TruePoses(t)) => {
+                sim_t = t.stamp_ns.as_secs_f64();
+                for r in &t.robots {
+                    if let Some(record) = records.get_mut(&r.robot_id.0) {
+                        record.truth.push(sim_t, r.pose);
+                    }
+                }
+            }
+            Received::Swarm(SwarmMessage::Probe(p)) => {
+                if let Some(record) = records.get_mut(&p.robot_id.0) {
+                    record.estimate.push(p.stamp_ns.as_secs_f64(), p.pose);
+                    let d = p.covariance.diagonal();
+                    record.last_covariance = Some([d[0].sqrt(), d[1].sqrt(), d[2].sqrt().to_degrees()]);
+                }
+            }
+            Received::Swarm(message) => {
+                let kind = message.kind().to_owned();
+                let term = message.term().unwrap_or(0);
+                let from = message.robot_id().0;
+                let first = seen_kinds.insert((kind.clone(), from, term), ()).is_none();
+                let interesting = matches!(kind.as_str(), "object_detected" | "task" | "task_successful" | "task_done");
+                if first && interesting {
+                    timeline.push((sim_t, format!("{kind} from robot {from}, term {term}")));
+                }
+                if let SwarmMessage::TaskSuccessful(m) = &message {
+                    if master.is_none_or(|(_, t)| m.term >= t) {
+                        master = Some((m.task_master.0, m.term));
+                    }
+                }
+                if let SwarmMessage::TaskDone(m) = &message {
+                    master = Some((m.robot_id.0, m.term));
+                    completed = true;
+                }
+            }
+            _ => {}
+        }
+        if completed && seen_kinds.keys().filter(|(k, _, _)| k == "task_done").count() > 0 {
+            // Let the robots settle a second, then stop.
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            break "task done".to_owned();
+        }
+    };
+    let elapsed_s = started.elapsed().as_secs_f64();
+    processes.stop();
+    let _ = bus.close().await;
+    report(&out, &records, &timeline, master, completed, elapsed_s, &reason, target.map(|t| ([t.center.x, t.center.y], t.radius_m)), &world)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn report(
+    out: &Path,
+    records: &BTreeMap<u32, RobotRecord>,
+    timeline: &[(f64, String)],
+    master: Option<(u32, u64)>,
+    completed: bool,
+    elapsed_s: f64,
+    reason: &str,
+    target: Option<([f64; 2], f64)>,
+    world: &swarm_sim::world::World,
+) -> Result<()> {
+    println!("demo ended: {reason} after {elapsed_s:.1} s");
+    println!("{:>5} {:>12} {:>14} {:>12} {:>26}", "robot", "ATE RMSE mm", "final error mm", "max error mm", "final σ (x mm, y mm, θ°)");
+    let mut robots_json = Vec::new();
+    for (id, record) in records {
+        let error = absolute_error(&record.estimate, &record.truth);
+        let sigma = record.last_covariance.unwrap_or([f64::NAN; 3]);
+        match error {
+            Some(e) => println!(
+                "{id:>5} {:>12.2} {:>14.2} {:>12.2} {:>12.2} {:>6.2} {:>6.3}",
+                e.ate_rmse_m * 1e3,
+                e.final_error_m * 1e3,
+                e.max_error_m * 1e3,
+                sigma[0] * 1e3,
+                sigma[1] * 1e3,
+                sigma[2]
+            ),
+            None => println!("{id:>5} no estimate"),
+        }
+        robots_json.push(serde_json::json!({
+            "id": id,
+            "ate_rmse_m": error.map(|e| e.ate_rmse_m),
+            "final_error_m": error.map(|e| e.final_error_m),
+            "max_error_m": error.map(|e| e.max_error_m),
+            "final_sigma": sigma,
+            "probes": record.estimate.len(),
+        }));
+        write_tum(&out.join(format!("robot-{id}.estimate.tum")), &record.estimate)?;
+        write_tum(&out.join(format!("robot-{id}.truth.tum")), &record.truth)?;
+    }
+    println!("consensus timeline (sim time):");
+    for (t, event) in timeline {
+        println!("  {t:7.2} s  {event}");
+    }
+    let summary = serde_json::json!({
+        "robots": robots_json,
+        "consensus": {
+            "master": master.map(|(m, _)| m),
+            "term": master.map(|(_, t)| t),
+            "completed": completed,
+            "elapsed_s": elapsed_s,
+        },
+        "ended": reason,
+    });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(out.join("paths.svg"), svg(records, target, world))?;
+    println!("wrote {}/summary.json, robot-*.estimate.tum, robot-*.truth.tum, paths.svg", out.display());
+    if !completed {
+        bail!("the task did not complete ({reason})");
+    }
+    Ok(())
+}
+
+/// TUM format: `t x y z qx qy qz qw`, one pose per line.
+fn write_tum(path: &Path, trajectory: &Trajectory) -> Result<()> {
+    let mut text = String::new();
+    for (t, p) in trajectory.samples() {
+        let (s, c) = (p.theta / 2.0).sin_cos();
+        let _ = writeln!(text, "{t:.6} {:.6} {:.6} 0 0 0 {s:.9} {c:.9}", p.x, p.y);
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// True (solid) and estimated (dashed) paths over the arena, the target, the final poses.
+fn svg(records: &BTreeMap<u32, RobotRecord>, target: Option<([f64; 2], f64)>, world: &swarm_sim::world::World) -> String {
+    let (w, h) = (world.width_m, world.height_m);
+    let scale = 400.0;
+    let px = |x: f64| (x + w / 2.0) * scale + 20.0;
+    let py = |y: f64| (h / 2.0 - y) * scale + 20.0;
+    let colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f"];
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{:.0}\" height=\"{:.0}\">\n<rect x=\"20\" y=\"20\" width=\"{:.0}\" height=\"{:.0}\" fill=\"#f8f8f8\" stroke=\"black\"/>\n",
+        w * scale + 40.0,
+        h * scale + 40.0,
+        w * scale,
+        h * scale
+    );
+    if let Some((c, r)) = target {
+        let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"#444\"/>", px(c[0]), py(c[1]), r * scale);
+    }
+    for (i, (id, record)) in records.iter().enumerate() {
+        let colour = colours[i % colours.len()];
+        for (trajectory, dash) in [(&record.truth, ""), (&record.estimate, " stroke-dasharray=\"4 3\"")] {
+            let points: Vec<String> = trajectory.samples().iter().map(|(_, p)| format!("{:.1},{:.1}", px(p.x), py(p.y))).collect();
+            let _ = writeln!(s, "<polyline points=\"{}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\"{dash}/>", points.join(" "));
+        }
+        if let Some((_, p)) = record.truth.samples().last() {
+            let end: Pose2 = *p;
+            let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"none\" stroke=\"{colour}\"/>", px(end.x), py(end.y), 0.1 * scale);
+            let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\">robot {id}</text>", px(end.x) + 6.0, py(end.y) - 6.0);
+        }
+    }
+    s.push_str("</svg>\n");
+    s
+}
