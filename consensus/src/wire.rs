@@ -72,11 +72,11 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
 }
 
 /// The node's form of a task message from the wire; `None` for messages that are not the
-/// task protocol's (probes, ground truth) or a `task_successful` that names someone other than
+/// task protocol's (probes, ground truth, the emergency stop) or a `task_successful` that names someone other than
 /// its sender as master (a master announces only itself).
 pub fn from_wire(message: &SwarmMessage) -> Option<Message> {
     let (from, term, body) = match message {
-        SwarmMessage::Probe(_) | SwarmMessage::GroundTruth(_) => return None,
+        SwarmMessage::Probe(_) | SwarmMessage::GroundTruth(_) | SwarmMessage::Estop(_) => return None,
         SwarmMessage::ObjectDetected(m) => (m.robot_id, m.term, Body::ObjectDetected { object: [m.position.x, m.position.y] }),
         SwarmMessage::Task(m) => (m.robot_id, m.term, Body::Task { object: [m.object.x, m.object.y] }),
         SwarmMessage::TaskVote(m) => (m.robot_id, m.term, Body::Vote { candidate: m.candidate.0, granted: m.granted }),

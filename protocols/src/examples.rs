@@ -7,7 +7,7 @@ use crate::messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
 use crate::messages::swarm::{
-    GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
+    Estop, GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
     TaskDone, TaskProgress, TaskSuccessful, TaskVote,
 };
 use crate::types::{Covariance, Point2, Pose2, RobotId, Stamp};
@@ -148,6 +148,10 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
         (
             Topic::Task(RobotId(1)),
             TaskDone { robot_id: RobotId(1), incarnation: 1_764_999_000, message_id: 990, term: 1, stamp_ns: Stamp(T0 + 2_500_000_000) }.into(),
+        ),
+        (
+            Topic::Estop,
+            Estop { robot_id: RobotId(2), incarnation: 1_764_999_100, message_id: 400, stamp_ns: Stamp(T0 + 3_000_000_000), engaged: true }.into(),
         ),
     ]
 }

@@ -3,9 +3,10 @@
 //! | key | payload |
 //! |---|---|
 //! | `swarm/{swarm}/robot/{id}/probe` | `probe` |
-//! | `swarm/{swarm}/robot/{id}/task` | `object_detected`, `task`, `task_conflict`, `task_successful`, `path_following` |
+//! | `swarm/{swarm}/robot/{id}/task` | `object_detected`, `task`, `task_conflict`, `task_successful`, `path_following`, `task_vote`, `task_progress`, `task_done` |
 //! | `swarm/{swarm}/groundtruth/{id}` | `ground_truth` |
 //! | `swarm/{swarm}/alive/{id}` | liveliness token, no payload |
+//! | `swarm/{swarm}/estop` | `estop` |
 //! | `sim/{swarm}/robot/{id}/scan` | `scan` |
 //! | `sim/{swarm}/robot/{id}/wheels` | `wheel_readings` |
 //! | `sim/{swarm}/robot/{id}/cmd` | `wheel_commands` |
@@ -68,6 +69,8 @@ pub enum Topic {
     GroundTruth(RobotId),
     /// `swarm/{swarm}/alive/{id}`
     Alive(RobotId),
+    /// `swarm/{swarm}/estop`
+    Estop,
     /// `sim/{swarm}/robot/{id}/scan`
     SimScan(RobotId),
     /// `sim/{swarm}/robot/{id}/wheels`
@@ -88,6 +91,7 @@ impl Topic {
             Topic::Task(id) => format!("swarm/{swarm}/robot/{id}/task"),
             Topic::GroundTruth(id) => format!("swarm/{swarm}/groundtruth/{id}"),
             Topic::Alive(id) => format!("swarm/{swarm}/alive/{id}"),
+            Topic::Estop => format!("swarm/{swarm}/estop"),
             Topic::SimScan(id) => format!("sim/{swarm}/robot/{id}/scan"),
             Topic::SimWheels(id) => format!("sim/{swarm}/robot/{id}/wheels"),
             Topic::SimCommand(id) => format!("sim/{swarm}/robot/{id}/cmd"),
@@ -106,7 +110,7 @@ impl Topic {
             | Topic::SimScan(id)
             | Topic::SimWheels(id)
             | Topic::SimCommand(id) => Some(*id),
-            Topic::SimClock | Topic::SimTruth => None,
+            Topic::Estop | Topic::SimClock | Topic::SimTruth => None,
         }
     }
 
@@ -131,6 +135,7 @@ impl Topic {
             ("swarm", ["robot", robot, "task"]) => Ok(Topic::Task(id(robot)?)),
             ("swarm", ["groundtruth", robot]) => Ok(Topic::GroundTruth(id(robot)?)),
             ("swarm", ["alive", robot]) => Ok(Topic::Alive(id(robot)?)),
+            ("swarm", ["estop"]) => Ok(Topic::Estop),
             ("sim", ["robot", robot, "scan"]) => Ok(Topic::SimScan(id(robot)?)),
             ("sim", ["robot", robot, "wheels"]) => Ok(Topic::SimWheels(id(robot)?)),
             ("sim", ["robot", robot, "cmd"]) => Ok(Topic::SimCommand(id(robot)?)),
@@ -202,6 +207,7 @@ mod tests {
             Topic::Task(RobotId(0)),
             Topic::GroundTruth(RobotId(4_294_967_295)),
             Topic::Alive(RobotId(12)),
+            Topic::Estop,
             Topic::SimScan(RobotId(1)),
             Topic::SimWheels(RobotId(2)),
             Topic::SimCommand(RobotId(3)),

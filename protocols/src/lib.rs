@@ -45,7 +45,7 @@ pub use messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
 pub use messages::swarm::{
-    GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
+    Estop, GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
     TaskDone, TaskProgress, TaskSuccessful, TaskVote, MAX_PATH_WAYPOINTS, MAX_SWARM_ROBOTS,
 };
 pub use receive::{allowed_kinds, decode_on_key, Received};

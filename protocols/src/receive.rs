@@ -31,6 +31,7 @@ pub fn allowed_kinds(topic: &Topic) -> &'static [&'static str] {
         ],
         Topic::GroundTruth(_) => &["ground_truth"],
         Topic::Alive(_) => &[],
+        Topic::Estop => &["estop"],
         Topic::SimScan(_) => &["scan"],
         Topic::SimWheels(_) => &["wheel_readings"],
         Topic::SimCommand(_) => &["wheel_commands"],

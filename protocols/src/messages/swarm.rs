@@ -308,6 +308,29 @@ impl Validate for TaskDone {
 }
 
 wire_struct! {
+    /// The emergency stop: every agent that hears `engaged` sets its wheels to zero and pauses
+    /// its task at once, until it hears a release. Any peer or operator tool may send it.
+    pub struct Estop {
+        /// The sender (an agent's id, or the id an operator tool was given).
+        pub robot_id: RobotId,
+        /// The sender's incarnation.
+        pub incarnation: u64,
+        /// Grows by one per message within the incarnation.
+        pub message_id: u64,
+        /// When it was sent.
+        pub stamp_ns: Stamp,
+        /// Stop (true) or release (false).
+        pub engaged: bool,
+    }
+}
+
+impl Validate for Estop {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+wire_struct! {
     /// One robot's path: waypoints in the world frame, each with the heading to hold there, and
     /// when to leave (the master times the departures so that no two robots meet).
     pub struct RobotPath {
@@ -363,6 +386,7 @@ message_family! {
     "task_vote" => TaskVote(TaskVote),
     "task_progress" => TaskProgress(TaskProgress),
     "task_done" => TaskDone(TaskDone),
+    "estop" => Estop(Estop),
 }
 
 impl SwarmMessage {
@@ -380,13 +404,14 @@ impl SwarmMessage {
             Self::TaskVote(m) => m.robot_id,
             Self::TaskProgress(m) => m.robot_id,
             Self::TaskDone(m) => m.robot_id,
+            Self::Estop(m) => m.robot_id,
         }
     }
 
     /// The task term, for task messages.
     pub fn term(&self) -> Option<u64> {
         match self {
-            Self::Probe(_) | Self::GroundTruth(_) => None,
+            Self::Probe(_) | Self::GroundTruth(_) | Self::Estop(_) => None,
             Self::ObjectDetected(m) => Some(m.term),
             Self::Task(m) => Some(m.term),
             Self::TaskConflict(m) => Some(m.term),
@@ -411,6 +436,7 @@ impl SwarmMessage {
             Self::TaskVote(m) => (m.incarnation, m.message_id),
             Self::TaskProgress(m) => (m.incarnation, m.message_id),
             Self::TaskDone(m) => (m.incarnation, m.message_id),
+            Self::Estop(m) => (m.incarnation, m.message_id),
         }
     }
 }
