@@ -50,6 +50,43 @@ impl TwistDrive {
         self.odometry.origin()
     }
 
+    /// Below this wheel speed the emergency stop lets the wheel rest (word 0), rad/s.
+    const BRAKE_BELOW_RAD_S: f64 = 0.3;
+
+    /// The words that stop every wheel as fast as the motors allow: each wheel still turning
+    /// gets the opposite of its speed (plug braking: the motor's lag then crosses zero in
+    /// ln 2 of its time constant instead of decaying to it), a wheel nearly at rest gets 0.
+    fn braking_words(&mut self) -> Vec<u16> {
+        let speeds: Vec<Option<f64>> = self.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
+        self.controllers
+            .iter_mut()
+            .zip(speeds)
+            .map(|(c, speed)| match speed {
+                Some(s) if s.abs() > Self::BRAKE_BELOW_RAD_S => c.open_loop(-s),
+                _ => {
+                    c.reset();
+                    0
+                }
+            })
+            .collect()
+    }
+
+    /// Takes the robot's wheel readings while the wheels must stand (the emergency stop): the
+    /// odometry keeps tracking, the speed loops forget what they had built up, and every wheel
+    /// is braked to rest and then held at a moving speed of zero.
+    pub fn hold(&mut self, readings: &WheelReadings) -> WheelCommands {
+        let (mut command, _) = self.command(readings, &BodyTwist::default());
+        command.moving_speed_raw = self.braking_words();
+        command
+    }
+
+    /// The braking command now, from the last wheel speeds the odometry knows (no readings
+    /// needed: the emergency stop does not wait for the next ones).
+    pub fn stop_now(&mut self, stamp: Stamp) -> WheelCommands {
+        let words = self.braking_words();
+        WheelCommands { robot_id: self.id, incarnation: self.incarnation, message_id: self.counter.next_id(), stamp_ns: stamp, moving_speed_raw: words }
+    }
+
     /// Takes the robot's wheel readings and the twist wanted now; returns the wheel command to
     /// send and the odometry step the readings gave.
     pub fn command(&mut self, readings: &WheelReadings, twist: &BodyTwist) -> (WheelCommands, Option<OdometryStep>) {

@@ -4,6 +4,7 @@
 //! runs.
 
 mod config;
+mod estop;
 mod runtime;
 
 use std::path::PathBuf;
@@ -23,14 +24,22 @@ pub enum Hardware {
 
 /// Options.
 #[derive(Debug, Parser)]
-#[command(name = "swarm-agent", version, about = "One robot's localization: wheel and LiDAR odometry fused in an EKF")]
+#[command(
+    name = "swarm-agent",
+    version,
+    about = "One robot's localization (wheel and LiDAR odometry fused in an EKF) and its part in the swarm's task",
+    subcommand_negates_reqs = true
+)]
 pub struct Args {
+    /// Tools instead of running an agent.
+    #[command(subcommand)]
+    pub tool: Option<Tool>,
     /// This robot's id.
-    #[arg(long)]
-    pub id: u32,
+    #[arg(long, required = true)]
+    pub id: Option<u32>,
     /// Sensor source.
-    #[arg(long, value_enum)]
-    pub hardware: Hardware,
+    #[arg(long, value_enum, required = true)]
+    pub hardware: Option<Hardware>,
     /// TOML configuration (see config/agent.example.toml); every key has a default.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -48,6 +57,13 @@ pub struct Args {
     pub zenoh: ZenohArgs,
 }
 
+/// Tools.
+#[derive(Debug, clap::Subcommand)]
+pub enum Tool {
+    /// Send the emergency stop to every agent of the swarm (or release it).
+    Estop(estop::EstopArgs),
+}
+
 /// `x,y,theta` as three finite numbers.
 fn parse_pose(text: &str) -> Result<[f64; 3], String> {
     let values: Vec<f64> = text
@@ -63,7 +79,13 @@ fn parse_pose(text: &str) -> Result<[f64; 3], String> {
 fn main() -> Result<()> {
     swarm_protocols::logging::init("info,zenoh=warn");
     let args = Args::parse();
-    if args.hardware == Hardware::Real {
+    if let Some(Tool::Estop(estop)) = &args.tool {
+        return estop::run(estop);
+    }
+    let (Some(id), Some(hardware)) = (args.id, args.hardware) else {
+        bail!("--id and --hardware are required to run an agent");
+    };
+    if hardware == Hardware::Real {
         bail!("--hardware real needs the RPLidar and Dynamixel drivers, which are not built yet (issue 8)");
     }
     if let Some(d) = args.duration_s {
@@ -77,7 +99,7 @@ fn main() -> Result<()> {
     };
     let localizer = file.localizer(args.start_pose)?;
     let probe_rate_hz = file.probe_rate_hz()?;
-    let task = file.task(args.id)?;
+    let task = file.task(id)?;
     let drive_sim = file.drive_sim();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -41,6 +41,8 @@ struct Counters {
     task_messages_in: u64,
     task_messages_out: u64,
     wheel_commands: u64,
+    estops: u64,
+    estop_releases: u64,
 }
 
 /// The swarm task, when the config has one.
@@ -64,6 +66,8 @@ struct Agent {
     next_probe: Stamp,
     clock: Option<Stamp>,
     task: Option<TaskPart>,
+    /// The emergency stop is engaged.
+    estopped: bool,
     /// Messages to publish: key and payload.
     outgoing: Vec<(String, Vec<u8>)>,
 }
@@ -136,6 +140,33 @@ impl Agent {
                     self.counters.ground_truth_not_fused += 1;
                 }
             }
+            Received::Swarm(SwarmMessage::Estop(estop)) => {
+                if !self.sequences.observe(topic, estop.incarnation, estop.message_id).is_fresh() {
+                    return;
+                }
+                if estop.engaged {
+                    self.counters.estops += 1;
+                    if !self.estopped {
+                        tracing::warn!(sender = estop.robot_id.0, "EMERGENCY STOP: wheels to zero, task paused");
+                    }
+                    self.estopped = true;
+                    // Wheels to zero at once, not at the next wheel reading.
+                    let stamp = self.clock.unwrap_or(Stamp(0));
+                    let key = Topic::SimCommand(self.id).key(&self.swarm);
+                    if let Some(drive) = self.task.as_mut().and_then(|p| p.drive.as_mut()) {
+                        if let Ok(payload) = SimMessage::WheelCommands(drive.stop_now(stamp)).encode() {
+                            self.outgoing.push((key, payload));
+                            self.counters.wheel_commands += 1;
+                        }
+                    }
+                } else {
+                    self.counters.estop_releases += 1;
+                    if self.estopped {
+                        tracing::warn!(sender = estop.robot_id.0, "emergency stop released: task resumes");
+                    }
+                    self.estopped = false;
+                }
+            }
             Received::Swarm(SwarmMessage::Probe(probe)) if self.task.is_some() && probe.robot_id != self.id => {
                 if !self.sequences.observe(topic, probe.incarnation, probe.message_id).is_fresh() {
                     self.counters.out_of_sequence += 1;
@@ -188,6 +219,17 @@ impl Agent {
     fn step_task(&mut self, readings: &swarm_protocols::WheelReadings) {
         let Some(part) = self.task.as_mut() else { return };
         let stamp = readings.stamp_ns;
+        if self.estopped {
+            // Paused: no task step, wheels held at zero.
+            part.twist = BodyTwist::default();
+            if let Some(drive) = part.drive.as_mut() {
+                if let Ok(payload) = SimMessage::WheelCommands(drive.hold(readings)).encode() {
+                    self.outgoing.push((Topic::SimCommand(self.id).key(&self.swarm), payload));
+                    self.counters.wheel_commands += 1;
+                }
+            }
+            return;
+        }
         if let Some(estimate) = self.localizer.estimate_at(stamp) {
             let covariance: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| estimate.covariance[(i, j)]));
             let t = part.task.step(&estimate.pose, &covariance, stamp.as_nanos() / 1_000_000, stamp);
@@ -254,6 +296,7 @@ impl Agent {
             "fusion_accepted": fusion.accepted(),
             "fusion_rejections": fusion.rejections(),
             "estimate": self.localizer.estimate().map(|e| [e.pose.x, e.pose.y, e.pose.theta]),
+            "estopped": self.estopped,
             "task": self.task.as_ref().map(|p| serde_json::json!({
                 "state": format!("{:?}", p.task.state()),
                 "term": p.task.node().term(),
@@ -307,12 +350,13 @@ async fn watch_optional<W: LivelinessWatcher>(watcher: &mut Option<W>) -> Option
 /// Runs the agent until a signal or `--duration-s`.
 pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64, task: Option<TaskLoopConfig>, drive_sim: bool) -> Result<()> {
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
-    let id = RobotId(args.id);
+    let id = RobotId(args.id.unwrap_or_default());
     let bus = ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?;
     let mut scans = bus.subscribe(&Topic::SimScan(id).key(&swarm)).await?;
     let mut wheels = bus.subscribe(&Topic::SimWheels(id).key(&swarm)).await?;
     let mut clock = bus.subscribe(&Topic::SimClock.key(&swarm)).await?;
     let mut truth = bus.subscribe(&Topic::GroundTruth(id).key(&swarm)).await?;
+    let mut estop = bus.subscribe(&Topic::Estop.key(&swarm)).await?;
     let token = bus.declare_liveliness(&Topic::Alive(id).key(&swarm)).await?;
     let with_task = task.is_some();
     let mut peer_probes = if with_task { Some(bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?) } else { None };
@@ -338,6 +382,7 @@ pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64, task: 
         next_probe: Stamp(0),
         clock: None,
         task,
+        estopped: false,
         outgoing: Vec::new(),
     };
     println!(
@@ -355,6 +400,7 @@ pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64, task: 
             s = wheels.recv() => s,
             s = clock.recv() => s,
             s = truth.recv() => s,
+            s = estop.recv() => s,
             s = recv_optional(&mut peer_probes) => s,
             s = recv_optional(&mut tasks) => s,
             change = watch_optional(&mut alive) => {
