@@ -2,7 +2,6 @@
 //! driving into formation; `swarm-agent estop` stops every robot within 200 ms of sim time (and
 //! they stay stopped), `swarm-agent estop --release` lets them go on, and the task completes.
 
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
@@ -13,17 +12,14 @@ use swarm_sim::world::World;
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
+mod support;
+
 const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");
 const DURATION_S: f64 = 30.0;
 
-fn swarm_agent() -> PathBuf {
-    let path = PathBuf::from(SWARM_SIM).with_file_name("swarm-agent");
-    assert!(path.exists(), "{} is missing: build the workspace first (scripts/test.sh does)", path.display());
-    path
-}
 
 fn run_tool(args: &[&str], connect: &[String]) {
-    let mut command = Command::new(swarm_agent());
+    let mut command = Command::new(support::swarm_agent(SWARM_SIM));
     command.args(["estop"]).args(args);
     for ep in connect {
         command.args(["--connect", ep]);
@@ -37,24 +33,8 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
     let swarm_name = "estoptest";
     let swarm = SwarmName::new(swarm_name).expect("valid");
     let world = World::default_arena().expect("valid");
-    let config = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/agent-task.example.toml");
     let sim_endpoint = free_loopback_endpoint().expect("port");
-    let endpoints: Vec<String> = (0..3).map(|_| free_loopback_endpoint().expect("port")).collect();
-    let mut agents = Vec::new();
-    for (i, robot) in world.robots.iter().enumerate() {
-        let mut command = Command::new(swarm_agent());
-        command
-            .args(["--id", &robot.id.0.to_string(), "--hardware", "sim", "--swarm", swarm_name, "--config"])
-            .arg(&config)
-            .arg(format!("--start-pose={},{},{}", robot.start.x, robot.start.y, robot.start.theta))
-            .args(["--listen", &endpoints[i], "--connect", &sim_endpoint]);
-        for other in &endpoints[..i] {
-            command.args(["--connect", other]);
-        }
-        let agent = TestChild::spawn(&format!("swarm-agent {}", robot.id.0), command).expect("starts");
-        agent.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("ready");
-        agents.push(agent);
-    }
+    let (mut agents, endpoints) = support::spawn_task_agents(SWARM_SIM, &world, swarm_name, &sim_endpoint);
     let mut connect = vec![sim_endpoint.clone()];
     connect.extend(endpoints.iter().cloned());
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &connect)).await.expect("bus");

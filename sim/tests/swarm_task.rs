@@ -5,7 +5,6 @@
 //! robot stands in formation around the target (on the ring within 2 cm, facing it), under one
 //! master, with the task done.
 
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
@@ -16,14 +15,11 @@ use swarm_sim::world::World;
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
+mod support;
+
 const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");
 const DURATION_S: f64 = 30.0;
 
-fn swarm_agent() -> PathBuf {
-    let path = PathBuf::from(SWARM_SIM).with_file_name("swarm-agent");
-    assert!(path.exists(), "{} is missing: build the workspace first (scripts/test.sh does)", path.display());
-    path
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_agents_elect_a_master_and_form_up_around_the_target() {
@@ -31,24 +27,8 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
     let swarm = SwarmName::new(swarm_name).expect("valid");
     let world = World::default_arena().expect("valid");
     let target = world.cylinders.iter().find(|c| c.target).expect("a target").circle;
-    let config = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/agent-task.example.toml");
     let sim_endpoint = free_loopback_endpoint().expect("port");
-    let endpoints: Vec<String> = (0..3).map(|_| free_loopback_endpoint().expect("port")).collect();
-    let mut agents = Vec::new();
-    for (i, robot) in world.robots.iter().enumerate() {
-        let mut command = Command::new(swarm_agent());
-        command
-            .args(["--id", &robot.id.0.to_string(), "--hardware", "sim", "--swarm", swarm_name, "--config"])
-            .arg(&config)
-            .arg(format!("--start-pose={},{},{}", robot.start.x, robot.start.y, robot.start.theta))
-            .args(["--listen", &endpoints[i], "--connect", &sim_endpoint]);
-        for other in &endpoints[..i] {
-            command.args(["--connect", other]);
-        }
-        let agent = TestChild::spawn(&format!("swarm-agent {}", robot.id.0), command).expect("starts");
-        agent.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("ready");
-        agents.push(agent);
-    }
+    let (mut agents, _endpoints) = support::spawn_task_agents(SWARM_SIM, &world, swarm_name, &sim_endpoint);
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[], std::slice::from_ref(&sim_endpoint))).await.expect("bus");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
     let mut sim_command = Command::new(SWARM_SIM);
