@@ -6,15 +6,8 @@ use swarm_protocols::Pose2;
 
 use crate::kinematics::BodyTwist;
 
-/// `angle` wrapped to (−π, π].
-pub fn wrap_angle(angle: f64) -> f64 {
-    let wrapped = angle.rem_euclid(std::f64::consts::TAU);
-    if wrapped > std::f64::consts::PI {
-        wrapped - std::f64::consts::TAU
-    } else {
-        wrapped
-    }
-}
+/// `angle` wrapped to (−π, π] (the protocol crate's, shared by every crate).
+pub use swarm_protocols::wrap_angle;
 
 /// `a_from_b ∘ b_from_c = a_from_c`.
 pub fn compose(a_from_b: &Pose2, b_from_c: &Pose2) -> Pose2 {

@@ -1,8 +1,9 @@
 //! The robot's part in the swarm's task, sans-IO: its LiDAR cylinder detector confirms the
 //! target over a few scans, its task node (swarm-consensus) takes part in the election, as
 //! master it plans the formation from the peers' shared poses, and it follows the path its
-//! master sent. Scans, probes, liveliness, task messages and time in; task messages and the
-//! body twist to drive out.
+//! master sent, through the robot's wheel loop when it has one; the emergency stop pauses it all
+//! and brakes the wheels. Scans, probes, liveliness, task messages, wheel readings and time in;
+//! task messages, the body twist and wheel commands out.
 
 use std::collections::BTreeMap;
 
@@ -12,7 +13,12 @@ use swarm_consensus::paths::{ArenaMap, PlannerConfig};
 use swarm_consensus::peers::{PeerConfig, PeerTable};
 use swarm_consensus::task::{Command, Persistent, State, TaskConfig, TaskNode};
 use swarm_consensus::wire::{from_wire, to_wire, Outgoing};
-use swarm_protocols::{Covariance2, MessageCounter, Pose2, Probe, RobotId, RobotPath, Stamp, SwarmMessage};
+use swarm_protocols::{
+    Covariance2, MessageCounter, Pose2, Probe, RobotId, RobotPath, Stamp, SwarmMessage, WheelCommands, WheelReadings,
+};
+
+use crate::control::TwistDrive;
+use crate::kinematics::BodyTwist;
 
 use crate::lidar::cylinders::{classify, detect, fit_circle, fuse, CylinderConfig, Identity};
 
@@ -65,6 +71,10 @@ pub struct TaskLoop {
     status: Option<FollowStatus>,
     outgoing: Vec<SwarmMessage>,
     own_pose: Option<Pose2>,
+    /// The robot's wheel loop, when the loop drives the wheels itself.
+    drive: Option<TwistDrive>,
+    /// The emergency stop is engaged.
+    paused: bool,
 }
 
 fn rotate(covariance: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
@@ -102,7 +112,53 @@ impl TaskLoop {
             status: None,
             outgoing: Vec::new(),
             own_pose: None,
+            drive: None,
+            paused: false,
         }
+    }
+
+    /// The loop drives the wheels through `drive` ([`on_wheels`](Self::on_wheels) returns its
+    /// commands).
+    pub fn with_drive(mut self, drive: TwistDrive) -> Self {
+        self.drive = Some(drive);
+        self
+    }
+
+    /// Whether the emergency stop holds the robot.
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// The emergency stop engaged or released. Engaged, the task pauses and the wheels get a
+    /// braking command at once (returned, with a drive), not at the next wheel reading.
+    pub fn on_estop(&mut self, engaged: bool, stamp: Stamp) -> Option<WheelCommands> {
+        self.paused = engaged;
+        if engaged {
+            self.drive.as_mut().map(|d| d.stop_now(stamp))
+        } else {
+            None
+        }
+    }
+
+    /// At each wheel reading (the robot's control rate), with the robot's estimate at the
+    /// reading's stamp (pose, row-major covariance) if it has one: the task's step, and the
+    /// wheel command for its twist (with a drive). Paused by the emergency stop, no step, and
+    /// the wheels are braked and held.
+    pub fn on_wheels(
+        &mut self,
+        readings: &WheelReadings,
+        estimate: Option<(Pose2, [[f64; 3]; 3])>,
+    ) -> Option<WheelCommands> {
+        if self.paused {
+            return self.drive.as_mut().map(|d| d.hold(readings));
+        }
+        let stamp = readings.stamp_ns;
+        let twist = match estimate {
+            Some((pose, covariance)) => self.step(&pose, &covariance, stamp.as_nanos() / 1_000_000, stamp),
+            None => Twist::default(),
+        };
+        let body = BodyTwist { vx_m_s: twist.vx_m_s, vy_m_s: twist.vy_m_s, omega_rad_s: twist.omega_rad_s };
+        self.drive.as_mut().map(|d| d.command(readings, &body).0)
     }
 
     /// The node's state.
@@ -131,17 +187,31 @@ impl TaskLoop {
             .peers
             .present(now_ms)
             .iter()
-            .filter_map(|(id, _)| self.peers.get(*id).and_then(|p| p.probe.as_ref()).map(|p| (id.0, [p.pose.x, p.pose.y])))
+            .filter_map(|(id, _)| {
+                self.peers.get(*id).and_then(|p| p.probe.as_ref()).map(|p| (id.0, [p.pose.x, p.pose.y]))
+            })
             .collect();
         let d = &self.config.detector;
         for circle in detect(points_in_base, d) {
-            if classify(to_world(circle.centre), &circle, self.config.target_radius_m, self.config.radius_tolerance_m, &peers, self.config.peer_gate_m) != Identity::Target {
+            if classify(
+                to_world(circle.centre),
+                &circle,
+                self.config.target_radius_m,
+                self.config.radius_tolerance_m,
+                &peers,
+                self.config.peer_gate_m,
+            ) != Identity::Target
+            {
                 continue;
             }
-            let run: Vec<[f64; 2]> =
-                points_in_base.iter().filter(|p| (p[0] - circle.centre[0]).hypot(p[1] - circle.centre[1]) < circle.radius_m + 0.05).copied().collect();
+            let run: Vec<[f64; 2]> = points_in_base
+                .iter()
+                .filter(|p| (p[0] - circle.centre[0]).hypot(p[1] - circle.centre[1]) < circle.radius_m + 0.05)
+                .copied()
+                .collect();
             if let Some(refined) = fit_circle(&run, Some(self.config.target_radius_m), d.range_sigma_m) {
-                self.sightings.push((to_world(refined.centre), rotate(refined.centre_covariance, world_from_base.theta)));
+                self.sightings
+                    .push((to_world(refined.centre), rotate(refined.centre_covariance, world_from_base.theta)));
             }
         }
         if self.sightings.len() >= self.config.sightings.max(1) {
@@ -186,11 +256,22 @@ impl TaskLoop {
         let Some(object) = self.node.persistent().object else { return };
         let mut starts = Vec::with_capacity(self.config.swarm.len());
         for &id in &self.config.swarm {
-            let pose = if id == self.me.0 { self.own_pose } else { self.peers.get(RobotId(id)).and_then(|p| p.probe.as_ref()).map(|p| p.pose) };
+            let pose = if id == self.me.0 {
+                self.own_pose
+            } else {
+                self.peers.get(RobotId(id)).and_then(|p| p.probe.as_ref()).map(|p| p.pose)
+            };
             let Some(pose) = pose else { return };
             starts.push([pose.x, pose.y]);
         }
-        let Ok(formation) = plan(&self.config.arena, object, self.config.target_radius_m, &starts, &self.config.formation, &self.config.planner) else {
+        let Ok(formation) = plan(
+            &self.config.arena,
+            object,
+            self.config.target_radius_m,
+            &starts,
+            &self.config.formation,
+            &self.config.planner,
+        ) else {
             return;
         };
         let paths: Vec<RobotPath> = self
@@ -236,7 +317,8 @@ impl TaskLoop {
                 if let Some(path) = self.paths.get(&term) {
                     let waypoints: Vec<[f64; 2]> = path.waypoints.iter().map(|w| [w.x, w.y]).collect();
                     let heading = path.waypoints.last().map_or(pose.theta, |w| w.theta);
-                    let follower = PathFollower::new(self.config.follower, waypoints, heading, path.depart_ns.as_secs_f64());
+                    let follower =
+                        PathFollower::new(self.config.follower, waypoints, heading, path.depart_ns.as_secs_f64());
                     self.follower = Some((term, follower));
                 }
             }

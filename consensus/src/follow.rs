@@ -4,6 +4,8 @@
 //! is a body twist; the agent turns it into wheel commands. The follower stops when the pose's
 //! covariance is too large to trust.
 
+use swarm_protocols::wrap_angle;
+
 /// A body-frame twist.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Twist {
@@ -88,15 +90,6 @@ pub struct PathFollower {
     length_m: f64,
 }
 
-fn wrap(angle: f64) -> f64 {
-    let a = angle.rem_euclid(std::f64::consts::TAU);
-    if a > std::f64::consts::PI {
-        a - std::f64::consts::TAU
-    } else {
-        a
-    }
-}
-
 impl PathFollower {
     /// A follower for `waypoints` (start first) ending at `goal_heading`, leaving at `depart_s`.
     pub fn new(config: FollowerConfig, waypoints: Vec<[f64; 2]>, goal_heading: f64, depart_s: f64) -> Self {
@@ -139,7 +132,7 @@ impl PathFollower {
         }
         let goal = self.waypoints[last];
         let goal_error = (goal[0] - p[0]).hypot(goal[1] - p[1]);
-        let heading_error = wrap(self.goal_heading - pose[2]);
+        let heading_error = wrap_angle(self.goal_heading - pose[2]);
         if goal_error <= c.arrival_m && heading_error.abs() <= c.arrival_rad {
             self.velocity = [0.0; 2];
             self.omega = 0.0;
@@ -207,7 +200,7 @@ mod tests {
         let (pose, status, top_speed, top_accel) = drive(&mut follower, [0.0, 0.0, -0.5], 20.0);
         assert_eq!(status, FollowStatus::Arrived);
         assert!((pose[0] - 0.8).hypot(pose[1] + 0.2) <= config.arrival_m + 1e-3, "{pose:?}");
-        assert!(wrap(pose[2] - 1.2).abs() <= config.arrival_rad + 1e-3);
+        assert!(wrap_angle(pose[2] - 1.2).abs() <= config.arrival_rad + 1e-3);
         assert!(top_speed <= config.max_speed_m_s + 1e-9, "{top_speed}");
         assert!(top_accel <= config.max_accel_m_s2 * 1.01 + 1e-6, "{top_accel}");
     }

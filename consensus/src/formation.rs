@@ -20,8 +20,7 @@ pub fn slots(object: [f64; 2], ring_radius_m: f64, n: usize, phase: f64) -> Vec<
         .map(|k| {
             let angle = phase + std::f64::consts::TAU * k as f64 / n as f64;
             let (s, c) = angle.sin_cos();
-            let theta = (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
-            let theta = if theta > std::f64::consts::PI { theta - std::f64::consts::TAU } else { theta };
+            let theta = swarm_protocols::wrap_angle(angle + std::f64::consts::PI);
             Slot { x: object[0] + ring_radius_m * c, y: object[1] + ring_radius_m * s, theta }
         })
         .collect()

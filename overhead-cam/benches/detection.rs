@@ -55,6 +55,20 @@ fn pipeline(family: &FamilySpec) -> FramePipeline {
     .with_ignored_ids(FIRST_ANCHOR_ID..FIRST_ANCHOR_ID + 6)
 }
 
+/// Our whole per-frame pipeline (full-frame search) over the frames.
+fn bench_pipeline(group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>, family: &FamilySpec, images: &[GrayImage]) {
+    let mut pipeline = pipeline(family);
+    let mut j = 0;
+    group.bench_function("detect_and_pose", |b| {
+        b.iter(|| {
+            j = (j + 1) % FRAMES;
+            let poses = pipeline.process(&images[j], j as i64, &[]).expect("detects");
+            assert_eq!(poses.len(), 4);
+            poses.len()
+        })
+    });
+}
+
 fn apriltag(c: &mut Criterion) {
     let family: FamilySpec = "tag36h11".parse().expect("family");
     let images = frames(&family);
@@ -85,16 +99,7 @@ fn apriltag(c: &mut Criterion) {
             found.len()
         })
     });
-    let mut pipeline = pipeline(&family);
-    let mut j = 0;
-    group.bench_function("detect_and_pose", |b| {
-        b.iter(|| {
-            j = (j + 1) % FRAMES;
-            let poses = pipeline.process(&images[j], j as i64, &[]).expect("detects");
-            assert_eq!(poses.len(), 4);
-            poses.len()
-        })
-    });
+    bench_pipeline(&mut group, &family, &images);
     group.finish();
 }
 
@@ -126,16 +131,7 @@ fn aruco(c: &mut Criterion) {
             ids.len()
         })
     });
-    let mut pipeline = pipeline(&family);
-    let mut j = 0;
-    group.bench_function("detect_and_pose", |b| {
-        b.iter(|| {
-            j = (j + 1) % FRAMES;
-            let poses = pipeline.process(&images[j], j as i64, &[]).expect("detects");
-            assert_eq!(poses.len(), 4);
-            poses.len()
-        })
-    });
+    bench_pipeline(&mut group, &family, &images);
     group.finish();
 }
 

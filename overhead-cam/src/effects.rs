@@ -1,10 +1,12 @@
 //! What a real camera adds to a perfect rendering: uneven light (vignetting and a gradient
 //! across the frame), Gaussian blur and Gaussian sensor noise, from a seeded generator.
 
-use crate::image::GrayImage;
+use crate::image::{GrayImage, Window};
 
-/// How much the camera degrades a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How much the camera degrades a frame (the `[sim.effects]` table of the service's config;
+/// missing keys take [`Effects::OVERHEAD`]'s values).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Effects {
     /// Gaussian blur σ in pixels (0: none).
     pub blur_sigma_px: f64,
@@ -16,6 +18,12 @@ pub struct Effects {
     pub gradient: f64,
 }
 
+impl Default for Effects {
+    fn default() -> Self {
+        Effects::OVERHEAD
+    }
+}
+
 impl Effects {
     /// The camera: blur σ 1 px, noise σ 3 grey levels, uneven light.
     pub const OVERHEAD: Effects = Effects { blur_sigma_px: 1.0, noise_sigma: 3.0, vignetting: 0.3, gradient: 0.2 };
@@ -23,23 +31,30 @@ impl Effects {
     pub const NONE: Effects = Effects { blur_sigma_px: 0.0, noise_sigma: 0.0, vignetting: 0.0, gradient: 0.0 };
 
     /// The light's gain at pixel (`u`, `v`) of a `w`×`h` frame.
-    pub fn gain(&self, u: usize, v: usize, w: usize, h: usize) -> f32 {
+    fn gain(&self, u: usize, v: usize, w: usize, h: usize) -> f32 {
         let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
         let r2 = ((u as f64 - cx).powi(2) + (v as f64 - cy).powi(2)) / (cx * cx + cy * cy);
         ((1.0 - self.vignetting * r2) * (1.0 + self.gradient * (u as f64 / w as f64 - 0.5))) as f32
+    }
+
+    /// Applies the uneven light to `values`, the pixels of `window` (row-major) of a `w`×`h`
+    /// frame.
+    pub fn light(&self, values: &mut [f32], window: &Window, w: usize, h: usize) {
+        if self.vignetting == 0.0 && self.gradient == 0.0 {
+            return;
+        }
+        for (row, chunk) in values.chunks_mut(window.width.max(1)).take(window.height).enumerate() {
+            for (col, value) in chunk.iter_mut().enumerate() {
+                *value *= self.gain(col + window.x, row + window.y, w, h);
+            }
+        }
     }
 
     /// Applies light, blur and noise in that order; `seed` fixes the noise.
     pub fn apply(&self, image: &mut GrayImage, seed: u64) {
         let (w, h) = (image.width(), image.height());
         let mut values: Vec<f32> = image.pixels().iter().map(|&p| f32::from(p)).collect();
-        if self.vignetting != 0.0 || self.gradient != 0.0 {
-            for v in 0..h {
-                for u in 0..w {
-                    values[v * w + u] *= self.gain(u, v, w, h);
-                }
-            }
-        }
+        self.light(&mut values, &Window { x: 0, y: 0, width: w, height: h }, w, h);
         if self.blur_sigma_px > 0.0 {
             values = gaussian_blur(&values, w, h, self.blur_sigma_px);
         }

@@ -41,15 +41,8 @@ impl PlanarPose {
     }
 }
 
-/// An angle brought into (-π, π].
-pub fn wrap_angle(angle: f64) -> f64 {
-    let wrapped = angle.rem_euclid(std::f64::consts::TAU);
-    if wrapped > std::f64::consts::PI {
-        wrapped - std::f64::consts::TAU
-    } else {
-        wrapped
-    }
-}
+/// An angle brought into (-π, π] (the protocol crate's).
+pub use swarm_protocols::wrap_angle;
 
 /// What the fit needs to know about one marker.
 #[derive(Debug, Clone, Copy, PartialEq)]

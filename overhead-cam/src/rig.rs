@@ -15,8 +15,10 @@ use crate::planar::PlanarPose;
 use crate::registration::Anchor;
 use crate::render::{MarkerPrint, RobotBody, Scene, TexturedPlane, Texture};
 
-/// The camera: resolution, lens, height above the floor and tilt.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The camera: resolution, lens, height above the floor and tilt (the `[sim.camera]` table of
+/// the service's config; missing keys take [`RigSpec::OVERHEAD`]'s values).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct RigSpec {
     /// Image width, pixels.
     pub width: u32,
@@ -32,6 +34,12 @@ pub struct RigSpec {
     pub tilt_deg: f64,
     /// Rotation of the image about the vertical, degrees.
     pub yaw_deg: f64,
+}
+
+impl Default for RigSpec {
+    fn default() -> Self {
+        RigSpec::OVERHEAD
+    }
 }
 
 impl RigSpec {

@@ -34,12 +34,9 @@ impl SimCamera {
     pub fn new(camera: CameraModel, world_from_camera: Isometry3<f64>, static_scene: &Scene, effects: Effects, seed: u64) -> Self {
         let renderer = Renderer::new(camera, world_from_camera);
         let (w, h) = (camera.width as usize, camera.height as usize);
-        let mut background = renderer.render_window(static_scene, &Window { x: 0, y: 0, width: w, height: h });
-        for v in 0..h {
-            for u in 0..w {
-                background[v * w + u] *= effects.gain(u, v, w, h);
-            }
-        }
+        let whole = Window { x: 0, y: 0, width: w, height: h };
+        let mut background = renderer.render_window(static_scene, &whole);
+        effects.light(&mut background, &whole, w, h);
         if effects.blur_sigma_px > 0.0 {
             background = gaussian_blur(&background, w, h, effects.blur_sigma_px);
         }
@@ -65,11 +62,7 @@ impl SimCamera {
                 continue;
             };
             let mut patch = self.renderer.render_window(scene, &window);
-            for v in 0..window.height {
-                for u in 0..window.width {
-                    patch[v * window.width + u] *= self.effects.gain(u + window.x, v + window.y, w, h);
-                }
-            }
+            self.effects.light(&mut patch, &window, w, h);
             if self.effects.blur_sigma_px > 0.0 {
                 patch = gaussian_blur(&patch, window.width, window.height, self.effects.blur_sigma_px);
             }

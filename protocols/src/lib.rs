@@ -50,4 +50,4 @@ pub use messages::swarm::{
 };
 pub use receive::{allowed_kinds, decode_on_key, Received};
 pub use sequence::{incarnation_at, Arrival, MessageCounter, SequenceTracker};
-pub use types::{Covariance, Covariance2, Covariance3, Point2, Pose2, RobotId, Stamp};
+pub use types::{wrap_angle, Covariance, Covariance2, Covariance3, Point2, Pose2, RobotId, Stamp};

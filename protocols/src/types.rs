@@ -72,6 +72,16 @@ impl Wire for Stamp {
     }
 }
 
+/// `angle` wrapped to (−π, π].
+pub fn wrap_angle(angle: f64) -> f64 {
+    let wrapped = angle.rem_euclid(std::f64::consts::TAU);
+    if wrapped > std::f64::consts::PI {
+        wrapped - std::f64::consts::TAU
+    } else {
+        wrapped
+    }
+}
+
 wire_struct! {
     /// A planar pose: position in metres, heading in radians, counter-clockwise from x (REP-103).
     #[derive(Copy, Default)]

@@ -69,7 +69,7 @@ fn every_robot_reaches_its_slot_within_2_cm_and_2_degrees() {
         let pose = sim.robot(*id).expect("robot").world_from_base();
         let slot = formation.slots[formation.slot_of[i]];
         let error = (pose.x - slot.x).hypot(pose.y - slot.y);
-        let heading = (pose.theta - slot.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let heading = swarm_protocols::wrap_angle(pose.theta - slot.theta);
         eprintln!("robot {}: {:.1} mm, {:.2}° from its slot (all arrived at {arrived_at:.1} s)", id.0, error * 1e3, heading.to_degrees());
         assert!(error <= 0.02, "robot {}: {error} m from its slot", id.0);
         assert!(heading.abs().to_degrees() <= 2.0, "robot {}: {}° off", id.0, heading.to_degrees());

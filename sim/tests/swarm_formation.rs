@@ -129,7 +129,7 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
         let pose = sim.robot(id).expect("robot").world_from_base();
         let (dx, dy) = (target.center.x - pose.x, target.center.y - pose.y);
         let off_ring = (dx.hypot(dy) - ring).abs();
-        let facing = (dy.atan2(dx) - pose.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - pose.theta);
         eprintln!("robot {}: {:.1} mm off the ring, {:.2}° from facing the target at {:.1} s", id.0, off_ring * 1e3, facing.to_degrees(), sim.now().as_secs_f64());
         // Within 2 cm of the slot means within 2 cm of the ring; the object itself is known to 1 cm.
         assert!(off_ring <= 0.02 + 0.01 && facing.abs().to_degrees() <= 2.0 + 2.5, "robot {}: {off_ring} m, {}°", id.0, facing.to_degrees());

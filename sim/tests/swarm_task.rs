@@ -69,7 +69,7 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
     for robot in &truth.robots {
         let (dx, dy) = (target.center.x - robot.pose.x, target.center.y - robot.pose.y);
         let off_ring = (dx.hypot(dy) - ring).abs();
-        let facing = (dy.atan2(dx) - robot.pose.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - robot.pose.theta);
         eprintln!("robot {}: {:.1} mm off the ring, {:.2}° from facing the target", robot.robot_id.0, off_ring * 1e3, facing.to_degrees());
         assert!(off_ring <= 0.02, "robot {}: {off_ring} m off the ring", robot.robot_id.0);
         assert!(facing.abs().to_degrees() <= 4.0, "robot {}: {}°", robot.robot_id.0, facing.to_degrees());

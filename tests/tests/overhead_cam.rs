@@ -116,8 +116,7 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
         // Frames are rendered from one true-poses message and carry its stamp.
         let truth = truths.get(&g.stamp_ns.0).and_then(|t| t.get(&g.robot_id.0)).expect("a true pose at the capture stamp");
         let error = (g.pose.x - truth.x).hypot(g.pose.y - truth.y);
-        let heading = swarm_protocols::Pose2::new(0.0, 0.0, g.pose.theta - truth.theta).theta;
-        let heading = (heading + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let heading = swarm_protocols::wrap_angle(g.pose.theta - truth.theta);
         worst_position = worst_position.max(error);
         worst_heading = worst_heading.max(heading.abs());
         let sigma = ((g.covariance.get(0, 0) + g.covariance.get(1, 1)) / 2.0).sqrt();

@@ -57,7 +57,8 @@ impl TwistDrive {
     /// gets the opposite of its speed (plug braking: the motor's lag then crosses zero in
     /// ln 2 of its time constant instead of decaying to it), a wheel nearly at rest gets 0.
     fn braking_words(&mut self) -> Vec<u16> {
-        let speeds: Vec<Option<f64>> = self.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
+        let speeds: Vec<Option<f64>> =
+            self.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
         self.controllers
             .iter_mut()
             .zip(speeds)
@@ -84,7 +85,13 @@ impl TwistDrive {
     /// needed: the emergency stop does not wait for the next ones).
     pub fn stop_now(&mut self, stamp: Stamp) -> WheelCommands {
         let words = self.braking_words();
-        WheelCommands { robot_id: self.id, incarnation: self.incarnation, message_id: self.counter.next_id(), stamp_ns: stamp, moving_speed_raw: words }
+        WheelCommands {
+            robot_id: self.id,
+            incarnation: self.incarnation,
+            message_id: self.counter.next_id(),
+            stamp_ns: stamp,
+            moving_speed_raw: words,
+        }
     }
 
     /// Takes the robot's wheel readings and the twist wanted now; returns the wheel command to
@@ -97,7 +104,8 @@ impl TwistDrive {
         // loop (a wheel not tracked yet, say stopped in its blind zone, runs open loop).
         // (The sim's readings are in order and complete, so an update error cannot happen.)
         let step = self.odometry.update(readings).ok().flatten();
-        let measured: Vec<Option<f64>> = self.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
+        let measured: Vec<Option<f64>> =
+            self.odometry.unwrappers().iter().map(|u| u.state().map(|s| s.speed_rad_s)).collect();
         let targets = self.drive.inverse(twist);
         let words = self
             .controllers

@@ -113,7 +113,8 @@ pub fn fit_circle(points: &[[f64; 2]], known_radius_m: Option<f64>, range_sigma_
     }
     let mean = points.iter().fold([0.0, 0.0], |a, p| [a[0] + p[0] / n as f64, a[1] + p[1] / n as f64]);
     // Algebraic (Kåsa) fit around the mean: x² + y² + D x + E y + F = 0.
-    let (mut sxx, mut sxy, mut syy, mut sxz, mut syz, mut sz, mut sx, mut sy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut sxx, mut sxy, mut syy, mut sxz, mut syz, mut sz, mut sx, mut sy) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for p in points {
         let (x, y) = (p[0] - mean[0], p[1] - mean[1]);
         let z = x * x + y * y;
@@ -142,9 +143,8 @@ pub fn fit_circle(points: &[[f64; 2]], known_radius_m: Option<f64>, range_sigma_
     if start_bad || known_radius_m.is_some() {
         centre = [mean[0] + mean[0] / mean_range * guess_radius, mean[1] + mean[1] / mean_range * guess_radius];
     }
-    let mut radius = known_radius_m.unwrap_or_else(|| {
-        points.iter().map(|p| (p[0] - centre[0]).hypot(p[1] - centre[1])).sum::<f64>() / n as f64
-    });
+    let mut radius = known_radius_m
+        .unwrap_or_else(|| points.iter().map(|p| (p[0] - centre[0]).hypot(p[1] - centre[1])).sum::<f64>() / n as f64);
     let free_radius = known_radius_m.is_none();
     let unknowns = if free_radius { 3 } else { 2 };
     let mut normal = nalgebra::DMatrix::<f64>::zeros(unknowns, unknowns);
@@ -199,7 +199,9 @@ pub fn detect(points: &[[f64; 2]], config: &CylinderConfig) -> Vec<Circle> {
             let run_points: Vec<[f64; 2]> = run.iter().map(|&i| points[i]).collect();
             fit_circle(&run_points, None, config.range_sigma_m)
         })
-        .filter(|c| c.radius_m >= config.min_radius_m && c.radius_m <= config.max_radius_m && c.rms_m <= config.max_rms_m)
+        .filter(|c| {
+            c.radius_m >= config.min_radius_m && c.radius_m <= config.max_radius_m && c.rms_m <= config.max_rms_m
+        })
         .collect()
 }
 
@@ -245,7 +247,9 @@ pub fn classify(
     peers: &[(u32, [f64; 2])],
     peer_gate_m: f64,
 ) -> Identity {
-    if let Some((id, _)) = peers.iter().find(|(_, p)| (p[0] - centre_in_world[0]).hypot(p[1] - centre_in_world[1]) <= peer_gate_m) {
+    if let Some((id, _)) =
+        peers.iter().find(|(_, p)| (p[0] - centre_in_world[0]).hypot(p[1] - centre_in_world[1]) <= peer_gate_m)
+    {
         return Identity::Peer(*id);
     }
     let allowed = radius_tolerance_m.max(3.0 * circle.radius_variance.sqrt());
@@ -307,7 +311,14 @@ mod tests {
 
     #[test]
     fn peers_are_told_from_the_target() {
-        let circle = Circle { centre: [0.0; 2], radius_m: 0.1, centre_covariance: [[1e-6, 0.0], [0.0, 1e-6]], radius_variance: 1e-6, rms_m: 0.003, points: 40 };
+        let circle = Circle {
+            centre: [0.0; 2],
+            radius_m: 0.1,
+            centre_covariance: [[1e-6, 0.0], [0.0, 1e-6]],
+            radius_variance: 1e-6,
+            rms_m: 0.003,
+            points: 40,
+        };
         assert_eq!(classify([1.0, 1.0], &circle, 0.055, 0.015, &[(2, [1.01, 0.99])], 0.05), Identity::Peer(2));
         assert_eq!(classify([1.0, 1.0], &circle, 0.055, 0.015, &[], 0.05), Identity::Unknown);
         let target = Circle { radius_m: 0.058, ..circle };

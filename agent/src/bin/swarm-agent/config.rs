@@ -157,7 +157,11 @@ impl AgentFile {
 
     /// The task loop's configuration, when the file has a `[task]` table.
     pub fn task(&self, me: u32) -> Result<Option<swarm_agent::task_loop::TaskLoopConfig>> {
-        use swarm_consensus::{follow::FollowerConfig, formation::FormationConfig, paths::{ArenaMap, PlannerConfig}};
+        use swarm_consensus::{
+            follow::FollowerConfig,
+            formation::FormationConfig,
+            paths::{ArenaMap, PlannerConfig},
+        };
         let Some(task) = &self.task else { return Ok(None) };
         let mut swarm = task.swarm.clone();
         swarm.sort_unstable();
@@ -170,8 +174,15 @@ impl AgentFile {
             bail!("task.arena must be [min_x, min_y, max_x, max_y], got {arena:?}");
         }
         let robot_radius_m = positive("task.robot_radius_m", task.robot_radius_m, 0.1)?;
-        let formation = FormationConfig { standoff_m: positive("task.standoff_m", task.standoff_m, 0.05)?, robot_radius_m, ..FormationConfig::default() };
-        let follower = FollowerConfig { max_speed_m_s: positive("task.max_speed_m_s", task.max_speed_m_s, 0.25)?, ..FollowerConfig::default() };
+        let formation = FormationConfig {
+            standoff_m: positive("task.standoff_m", task.standoff_m, 0.05)?,
+            robot_radius_m,
+            ..FormationConfig::default()
+        };
+        let follower = FollowerConfig {
+            max_speed_m_s: positive("task.max_speed_m_s", task.max_speed_m_s, 0.25)?,
+            ..FollowerConfig::default()
+        };
         Ok(Some(swarm_agent::task_loop::TaskLoopConfig {
             swarm,
             target_radius_m: positive("task.target_radius_m", task.target_radius_m, 0.055)?,

@@ -6,15 +6,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
-use swarm_agent::kinematics::BodyTwist;
 use swarm_agent::lidar::cloud::{transform, Cloud};
 use swarm_agent::localizer::{LocalizeError, Localizer, LocalizerConfig};
 use swarm_agent::task_loop::{TaskLoop, TaskLoopConfig};
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::{
-    decode_on_key, incarnation_at, Bus, Covariance3, Liveliness, LivelinessWatcher, MessageCounter, Pattern,
-    PoseSource, Pose2, Probe, Received, RobotId, Sample, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName,
-    Topic,
+    decode_on_key, incarnation_at, Bus, Covariance3, Liveliness, LivelinessWatcher, MessageCounter, Pattern, Pose2,
+    PoseSource, Probe, Received, RobotId, Sample, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
 };
 
 use crate::Args;
@@ -48,9 +46,6 @@ struct Counters {
 /// The swarm task, when the config has one.
 struct TaskPart {
     task: TaskLoop,
-    /// The wheel loop, when the agent drives the simulator's robot.
-    drive: Option<TwistDrive>,
-    twist: BodyTwist,
     base_from_laser: Pose2,
     range_max_m: f64,
 }
@@ -146,25 +141,20 @@ impl Agent {
                 }
                 if estop.engaged {
                     self.counters.estops += 1;
-                    if !self.estopped {
-                        tracing::warn!(sender = estop.robot_id.0, "EMERGENCY STOP: wheels to zero, task paused");
-                    }
-                    self.estopped = true;
-                    // Wheels to zero at once, not at the next wheel reading.
-                    let stamp = self.clock.unwrap_or(Stamp(0));
-                    let key = Topic::SimCommand(self.id).key(&self.swarm);
-                    if let Some(drive) = self.task.as_mut().and_then(|p| p.drive.as_mut()) {
-                        if let Ok(payload) = SimMessage::WheelCommands(drive.stop_now(stamp)).encode() {
-                            self.outgoing.push((key, payload));
-                            self.counters.wheel_commands += 1;
-                        }
-                    }
                 } else {
                     self.counters.estop_releases += 1;
-                    if self.estopped {
+                }
+                if estop.engaged != self.estopped {
+                    if estop.engaged {
+                        tracing::warn!(sender = estop.robot_id.0, "EMERGENCY STOP: wheels to zero, task paused");
+                    } else {
                         tracing::warn!(sender = estop.robot_id.0, "emergency stop released: task resumes");
                     }
-                    self.estopped = false;
+                }
+                self.estopped = estop.engaged;
+                let stamp = self.clock.unwrap_or(Stamp(0));
+                if let Some(command) = self.task.as_mut().and_then(|p| p.task.on_estop(estop.engaged, stamp)) {
+                    self.queue_wheel_command(command);
                 }
             }
             Received::Swarm(SwarmMessage::Probe(probe)) if self.task.is_some() && probe.robot_id != self.id => {
@@ -218,25 +208,11 @@ impl Agent {
     /// the wheel command for its twist.
     fn step_task(&mut self, readings: &swarm_protocols::WheelReadings) {
         let Some(part) = self.task.as_mut() else { return };
-        let stamp = readings.stamp_ns;
-        if self.estopped {
-            // Paused: no task step, wheels held at zero.
-            part.twist = BodyTwist::default();
-            if let Some(drive) = part.drive.as_mut() {
-                if let Ok(payload) = SimMessage::WheelCommands(drive.hold(readings)).encode() {
-                    self.outgoing.push((Topic::SimCommand(self.id).key(&self.swarm), payload));
-                    self.counters.wheel_commands += 1;
-                }
-            }
-            return;
-        }
-        if let Some(estimate) = self.localizer.estimate_at(stamp) {
-            let covariance: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| estimate.covariance[(i, j)]));
-            let t = part.task.step(&estimate.pose, &covariance, stamp.as_nanos() / 1_000_000, stamp);
-            part.twist = BodyTwist { vx_m_s: t.vx_m_s, vy_m_s: t.vy_m_s, omega_rad_s: t.omega_rad_s };
-        } else {
-            part.twist = BodyTwist::default();
-        }
+        let estimate = self.localizer.estimate_at(readings.stamp_ns).map(|e| {
+            let covariance: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| e.covariance[(i, j)]));
+            (e.pose, covariance)
+        });
+        let command = part.task.on_wheels(readings, estimate);
         let key = Topic::Task(self.id).key(&self.swarm);
         for message in part.task.take_outgoing() {
             match message.encode() {
@@ -247,15 +223,18 @@ impl Agent {
                 Err(e) => tracing::error!("refused to publish a task message: {e}"),
             }
         }
-        if let Some(drive) = part.drive.as_mut() {
-            let (command, _) = drive.command(readings, &part.twist);
-            match SimMessage::WheelCommands(command).encode() {
-                Ok(payload) => {
-                    self.outgoing.push((Topic::SimCommand(self.id).key(&self.swarm), payload));
-                    self.counters.wheel_commands += 1;
-                }
-                Err(e) => tracing::error!("refused to publish a wheel command: {e}"),
+        if let Some(command) = command {
+            self.queue_wheel_command(command);
+        }
+    }
+
+    fn queue_wheel_command(&mut self, command: swarm_protocols::WheelCommands) {
+        match SimMessage::WheelCommands(command).encode() {
+            Ok(payload) => {
+                self.outgoing.push((Topic::SimCommand(self.id).key(&self.swarm), payload));
+                self.counters.wheel_commands += 1;
             }
+            Err(e) => tracing::error!("refused to publish a wheel command: {e}"),
         }
     }
 
@@ -348,7 +327,13 @@ async fn watch_optional<W: LivelinessWatcher>(watcher: &mut Option<W>) -> Option
 }
 
 /// Runs the agent until a signal or `--duration-s`.
-pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64, task: Option<TaskLoopConfig>, drive_sim: bool) -> Result<()> {
+pub async fn run(
+    args: Args,
+    config: LocalizerConfig,
+    probe_rate_hz: f64,
+    task: Option<TaskLoopConfig>,
+    drive_sim: bool,
+) -> Result<()> {
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
     let id = RobotId(args.id.unwrap_or_default());
     let bus = ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?;
@@ -359,16 +344,20 @@ pub async fn run(args: Args, config: LocalizerConfig, probe_rate_hz: f64, task: 
     let mut estop = bus.subscribe(&Topic::Estop.key(&swarm)).await?;
     let token = bus.declare_liveliness(&Topic::Alive(id).key(&swarm)).await?;
     let with_task = task.is_some();
-    let mut peer_probes = if with_task { Some(bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?) } else { None };
+    let mut peer_probes =
+        if with_task { Some(bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?) } else { None };
     let mut tasks = if with_task { Some(bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?) } else { None };
-    let mut alive = if with_task { Some(bus.watch_liveliness(&Pattern::AllAlive.key_expr(&swarm)).await?) } else { None };
+    let mut alive =
+        if with_task { Some(bus.watch_liveliness(&Pattern::AllAlive.key_expr(&swarm)).await?) } else { None };
     let incarnation = incarnation_at(Stamp::now_wall_clock());
-    let task = task.map(|task_config| TaskPart {
-        task: TaskLoop::new(id, task_config, Default::default(), incarnation, 0),
-        drive: drive_sim.then(|| TwistDrive::new(id, config.drive.clone(), incarnation, &WheelSpeedConfig::default())),
-        twist: BodyTwist::default(),
-        base_from_laser: config.lidar.base_from_laser,
-        range_max_m: config.lidar.range_max_m,
+    let task = task.map(|task_config| {
+        let task = TaskLoop::new(id, task_config, Default::default(), incarnation, 0);
+        let task = if drive_sim {
+            task.with_drive(TwistDrive::new(id, config.drive.clone(), incarnation, &WheelSpeedConfig::default()))
+        } else {
+            task
+        };
+        TaskPart { task, base_from_laser: config.lidar.base_from_laser, range_max_m: config.lidar.range_max_m }
     });
     let probe_key = Topic::Probe(id).key(&swarm);
     let mut agent = Agent {

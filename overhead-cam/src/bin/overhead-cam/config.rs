@@ -84,28 +84,10 @@ impl Default for GateFile {
 #[derive(Debug, Clone, Copy, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimFile {
-    /// Image width, pixels.
-    pub width: u32,
-    /// Image height, pixels.
-    pub height: u32,
-    /// Focal length, pixels.
-    pub focal_px: f64,
-    /// Distortion k1 k2 p1 p2 k3.
-    pub distortion: [f64; 5],
-    /// Lens height above the floor, metres.
-    pub height_m: f64,
-    /// Tilt from vertical, degrees.
-    pub tilt_deg: f64,
-    /// Image rotation about the vertical, degrees.
-    pub yaw_deg: f64,
-    /// Blur σ, pixels.
-    pub blur_sigma_px: f64,
-    /// Noise σ, grey levels.
-    pub noise_sigma: f64,
-    /// Light lost at the corners.
-    pub vignetting: f64,
-    /// Light gradient across the frame.
-    pub gradient: f64,
+    /// `[sim.camera]`: resolution, lens, height, tilt.
+    pub camera: RigSpec,
+    /// `[sim.effects]`: blur, noise, uneven light.
+    pub effects: Effects,
     /// Robot body radius, metres.
     pub robot_radius_m: f64,
     /// Arena floor (min x, min y, max x, max y), metres.
@@ -116,42 +98,7 @@ pub struct SimFile {
 
 impl Default for SimFile {
     fn default() -> Self {
-        let r = RigSpec::OVERHEAD;
-        let e = Effects::OVERHEAD;
-        SimFile {
-            width: r.width,
-            height: r.height,
-            focal_px: r.focal_px,
-            distortion: r.distortion,
-            height_m: r.height_m,
-            tilt_deg: r.tilt_deg,
-            yaw_deg: r.yaw_deg,
-            blur_sigma_px: e.blur_sigma_px,
-            noise_sigma: e.noise_sigma,
-            vignetting: e.vignetting,
-            gradient: e.gradient,
-            robot_radius_m: 0.1,
-            arena: [-1.05, -0.7, 1.05, 0.7],
-            seed: 1,
-        }
-    }
-}
-
-impl SimFile {
-    pub fn rig(&self) -> RigSpec {
-        RigSpec {
-            width: self.width,
-            height: self.height,
-            focal_px: self.focal_px,
-            distortion: self.distortion,
-            height_m: self.height_m,
-            tilt_deg: self.tilt_deg,
-            yaw_deg: self.yaw_deg,
-        }
-    }
-
-    pub fn effects(&self) -> Effects {
-        Effects { blur_sigma_px: self.blur_sigma_px, noise_sigma: self.noise_sigma, vignetting: self.vignetting, gradient: self.gradient }
+        SimFile { camera: RigSpec::OVERHEAD, effects: Effects::OVERHEAD, robot_radius_m: 0.1, arena: [-1.05, -0.7, 1.05, 0.7], seed: 1 }
     }
 }
 

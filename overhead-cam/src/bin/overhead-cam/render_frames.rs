@@ -43,11 +43,11 @@ pub fn run(args: &RenderFramesArgs) -> Result<()> {
     let file = ServiceFile::load(&args.config)?;
     let family: FamilySpec = file.family.parse()?;
     let detector = MarkerDetector::new(&family, &file.detector)?;
-    let rig = file.sim.rig();
+    let rig = file.sim.camera;
     let arena = ArenaSpec { bounds: file.sim.arena, anchors: file.anchors.clone(), robot_radius_m: file.sim.robot_radius_m };
     let mut printer = MarkerPrinter::default();
     let static_scene = arena.scene(&detector, &mut printer, &[])?;
-    let mut camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, file.sim.effects(), file.sim.seed);
+    let mut camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, file.sim.effects, file.sim.seed);
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let mut truth = std::io::BufWriter::new(std::fs::File::create(args.out.join("truth.jsonl"))?);
     let mut writer = if args.video {

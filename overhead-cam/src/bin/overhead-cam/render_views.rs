@@ -29,11 +29,11 @@ pub struct RenderViewsArgs {
 
 pub fn run(args: &RenderViewsArgs) -> Result<()> {
     let file = ServiceFile::load(&args.config)?;
-    let rig = file.sim.rig();
+    let rig = file.sim.camera;
     let renderer = Renderer::new(rig.camera(), rig.world_from_camera());
     let board = calibration_board();
     let mut rng = SplitMix::new(args.seed);
-    let views = calibration_views(&renderer, &board, args.views, &file.sim.effects(), &mut rng)?;
+    let views = calibration_views(&renderer, &board, args.views, &file.sim.effects, &mut rng)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     for (i, view) in views.iter().enumerate() {
         overhead_cam::cv::write_gray(&args.out.join(format!("view-{i:02}.png")), view)?;

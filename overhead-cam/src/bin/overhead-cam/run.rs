@@ -77,8 +77,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     let family: FamilySpec = file.family.parse()?;
     let mut camera = read_calibration(&file.calibration)?;
     if args.source == SourceSpec::Sim && (camera.width, camera.height) == (0, 0) {
-        camera.width = file.sim.width;
-        camera.height = file.sim.height;
+        camera.width = file.sim.camera.width;
+        camera.height = file.sim.camera.height;
     }
     // Check the detector and the markers now, not on the processing thread.
     MarkerDetector::new(&family, &file.detector)?;
@@ -130,13 +130,13 @@ async fn serve(args: RunArgs, file: ServiceFile, swarm: SwarmName, family: Famil
                 let detector_config = file.detector.clone();
                 let rate = file.rate_hz;
                 std::thread::spawn(move || -> Result<()> {
-                    let rig = sim.rig();
+                    let rig = sim.camera;
                     let printer_detector = MarkerDetector::new(&family, &detector_config)?;
                     let arena = ArenaSpec { bounds: sim.arena, anchors, robot_radius_m: sim.robot_radius_m };
                     let mut printer = MarkerPrinter::default();
                     let static_scene = arena.scene(&printer_detector, &mut printer, &[])?;
-                    let camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, sim.effects(), sim.seed);
-                    tracing::info!("sim camera ready: {}×{} at {} m, rendering at {rate} frames/s of sim time", sim.width, sim.height, sim.height_m);
+                    let camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, sim.effects, sim.seed);
+                    tracing::info!("sim camera ready: {}×{} at {} m, rendering at {rate} frames/s of sim time", rig.width, rig.height, rig.height_m);
                     let scene_of = move |truth: &swarm_protocols::TruePoses| -> Scene {
                         let placed: Vec<_> = truth
                             .robots
