@@ -94,7 +94,16 @@ impl PathFollower {
     /// A follower for `waypoints` (start first) ending at `goal_heading`, leaving at `depart_s`.
     pub fn new(config: FollowerConfig, waypoints: Vec<[f64; 2]>, goal_heading: f64, depart_s: f64) -> Self {
         let length_m = waypoints.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
-        PathFollower { config, next: 1.min(waypoints.len().saturating_sub(1)), waypoints, goal_heading, depart_s, velocity: [0.0; 2], omega: 0.0, length_m }
+        PathFollower {
+            config,
+            next: 1.min(waypoints.len().saturating_sub(1)),
+            waypoints,
+            goal_heading,
+            depart_s,
+            velocity: [0.0; 2],
+            omega: 0.0,
+            length_m,
+        }
     }
 
     /// Metres left along the path from `p`.

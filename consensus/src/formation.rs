@@ -140,7 +140,11 @@ mod tests {
         let s = slots([0.45, 0.2], 0.3, 3, 0.0);
         let d = |a: &Slot, b: &Slot| (a.x - b.x).hypot(a.y - b.y);
         let side = 0.3 * 3f64.sqrt();
-        assert!((d(&s[0], &s[1]) - side).abs() < 1e-12 && (d(&s[1], &s[2]) - side).abs() < 1e-12 && (d(&s[2], &s[0]) - side).abs() < 1e-12);
+        assert!(
+            (d(&s[0], &s[1]) - side).abs() < 1e-12
+                && (d(&s[1], &s[2]) - side).abs() < 1e-12
+                && (d(&s[2], &s[0]) - side).abs() < 1e-12
+        );
         for slot in &s {
             let towards = (0.2 - slot.y).atan2(0.45 - slot.x);
             assert!((towards - slot.theta).sin().abs() < 1e-12 && (towards - slot.theta).cos() > 0.0);
@@ -234,7 +238,10 @@ pub fn plan(
         }
         // Unreachable pairs get a cost that no reachable assignment can beat.
         let finite_max = travel.iter().flatten().filter(|c| c.is_finite()).fold(0.0f64, |a, &c| a.max(c));
-        let bounded: Vec<Vec<f64>> = travel.iter().map(|row| row.iter().map(|&c| if c.is_finite() { c } else { 1e3 + n as f64 * finite_max }).collect()).collect();
+        let bounded: Vec<Vec<f64>> = travel
+            .iter()
+            .map(|row| row.iter().map(|&c| if c.is_finite() { c } else { 1e3 + n as f64 * finite_max }).collect())
+            .collect();
         let slot_of = assign(&bounded);
         let total = total_cost(&bounded, &slot_of);
         if slot_of.iter().enumerate().all(|(i, &j)| travel[i][j].is_finite()) {

@@ -32,7 +32,16 @@ pub struct RunConfig {
 impl RunConfig {
     /// A run with the defaults for `robots`, `loss`, `faults`, `seed`.
     pub fn new(robots: usize, loss: f64, faults: bool, seed: u64) -> Self {
-        RunConfig { robots, loss, faults, seed, faults_end_ms: 8_000, deadline_ms: 120_000, travel_ms: 2_000, base_delay_ms: 5 }
+        RunConfig {
+            robots,
+            loss,
+            faults,
+            seed,
+            faults_end_ms: 8_000,
+            deadline_ms: 120_000,
+            travel_ms: 2_000,
+            base_delay_ms: 5,
+        }
     }
 }
 
@@ -103,7 +112,8 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
     let n = config.robots.max(1);
     let ids: Vec<Id> = (1..=n as Id).collect();
     let mut disks: Vec<Persistent> = vec![Persistent::default(); n];
-    let mut nodes: Vec<Option<TaskNode>> = ids.iter().map(|&id| Some(TaskNode::new(id, &ids, *task, Persistent::default(), 0))).collect();
+    let mut nodes: Vec<Option<TaskNode>> =
+        ids.iter().map(|&id| Some(TaskNode::new(id, &ids, *task, Persistent::default(), 0))).collect();
     let mut bodies: Vec<Body> = (0..n).map(|_| Body { driven_ms: 0, driving: None, since_ms: 0 }).collect();
     let mut queue: BinaryHeap<Reverse<(u64, u64, Event)>> = BinaryHeap::new();
     let mut in_flight: Vec<Option<Message>> = Vec::new();
@@ -137,7 +147,9 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
     }
     // One to three robots' detectors see the object within the same 10 ms, from 50 ms on
     // (several robots seeing it at once must not split the vote).
-    let mut detectors: Vec<(u64, usize)> = (0..1 + rng.below(3.min(n as u64))).map(|k| (50 + rng.below(10) * u64::from(k > 0), rng.below(n as u64) as usize)).collect();
+    let mut detectors: Vec<(u64, usize)> = (0..1 + rng.below(3.min(n as u64)))
+        .map(|k| (50 + rng.below(10) * u64::from(k > 0), rng.below(n as u64) as usize))
+        .collect();
     detectors.sort_unstable();
     let detect_at = 50;
     // The partition in force: a side per robot.
@@ -212,7 +224,11 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                 Command::Drive { master, term } => {
                     // A robot obeys only the highest term it has seen.
                     if term != node.term() {
-                        report.violations.push(format!("robot {} drove for term {term} while at term {}", ids[i], node.term()));
+                        report.violations.push(format!(
+                            "robot {} drove for term {term} while at term {}",
+                            ids[i],
+                            node.term()
+                        ));
                     }
                     bodies[i].driving = Some((master, term));
                     bodies[i].since_ms = now;
@@ -226,16 +242,17 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
         for message in messages {
             if let crate::task::Body::PathFollowing { .. } = message.body {
                 match commanders.get(&message.term) {
-                    Some(&m) if m != message.from => report.violations.push(format!(
-                        "term {}: robots {} and {} both commanded",
-                        message.term, m, message.from
-                    )),
+                    Some(&m) if m != message.from => report
+                        .violations
+                        .push(format!("term {}: robots {} and {} both commanded", message.term, m, message.from)),
                     _ => {
                         commanders.insert(message.term, message.from);
                     }
                 }
                 if !commanding {
-                    report.violations.push(format!("robot {} commanded term {term} without a majority lease", message.from));
+                    report
+                        .violations
+                        .push(format!("robot {} commanded term {term} without a majority lease", message.from));
                 }
             }
             if let crate::task::Body::Task { .. } = message.body {
@@ -275,7 +292,10 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
             }
         }
         // Complete: every robot alive, done, following one master.
-        if completed_at.is_none() && now >= last_fault_end && nodes.iter().all(|node| node.as_ref().is_some_and(|n| n.done())) {
+        if completed_at.is_none()
+            && now >= last_fault_end
+            && nodes.iter().all(|node| node.as_ref().is_some_and(|n| n.done()))
+        {
             let masters: Vec<Option<Id>> = nodes.iter().map(|node| node.as_ref().and_then(|n| n.master())).collect();
             if masters.iter().all(|m| m.is_some() && *m == masters[0]) {
                 completed_at = Some(now);

@@ -81,7 +81,14 @@ pub struct PlannerConfig {
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        PlannerConfig { resolution_m: 0.02, margin_m: 0.03, speed_m_s: 0.2, delay_step_s: 0.25, max_delay_s: 60.0, separation_m: 0.03 }
+        PlannerConfig {
+            resolution_m: 0.02,
+            margin_m: 0.03,
+            speed_m_s: 0.2,
+            delay_step_s: 0.25,
+            max_delay_s: 60.0,
+            separation_m: 0.03,
+        }
     }
 }
 
@@ -310,7 +317,8 @@ pub fn plan_formation(
     // Geometric paths: around the other robots' starts and goals.
     let mut geometric = Vec::with_capacity(n);
     for i in 0..n {
-        let others: Vec<Obstacle> = (0..n).filter(|&j| j != i).flat_map(|j| [disc(starts[j]), disc(goals[j])]).collect();
+        let others: Vec<Obstacle> =
+            (0..n).filter(|&j| j != i).flat_map(|j| [disc(starts[j]), disc(goals[j])]).collect();
         let path = plan_path(map, radius, starts[i], goals[i], &others, config)
             .or_else(|| plan_path(map, radius, starts[i], goals[i], &[], config))
             .ok_or(PlanError::NoPath(i))?;
@@ -334,7 +342,13 @@ pub fn plan_formation(
 }
 
 /// Departure times for the geometric paths, robots taken in `order`.
-fn schedule(geometric: &[Vec<[f64; 2]>], starts: &[[f64; 2]], order: &[usize], radius: f64, config: &PlannerConfig) -> Result<Vec<TimedPath>, PlanError> {
+fn schedule(
+    geometric: &[Vec<[f64; 2]>],
+    starts: &[[f64; 2]],
+    order: &[usize],
+    radius: f64,
+    config: &PlannerConfig,
+) -> Result<Vec<TimedPath>, PlanError> {
     let n = geometric.len();
     let mut timed: Vec<Option<TimedPath>> = vec![None; n];
     let min_distance = 2.0 * radius + config.separation_m;
@@ -435,7 +449,10 @@ mod tests {
     use super::*;
 
     fn pen() -> ArenaMap {
-        ArenaMap { bounds: [-1.05, -0.7, 1.05, 0.7], obstacles: vec![Obstacle::Circle { centre: [0.0, 0.0], radius_m: 0.2 }] }
+        ArenaMap {
+            bounds: [-1.05, -0.7, 1.05, 0.7],
+            obstacles: vec![Obstacle::Circle { centre: [0.0, 0.0], radius_m: 0.2 }],
+        }
     }
 
     #[test]
@@ -467,14 +484,21 @@ mod tests {
     fn two_robots_swapping_places_are_refused_not_crashed() {
         // Each goal is where the other waits: prioritised planning has no answer.
         let map = ArenaMap { bounds: [-1.05, -0.7, 1.05, 0.7], obstacles: vec![] };
-        let err = plan_formation(&map, 0.1, &[[-0.7, 0.0], [0.7, 0.0]], &[[0.7, 0.0], [-0.7, 0.0]], &PlannerConfig::default());
+        let err = plan_formation(
+            &map,
+            0.1,
+            &[[-0.7, 0.0], [0.7, 0.0]],
+            &[[0.7, 0.0], [-0.7, 0.0]],
+            &PlannerConfig::default(),
+        );
         assert!(matches!(err, Err(PlanError::NoSchedule(_))), "{err:?}");
     }
 
     #[test]
     fn a_blocked_goal_is_refused() {
         let map = pen();
-        let err = plan_formation(&map, 0.1, &[[-0.8, 0.0]], &[[0.05, 0.0]], &PlannerConfig::default()).expect_err("inside the obstacle");
+        let err = plan_formation(&map, 0.1, &[[-0.8, 0.0]], &[[0.05, 0.0]], &PlannerConfig::default())
+            .expect_err("inside the obstacle");
         assert!(matches!(err, PlanError::Blocked { which: "goal", .. }), "{err}");
     }
 }

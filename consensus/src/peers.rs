@@ -83,7 +83,8 @@ impl PeerTable {
             return;
         }
         let peer = self.entry(probe.robot_id);
-        let newer = peer.probe.as_ref().is_none_or(|p| probe.stamp_ns >= p.stamp_ns || probe.incarnation > p.incarnation);
+        let newer =
+            peer.probe.as_ref().is_none_or(|p| probe.stamp_ns >= p.stamp_ns || probe.incarnation > p.incarnation);
         if newer {
             peer.probe = Some(probe.clone());
             peer.received_ms = now_ms;

@@ -341,7 +341,11 @@ impl TaskNode {
             self.send(Body::ObjectDetected { object });
             self.set_state(State::Consensus);
         }
-        if self.master.is_some() || self.candidacy.is_some() || self.stand_at_ms.is_some() || self.persistent.voted_for.is_some() {
+        if self.master.is_some()
+            || self.candidacy.is_some()
+            || self.stand_at_ms.is_some()
+            || self.persistent.voted_for.is_some()
+        {
             return;
         }
         let at = now_ms + self.rank() * self.config.detect_rank_step_ms;
@@ -394,7 +398,11 @@ impl TaskNode {
     }
 
     fn has_majority_lease(&self, now_ms: u64) -> bool {
-        let fresh = self.answers.iter().filter(|(&id, (at, _))| id == self.me || now_ms.saturating_sub(*at) <= self.config.master_lease_ms).count();
+        let fresh = self
+            .answers
+            .iter()
+            .filter(|(&id, (at, _))| id == self.me || now_ms.saturating_sub(*at) <= self.config.master_lease_ms)
+            .count();
         let me_counted = usize::from(!self.answers.contains_key(&self.me));
         fresh + me_counted >= self.majority()
     }
@@ -533,7 +541,8 @@ impl TaskNode {
             }
             // A master that lost its majority for a whole election timeout steps down.
             if !self.has_majority_lease(now_ms) {
-                let oldest = self.answers.iter().filter(|(&id, _)| id != self.me).map(|(_, (at, _))| *at).max().unwrap_or(0);
+                let oldest =
+                    self.answers.iter().filter(|(&id, _)| id != self.me).map(|(_, (at, _))| *at).max().unwrap_or(0);
                 if now_ms.saturating_sub(oldest) > self.config.election_timeout_ms {
                     self.master = None;
                     self.answers.clear();
@@ -571,7 +580,10 @@ impl TaskNode {
             }
             self.stand(now_ms);
         } else if let Some((m, at)) = self.master {
-            if m != self.me && now_ms.saturating_sub(at) > self.config.election_timeout_ms && matches!(self.state, State::PathFollowing | State::Task) {
+            if m != self.me
+                && now_ms.saturating_sub(at) > self.config.election_timeout_ms
+                && matches!(self.state, State::PathFollowing | State::Task)
+            {
                 self.set_state(State::Reassign);
             }
         }

@@ -33,13 +33,32 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
     match &message.body {
         Body::ObjectDetected { object } => {
             let (position_covariance, radius_m, radius_variance_m2) = outgoing.object_estimate;
-            ObjectDetected { robot_id, incarnation, message_id, term, stamp_ns, position: point(*object), position_covariance, radius_m, radius_variance_m2 }
-                .into()
+            ObjectDetected {
+                robot_id,
+                incarnation,
+                message_id,
+                term,
+                stamp_ns,
+                position: point(*object),
+                position_covariance,
+                radius_m,
+                radius_variance_m2,
+            }
+            .into()
         }
-        Body::Task { object } => Task { robot_id, incarnation, message_id, term, stamp_ns, object: point(*object) }.into(),
-        Body::Vote { candidate, granted } => {
-            TaskVote { robot_id, incarnation, message_id, term, stamp_ns, candidate: RobotId(*candidate), granted: *granted }.into()
+        Body::Task { object } => {
+            Task { robot_id, incarnation, message_id, term, stamp_ns, object: point(*object) }.into()
         }
+        Body::Vote { candidate, granted } => TaskVote {
+            robot_id,
+            incarnation,
+            message_id,
+            term,
+            stamp_ns,
+            candidate: RobotId(*candidate),
+            granted: *granted,
+        }
+        .into(),
         Body::TaskConflict { priority_queue } => TaskConflict {
             robot_id,
             incarnation,
@@ -49,24 +68,32 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
             priority_queue: priority_queue.iter().map(|&id| RobotId(id)).collect(),
         }
         .into(),
-        Body::TaskSuccessful { .. } => TaskSuccessful { robot_id, incarnation, message_id, term, stamp_ns, task_master: robot_id }.into(),
+        Body::TaskSuccessful { .. } => {
+            TaskSuccessful { robot_id, incarnation, message_id, term, stamp_ns, task_master: robot_id }.into()
+        }
         Body::PathFollowing { slots } => {
             let paths = slots
                 .iter()
                 .map(|&id| {
-                    outgoing
-                        .paths
-                        .iter()
-                        .find(|p| p.robot_id == RobotId(id))
-                        .cloned()
-                        .unwrap_or(RobotPath { robot_id: RobotId(id), depart_ns: Stamp(0), waypoints: Vec::new() })
+                    outgoing.paths.iter().find(|p| p.robot_id == RobotId(id)).cloned().unwrap_or(RobotPath {
+                        robot_id: RobotId(id),
+                        depart_ns: Stamp(0),
+                        waypoints: Vec::new(),
+                    })
                 })
                 .collect();
             PathFollowing { robot_id, incarnation, message_id, term, stamp_ns, paths }.into()
         }
-        Body::Progress { master, arrived } => {
-            TaskProgress { robot_id, incarnation, message_id, term, stamp_ns, task_master: RobotId(*master), arrived: *arrived }.into()
+        Body::Progress { master, arrived } => TaskProgress {
+            robot_id,
+            incarnation,
+            message_id,
+            term,
+            stamp_ns,
+            task_master: RobotId(*master),
+            arrived: *arrived,
         }
+        .into(),
         Body::TaskDone => TaskDone { robot_id, incarnation, message_id, term, stamp_ns }.into(),
     }
 }
@@ -77,20 +104,28 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
 pub fn from_wire(message: &SwarmMessage) -> Option<Message> {
     let (from, term, body) = match message {
         SwarmMessage::Probe(_) | SwarmMessage::GroundTruth(_) | SwarmMessage::Estop(_) => return None,
-        SwarmMessage::ObjectDetected(m) => (m.robot_id, m.term, Body::ObjectDetected { object: [m.position.x, m.position.y] }),
+        SwarmMessage::ObjectDetected(m) => {
+            (m.robot_id, m.term, Body::ObjectDetected { object: [m.position.x, m.position.y] })
+        }
         SwarmMessage::Task(m) => (m.robot_id, m.term, Body::Task { object: [m.object.x, m.object.y] }),
         SwarmMessage::TaskVote(m) => (m.robot_id, m.term, Body::Vote { candidate: m.candidate.0, granted: m.granted }),
-        SwarmMessage::TaskConflict(m) => {
-            (m.robot_id, m.term, Body::TaskConflict { priority_queue: m.priority_queue.iter().map(|id| id.0).collect() })
-        }
+        SwarmMessage::TaskConflict(m) => (
+            m.robot_id,
+            m.term,
+            Body::TaskConflict { priority_queue: m.priority_queue.iter().map(|id| id.0).collect() },
+        ),
         SwarmMessage::TaskSuccessful(m) => {
             if m.task_master != m.robot_id {
                 return None;
             }
             (m.robot_id, m.term, Body::TaskSuccessful { object: None })
         }
-        SwarmMessage::PathFollowing(m) => (m.robot_id, m.term, Body::PathFollowing { slots: m.paths.iter().map(|p| p.robot_id.0).collect() }),
-        SwarmMessage::TaskProgress(m) => (m.robot_id, m.term, Body::Progress { master: m.task_master.0, arrived: m.arrived }),
+        SwarmMessage::PathFollowing(m) => {
+            (m.robot_id, m.term, Body::PathFollowing { slots: m.paths.iter().map(|p| p.robot_id.0).collect() })
+        }
+        SwarmMessage::TaskProgress(m) => {
+            (m.robot_id, m.term, Body::Progress { master: m.task_master.0, arrived: m.arrived })
+        }
         SwarmMessage::TaskDone(m) => (m.robot_id, m.term, Body::TaskDone),
     };
     Some(Message { from: from.0, term, depth: 0, body })
@@ -113,7 +148,11 @@ mod tests {
             Body::TaskDone,
         ];
         let mut counter = MessageCounter::new(7);
-        let paths = [RobotPath { robot_id: RobotId(2), depart_ns: Stamp(5_000), waypoints: vec![swarm_protocols::Pose2::new(0.1, 0.2, 0.3)] }];
+        let paths = [RobotPath {
+            robot_id: RobotId(2),
+            depart_ns: Stamp(5_000),
+            waypoints: vec![swarm_protocols::Pose2::new(0.1, 0.2, 0.3)],
+        }];
         let outgoing = Outgoing {
             stamp: Stamp(1_000),
             object_estimate: (Covariance2::from_diagonal([1e-4, 1e-4]).expect("valid"), 0.055, 1e-6),
@@ -133,7 +172,14 @@ mod tests {
 
     #[test]
     fn a_task_successful_for_someone_else_is_refused() {
-        let forged = TaskSuccessful { robot_id: RobotId(2), incarnation: 1, message_id: 1, term: 3, stamp_ns: Stamp(0), task_master: RobotId(1) };
+        let forged = TaskSuccessful {
+            robot_id: RobotId(2),
+            incarnation: 1,
+            message_id: 1,
+            term: 3,
+            stamp_ns: Stamp(0),
+            task_master: RobotId(1),
+        };
         assert_eq!(from_wire(&forged.into()), None);
     }
 }

@@ -18,7 +18,8 @@ fn arena() -> ArenaMap {
 fn check(starts: &[[f64; 2]]) {
     let config = FormationConfig::default();
     let planner = PlannerConfig::default();
-    let formation = plan(&arena(), TARGET, TARGET_RADIUS_M, starts, &config, &planner).unwrap_or_else(|e| panic!("from {starts:?}: {e}"));
+    let formation = plan(&arena(), TARGET, TARGET_RADIUS_M, starts, &config, &planner)
+        .unwrap_or_else(|e| panic!("from {starts:?}: {e}"));
     // An equilateral triangle around the target.
     let s = &formation.slots;
     let side = |a: usize, b: usize| (s[a].x - s[b].x).hypot(s[a].y - s[b].y);
@@ -36,7 +37,8 @@ fn check(starts: &[[f64; 2]]) {
     // Swept discs: walls and target, and each other in time.
     let mut with_target = arena();
     with_target.obstacles.push(Obstacle::Circle { centre: TARGET, radius_m: TARGET_RADIUS_M });
-    check_paths(&with_target, ROBOT_RADIUS_M, &formation.paths, 0.005).unwrap_or_else(|c| panic!("from {starts:?}: {c:?}"));
+    check_paths(&with_target, ROBOT_RADIUS_M, &formation.paths, 0.005)
+        .unwrap_or_else(|c| panic!("from {starts:?}: {c:?}"));
     for (i, path) in formation.paths.iter().enumerate() {
         let end = path.waypoints.last().expect("a goal");
         let slot = s[formation.slot_of[i]];

@@ -21,7 +21,9 @@ use overhead_cam::rig::{ArenaSpec, MarkerPrinter, RigSpec};
 const FRAMES: usize = 8;
 
 fn robots() -> Vec<RobotMarker> {
-    (1..=4).map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: 0.08, height_m: 0.1, robot_from_marker: [0.0; 3] }).collect()
+    (1..=4)
+        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: 0.08, height_m: 0.1, robot_from_marker: [0.0; 3] })
+        .collect()
 }
 
 fn frames(family: &FamilySpec) -> Vec<GrayImage> {
@@ -33,7 +35,8 @@ fn frames(family: &FamilySpec) -> Vec<GrayImage> {
     let mut rng = SplitMix::new(7);
     (0..FRAMES)
         .map(|_| {
-            let placed: Vec<(RobotMarker, PlanarPose)> = robots().into_iter().zip(arena.random_poses(4, &mut rng)).collect();
+            let placed: Vec<(RobotMarker, PlanarPose)> =
+                robots().into_iter().zip(arena.random_poses(4, &mut rng)).collect();
             let scene = arena.scene(&detector, &mut printer, &placed).expect("scene");
             let mut image = renderer.render(&scene);
             Effects::OVERHEAD.apply(&mut image, rng.next_u64());
@@ -44,7 +47,11 @@ fn frames(family: &FamilySpec) -> Vec<GrayImage> {
 
 fn pipeline(family: &FamilySpec) -> FramePipeline {
     let rig = RigSpec::OVERHEAD;
-    let gate = overhead_cam::gate::GateConfig { max_speed_m_s: f64::INFINITY, max_turn_rad_s: f64::INFINITY, ..Default::default() };
+    let gate = overhead_cam::gate::GateConfig {
+        max_speed_m_s: f64::INFINITY,
+        max_turn_rad_s: f64::INFINITY,
+        ..Default::default()
+    };
     FramePipeline::new(
         MarkerDetector::new(family, &DetectorConfig::default()).expect("detector"),
         rig.camera(),
@@ -56,7 +63,11 @@ fn pipeline(family: &FamilySpec) -> FramePipeline {
 }
 
 /// Our whole per-frame pipeline (full-frame search) over the frames.
-fn bench_pipeline(group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>, family: &FamilySpec, images: &[GrayImage]) {
+fn bench_pipeline(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    family: &FamilySpec,
+    images: &[GrayImage],
+) {
     let mut pipeline = pipeline(family);
     let mut j = 0;
     group.bench_function("detect_and_pose", |b| {
@@ -75,14 +86,20 @@ fn apriltag(c: &mut Criterion) {
     let mut group = c.benchmark_group("apriltag_1280x720");
     // The bare call: libapriltag's detect on frames already in its image type.
     let config = DetectorConfig::default();
-    let mut detector = apriltag::Detector::builder().add_family_bits(apriltag::Family::tag_36h11(), 2).build().expect("detector");
+    let mut detector =
+        apriltag::Detector::builder().add_family_bits(apriltag::Family::tag_36h11(), 2).build().expect("detector");
     detector.set_decimation(config.decimation);
     detector.set_thread_number(1);
     detector.set_refine_edges(config.refine);
     let library_images: Vec<apriltag::Image> = images
         .iter()
         .map(|img| {
-            let mut buffer = apriltag::Image::zeros_with_alignment(img.width(), img.height(), apriltag::image_buf::DEFAULT_ALIGNMENT_U8).expect("image");
+            let mut buffer = apriltag::Image::zeros_with_alignment(
+                img.width(),
+                img.height(),
+                apriltag::image_buf::DEFAULT_ALIGNMENT_U8,
+            )
+            .expect("image");
             let stride = buffer.stride();
             for (row, source) in img.pixels().chunks_exact(img.width()).enumerate() {
                 buffer.as_slice_mut()[row * stride..row * stride + img.width()].copy_from_slice(source);
@@ -117,7 +134,12 @@ fn aruco(c: &mut Criterion) {
     parameters.set_corner_refinement_min_accuracy(0.01);
     let mats: Vec<Mat> = images
         .iter()
-        .map(|img| Mat::new_rows_cols_with_data::<u8>(img.height() as i32, img.width() as i32, img.pixels()).expect("mat").try_clone().expect("copy"))
+        .map(|img| {
+            Mat::new_rows_cols_with_data::<u8>(img.height() as i32, img.width() as i32, img.pixels())
+                .expect("mat")
+                .try_clone()
+                .expect("copy")
+        })
         .collect();
     let mut i = 0;
     group.bench_function("library_detect", |b| {
@@ -126,7 +148,8 @@ fn aruco(c: &mut Criterion) {
             let mut corners: Vector<Vector<Point2f>> = Vector::new();
             let mut ids: Vector<i32> = Vector::new();
             let mut rejected: Vector<Vector<Point2f>> = Vector::new();
-            opencv::aruco::detect_markers(&mats[i], &dictionary, &mut corners, &mut ids, &parameters, &mut rejected).expect("detects");
+            opencv::aruco::detect_markers(&mats[i], &dictionary, &mut corners, &mut ids, &parameters, &mut rejected)
+                .expect("detects");
             assert!(ids.len() >= 4);
             ids.len()
         })

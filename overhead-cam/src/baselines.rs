@@ -67,10 +67,20 @@ pub fn pnp_marker_pose(
     let h = size_m / 2.0;
     // OpenCV's IPPE_SQUARE order: top-left, top-right, bottom-right, bottom-left, with the
     // marker's x to the print's right and y to its top.
-    let object: Vector<Point3d> = [(-h, h), (h, h), (h, -h), (-h, -h)].iter().map(|&(x, y)| Point3d::new(x, y, 0.0)).collect();
+    let object: Vector<Point3d> =
+        [(-h, h), (h, h), (h, -h), (-h, -h)].iter().map(|&(x, y)| Point3d::new(x, y, 0.0)).collect();
     let image: Vector<Point2d> = corners.iter().map(|c| Point2d::new(c.x, c.y)).collect();
     let (mut rvec, mut tvec) = (Mat::default(), Mat::default());
-    calib3d::solve_pnp(&object, &image, &camera_matrix(camera)?, &distortion(camera)?, &mut rvec, &mut tvec, false, calib3d::SOLVEPNP_IPPE_SQUARE)?;
+    calib3d::solve_pnp(
+        &object,
+        &image,
+        &camera_matrix(camera)?,
+        &distortion(camera)?,
+        &mut rvec,
+        &mut tvec,
+        false,
+        calib3d::SOLVEPNP_IPPE_SQUARE,
+    )?;
     let mut r = Mat::default();
     calib3d::rodrigues(&rvec, &mut r, &mut opencv::core::no_array())?;
     let at = |row: i32, col: i32| r.at_2d::<f64>(row, col).copied();
@@ -88,7 +98,12 @@ mod tests {
     #[test]
     fn the_linear_map_recovers_an_affine_transform() {
         let truth = |p: Vector2<f64>| Vector2::new(0.002 * p.x - 0.0001 * p.y - 1.2, 0.0001 * p.x - 0.002 * p.y + 0.7);
-        let pixels = [Vector2::new(10.0, 20.0), Vector2::new(1200.0, 40.0), Vector2::new(600.0, 700.0), Vector2::new(50.0, 650.0)];
+        let pixels = [
+            Vector2::new(10.0, 20.0),
+            Vector2::new(1200.0, 40.0),
+            Vector2::new(600.0, 700.0),
+            Vector2::new(50.0, 650.0),
+        ];
         let world: Vec<_> = pixels.iter().map(|p| truth(*p)).collect();
         let map = LinearMap::fit(&pixels, &world).expect("fits");
         let p = Vector2::new(333.0, 444.0);

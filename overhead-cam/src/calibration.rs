@@ -5,7 +5,10 @@
 use std::path::Path;
 
 use opencv::aruco;
-use opencv::core::{FileStorage, FileStorage_FORMAT_YAML, FileStorage_READ, FileStorage_WRITE, Mat, Point2f, Ptr, Size, TermCriteria, Vector};
+use opencv::core::{
+    FileStorage, FileStorage_FORMAT_YAML, FileStorage_READ, FileStorage_WRITE, Mat, Point2f, Ptr, Size, TermCriteria,
+    Vector,
+};
 use opencv::prelude::*;
 
 use crate::camera::CameraModel;
@@ -96,7 +99,12 @@ pub fn read_calibration(path: &Path) -> Result<CameraModel, CalibrationError> {
 }
 
 /// Writes a calibration in OpenCV's YAML format (readable by OpenCV and by [`read_calibration`]).
-pub fn write_calibration(path: &Path, camera: &CameraModel, rms_px: Option<f64>, info: &str) -> Result<(), CalibrationError> {
+pub fn write_calibration(
+    path: &Path,
+    camera: &CameraModel,
+    rms_px: Option<f64>,
+    info: &str,
+) -> Result<(), CalibrationError> {
     let mut storage = FileStorage::new_def(path.as_os_str(), FileStorage_WRITE | FileStorage_FORMAT_YAML)
         .map_err(|e| CalibrationError::File { path: path.display().to_string(), detail: e.to_string() })?;
     storage.write_i32("image_width", camera.width as i32)?;
@@ -217,7 +225,8 @@ pub fn calibrate_charuco(views: &[GrayImage], board: &CharucoBoard) -> Result<Ca
     let mut dist = Mat::default();
     let mut rvecs: Vector<Mat> = Vector::new();
     let mut tvecs: Vector<Mat> = Vector::new();
-    let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, f64::EPSILON)?;
+    let criteria =
+        TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, f64::EPSILON)?;
     let mut std_intrinsics = Mat::default();
     let rms = aruco::calibrate_camera_charuco_extended(
         &all_corners,

@@ -147,7 +147,10 @@ mod tests {
     use super::*;
 
     fn lens() -> CameraModel {
-        CameraModel { distortion: [-0.12, 0.04, 0.0008, -0.0005, -0.005], ..CameraModel::pinhole(1280, 720, 1000.0, 1002.0, 641.0, 359.0) }
+        CameraModel {
+            distortion: [-0.12, 0.04, 0.0008, -0.0005, -0.005],
+            ..CameraModel::pinhole(1280, 720, 1000.0, 1002.0, 641.0, 359.0)
+        }
     }
 
     #[test]
@@ -188,6 +191,9 @@ mod tests {
 
     #[test]
     fn bad_pixels_are_refused() {
-        assert!(matches!(lens().normalized_from_pixel(Vector2::new(f64::NAN, 1.0)), Err(UndistortError::NotFinite(..))));
+        assert!(matches!(
+            lens().normalized_from_pixel(Vector2::new(f64::NAN, 1.0)),
+            Err(UndistortError::NotFinite(..))
+        ));
     }
 }

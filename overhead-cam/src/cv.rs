@@ -51,13 +51,17 @@ pub fn write_gray(path: &Path, image: &GrayImage) -> Result<(), CvError> {
 pub fn gray_from_mat(mat: &Mat) -> Result<GrayImage, CvError> {
     let (w, h) = (mat.cols().max(0) as usize, mat.rows().max(0) as usize);
     if mat.typ() != opencv::core::CV_8UC1 {
-        return Err(CvError::File { path: "<frame>".into(), detail: format!("expected an 8-bit grey image, got type {}", mat.typ()) });
+        return Err(CvError::File {
+            path: "<frame>".into(),
+            detail: format!("expected an 8-bit grey image, got type {}", mat.typ()),
+        });
     }
     let mut pixels = Vec::with_capacity(w * h);
     for row in 0..h {
         pixels.extend_from_slice(mat.at_row::<u8>(row as i32)?);
     }
-    GrayImage::from_pixels(w, h, pixels).ok_or_else(|| CvError::File { path: "<frame>".into(), detail: "size mismatch".into() })
+    GrayImage::from_pixels(w, h, pixels)
+        .ok_or_else(|| CvError::File { path: "<frame>".into(), detail: "size mismatch".into() })
 }
 
 /// The 3×3 camera matrix of a model.

@@ -60,7 +60,11 @@ impl Effects {
         }
         let mut rng = SplitMix::new(seed);
         for (out, value) in image.pixels_mut().iter_mut().zip(&values) {
-            let noisy = if self.noise_sigma > 0.0 { f64::from(*value) + self.noise_sigma * rng.normal() } else { f64::from(*value) };
+            let noisy = if self.noise_sigma > 0.0 {
+                f64::from(*value) + self.noise_sigma * rng.normal()
+            } else {
+                f64::from(*value)
+            };
             *out = noisy.round().clamp(0.0, 255.0) as u8;
         }
     }
@@ -69,7 +73,8 @@ impl Effects {
 /// A separable Gaussian blur with the kernel cut at 3σ and the border clamped.
 pub fn gaussian_blur(values: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f32> {
     let radius = (3.0 * sigma).ceil() as isize;
-    let mut kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+    let mut kernel: Vec<f32> =
+        (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
     let sum: f32 = kernel.iter().sum();
     kernel.iter_mut().for_each(|k| *k /= sum);
     let mut tmp = vec![0f32; values.len()];

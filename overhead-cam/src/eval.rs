@@ -152,7 +152,13 @@ pub enum EvalError {
 
 /// The board used for calibration views: 9 × 6 squares of 6 cm, 4.5 cm DICT_5X5_100 markers.
 pub fn calibration_board() -> CharucoBoard {
-    CharucoBoard { squares_x: 9, squares_y: 6, square_m: 0.06, marker_m: 0.045, dictionary: FamilySpec::ArucoPredefined("DICT_5X5_100".into()) }
+    CharucoBoard {
+        squares_x: 9,
+        squares_y: 6,
+        square_m: 0.06,
+        marker_m: 0.045,
+        dictionary: FamilySpec::ArucoPredefined("DICT_5X5_100".into()),
+    }
 }
 
 /// First anchor id: anchors and robots share the family, so anchors sit above the robots' ids.
@@ -167,7 +173,13 @@ fn frame(renderer: &Renderer, scene: &Scene, effects: &Effects, seed: u64) -> Gr
 
 /// Renders the calibration views: the board at distances of 0.7–1.4 m across the image, tilted
 /// up to ±35°.
-pub fn calibration_views(renderer: &Renderer, board: &CharucoBoard, count: usize, effects: &Effects, rng: &mut SplitMix) -> Result<Vec<GrayImage>, EvalError> {
+pub fn calibration_views(
+    renderer: &Renderer,
+    board: &CharucoBoard,
+    count: usize,
+    effects: &Effects,
+    rng: &mut SplitMix,
+) -> Result<Vec<GrayImage>, EvalError> {
     let texture = Arc::new(board.texture(140)?);
     let (w, h) = (f64::from(board.squares_x) * board.square_m, f64::from(board.squares_y) * board.square_m);
     let camera = renderer.camera();
@@ -238,7 +250,13 @@ fn set_up(config: &EvalConfig, rng: &mut SplitMix) -> Result<SetUp, EvalError> {
     }
     let registration = register(&calibration.camera, &observations)?;
     let robots = (1..=config.robots as u32)
-        .map(|id| RobotMarker { robot_id: id, marker_id: id, size_m: config.marker_size_m, height_m: config.marker_height_m, robot_from_marker: [0.0; 3] })
+        .map(|id| RobotMarker {
+            robot_id: id,
+            marker_id: id,
+            size_m: config.marker_size_m,
+            height_m: config.marker_height_m,
+            robot_from_marker: [0.0; 3],
+        })
         .collect();
     Ok(SetUp { renderer, calibration, registration, observations, detector, arena, printer, robots })
 }
@@ -247,12 +265,15 @@ fn set_up(config: &EvalConfig, rng: &mut SplitMix) -> Result<SetUp, EvalError> {
 pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
     let mut rng = SplitMix::new(config.seed);
     let true_camera = config.rig.camera();
-    let SetUp { renderer, calibration, registration, observations, detector, arena, mut printer, robots } = set_up(config, &mut rng)?;
+    let SetUp { renderer, calibration, registration, observations, detector, arena, mut printer, robots } =
+        set_up(config, &mut rng)?;
     let camera = calibration.camera;
     // The seed team's map, fitted to the anchors' centres (pixel → floor).
     let linear = {
-        let centres: Vec<nalgebra::Vector2<f64>> = observations.iter().map(|(_, c)| c.iter().sum::<nalgebra::Vector2<f64>>() / 4.0).collect();
-        let world: Vec<nalgebra::Vector2<f64>> = observations.iter().map(|(a, _)| nalgebra::Vector2::new(a.pose[0], a.pose[1])).collect();
+        let centres: Vec<nalgebra::Vector2<f64>> =
+            observations.iter().map(|(_, c)| c.iter().sum::<nalgebra::Vector2<f64>>() / 4.0).collect();
+        let world: Vec<nalgebra::Vector2<f64>> =
+            observations.iter().map(|(a, _)| nalgebra::Vector2::new(a.pose[0], a.pose[1])).collect();
         LinearMap::fit(&centres, &world)
     };
     let true_position = config.rig.world_from_camera().translation.vector;
@@ -266,8 +287,10 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
         ..PipelineConfig::default()
     };
     let eval_detector = MarkerDetector::new(&config.family, &config.detector)?;
-    let mut pipeline = FramePipeline::new(eval_detector, camera, registration.world_from_camera, &robots, pipeline_config);
-    let (mut position_errors, mut heading_errors, mut times, mut render_times, mut nees) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut pipeline =
+        FramePipeline::new(eval_detector, camera, registration.world_from_camera, &robots, pipeline_config);
+    let (mut position_errors, mut heading_errors, mut times, mut render_times, mut nees) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut expected = 0;
     let mut misread = 0;
     let known: Vec<u32> = robots.iter().map(|r| r.marker_id).chain(arena.anchors.iter().map(|a| a.id)).collect();
@@ -294,7 +317,8 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
                     let corners = detector.canonical_corners(d);
                     let pose = match config.method {
                         EvalMethod::Linear => linear.as_ref().map(|map| map.marker_pose(&corners)),
-                        _ => pnp_marker_pose(&camera, &registration.world_from_camera, &corners, config.marker_size_m).ok(),
+                        _ => pnp_marker_pose(&camera, &registration.world_from_camera, &corners, config.marker_size_m)
+                            .ok(),
                     };
                     pose.map(|p| (d.id, p, None))
                 })
@@ -375,17 +399,26 @@ pub fn circling_pose(i: usize, t: f64, speed: f64) -> PlanarPose {
     let (cx, cy) = centres[i % 4];
     let radius = 0.18;
     let phase = speed / radius * t + i as f64;
-    PlanarPose::new(cx + radius * phase.cos(), cy + radius * phase.sin(), wrap_angle(phase + std::f64::consts::FRAC_PI_2))
+    PlanarPose::new(
+        cx + radius * phase.cos(),
+        cy + radius * phase.sin(),
+        wrap_angle(phase + std::f64::consts::FRAC_PI_2),
+    )
 }
 
 /// Runs the service core on a 30 frames/s sequence of robots driving smoothly, timing only the
 /// service's own work (frames are rendered before the clock starts).
-pub fn evaluate_tracking(config: &EvalConfig, tracking: crate::tracker::TrackerConfig, speed_m_s: f64) -> Result<TrackingReport, EvalError> {
+pub fn evaluate_tracking(
+    config: &EvalConfig,
+    tracking: crate::tracker::TrackerConfig,
+    speed_m_s: f64,
+) -> Result<TrackingReport, EvalError> {
     use crate::service::GroundTruthService;
     use swarm_protocols::Stamp;
 
     let mut rng = SplitMix::new(config.seed);
-    let SetUp { renderer, calibration, registration, detector, arena, mut printer, robots, .. } = set_up(config, &mut rng)?;
+    let SetUp { renderer, calibration, registration, detector, arena, mut printer, robots, .. } =
+        set_up(config, &mut rng)?;
     let camera = calibration.camera;
     let pipeline = FramePipeline::new(
         MarkerDetector::new(&config.family, &config.detector)?,

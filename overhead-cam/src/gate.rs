@@ -123,7 +123,11 @@ mod tests {
 
     #[test]
     fn infinite_limits_accept_everything() {
-        let mut gate = Gate::new(GateConfig { max_speed_m_s: f64::INFINITY, max_turn_rad_s: f64::INFINITY, ..GateConfig::default() });
+        let mut gate = Gate::new(GateConfig {
+            max_speed_m_s: f64::INFINITY,
+            max_turn_rad_s: f64::INFINITY,
+            ..GateConfig::default()
+        });
         gate.check(5, &PlanarPose::new(0.0, 0.0, 0.0));
         assert_eq!(gate.check(5, &PlanarPose::new(3.0, 1.0, 3.0)), Verdict::Accept, "same stamp, far away");
     }

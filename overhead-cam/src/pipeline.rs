@@ -147,7 +147,12 @@ impl FramePipeline {
 
     /// Detects in the whole frame (`windows` empty) or only inside `windows`, and turns the
     /// robots' markers into gated poses.
-    pub fn process(&mut self, image: &GrayImage, stamp_ns: i64, windows: &[Window]) -> Result<Vec<Observation>, DetectError> {
+    pub fn process(
+        &mut self,
+        image: &GrayImage,
+        stamp_ns: i64,
+        windows: &[Window],
+    ) -> Result<Vec<Observation>, DetectError> {
         let detections = if windows.is_empty() {
             self.detector.detect(image)?
         } else {
@@ -175,8 +180,13 @@ impl FramePipeline {
                 continue;
             }
             let corners = self.detector.canonical_corners(detection);
-            let geometry = MarkerGeometry { size_m: robot.size_m, height_m: if self.config.ignore_height { 0.0 } else { robot.height_m } };
-            let Ok(fit) = fit_marker(&self.camera, &self.world_from_camera, &corners, &geometry, self.config.corner_sigma_px) else {
+            let geometry = MarkerGeometry {
+                size_m: robot.size_m,
+                height_m: if self.config.ignore_height { 0.0 } else { robot.height_m },
+            };
+            let Ok(fit) =
+                fit_marker(&self.camera, &self.world_from_camera, &corners, &geometry, self.config.corner_sigma_px)
+            else {
                 self.drops.bad_fit += 1;
                 continue;
             };
@@ -187,7 +197,14 @@ impl FramePipeline {
                 self.drops.gated += 1;
                 continue;
             }
-            out.push(Observation { robot_id: robot.robot_id, marker_id: detection.id, pose, covariance, fit, corners_px: corners });
+            out.push(Observation {
+                robot_id: robot.robot_id,
+                marker_id: detection.id,
+                pose,
+                covariance,
+                fit,
+                corners_px: corners,
+            });
         }
         out
     }

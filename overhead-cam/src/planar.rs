@@ -123,7 +123,8 @@ pub fn fit_marker(
     let mut range_sum = 0.0;
     for (i, corner) in corners_px.iter().enumerate() {
         let ray = world_from_camera.rotation * camera.ray_in_camera(*corner)?;
-        let point = intersect_plane(&origin, &ray, marker.height_m).ok_or(PlanarError::MissesPlane(i, marker.height_m))?;
+        let point =
+            intersect_plane(&origin, &ray, marker.height_m).ok_or(PlanarError::MissesPlane(i, marker.height_m))?;
         range_sum += (point - origin).norm();
         on_plane[i] = point.xy().coords;
     }
@@ -180,17 +181,27 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
 
     fn overhead() -> (CameraModel, Isometry3<f64>) {
-        let camera = CameraModel { distortion: [-0.1, 0.03, 0.0, 0.0, 0.0], ..CameraModel::pinhole(1280, 720, 1000.0, 1000.0, 640.0, 360.0) };
+        let camera = CameraModel {
+            distortion: [-0.1, 0.03, 0.0, 0.0, 0.0],
+            ..CameraModel::pinhole(1280, 720, 1000.0, 1000.0, 640.0, 360.0)
+        };
         // Looking straight down from 2.5 m: camera z = world −z, camera x = world x.
         let rotation = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI)
             * UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.05);
         (camera, Isometry3::from_parts(Translation3::new(0.1, -0.05, 2.5), rotation))
     }
 
-    fn corners_of(camera: &CameraModel, world_from_camera: &Isometry3<f64>, pose: &PlanarPose, marker: &MarkerGeometry) -> [Vector2<f64>; 4] {
+    fn corners_of(
+        camera: &CameraModel,
+        world_from_camera: &Isometry3<f64>,
+        pose: &PlanarPose,
+        marker: &MarkerGeometry,
+    ) -> [Vector2<f64>; 4] {
         canonical_corners(marker.size_m).map(|m| {
             let p = pose.compose(&PlanarPose::new(m.x, m.y, 0.0));
-            camera.project(&world_from_camera.inverse_transform_point(&Point3::new(p.x, p.y, marker.height_m))).expect("visible")
+            camera
+                .project(&world_from_camera.inverse_transform_point(&Point3::new(p.x, p.y, marker.height_m)))
+                .expect("visible")
         })
     }
 
@@ -198,7 +209,8 @@ mod tests {
     fn exact_corners_give_the_exact_pose() {
         let (camera, world_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
-        for pose in [PlanarPose::new(0.8, 0.5, 2.0), PlanarPose::new(-0.9, -0.6, -3.0), PlanarPose::new(0.0, 0.0, 0.0)] {
+        for pose in [PlanarPose::new(0.8, 0.5, 2.0), PlanarPose::new(-0.9, -0.6, -3.0), PlanarPose::new(0.0, 0.0, 0.0)]
+        {
             let corners = corners_of(&camera, &world_from_camera, &pose, &marker);
             let fit = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
             let got = fit.world_from_marker;
@@ -216,7 +228,8 @@ mod tests {
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
         let pose = PlanarPose::new(0.9, 0.55, 0.3);
         let corners = corners_of(&camera, &world_from_camera, &pose, &marker);
-        let flat = fit_marker(&camera, &world_from_camera, &corners, &MarkerGeometry { height_m: 0.0, ..marker }, 0.1).expect("fits");
+        let flat = fit_marker(&camera, &world_from_camera, &corners, &MarkerGeometry { height_m: 0.0, ..marker }, 0.1)
+            .expect("fits");
         let error = ((flat.world_from_marker.x - pose.x).powi(2) + (flat.world_from_marker.y - pose.y).powi(2)).sqrt();
         assert!(error > 0.03, "parallax only {error} m");
     }

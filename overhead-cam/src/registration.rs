@@ -79,7 +79,10 @@ pub const MAX_RMS_PX: f64 = 2.0;
 
 /// Registers the camera from anchor observations (anchor, its four image corners in canonical
 /// order), possibly the same anchor in several frames.
-pub fn register(camera: &CameraModel, observations: &[(Anchor, [Vector2<f64>; 4])]) -> Result<Registration, RegistrationError> {
+pub fn register(
+    camera: &CameraModel,
+    observations: &[(Anchor, [Vector2<f64>; 4])],
+) -> Result<Registration, RegistrationError> {
     let mut ids: Vec<u32> = observations.iter().map(|(a, _)| a.id).collect();
     ids.sort_unstable();
     ids.dedup();

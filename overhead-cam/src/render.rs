@@ -121,7 +121,10 @@ pub struct Renderer {
 
 impl std::fmt::Debug for Renderer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Renderer").field("camera", &self.camera).field("world_from_camera", &self.world_from_camera).finish()
+        f.debug_struct("Renderer")
+            .field("camera", &self.camera)
+            .field("world_from_camera", &self.world_from_camera)
+            .finish()
     }
 }
 
@@ -232,7 +235,8 @@ impl Renderer {
     /// The image box that holds everything of an upright cylinder (a robot's body), with a
     /// margin; `None` when it is out of view.
     pub fn cylinder_window(&self, x: f64, y: f64, radius: f64, height: f64, margin_px: f64) -> Option<Window> {
-        let (mut lo_u, mut lo_v, mut hi_u, mut hi_v) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let (mut lo_u, mut lo_v, mut hi_u, mut hi_v) =
+            (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
         for z in [0.0, height] {
             for k in 0..16 {
                 let a = k as f64 * std::f64::consts::TAU / 16.0;
@@ -251,7 +255,12 @@ impl Renderer {
         let y0 = (lo_v - margin_px).floor().max(0.0);
         let x1 = (hi_u + margin_px).ceil().min(w);
         let y1 = (hi_v + margin_px).ceil().min(h);
-        (x1 > x0 && y1 > y0).then_some(Window { x: x0 as usize, y: y0 as usize, width: (x1 - x0) as usize, height: (y1 - y0) as usize })
+        (x1 > x0 && y1 > y0).then_some(Window {
+            x: x0 as usize,
+            y: y0 as usize,
+            width: (x1 - x0) as usize,
+            height: (y1 - y0) as usize,
+        })
     }
 }
 
@@ -272,16 +281,18 @@ fn shade_ray(scene: &Scene, origin: &Point3<f64>, direction: &Vector3<f64>) -> f
         consider(t, floor_shade(scene, p.x, p.y));
     }
     for robot in &scene.robots {
-        if let Some((t, value)) = hit_cylinder(origin, direction, robot.pose.x, robot.pose.y, robot.radius_m, robot.height_m, |p| {
-            robot
-                .marker
-                .as_ref()
-                .and_then(|(print, robot_from_marker)| {
-                    let world_from_marker = robot.pose.compose(robot_from_marker);
-                    sample_print(print, &world_from_marker, p.x, p.y)
-                })
-                .unwrap_or(ROBOT_TOP)
-        }) {
+        if let Some((t, value)) =
+            hit_cylinder(origin, direction, robot.pose.x, robot.pose.y, robot.radius_m, robot.height_m, |p| {
+                robot
+                    .marker
+                    .as_ref()
+                    .and_then(|(print, robot_from_marker)| {
+                        let world_from_marker = robot.pose.compose(robot_from_marker);
+                        sample_print(print, &world_from_marker, p.x, p.y)
+                    })
+                    .unwrap_or(ROBOT_TOP)
+            })
+        {
             let value = if value.is_nan() { ROBOT_SIDE } else { value };
             consider(t, value);
         }
@@ -316,7 +327,8 @@ fn floor_shade(scene: &Scene, x: f64, y: f64) -> f64 {
     match scene.arena {
         Some([x0, y0, x1, y1]) => {
             let inside = x >= x0 && x <= x1 && y >= y0 && y <= y1;
-            let near_wall = x >= x0 - WALL_WIDTH_M && x <= x1 + WALL_WIDTH_M && y >= y0 - WALL_WIDTH_M && y <= y1 + WALL_WIDTH_M;
+            let near_wall =
+                x >= x0 - WALL_WIDTH_M && x <= x1 + WALL_WIDTH_M && y >= y0 - WALL_WIDTH_M && y <= y1 + WALL_WIDTH_M;
             if inside {
                 FLOOR
             } else if near_wall {

@@ -13,7 +13,7 @@ use crate::effects::SplitMix;
 use crate::pipeline::RobotMarker;
 use crate::planar::PlanarPose;
 use crate::registration::Anchor;
-use crate::render::{MarkerPrint, RobotBody, Scene, TexturedPlane, Texture};
+use crate::render::{MarkerPrint, RobotBody, Scene, Texture, TexturedPlane};
 
 /// The camera: resolution, lens, height above the floor and tilt (the `[sim.camera]` table of
 /// the service's config; missing keys take [`RigSpec::OVERHEAD`]'s values).
@@ -124,7 +124,12 @@ impl ArenaSpec {
         let anchors = places
             .iter()
             .enumerate()
-            .map(|(i, [x, y])| Anchor { id: first_anchor_id + i as u32, pose: [*x, *y, 0.3 * i as f64], size_m: 0.08, height_m: 0.0 })
+            .map(|(i, [x, y])| Anchor {
+                id: first_anchor_id + i as u32,
+                pose: [*x, *y, 0.3 * i as f64],
+                size_m: 0.08,
+                height_m: 0.0,
+            })
             .collect();
         ArenaSpec { bounds: [-1.05, -0.7, 1.05, 0.7], anchors, robot_radius_m: 0.1 }
     }
@@ -167,7 +172,8 @@ impl ArenaSpec {
                 rng.range(y0 + r + 0.01, y1 - r - 0.01),
                 rng.range(-std::f64::consts::PI, std::f64::consts::PI),
             );
-            let clear_of_anchors = self.anchors.iter().all(|a| (pose.x - a.pose[0]).hypot(pose.y - a.pose[1]) > r + a.size_m);
+            let clear_of_anchors =
+                self.anchors.iter().all(|a| (pose.x - a.pose[0]).hypot(pose.y - a.pose[1]) > r + a.size_m);
             let clear_of_robots = poses.iter().all(|p| (pose.x - p.x).hypot(pose.y - p.y) > 2.0 * r + 0.01);
             if clear_of_anchors && clear_of_robots {
                 poses.push(pose);
@@ -213,7 +219,8 @@ mod tests {
         let world_from_camera = rig.world_from_camera();
         assert!((world_from_camera.translation.z - 2.5).abs() < 1e-12);
         for (x, y) in [(-1.05, -0.7), (1.05, -0.7), (1.05, 0.7), (-1.05, 0.7)] {
-            let p = camera.project(&world_from_camera.inverse_transform_point(&Point3::new(x, y, 0.0))).expect("in front");
+            let p =
+                camera.project(&world_from_camera.inverse_transform_point(&Point3::new(x, y, 0.0))).expect("in front");
             assert!(p.x > 10.0 && p.x < 1270.0 && p.y > 10.0 && p.y < 710.0, "arena corner ({x}, {y}) at {p:?}");
         }
         // The optical axis meets the floor at the arena's centre.

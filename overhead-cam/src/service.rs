@@ -63,8 +63,10 @@ impl GroundTruthService {
     pub fn on_frame(&mut self, image: &GrayImage, stamp: Stamp) -> Result<Vec<GroundTruth>, DetectError> {
         let stamp_ns = i64::try_from(stamp.0).unwrap_or(i64::MAX);
         let plan = self.tracker.plan(stamp_ns);
-        let observations = if plan.is_idle() { Vec::new() } else { self.pipeline.process(image, stamp_ns, plan.windows())? };
-        let found: Vec<(u32, [nalgebra::Vector2<f64>; 4])> = observations.iter().map(|o| (o.marker_id, o.corners_px)).collect();
+        let observations =
+            if plan.is_idle() { Vec::new() } else { self.pipeline.process(image, stamp_ns, plan.windows())? };
+        let found: Vec<(u32, [nalgebra::Vector2<f64>; 4])> =
+            observations.iter().map(|o| (o.marker_id, o.corners_px)).collect();
         self.tracker.update(stamp_ns, &plan, &found);
         self.stats.frames += 1;
         match plan {

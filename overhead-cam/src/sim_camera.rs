@@ -31,7 +31,13 @@ impl std::fmt::Debug for SimCamera {
 
 impl SimCamera {
     /// A camera at `world_from_camera` looking at `static_scene` (which must hold no robots).
-    pub fn new(camera: CameraModel, world_from_camera: Isometry3<f64>, static_scene: &Scene, effects: Effects, seed: u64) -> Self {
+    pub fn new(
+        camera: CameraModel,
+        world_from_camera: Isometry3<f64>,
+        static_scene: &Scene,
+        effects: Effects,
+        seed: u64,
+    ) -> Self {
         let renderer = Renderer::new(camera, world_from_camera);
         let (w, h) = (camera.width as usize, camera.height as usize);
         let whole = Window { x: 0, y: 0, width: w, height: h };
@@ -58,7 +64,9 @@ impl SimCamera {
         let blur_reach = (3.0 * self.effects.blur_sigma_px).ceil() as usize;
         let margin = 2.0 + 2.0 * blur_reach as f64;
         for robot in &scene.robots {
-            let Some(window) = self.renderer.cylinder_window(robot.pose.x, robot.pose.y, robot.radius_m, robot.height_m, margin) else {
+            let Some(window) =
+                self.renderer.cylinder_window(robot.pose.x, robot.pose.y, robot.radius_m, robot.height_m, margin)
+            else {
                 continue;
             };
             let mut patch = self.renderer.render_window(scene, &window);
@@ -103,8 +111,18 @@ mod tests {
         let static_scene = Scene { arena: Some([-1.05, -0.7, 1.05, 0.7]), ..Scene::default() };
         let mut camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, effects, 1);
         let mut scene = static_scene.clone();
-        scene.robots.push(RobotBody { pose: PlanarPose::new(0.3, 0.2, 0.5), radius_m: 0.1, height_m: 0.16, marker: None });
-        scene.robots.push(RobotBody { pose: PlanarPose::new(-1.0, -0.65, 0.0), radius_m: 0.1, height_m: 0.16, marker: None });
+        scene.robots.push(RobotBody {
+            pose: PlanarPose::new(0.3, 0.2, 0.5),
+            radius_m: 0.1,
+            height_m: 0.16,
+            marker: None,
+        });
+        scene.robots.push(RobotBody {
+            pose: PlanarPose::new(-1.0, -0.65, 0.0),
+            radius_m: 0.1,
+            height_m: 0.16,
+            marker: None,
+        });
         let fast = camera.frame(&scene);
         let mut full = camera.renderer().render(&scene);
         effects.apply(&mut full, 0);

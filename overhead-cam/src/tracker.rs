@@ -30,7 +30,14 @@ pub struct TrackerConfig {
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        TrackerConfig { full_search_every: 30, lost_search_every: 5, margin_px: 24.0, max_misses: 2, full_search_tiles: 4, tile_overlap_px: 64 }
+        TrackerConfig {
+            full_search_every: 30,
+            lost_search_every: 5,
+            margin_px: 24.0,
+            max_misses: 2,
+            full_search_tiles: 4,
+            tile_overlap_px: 64,
+        }
     }
 }
 
@@ -90,7 +97,15 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker for the markers `expected` in `width`×`height` frames.
     pub fn new(config: TrackerConfig, expected: &[u32], width: usize, height: usize) -> Self {
-        Tracker { config, expected: expected.to_vec(), tracks: HashMap::new(), frames_since_full: u32::MAX, sweep: None, width, height }
+        Tracker {
+            config,
+            expected: expected.to_vec(),
+            tracks: HashMap::new(),
+            frames_since_full: u32::MAX,
+            sweep: None,
+            width,
+            height,
+        }
     }
 
     /// Markers tracked now.
@@ -136,7 +151,10 @@ impl Tracker {
         let (w, h) = (self.width as f64, self.height as f64);
         // Columns: the divisor of `tiles` nearest to square tiles.
         let ideal = (f64::from(tiles) * w / h.max(1.0)).sqrt();
-        let cols = (1..=tiles).filter(|c| tiles % c == 0).min_by(|a, b| (f64::from(*a) - ideal).abs().total_cmp(&(f64::from(*b) - ideal).abs())).unwrap_or(1);
+        let cols = (1..=tiles)
+            .filter(|c| tiles % c == 0)
+            .min_by(|a, b| (f64::from(*a) - ideal).abs().total_cmp(&(f64::from(*b) - ideal).abs()))
+            .unwrap_or(1);
         let rows = tiles / cols;
         let (col, row) = (index % cols, (index / cols).min(rows - 1));
         let overlap = self.config.tile_overlap_px as f64 / 2.0;
@@ -181,7 +199,8 @@ impl Tracker {
             let dt = (stamp_ns - track.stamp_ns) as f64 * 1e-9;
             if dt > 1e-4 {
                 let measured = (centre - track.centre_px) / dt;
-                track.velocity_px_s = if track.misses <= 1 { 0.5 * track.velocity_px_s + 0.5 * measured } else { measured };
+                track.velocity_px_s =
+                    if track.misses <= 1 { 0.5 * track.velocity_px_s + 0.5 * measured } else { measured };
             }
             track.centre_px = centre;
             track.half_extent_px = half_extent;
@@ -195,7 +214,9 @@ impl Tracker {
 
 /// Windows that overlap become their bounding box, so no marker is detected twice.
 fn merge_overlapping(mut windows: Vec<Window>) -> Vec<Window> {
-    let overlaps = |a: &Window, b: &Window| a.x < b.x + b.width && b.x < a.x + a.width && a.y < b.y + b.height && b.y < a.y + a.height;
+    let overlaps = |a: &Window, b: &Window| {
+        a.x < b.x + b.width && b.x < a.x + a.width && a.y < b.y + b.height && b.y < a.y + a.height
+    };
     let mut merged = true;
     while merged {
         merged = false;
@@ -205,7 +226,12 @@ fn merge_overlapping(mut windows: Vec<Window>) -> Vec<Window> {
                     let (a, b) = (windows[i], windows[j]);
                     let x = a.x.min(b.x);
                     let y = a.y.min(b.y);
-                    let union = Window { x, y, width: (a.x + a.width).max(b.x + b.width) - x, height: (a.y + a.height).max(b.y + b.height) - y };
+                    let union = Window {
+                        x,
+                        y,
+                        width: (a.x + a.width).max(b.x + b.width) - x,
+                        height: (a.y + a.height).max(b.y + b.height) - y,
+                    };
                     windows[i] = union;
                     windows.swap_remove(j);
                     merged = true;
@@ -224,7 +250,12 @@ mod tests {
     const FRAME_NS: i64 = 33_333_333;
 
     fn square(cx: f64, cy: f64) -> [Vector2<f64>; 4] {
-        [Vector2::new(cx - 16.0, cy - 16.0), Vector2::new(cx + 16.0, cy - 16.0), Vector2::new(cx + 16.0, cy + 16.0), Vector2::new(cx - 16.0, cy + 16.0)]
+        [
+            Vector2::new(cx - 16.0, cy - 16.0),
+            Vector2::new(cx + 16.0, cy - 16.0),
+            Vector2::new(cx + 16.0, cy + 16.0),
+            Vector2::new(cx - 16.0, cy + 16.0),
+        ]
     }
 
     fn whole_frame() -> TrackerConfig {
@@ -303,10 +334,14 @@ mod tests {
         // Every pixel in some tile, and every 64-px square wholly inside one.
         for v in (0..720).step_by(8) {
             for u in (0..1280).step_by(8) {
-                let inside = |w: &Window, x: usize, y: usize| x >= w.x && x < w.x + w.width && y >= w.y && y < w.y + w.height;
+                let inside =
+                    |w: &Window, x: usize, y: usize| x >= w.x && x < w.x + w.width && y >= w.y && y < w.y + w.height;
                 assert!(tiles.iter().any(|t| inside(t, u, v)), "({u}, {v}) in no tile: {tiles:?}");
                 let (u1, v1) = ((u + 63).min(1279), (v + 63).min(719));
-                assert!(tiles.iter().any(|t| inside(t, u, v) && inside(t, u1, v1)), "a marker at ({u}, {v}) is split: {tiles:?}");
+                assert!(
+                    tiles.iter().any(|t| inside(t, u, v) && inside(t, u1, v1)),
+                    "a marker at ({u}, {v}) is split: {tiles:?}"
+                );
             }
         }
         let largest = tiles.iter().map(Window::area).max().expect("tiles");

@@ -16,7 +16,8 @@ fn data(name: &str) -> PathBuf {
 fn ids(family: &str, image: &str) -> Vec<u32> {
     let family: FamilySpec = family.parse().expect("family");
     let mut detector = MarkerDetector::new(&family, &DetectorConfig::default()).expect("detector");
-    let mut ids: Vec<u32> = detector.detect(&read_gray(&data(image)).expect("image")).expect("detects").iter().map(|d| d.id).collect();
+    let mut ids: Vec<u32> =
+        detector.detect(&read_gray(&data(image)).expect("image")).expect("detects").iter().map(|d| d.id).collect();
     ids.sort_unstable();
     ids
 }
@@ -40,16 +41,25 @@ fn a_predefined_dictionary_does_not_read_the_custom_markers() {
 
 #[test]
 fn a_bad_dictionary_file_is_a_clear_error() {
-    let err = MarkerDetector::new(&FamilySpec::ArucoFile(data("tutorial_camera_params.yml")), &DetectorConfig::default()).expect_err("not a dictionary");
+    let err =
+        MarkerDetector::new(&FamilySpec::ArucoFile(data("tutorial_camera_params.yml")), &DetectorConfig::default())
+            .expect_err("not a dictionary");
     assert!(err.to_string().contains("nmarkers"), "{err}");
-    let err = MarkerDetector::new(&FamilySpec::ArucoFile(data("missing.yml")), &DetectorConfig::default()).expect_err("missing");
+    let err = MarkerDetector::new(&FamilySpec::ArucoFile(data("missing.yml")), &DetectorConfig::default())
+        .expect_err("missing");
     assert!(err.to_string().contains("no such file"), "{err}");
 }
 
 #[test]
 fn calibrating_the_four_charuco_views_lands_close_to_opencv() {
     let views: Vec<_> = (0..4).map(|i| read_gray(&data(&format!("img_0{i}.jpg"))).expect("view")).collect();
-    let board = CharucoBoard { squares_x: 5, squares_y: 7, square_m: 0.04, marker_m: 0.02, dictionary: "aruco:DICT_6X6_250".parse().expect("dict") };
+    let board = CharucoBoard {
+        squares_x: 5,
+        squares_y: 7,
+        square_m: 0.04,
+        marker_m: 0.02,
+        dictionary: "aruco:DICT_6X6_250".parse().expect("dict"),
+    };
     let ours = calibrate_charuco(&views, &board).expect("calibrates");
     let reference = read_calibration(&data("tutorial_camera_charuco.yml")).expect("OpenCV's result");
     assert_eq!(ours.corners_per_view.iter().filter(|&&n| n >= 20).count(), 4, "{:?}", ours.corners_per_view);
@@ -66,7 +76,10 @@ fn calibrating_the_four_charuco_views_lands_close_to_opencv() {
         assert!(s.is_finite() && s > 0.0, "{name}: σ {s}");
         assert!((got - want).abs() <= s, "{name}: {got:.2} vs OpenCV's {want:.2} (σ {s:.2})");
     }
-    assert!((c.fx / reference.fx - 1.0).abs() < 0.015 && (c.fy / reference.fy - 1.0).abs() < 0.015, "{c:?} vs {reference:?}");
+    assert!(
+        (c.fx / reference.fx - 1.0).abs() < 0.015 && (c.fy / reference.fy - 1.0).abs() < 0.015,
+        "{c:?} vs {reference:?}"
+    );
     assert!((ours.rms_px - 0.1823).abs() < 0.02, "RMS {} px (OpenCV: 0.182)", ours.rms_px);
     // Where the boards were, the two lenses map pixels alike: a pixel undistorted by OpenCV's
     // model and distorted again by ours lands within 6 px over the central half of the image.

@@ -21,7 +21,11 @@ fn apriltag_poses_are_millimetre_accurate_and_ignoring_height_costs_centimetres(
     assert!(corrected.position_err_mm_median < 3.0 && corrected.position_err_mm_max < 6.0, "{corrected:?}");
     assert!(corrected.heading_err_deg_median < 0.3, "{corrected:?}");
     let flat = quick("tag36h11", true);
-    assert!(flat.position_err_mm_median > 10.0, "ignoring the 10 cm height only cost {} mm", flat.position_err_mm_median);
+    assert!(
+        flat.position_err_mm_median > 10.0,
+        "ignoring the 10 cm height only cost {} mm",
+        flat.position_err_mm_median
+    );
     assert!(flat.position_err_mm_max > 30.0, "{flat:?}");
 }
 

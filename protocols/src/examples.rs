@@ -114,7 +114,11 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                         robot_id: RobotId(2),
                         waypoints: vec![Pose2::new(0.3, 0.3, 0.0), Pose2::new(0.75, 0.7, 0.0)],
                     },
-                    RobotPath { robot_id: r3, depart_ns: Stamp(T0 + 512_000_000), waypoints: vec![Pose2::new(1.2, 0.44, 2.094)] },
+                    RobotPath {
+                        robot_id: r3,
+                        depart_ns: Stamp(T0 + 512_000_000),
+                        waypoints: vec![Pose2::new(1.2, 0.44, 2.094)],
+                    },
                 ],
             }
             .into(),
@@ -147,11 +151,25 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
         ),
         (
             Topic::Task(RobotId(1)),
-            TaskDone { robot_id: RobotId(1), incarnation: 1_764_999_000, message_id: 990, term: 1, stamp_ns: Stamp(T0 + 2_500_000_000) }.into(),
+            TaskDone {
+                robot_id: RobotId(1),
+                incarnation: 1_764_999_000,
+                message_id: 990,
+                term: 1,
+                stamp_ns: Stamp(T0 + 2_500_000_000),
+            }
+            .into(),
         ),
         (
             Topic::Estop,
-            Estop { robot_id: RobotId(2), incarnation: 1_764_999_100, message_id: 400, stamp_ns: Stamp(T0 + 3_000_000_000), engaged: true }.into(),
+            Estop {
+                robot_id: RobotId(2),
+                incarnation: 1_764_999_100,
+                message_id: 400,
+                stamp_ns: Stamp(T0 + 3_000_000_000),
+                engaged: true,
+            }
+            .into(),
         ),
     ]
 }

@@ -486,7 +486,11 @@ mod encoder {
             message_id: 1,
             term: 1,
             stamp_ns: Stamp(1),
-            paths: vec![RobotPath { robot_id: RobotId(2), depart_ns: Stamp(0), waypoints: vec![Pose2::default(); MAX_PATH_WAYPOINTS + 1] }],
+            paths: vec![RobotPath {
+                robot_id: RobotId(2),
+                depart_ns: Stamp(0),
+                waypoints: vec![Pose2::default(); MAX_PATH_WAYPOINTS + 1],
+            }],
         };
         let EncodeError::Invalid(err) = SwarmMessage::from(path).encode().unwrap_err();
         assert_eq!((err.kind(), err.field()), (K::TooManyItems, Some("paths[0].waypoints")));

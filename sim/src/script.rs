@@ -301,7 +301,9 @@ impl ScriptedDriver {
     /// started (`None` until every wheel is tracked).
     pub fn take_odometry(&mut self, id: RobotId) -> (Option<Stamp>, Vec<OdometryStep>) {
         match self.robots.iter_mut().find(|r| r.id == id) {
-            Some(robot) => (robot.wheels.odometry_origin(), robot.kept.as_mut().map(std::mem::take).unwrap_or_default()),
+            Some(robot) => {
+                (robot.wheels.odometry_origin(), robot.kept.as_mut().map(std::mem::take).unwrap_or_default())
+            }
             None => (None, Vec::new()),
         }
     }

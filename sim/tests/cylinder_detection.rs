@@ -51,7 +51,8 @@ fn the_target_is_found_within_a_centimetre_from_0_3_to_2_m() {
                 (2u32, [pose.x + 0.6 * side.cos(), pose.y + 0.6 * side.sin()]),
                 (3u32, [pose.x - 0.7 * side.cos(), pose.y - 0.7 * side.sin()]),
             ];
-            let others: Vec<Circle> = peers.iter().map(|(_, p)| Circle { center: Point2 { x: p[0], y: p[1] }, radius_m: 0.1 }).collect();
+            let others: Vec<Circle> =
+                peers.iter().map(|(_, p)| Circle { center: Point2 { x: p[0], y: p[1] }, radius_m: 0.1 }).collect();
             let (s, c) = pose.theta.sin_cos();
             let to_world = |p: [f64; 2]| [pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1]];
             let rotate = |m: [[f64; 2]; 2]| {
@@ -67,7 +68,12 @@ fn the_target_is_found_within_a_centimetre_from_0_3_to_2_m() {
             };
             let mut sightings = Vec::new();
             for scan_index in 0..5 {
-                let header = ScanHeader { robot_id: RobotId(1), incarnation: 1, message_id: cases * 5 + scan_index, stamp: Stamp(scan_index * 100_000_000) };
+                let header = ScanHeader {
+                    robot_id: RobotId(1),
+                    incarnation: 1,
+                    message_id: cases * 5 + scan_index,
+                    stamp: Stamp(scan_index * 100_000_000),
+                };
                 let scan = lidar.scan(header, &scene, &others, |_| pose);
                 let points: Vec<[f64; 2]> = Cloud::from_scan(&scan, 0.05, 12.0).points.iter().map(|p| p.xy).collect();
                 let mut targets = Vec::new();
@@ -83,8 +89,11 @@ fn the_target_is_found_within_a_centimetre_from_0_3_to_2_m() {
                 assert!(!peers_seen.is_empty(), "at {distance} m: no peer told apart");
                 // Refit with the known radius: the free radius is the noisier estimate.
                 let found = targets[0];
-                let run: Vec<[f64; 2]> =
-                    points.iter().filter(|p| (p[0] - found.centre[0]).hypot(p[1] - found.centre[1]) < found.radius_m + 0.05).copied().collect();
+                let run: Vec<[f64; 2]> = points
+                    .iter()
+                    .filter(|p| (p[0] - found.centre[0]).hypot(p[1] - found.centre[1]) < found.radius_m + 0.05)
+                    .copied()
+                    .collect();
                 let refined = fit_circle(&run, Some(TARGET_RADIUS_M), config.range_sigma_m).expect("refits");
                 let single = to_world(refined.centre);
                 worst_single = worst_single.max(single[0].hypot(single[1]));
@@ -99,5 +108,9 @@ fn the_target_is_found_within_a_centimetre_from_0_3_to_2_m() {
             cases += 1;
         }
     }
-    eprintln!("{cases} views from 0.3 to 2 m: worst centre error {:.2} mm fused over 5 scans, {:.2} mm from one scan", worst * 1e3, worst_single * 1e3);
+    eprintln!(
+        "{cases} views from 0.3 to 2 m: worst centre error {:.2} mm fused over 5 scans, {:.2} mm from one scan",
+        worst * 1e3,
+        worst_single * 1e3
+    );
 }

@@ -17,7 +17,6 @@ mod support;
 const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");
 const DURATION_S: f64 = 30.0;
 
-
 fn run_tool(args: &[&str], connect: &[String]) {
     let mut command = Command::new(support::swarm_agent(SWARM_SIM));
     command.args(["estop"]).args(args);
@@ -41,7 +40,17 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
     let mut estops = bus.subscribe(&Topic::Estop.key(&swarm)).await.expect("estop");
     let mut sim_command = Command::new(SWARM_SIM);
-    sim_command.args(["serve", "--swarm", swarm_name, "--rate", "1", "--duration-s", &DURATION_S.to_string(), "--listen", &sim_endpoint]);
+    sim_command.args([
+        "serve",
+        "--swarm",
+        swarm_name,
+        "--rate",
+        "1",
+        "--duration-s",
+        &DURATION_S.to_string(),
+        "--listen",
+        &sim_endpoint,
+    ]);
     let sim = TestChild::spawn("swarm-sim serve", sim_command).expect("starts");
     sim.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve ready");
 
@@ -66,7 +75,11 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
                 if let Some((then, before)) = &last {
                     let dt = now - then;
                     if dt > 0.0 {
-                        let fastest = poses.iter().zip(before).map(|(a, b)| (a.x - b.x).hypot(a.y - b.y) / dt).fold(0.0, f64::max);
+                        let fastest = poses
+                            .iter()
+                            .zip(before)
+                            .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y) / dt)
+                            .fold(0.0, f64::max);
                         speeds.push((now, fastest));
                         // Engage once the robots are on their way.
                         if tool.is_none() && now > 2.0 && fastest > 0.05 {

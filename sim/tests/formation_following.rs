@@ -23,16 +23,35 @@ fn every_robot_reaches_its_slot_within_2_cm_and_2_degrees() {
     let half = (world.width_m / 2.0, world.height_m / 2.0);
     let map = ArenaMap { bounds: [-half.0, -half.1, half.0, half.1], obstacles: vec![] };
     let starts: Vec<[f64; 2]> = world.robots.iter().map(|r| [r.start.x, r.start.y]).collect();
-    let formation = plan(&map, [target.center.x, target.center.y], target.radius_m, &starts, &FormationConfig::default(), &PlannerConfig::default())
-        .expect("a formation");
+    let formation = plan(
+        &map,
+        [target.center.x, target.center.y],
+        target.radius_m,
+        &starts,
+        &FormationConfig::default(),
+        &PlannerConfig::default(),
+    )
+    .expect("a formation");
     let config = SimConfig::default();
     let ids: Vec<_> = world.robots.iter().map(|r| r.id).collect();
-    let mut drives: Vec<TwistDrive> = ids.iter().map(|&id| TwistDrive::new(id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())).collect();
+    let mut drives: Vec<TwistDrive> = ids
+        .iter()
+        .map(|&id| {
+            TwistDrive::new(id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())
+        })
+        .collect();
     let mut followers: Vec<PathFollower> = formation
         .paths
         .iter()
         .zip(&formation.slot_of)
-        .map(|(path, &slot)| PathFollower::new(FollowerConfig::default(), path.waypoints.clone(), formation.slots[slot].theta, path.depart_s))
+        .map(|(path, &slot)| {
+            PathFollower::new(
+                FollowerConfig::default(),
+                path.waypoints.clone(),
+                formation.slots[slot].theta,
+                path.depart_s,
+            )
+        })
         .collect();
     let sure = [[1e-6, 0.0, 0.0], [0.0, 1e-6, 0.0], [0.0, 0.0, 1e-6]];
     let mut sim = Sim::new(world, config).expect("sim");
@@ -70,7 +89,12 @@ fn every_robot_reaches_its_slot_within_2_cm_and_2_degrees() {
         let slot = formation.slots[formation.slot_of[i]];
         let error = (pose.x - slot.x).hypot(pose.y - slot.y);
         let heading = swarm_protocols::wrap_angle(pose.theta - slot.theta);
-        eprintln!("robot {}: {:.1} mm, {:.2}° from its slot (all arrived at {arrived_at:.1} s)", id.0, error * 1e3, heading.to_degrees());
+        eprintln!(
+            "robot {}: {:.1} mm, {:.2}° from its slot (all arrived at {arrived_at:.1} s)",
+            id.0,
+            error * 1e3,
+            heading.to_degrees()
+        );
         assert!(error <= 0.02, "robot {}: {error} m from its slot", id.0);
         assert!(heading.abs().to_degrees() <= 2.0, "robot {}: {}° off", id.0, heading.to_degrees());
     }

@@ -42,9 +42,14 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
         detector: CylinderConfig::default(),
     };
     let config = SimConfig::default();
-    let mut drives: Vec<TwistDrive> =
-        ids.iter().map(|&id| TwistDrive::new(id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())).collect();
-    let mut loops: Vec<TaskLoop> = ids.iter().map(|&id| TaskLoop::new(id, loop_config.clone(), Persistent::default(), 1, 0)).collect();
+    let mut drives: Vec<TwistDrive> = ids
+        .iter()
+        .map(|&id| {
+            TwistDrive::new(id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())
+        })
+        .collect();
+    let mut loops: Vec<TaskLoop> =
+        ids.iter().map(|&id| TaskLoop::new(id, loop_config.clone(), Persistent::default(), 1, 0)).collect();
     let mut counters: Vec<MessageCounter> = ids.iter().map(|_| MessageCounter::new(1)).collect();
     let mut twists = vec![BodyTwist::default(); ids.len()];
     let mut in_flight: Vec<(u64, usize, Vec<u8>)> = Vec::new();
@@ -70,7 +75,8 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
             match output {
                 Output::Scan(scan) => {
                     let i = ids.iter().position(|&id| id == scan.robot_id).expect("robot");
-                    let points: Vec<[f64; 2]> = Cloud::from_scan(scan, 0.05, 12.0).points.iter().map(|p| p.xy).collect();
+                    let points: Vec<[f64; 2]> =
+                        Cloud::from_scan(scan, 0.05, 12.0).points.iter().map(|p| p.xy).collect();
                     loops[i].on_scan(&points, &poses[i], now_ms);
                 }
                 Output::Wheels(readings) => {
@@ -118,7 +124,11 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
             break;
         }
     }
-    assert!(loops.iter().all(|l| l.node().done()), "the formation did not complete by {:.1} s", sim.now().as_secs_f64());
+    assert!(
+        loops.iter().all(|l| l.node().done()),
+        "the formation did not complete by {:.1} s",
+        sim.now().as_secs_f64()
+    );
     let master = loops[0].node().master().expect("a master");
     assert!(loops.iter().all(|l| l.node().master() == Some(master)), "one master for everyone");
     let object = loops[0].node().persistent().object.expect("the object");
@@ -130,13 +140,27 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
         let (dx, dy) = (target.center.x - pose.x, target.center.y - pose.y);
         let off_ring = (dx.hypot(dy) - ring).abs();
         let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - pose.theta);
-        eprintln!("robot {}: {:.1} mm off the ring, {:.2}° from facing the target at {:.1} s", id.0, off_ring * 1e3, facing.to_degrees(), sim.now().as_secs_f64());
+        eprintln!(
+            "robot {}: {:.1} mm off the ring, {:.2}° from facing the target at {:.1} s",
+            id.0,
+            off_ring * 1e3,
+            facing.to_degrees(),
+            sim.now().as_secs_f64()
+        );
         // Within 2 cm of the slot means within 2 cm of the ring; the object itself is known to 1 cm.
-        assert!(off_ring <= 0.02 + 0.01 && facing.abs().to_degrees() <= 2.0 + 2.5, "robot {}: {off_ring} m, {}°", id.0, facing.to_degrees());
+        assert!(
+            off_ring <= 0.02 + 0.01 && facing.abs().to_degrees() <= 2.0 + 2.5,
+            "robot {}: {off_ring} m, {}°",
+            id.0,
+            facing.to_degrees()
+        );
     }
     let spacing: Vec<f64> = (0..3)
         .map(|k| {
-            let (a, b) = (sim.robot(ids[k]).expect("robot").world_from_base(), sim.robot(ids[(k + 1) % 3]).expect("robot").world_from_base());
+            let (a, b) = (
+                sim.robot(ids[k]).expect("robot").world_from_base(),
+                sim.robot(ids[(k + 1) % 3]).expect("robot").world_from_base(),
+            );
             (a.x - b.x).hypot(a.y - b.y)
         })
         .collect();

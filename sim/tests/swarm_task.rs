@@ -20,7 +20,6 @@ mod support;
 const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");
 const DURATION_S: f64 = 30.0;
 
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn three_agents_elect_a_master_and_form_up_around_the_target() {
     let swarm_name = "tasktest";
@@ -32,7 +31,17 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[], std::slice::from_ref(&sim_endpoint))).await.expect("bus");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
     let mut sim_command = Command::new(SWARM_SIM);
-    sim_command.args(["serve", "--swarm", swarm_name, "--rate", "1", "--duration-s", &DURATION_S.to_string(), "--listen", &sim_endpoint]);
+    sim_command.args([
+        "serve",
+        "--swarm",
+        swarm_name,
+        "--rate",
+        "1",
+        "--duration-s",
+        &DURATION_S.to_string(),
+        "--listen",
+        &sim_endpoint,
+    ]);
     let sim = TestChild::spawn("swarm-sim serve", sim_command).expect("starts");
     sim.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve ready");
     let mut last;
@@ -51,7 +60,9 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
         }
     }
     let stopped = sim.wait_line(Duration::from_secs(30), |l| l.contains("\"stopped\"")).expect("serve stops");
-    let stopped: Value = serde_json::from_str(stopped.split_once('{').map(|(_, r)| format!("{{{r}")).as_deref().unwrap_or("{}")).unwrap_or(Value::Null);
+    let stopped: Value =
+        serde_json::from_str(stopped.split_once('{').map(|(_, r)| format!("{{{r}")).as_deref().unwrap_or("{}"))
+            .unwrap_or(Value::Null);
     let mut masters = Vec::new();
     for agent in agents.iter_mut() {
         agent.signal(libc::SIGTERM).expect("signal");
@@ -70,7 +81,12 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
         let (dx, dy) = (target.center.x - robot.pose.x, target.center.y - robot.pose.y);
         let off_ring = (dx.hypot(dy) - ring).abs();
         let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - robot.pose.theta);
-        eprintln!("robot {}: {:.1} mm off the ring, {:.2}° from facing the target", robot.robot_id.0, off_ring * 1e3, facing.to_degrees());
+        eprintln!(
+            "robot {}: {:.1} mm off the ring, {:.2}° from facing the target",
+            robot.robot_id.0,
+            off_ring * 1e3,
+            facing.to_degrees()
+        );
         assert!(off_ring <= 0.02, "robot {}: {off_ring} m off the ring", robot.robot_id.0);
         assert!(facing.abs().to_degrees() <= 4.0, "robot {}: {}°", robot.robot_id.0, facing.to_degrees());
     }

@@ -25,7 +25,8 @@ fn the_demo_completes_within_3_cm_and_leaves_its_report() {
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success(), "demo failed: {stdout}\n{}", String::from_utf8_lossy(&output.stderr));
     assert!(stdout.contains("consensus timeline"), "{stdout}");
-    let summary: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("JSON");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("JSON");
     assert_eq!(summary["consensus"]["completed"], true, "{summary}");
     assert!(summary["consensus"]["master"].is_u64(), "{summary}");
     let robots = summary["robots"].as_array().expect("robots");
@@ -42,7 +43,8 @@ fn the_demo_completes_within_3_cm_and_leaves_its_report() {
     assert!(std::fs::read_to_string(out.join("paths.svg")).expect("plot").contains("<polyline"));
     // Nothing it started is left running.
     let ps = Command::new("ps").args(["-eo", "args"]).output().expect("ps");
-    let left: Vec<String> = String::from_utf8_lossy(&ps.stdout).lines().filter(|l| l.contains(&swarm)).map(str::to_owned).collect();
+    let left: Vec<String> =
+        String::from_utf8_lossy(&ps.stdout).lines().filter(|l| l.contains(&swarm)).map(str::to_owned).collect();
     assert!(left.is_empty(), "still running: {left:?}");
     std::fs::remove_dir_all(&out).ok();
 }

@@ -33,11 +33,19 @@ const DURATION_S: f64 = 16.0;
 fn ground_truth_over_zenoh_matches_the_true_poses() {
     let swarm_name = "camtest";
     let swarm = SwarmName::new(swarm_name).expect("valid");
-    let (sim_endpoint, cam_endpoint) = (free_loopback_endpoint().expect("port"), free_loopback_endpoint().expect("port"));
+    let (sim_endpoint, cam_endpoint) =
+        (free_loopback_endpoint().expect("port"), free_loopback_endpoint().expect("port"));
 
     // The camera first: it waits for the simulator's poses to render and register.
     let mut cam_command = Command::new(binary("overhead-cam"));
-    cam_command.args(["run", "--config"]).arg(config_file()).args(["--source", "sim", "--swarm", swarm_name, "--listen", &cam_endpoint]);
+    cam_command.args(["run", "--config"]).arg(config_file()).args([
+        "--source",
+        "sim",
+        "--swarm",
+        swarm_name,
+        "--listen",
+        &cam_endpoint,
+    ]);
     let mut cam = TestChild::spawn("overhead-cam", cam_command).expect("overhead-cam starts");
 
     let mut echo_command = Command::new(BUS_PEER);
@@ -114,7 +122,8 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
     for g in &ground_truth {
         *per_robot.entry(g.robot_id).or_default() += 1;
         // Frames are rendered from one true-poses message and carry its stamp.
-        let truth = truths.get(&g.stamp_ns.0).and_then(|t| t.get(&g.robot_id.0)).expect("a true pose at the capture stamp");
+        let truth =
+            truths.get(&g.stamp_ns.0).and_then(|t| t.get(&g.robot_id.0)).expect("a true pose at the capture stamp");
         let error = (g.pose.x - truth.x).hypot(g.pose.y - truth.y);
         let heading = swarm_protocols::wrap_angle(g.pose.theta - truth.theta);
         worst_position = worst_position.max(error);

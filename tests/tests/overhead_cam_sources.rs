@@ -42,22 +42,47 @@ fn run_source(source: &str, swarm_name: &str) -> (Value, Vec<swarm_protocols::Gr
     let swarm = SwarmName::new(swarm_name).expect("valid");
     let endpoint = free_loopback_endpoint().expect("port");
     let mut echo_command = Command::new(BUS_PEER);
-    echo_command.args(["--swarm", swarm_name, "echo", "--key", &format!("swarm/{swarm_name}/groundtruth/*"), "--duration-s", "60", "--listen", &endpoint]);
+    echo_command.args([
+        "--swarm",
+        swarm_name,
+        "echo",
+        "--key",
+        &format!("swarm/{swarm_name}/groundtruth/*"),
+        "--duration-s",
+        "60",
+        "--listen",
+        &endpoint,
+    ]);
     let echo = TestChild::spawn("bus-peer echo", echo_command).expect("echo starts");
     echo.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("echo ready");
     // Let the subscription settle before the camera starts publishing.
     let mut cam_command = Command::new(overhead_cam());
-    cam_command.args(["run", "--config"]).arg(config_file()).args(["--source", source, "--swarm", swarm_name, "--connect", &endpoint]);
+    cam_command.args(["run", "--config"]).arg(config_file()).args([
+        "--source",
+        source,
+        "--swarm",
+        swarm_name,
+        "--connect",
+        &endpoint,
+    ]);
     let mut cam = TestChild::spawn("overhead-cam", cam_command).expect("overhead-cam starts");
-    let stopped = cam.wait_line(Duration::from_secs(60), |l| l.contains("\"stopped\"")).expect("the source ends and the service stops");
+    let stopped = cam
+        .wait_line(Duration::from_secs(60), |l| l.contains("\"stopped\""))
+        .expect("the source ends and the service stops");
     assert!(cam.wait_exit(Duration::from_secs(10)).expect("exits").success());
     let stopped: Value = serde_json::from_str(&stopped).expect("JSON");
     let published = stopped["published"].as_u64().expect("count") as usize;
     let mut messages = Vec::new();
     while messages.len() < published {
-        let line = echo.wait_line(Duration::from_secs(10), |l| l.contains("\"sample\"")).expect("every published ground truth arrives");
+        let line = echo
+            .wait_line(Duration::from_secs(10), |l| l.contains("\"sample\""))
+            .expect("every published ground truth arrives");
         let sample: Value = serde_json::from_str(&line).expect("JSON");
-        match decode_on_key(&swarm, sample["key"].as_str().expect("key"), sample["payload"].as_str().expect("payload").as_bytes()) {
+        match decode_on_key(
+            &swarm,
+            sample["key"].as_str().expect("key"),
+            sample["payload"].as_str().expect("payload").as_bytes(),
+        ) {
             Ok((_, Received::Swarm(SwarmMessage::GroundTruth(g)))) => messages.push(g),
             other => panic!("unexpected {other:?}"),
         }
@@ -82,19 +107,30 @@ fn folder_and_video_sources_publish_poses_on_the_true_paths() {
         let frame: Value = serde_json::from_str(line).expect("JSON");
         for robot in frame["robots"].as_array().expect("robots") {
             let pose = &robot["pose"];
-            paths.entry(robot["robot_id"].as_u64().expect("id") as u32).or_default().push((pose[0].as_f64().expect("x"), pose[1].as_f64().expect("y")));
+            paths
+                .entry(robot["robot_id"].as_u64().expect("id") as u32)
+                .or_default()
+                .push((pose[0].as_f64().expect("x"), pose[1].as_f64().expect("y")));
         }
     }
 
-    for (source, swarm) in [(format!("folder:{}", dir.display()), "camfolder"), (format!("video:{}", dir.join("frames.avi").display()), "camvideo")] {
+    for (source, swarm) in [
+        (format!("folder:{}", dir.display()), "camfolder"),
+        (format!("video:{}", dir.join("frames.avi").display()), "camvideo"),
+    ] {
         let (stopped, messages) = run_source(&source, swarm);
         assert_eq!(stopped["reason"], "the source ended", "{stopped}");
         assert_eq!(stopped["frames_produced"], FRAMES as u64, "{stopped}");
         let stats = &stopped["stats"];
         // The first frames register the camera; every later frame is processed or counted dropped.
-        let processed = stats["frames"].as_u64().expect("frames") + stopped["frames_dropped_busy"].as_u64().expect("dropped");
+        let processed =
+            stats["frames"].as_u64().expect("frames") + stopped["frames_dropped_busy"].as_u64().expect("dropped");
         assert!(processed + 3 >= FRAMES as u64, "{stopped}");
-        assert!(messages.len() as u64 >= 3 * (stats["frames"].as_u64().expect("frames") - 4), "{source}: {} poses, {stopped}", messages.len());
+        assert!(
+            messages.len() as u64 >= 3 * (stats["frames"].as_u64().expect("frames") - 4),
+            "{source}: {} poses, {stopped}",
+            messages.len()
+        );
         let mut worst = 0.0f64;
         for g in &messages {
             let path = paths.get(&g.robot_id.0).expect("a robot of the config");

@@ -9,7 +9,11 @@ use swarm_consensus::task::TaskConfig;
 
 /// Options.
 #[derive(Debug, Parser)]
-#[command(name = "consensus-sim", version, about = "The swarm's election and task protocol over a seeded faulty network")]
+#[command(
+    name = "consensus-sim",
+    version,
+    about = "The swarm's election and task protocol over a seeded faulty network"
+)]
 struct Args {
     /// Runs, seeds 0..N.
     #[arg(long, default_value_t = 1000)]
@@ -30,7 +34,8 @@ struct Args {
 
 fn parse_range(text: &str) -> Result<(usize, usize), String> {
     let (a, b) = text.split_once('-').ok_or_else(|| format!("{text}: expected A-B"))?;
-    let (a, b): (usize, usize) = (a.trim().parse().map_err(|e| format!("{a}: {e}"))?, b.trim().parse().map_err(|e| format!("{b}: {e}"))?);
+    let (a, b): (usize, usize) =
+        (a.trim().parse().map_err(|e| format!("{a}: {e}"))?, b.trim().parse().map_err(|e| format!("{b}: {e}"))?);
     if a == 0 || a > b || b > 64 {
         return Err(format!("{text}: need 1 ≤ A ≤ B ≤ 64"));
     }

@@ -3,7 +3,7 @@
 
 use apriltag::{Detector, Family, Image};
 
-use super::{Detection, DetectError, DetectorConfig};
+use super::{DetectError, Detection, DetectorConfig};
 use crate::image::GrayImage;
 use crate::render::Texture;
 
@@ -27,8 +27,10 @@ impl AprilTagDetector {
     /// A detector for the family `name` (libapriltag's names).
     pub fn new(name: &str, config: &DetectorConfig) -> Result<Self, DetectError> {
         let family: Family = name.parse().map_err(|_| DetectError::UnknownFamily(name.to_owned()))?;
-        let mut detector =
-            Detector::builder().add_family_bits(family, usize::from(config.max_bit_errors)).build().map_err(library_error)?;
+        let mut detector = Detector::builder()
+            .add_family_bits(family, usize::from(config.max_bit_errors))
+            .build()
+            .map_err(library_error)?;
         detector.set_decimation(config.decimation.max(1.0));
         detector.set_thread_number(config.threads.max(1));
         detector.set_refine_edges(config.refine);
@@ -44,7 +46,8 @@ impl AprilTagDetector {
     /// Every tag of the family in the image.
     pub fn detect(&mut self, image: &GrayImage) -> Result<Vec<Detection>, DetectError> {
         let (w, h) = (image.width(), image.height());
-        let mut buffer = Image::zeros_with_alignment(w, h, apriltag::image_buf::DEFAULT_ALIGNMENT_U8).map_err(library_error)?;
+        let mut buffer =
+            Image::zeros_with_alignment(w, h, apriltag::image_buf::DEFAULT_ALIGNMENT_U8).map_err(library_error)?;
         let stride = buffer.stride();
         let data = buffer.as_slice_mut();
         for (row, source) in image.pixels().chunks_exact(w.max(1)).enumerate() {

@@ -1,11 +1,11 @@
 //! ArUco detection through OpenCV 4.6's aruco module (contrib), with predefined dictionaries or
 //! one read from an OpenCV YAML file, and printing a marker with OpenCV's `drawMarker`.
 
+use opencv::aruco;
 use opencv::core::{FileStorage, FileStorage_READ, Mat, Point2f, Ptr, Vector};
 use opencv::prelude::*;
-use opencv::aruco;
 
-use super::{ArucoRefinement, Detection, DetectError, DetectorConfig, FamilySpec, ARUCO_DICTIONARIES};
+use super::{ArucoRefinement, DetectError, Detection, DetectorConfig, FamilySpec, ARUCO_DICTIONARIES};
 use crate::image::GrayImage;
 use crate::render::Texture;
 
@@ -26,7 +26,10 @@ impl std::fmt::Debug for ArucoDetector {
 pub(crate) fn dictionary(family: &FamilySpec) -> Result<Ptr<aruco::Dictionary>, DetectError> {
     match family {
         FamilySpec::ArucoPredefined(name) => {
-            let index = ARUCO_DICTIONARIES.iter().position(|d| d == name).ok_or_else(|| DetectError::UnknownFamily(name.clone()))?;
+            let index = ARUCO_DICTIONARIES
+                .iter()
+                .position(|d| d == name)
+                .ok_or_else(|| DetectError::UnknownFamily(name.clone()))?;
             Ok(aruco::get_predefined_dictionary_i32(index as i32)?)
         }
         FamilySpec::ArucoFile(path) => {
@@ -108,7 +111,10 @@ impl ArucoDetector {
         aruco::draw_marker(&self.dictionary, id as i32, side as i32, &mut mat, 1)?;
         let data = mat.data_bytes()?;
         if data.len() != side * side {
-            return Err(DetectError::Library { library: "OpenCV", detail: format!("drawMarker gave {} bytes", data.len()) });
+            return Err(DetectError::Library {
+                library: "OpenCV",
+                detail: format!("drawMarker gave {} bytes", data.len()),
+            });
         }
         let cells: Vec<bool> = data.iter().map(|&v| v > 127).collect();
         Ok((Texture::from_cells(&cells, side, 1), (side + 2) as f64 / side as f64))

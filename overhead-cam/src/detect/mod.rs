@@ -14,8 +14,8 @@ mod apriltag_family;
 mod aruco_family;
 
 pub use apriltag_family::AprilTagDetector;
-pub use aruco_family::ArucoDetector;
 pub(crate) use aruco_family::dictionary as aruco_dictionary;
+pub use aruco_family::ArucoDetector;
 
 /// One marker found in an image.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -43,8 +43,16 @@ pub enum FamilySpec {
 }
 
 /// The AprilTag families libapriltag ships.
-pub const APRILTAG_FAMILIES: [&str; 8] =
-    ["tag16h5", "tag25h9", "tag36h11", "tagCircle21h7", "tagCircle49h12", "tagStandard41h12", "tagStandard52h13", "tagCustom48h12"];
+pub const APRILTAG_FAMILIES: [&str; 8] = [
+    "tag16h5",
+    "tag25h9",
+    "tag36h11",
+    "tagCircle21h7",
+    "tagCircle49h12",
+    "tagStandard41h12",
+    "tagStandard52h13",
+    "tagCustom48h12",
+];
 
 /// OpenCV's predefined ArUco dictionaries, in the order of its enum.
 pub const ARUCO_DICTIONARIES: [&str; 21] = [
@@ -155,7 +163,15 @@ impl FromStr for ArucoRefinement {
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        DetectorConfig { decimation: 2.0, threads: 1, refine: true, quad_sigma: 0.0, max_bit_errors: 2, refine_window_px: 2, aruco_refinement: ArucoRefinement::Subpix }
+        DetectorConfig {
+            decimation: 2.0,
+            threads: 1,
+            refine: true,
+            quad_sigma: 0.0,
+            max_bit_errors: 2,
+            refine_window_px: 2,
+            aruco_refinement: ArucoRefinement::Subpix,
+        }
     }
 }
 
@@ -213,7 +229,9 @@ impl MarkerDetector {
     pub fn new(family: &FamilySpec, config: &DetectorConfig) -> Result<Self, DetectError> {
         Ok(match family {
             FamilySpec::AprilTag(name) => MarkerDetector::AprilTag(AprilTagDetector::new(name, config)?),
-            FamilySpec::ArucoPredefined(_) | FamilySpec::ArucoFile(_) => MarkerDetector::Aruco(ArucoDetector::new(family, config)?),
+            FamilySpec::ArucoPredefined(_) | FamilySpec::ArucoFile(_) => {
+                MarkerDetector::Aruco(ArucoDetector::new(family, config)?)
+            }
         })
     }
 
@@ -275,8 +293,14 @@ mod tests {
     #[test]
     fn family_names_parse() {
         assert_eq!("tag36h11".parse::<FamilySpec>().expect("known"), FamilySpec::AprilTag("tag36h11".into()));
-        assert_eq!("aruco:DICT_6X6_250".parse::<FamilySpec>().expect("known"), FamilySpec::ArucoPredefined("DICT_6X6_250".into()));
-        assert_eq!("aruco:my_dict.yml".parse::<FamilySpec>().expect("file"), FamilySpec::ArucoFile("my_dict.yml".into()));
+        assert_eq!(
+            "aruco:DICT_6X6_250".parse::<FamilySpec>().expect("known"),
+            FamilySpec::ArucoPredefined("DICT_6X6_250".into())
+        );
+        assert_eq!(
+            "aruco:my_dict.yml".parse::<FamilySpec>().expect("file"),
+            FamilySpec::ArucoFile("my_dict.yml".into())
+        );
         assert!("tag99h1".parse::<FamilySpec>().is_err());
         assert!("aruco:DICT_9X9_1".parse::<FamilySpec>().is_err());
     }

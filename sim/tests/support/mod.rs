@@ -19,7 +19,12 @@ pub fn swarm_agent(swarm_sim: &str) -> PathBuf {
 /// One agent per robot of `world` with the task config, at the world's start poses, each
 /// listening on its own endpoint and connected to the simulator and to the agents before it.
 /// Returns them (ready) and their endpoints.
-pub fn spawn_task_agents(swarm_sim: &str, world: &World, swarm_name: &str, sim_endpoint: &str) -> (Vec<TestChild>, Vec<String>) {
+pub fn spawn_task_agents(
+    swarm_sim: &str,
+    world: &World,
+    swarm_name: &str,
+    sim_endpoint: &str,
+) -> (Vec<TestChild>, Vec<String>) {
     let config = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/agent-task.example.toml");
     let endpoints: Vec<String> = world.robots.iter().map(|_| free_loopback_endpoint().expect("port")).collect();
     let mut agents = Vec::new();

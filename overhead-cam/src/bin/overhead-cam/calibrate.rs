@@ -40,9 +40,9 @@ pub fn images_in(folder: &std::path::Path) -> Result<Vec<PathBuf>> {
         .with_context(|| format!("reading {}", folder.display()))?
         .filter_map(|entry| entry.ok().map(|e| e.path()))
         .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp" | "pgm" | "tif" | "tiff"))
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg" | "bmp" | "pgm" | "tif" | "tiff")
+            })
         })
         .collect();
     files.sort();
@@ -50,11 +50,21 @@ pub fn images_in(folder: &std::path::Path) -> Result<Vec<PathBuf>> {
 }
 
 pub fn run(args: &CalibrateArgs) -> Result<()> {
-    let dictionary: FamilySpec = if args.dictionary.starts_with("aruco:") { args.dictionary.parse()? } else { format!("aruco:{}", args.dictionary).parse()? };
+    let dictionary: FamilySpec = if args.dictionary.starts_with("aruco:") {
+        args.dictionary.parse()?
+    } else {
+        format!("aruco:{}", args.dictionary).parse()?
+    };
     if matches!(dictionary, FamilySpec::AprilTag(_)) {
         bail!("a ChArUco board carries ArUco markers: --dictionary must name an ArUco dictionary");
     }
-    let board = CharucoBoard { squares_x: args.squares_x, squares_y: args.squares_y, square_m: args.square_m, marker_m: args.marker_m, dictionary };
+    let board = CharucoBoard {
+        squares_x: args.squares_x,
+        squares_y: args.squares_y,
+        square_m: args.square_m,
+        marker_m: args.marker_m,
+        dictionary,
+    };
     let files = images_in(&args.folder)?;
     if files.is_empty() {
         bail!("no images in {}", args.folder.display());
@@ -63,7 +73,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let calibration = calibrate_charuco(&views, &board)?;
     let c = &calibration.camera;
     for (file, corners) in files.iter().zip(&calibration.corners_per_view) {
-        tracing::info!("{}: {} ChArUco corners{}", file.display(), corners, if *corners == 0 { " (left out)" } else { "" });
+        tracing::info!(
+            "{}: {} ChArUco corners{}",
+            file.display(),
+            corners,
+            if *corners == 0 { " (left out)" } else { "" }
+        );
     }
     if let Some(out) = &args.out {
         let info = format!("overhead-cam calibrate from {} views of {}", files.len(), args.folder.display());
@@ -83,7 +98,14 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     } else {
         println!(
             "fx {:.2} fy {:.2} cx {:.2} cy {:.2} distortion {:?} rms {:.3} px ({} of {} views)",
-            c.fx, c.fy, c.cx, c.cy, c.distortion, calibration.rms_px, summary["views_used"], files.len()
+            c.fx,
+            c.fy,
+            c.cx,
+            c.cy,
+            c.distortion,
+            calibration.rms_px,
+            summary["views_used"],
+            files.len()
         );
     }
     Ok(())

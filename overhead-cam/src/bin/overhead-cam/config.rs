@@ -75,7 +75,13 @@ pub struct GateFile {
 impl Default for GateFile {
     fn default() -> Self {
         let d = GateConfig::default();
-        GateFile { max_speed_m_s: d.max_speed_m_s, max_turn_rad_s: d.max_turn_rad_s, slack_m: d.slack_m, slack_rad: d.slack_rad, reacquire_after_s: d.reacquire_after_s }
+        GateFile {
+            max_speed_m_s: d.max_speed_m_s,
+            max_turn_rad_s: d.max_turn_rad_s,
+            slack_m: d.slack_m,
+            slack_rad: d.slack_rad,
+            reacquire_after_s: d.reacquire_after_s,
+        }
     }
 }
 
@@ -98,7 +104,13 @@ pub struct SimFile {
 
 impl Default for SimFile {
     fn default() -> Self {
-        SimFile { camera: RigSpec::OVERHEAD, effects: Effects::OVERHEAD, robot_radius_m: 0.1, arena: [-1.05, -0.7, 1.05, 0.7], seed: 1 }
+        SimFile {
+            camera: RigSpec::OVERHEAD,
+            effects: Effects::OVERHEAD,
+            robot_radius_m: 0.1,
+            arena: [-1.05, -0.7, 1.05, 0.7],
+            seed: 1,
+        }
     }
 }
 
@@ -158,10 +170,16 @@ impl ServiceFile {
             }
         }
         if self.anchors.len() < 2 {
-            bail!("{} [[anchors]]: registration needs at least 2 (4 spread over the arena are better)", self.anchors.len());
+            bail!(
+                "{} [[anchors]]: registration needs at least 2 (4 spread over the arena are better)",
+                self.anchors.len()
+            );
         }
         let g = &self.gate;
-        if [g.max_speed_m_s, g.max_turn_rad_s, g.slack_m, g.slack_rad, g.reacquire_after_s].iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        if [g.max_speed_m_s, g.max_turn_rad_s, g.slack_m, g.slack_rad, g.reacquire_after_s]
+            .iter()
+            .any(|v| !(v.is_finite() && *v >= 0.0))
+        {
             bail!("[gate] values must be finite and non-negative");
         }
         if self.tracking.full_search_every == 0 || self.tracking.lost_search_every == 0 {
@@ -172,6 +190,12 @@ impl ServiceFile {
 
     pub fn gate(&self) -> GateConfig {
         let g = &self.gate;
-        GateConfig { max_speed_m_s: g.max_speed_m_s, max_turn_rad_s: g.max_turn_rad_s, slack_m: g.slack_m, slack_rad: g.slack_rad, reacquire_after_s: g.reacquire_after_s }
+        GateConfig {
+            max_speed_m_s: g.max_speed_m_s,
+            max_turn_rad_s: g.max_turn_rad_s,
+            slack_m: g.slack_m,
+            slack_rad: g.slack_rad,
+            reacquire_after_s: g.reacquire_after_s,
+        }
     }
 }

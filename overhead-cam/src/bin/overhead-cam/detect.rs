@@ -31,7 +31,12 @@ pub struct DetectArgs {
 
 pub fn run(args: &DetectArgs) -> Result<()> {
     let family: FamilySpec = args.family.parse()?;
-    let config = DetectorConfig { decimation: args.decimation, threads: args.threads, refine: !args.no_refine, ..DetectorConfig::default() };
+    let config = DetectorConfig {
+        decimation: args.decimation,
+        threads: args.threads,
+        refine: !args.no_refine,
+        ..DetectorConfig::default()
+    };
     let mut detector = MarkerDetector::new(&family, &config)?;
     for path in &args.images {
         let image = overhead_cam::cv::read_gray(path)?;

@@ -62,7 +62,11 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     config.detector.aruco_refinement = args.aruco_refinement;
     config.detector.refine_window_px = args.refine_window_px;
     if args.tracking {
-        let report = overhead_cam::eval::evaluate_tracking(&config, overhead_cam::tracker::TrackerConfig::default(), args.speed_m_s)?;
+        let report = overhead_cam::eval::evaluate_tracking(
+            &config,
+            overhead_cam::tracker::TrackerConfig::default(),
+            args.speed_m_s,
+        )?;
         if !args.json {
             eprintln!(
                 "{} tracking: {:.2} ms per frame median, {:.2} p99, sustained {:.0} frames/s; {} of {} poses; {} full searches",

@@ -16,7 +16,11 @@ use clap::{Parser, Subcommand};
 
 /// Options.
 #[derive(Debug, Parser)]
-#[command(name = "overhead-cam", version, about = "Overhead camera ground truth: calibrated, parallax-corrected marker poses")]
+#[command(
+    name = "overhead-cam",
+    version,
+    about = "Overhead camera ground truth: calibrated, parallax-corrected marker poses"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,

@@ -44,16 +44,24 @@ pub fn run(args: &RenderFramesArgs) -> Result<()> {
     let family: FamilySpec = file.family.parse()?;
     let detector = MarkerDetector::new(&family, &file.detector)?;
     let rig = file.sim.camera;
-    let arena = ArenaSpec { bounds: file.sim.arena, anchors: file.anchors.clone(), robot_radius_m: file.sim.robot_radius_m };
+    let arena =
+        ArenaSpec { bounds: file.sim.arena, anchors: file.anchors.clone(), robot_radius_m: file.sim.robot_radius_m };
     let mut printer = MarkerPrinter::default();
     let static_scene = arena.scene(&detector, &mut printer, &[])?;
-    let mut camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, file.sim.effects, file.sim.seed);
+    let mut camera =
+        SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, file.sim.effects, file.sim.seed);
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let mut truth = std::io::BufWriter::new(std::fs::File::create(args.out.join("truth.jsonl"))?);
     let mut writer = if args.video {
         let path = args.out.join("frames.avi");
         let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?;
-        let writer = videoio::VideoWriter::new(&path, fourcc, file.rate_hz, Size::new(rig.width as i32, rig.height as i32), false)?;
+        let writer = videoio::VideoWriter::new(
+            &path,
+            fourcc,
+            file.rate_hz,
+            Size::new(rig.width as i32, rig.height as i32),
+            false,
+        )?;
         if !writer.is_opened()? {
             bail!("OpenCV cannot write {}", path.display());
         }
@@ -63,7 +71,8 @@ pub fn run(args: &RenderFramesArgs) -> Result<()> {
     };
     for index in 0..args.frames {
         let t = index as f64 / file.rate_hz;
-        let placed: Vec<_> = file.robots.iter().enumerate().map(|(i, r)| (*r, circling_pose(i, t, args.speed_m_s))).collect();
+        let placed: Vec<_> =
+            file.robots.iter().enumerate().map(|(i, r)| (*r, circling_pose(i, t, args.speed_m_s))).collect();
         let scene = arena.scene(&detector, &mut printer, &placed)?;
         let image = camera.frame(&scene);
         overhead_cam::cv::write_gray(&args.out.join(format!("frame-{index:05}.png")), &image)?;
@@ -71,7 +80,10 @@ pub fn run(args: &RenderFramesArgs) -> Result<()> {
             let mat = Mat::new_rows_cols_with_data::<u8>(image.height() as i32, image.width() as i32, image.pixels())?;
             writer.write(&mat)?;
         }
-        let robots: Vec<_> = placed.iter().map(|(r, p)| serde_json::json!({"robot_id": r.robot_id, "pose": [p.x, p.y, p.theta]})).collect();
+        let robots: Vec<_> = placed
+            .iter()
+            .map(|(r, p)| serde_json::json!({"robot_id": r.robot_id, "pose": [p.x, p.y, p.theta]}))
+            .collect();
         writeln!(truth, "{}", serde_json::json!({"frame": index, "t_s": t, "robots": robots}))?;
     }
     if let Some(mut writer) = writer {

@@ -21,7 +21,8 @@ use overhead_cam::sim_camera::SimCamera;
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::bus::zenoh_args::ZenohArgs;
 use swarm_protocols::{
-    decode_on_key, incarnation_at, Bus, GroundTruth, Received, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
+    decode_on_key, incarnation_at, Bus, GroundTruth, Received, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName,
+    Topic,
 };
 use tokio::sync::mpsc;
 
@@ -86,7 +87,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     runtime.block_on(serve(args, file, swarm, family, camera))
 }
 
-async fn serve(args: RunArgs, file: ServiceFile, swarm: SwarmName, family: FamilySpec, camera: overhead_cam::camera::CameraModel) -> Result<()> {
+async fn serve(
+    args: RunArgs,
+    file: ServiceFile,
+    swarm: SwarmName,
+    family: FamilySpec,
+    camera: overhead_cam::camera::CameraModel,
+) -> Result<()> {
     let bus = Arc::new(ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?);
     let stop = Arc::new(AtomicBool::new(false));
     let counters = Arc::new(SourceCounters::default());
@@ -135,14 +142,23 @@ async fn serve(args: RunArgs, file: ServiceFile, swarm: SwarmName, family: Famil
                     let arena = ArenaSpec { bounds: sim.arena, anchors, robot_radius_m: sim.robot_radius_m };
                     let mut printer = MarkerPrinter::default();
                     let static_scene = arena.scene(&printer_detector, &mut printer, &[])?;
-                    let camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, sim.effects, sim.seed);
-                    tracing::info!("sim camera ready: {}×{} at {} m, rendering at {rate} frames/s of sim time", rig.width, rig.height, rig.height_m);
+                    let camera =
+                        SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, sim.effects, sim.seed);
+                    tracing::info!(
+                        "sim camera ready: {}×{} at {} m, rendering at {rate} frames/s of sim time",
+                        rig.width,
+                        rig.height,
+                        rig.height_m
+                    );
                     let scene_of = move |truth: &swarm_protocols::TruePoses| -> Scene {
                         let placed: Vec<_> = truth
                             .robots
                             .iter()
                             .filter_map(|r| {
-                                robots.iter().find(|m| m.robot_id == r.robot_id.0).map(|m| (*m, PlanarPose::new(r.pose.x, r.pose.y, r.pose.theta)))
+                                robots
+                                    .iter()
+                                    .find(|m| m.robot_id == r.robot_id.0)
+                                    .map(|m| (*m, PlanarPose::new(r.pose.x, r.pose.y, r.pose.theta)))
                             })
                             .collect();
                         arena.scene(&printer_detector, &mut printer, &placed).unwrap_or_else(|_| static_scene.clone())
@@ -165,7 +181,8 @@ async fn serve(args: RunArgs, file: ServiceFile, swarm: SwarmName, family: Famil
     // Ready once registered.
     let started = Instant::now();
     let deadline = args.duration_s.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
-    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
     let sleep_until = |d: Option<tokio::time::Instant>| async move {
         match d {
             Some(d) => tokio::time::sleep_until(d).await,

@@ -131,7 +131,8 @@ pub fn camera(device: &str, sink: FrameSink, stop: Arc<AtomicBool>) -> Result<()
         let driver_ms = capture.get(videoio::CAP_PROP_POS_MSEC)?;
         let age_ns = monotonic_ns() - (driver_ms * 1e6) as i128;
         // A driver stamp more than a second off is not a monotonic buffer time: use arrival.
-        let stamp = if (0..1_000_000_000).contains(&age_ns) { Stamp(wall.0.saturating_sub(age_ns as u64)) } else { wall };
+        let stamp =
+            if (0..1_000_000_000).contains(&age_ns) { Stamp(wall.0.saturating_sub(age_ns as u64)) } else { wall };
         if !sink.offer(Frame { image: gray(&mat)?, stamp }) {
             break;
         }
@@ -172,7 +173,10 @@ pub fn folder(dir: &Path, rate_hz: f64, sink: FrameSink, stop: Arc<AtomicBool>) 
         bail!("no images in {}", dir.display());
     }
     // Decode everything first so that playback runs at the rate asked for.
-    let images = files.iter().map(|f| overhead_cam::cv::read_gray(f).with_context(|| f.display().to_string())).collect::<Result<Vec<_>>>()?;
+    let images = files
+        .iter()
+        .map(|f| overhead_cam::cv::read_gray(f).with_context(|| f.display().to_string()))
+        .collect::<Result<Vec<_>>>()?;
     tracing::info!("folder {}: {} images at {rate_hz} frames/s", dir.display(), images.len());
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let started = Instant::now();

@@ -13,7 +13,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
-use swarm_protocols::{decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic};
+use swarm_protocols::{
+    decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic,
+};
 use swarm_sim::eval::metrics::{absolute_error, Trajectory};
 
 use crate::load_world;
@@ -112,7 +114,10 @@ fn sibling(name: &str) -> Result<PathBuf> {
 
 fn repo_file(relative: &str) -> Result<PathBuf> {
     let candidates = [PathBuf::from(relative), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)];
-    candidates.into_iter().find(|p| p.exists()).with_context(|| format!("{relative} not found (run from the repository)"))
+    candidates
+        .into_iter()
+        .find(|p| p.exists())
+        .with_context(|| format!("{relative} not found (run from the repository)"))
 }
 
 /// One robot's record.
@@ -137,7 +142,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     let out = match &args.out {
         Some(dir) => dir.clone(),
-        None => PathBuf::from(format!("runs/demo-{}", swarm_protocols::Stamp::now_wall_clock().as_nanos() / 1_000_000_000)),
+        None => {
+            PathBuf::from(format!("runs/demo-{}", swarm_protocols::Stamp::now_wall_clock().as_nanos() / 1_000_000_000))
+        }
     };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
@@ -163,7 +170,16 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let mut processes = Processes { children: Vec::new() };
     let started = Instant::now();
     let mut cam = Command::new(sibling("overhead-cam")?);
-    cam.args(["run", "--config"]).arg(repo_file("config/overhead-cam.example.toml")?).args(["--source", "sim", "--swarm", swarm_name, "--listen", &cam_ep, "--connect", &sim_ep]);
+    cam.args(["run", "--config"]).arg(repo_file("config/overhead-cam.example.toml")?).args([
+        "--source",
+        "sim",
+        "--swarm",
+        swarm_name,
+        "--listen",
+        &cam_ep,
+        "--connect",
+        &sim_ep,
+    ]);
     processes.spawn("overhead-cam", cam, &out.join("overhead-cam.log"))?;
     for (i, id) in ids.iter().enumerate() {
         let mut agent = Command::new(sibling("swarm-agent")?);
@@ -183,7 +199,17 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let mut serve = Command::new(std::env::current_exe()?);
-    serve.args(["serve", "--swarm", swarm_name, "--seed", &args.seed.to_string(), "--duration-s", &(args.timeout_s + 5.0).to_string(), "--listen", &sim_ep]);
+    serve.args([
+        "serve",
+        "--swarm",
+        swarm_name,
+        "--seed",
+        &args.seed.to_string(),
+        "--duration-s",
+        &(args.timeout_s + 5.0).to_string(),
+        "--listen",
+        &sim_ep,
+    ]);
     if let Some(w) = &args.world {
         serve.arg("--world").arg(w);
     }
@@ -260,7 +286,17 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let elapsed_s = started.elapsed().as_secs_f64();
     processes.stop();
     let _ = bus.close().await;
-    report(&out, &records, &timeline, master, completed, elapsed_s, &reason, target.map(|t| ([t.center.x, t.center.y], t.radius_m)), &world)
+    report(
+        &out,
+        &records,
+        &timeline,
+        master,
+        completed,
+        elapsed_s,
+        &reason,
+        target.map(|t| ([t.center.x, t.center.y], t.radius_m)),
+        &world,
+    )
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -276,7 +312,10 @@ fn report(
     world: &swarm_sim::world::World,
 ) -> Result<()> {
     println!("demo ended: {reason} after {elapsed_s:.1} s");
-    println!("{:>5} {:>12} {:>14} {:>12} {:>26}", "robot", "ATE RMSE mm", "final error mm", "max error mm", "final σ (x mm, y mm, θ°)");
+    println!(
+        "{:>5} {:>12} {:>14} {:>12} {:>26}",
+        "robot", "ATE RMSE mm", "final error mm", "max error mm", "final σ (x mm, y mm, θ°)"
+    );
     let mut robots_json = Vec::new();
     for (id, record) in records {
         let error = absolute_error(&record.estimate, &record.truth);
@@ -338,7 +377,11 @@ fn write_tum(path: &Path, trajectory: &Trajectory) -> Result<()> {
 }
 
 /// True (solid) and estimated (dashed) paths over the arena, the target, the final poses.
-fn svg(records: &BTreeMap<u32, RobotRecord>, target: Option<([f64; 2], f64)>, world: &swarm_sim::world::World) -> String {
+fn svg(
+    records: &BTreeMap<u32, RobotRecord>,
+    target: Option<([f64; 2], f64)>,
+    world: &swarm_sim::world::World,
+) -> String {
     let (w, h) = (world.width_m, world.height_m);
     let scale = 400.0;
     let px = |x: f64| (x + w / 2.0) * scale + 20.0;
@@ -352,18 +395,35 @@ fn svg(records: &BTreeMap<u32, RobotRecord>, target: Option<([f64; 2], f64)>, wo
         h * scale
     );
     if let Some((c, r)) = target {
-        let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"#444\"/>", px(c[0]), py(c[1]), r * scale);
+        let _ =
+            writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"#444\"/>", px(c[0]), py(c[1]), r * scale);
     }
     for (i, (id, record)) in records.iter().enumerate() {
         let colour = colours[i % colours.len()];
         for (trajectory, dash) in [(&record.truth, ""), (&record.estimate, " stroke-dasharray=\"4 3\"")] {
-            let points: Vec<String> = trajectory.samples().iter().map(|(_, p)| format!("{:.1},{:.1}", px(p.x), py(p.y))).collect();
-            let _ = writeln!(s, "<polyline points=\"{}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\"{dash}/>", points.join(" "));
+            let points: Vec<String> =
+                trajectory.samples().iter().map(|(_, p)| format!("{:.1},{:.1}", px(p.x), py(p.y))).collect();
+            let _ = writeln!(
+                s,
+                "<polyline points=\"{}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"1.5\"{dash}/>",
+                points.join(" ")
+            );
         }
         if let Some((_, p)) = record.truth.samples().last() {
             let end: Pose2 = *p;
-            let _ = writeln!(s, "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"none\" stroke=\"{colour}\"/>", px(end.x), py(end.y), 0.1 * scale);
-            let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\">robot {id}</text>", px(end.x) + 6.0, py(end.y) - 6.0);
+            let _ = writeln!(
+                s,
+                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"none\" stroke=\"{colour}\"/>",
+                px(end.x),
+                py(end.y),
+                0.1 * scale
+            );
+            let _ = writeln!(
+                s,
+                "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\">robot {id}</text>",
+                px(end.x) + 6.0,
+                py(end.y) - 6.0
+            );
         }
     }
     s.push_str("</svg>\n");
