@@ -9,8 +9,8 @@ use std::collections::BTreeMap;
 
 use swarm_consensus::follow::{FollowStatus, FollowerConfig, PathFollower, Twist};
 use swarm_consensus::formation::{plan, FormationConfig};
-use swarm_consensus::paths::{ArenaMap, PlannerConfig};
-use swarm_consensus::peers::{PeerConfig, PeerTable};
+use swarm_consensus::paths::{ArenaMap, Obstacle, PlannerConfig};
+use swarm_consensus::peers::{GoneReason, PeerConfig, PeerEvent, PeerTable};
 use swarm_consensus::task::{Command, Persistent, State, TaskConfig, TaskNode};
 use swarm_consensus::wire::{from_wire, to_wire, Outgoing};
 use swarm_protocols::{
@@ -75,7 +75,14 @@ pub struct TaskLoop {
     drive: Option<TwistDrive>,
     /// The emergency stop is engaged.
     paused: bool,
+    /// The first step's time: robots not seen at all by `MISSING_AFTER_MS` later are out.
+    first_step_ms: Option<u64>,
+    missing_checked: bool,
 }
+
+/// A robot of the swarm whose token and probes have not been seen this long after the loop's
+/// first step is counted as departed (it rejoins with its first probe or token), milliseconds.
+pub const MISSING_AFTER_MS: u64 = 3_000;
 
 fn rotate(covariance: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
     let (s, c) = theta.sin_cos();
@@ -114,6 +121,8 @@ impl TaskLoop {
             own_pose: None,
             drive: None,
             paused: false,
+            first_step_ms: None,
+            missing_checked: false,
         }
     }
 
@@ -254,8 +263,9 @@ impl TaskLoop {
             return;
         }
         let Some(object) = self.node.persistent().object else { return };
-        let mut starts = Vec::with_capacity(self.config.swarm.len());
-        for &id in &self.config.swarm {
+        let members = self.node.formation().to_vec();
+        let mut starts = Vec::with_capacity(members.len());
+        for &id in &members {
             let pose = if id == self.me.0 {
                 self.own_pose
             } else {
@@ -264,19 +274,22 @@ impl TaskLoop {
             let Some(pose) = pose else { return };
             starts.push([pose.x, pose.y]);
         }
-        let Ok(formation) = plan(
-            &self.config.arena,
-            object,
-            self.config.target_radius_m,
-            &starts,
-            &self.config.formation,
-            &self.config.planner,
-        ) else {
+        // A departed robot stands where it was last seen: an obstacle to plan around.
+        let mut arena = self.config.arena.clone();
+        for id in self.node.departed() {
+            if let Some(probe) = self.peers.get(RobotId(id)).and_then(|p| p.probe.as_ref()) {
+                arena.obstacles.push(Obstacle::Circle {
+                    centre: [probe.pose.x, probe.pose.y],
+                    radius_m: self.config.formation.robot_radius_m,
+                });
+            }
+        }
+        let Ok(formation) =
+            plan(&arena, object, self.config.target_radius_m, &starts, &self.config.formation, &self.config.planner)
+        else {
             return;
         };
-        let paths: Vec<RobotPath> = self
-            .config
-            .swarm
+        let paths: Vec<RobotPath> = members
             .iter()
             .enumerate()
             .map(|(i, &id)| {
@@ -300,7 +313,7 @@ impl TaskLoop {
     pub fn step(&mut self, pose: &Pose2, covariance: &[[f64; 3]; 3], now_ms: u64, stamp: Stamp) -> Twist {
         self.own_pose = Some(*pose);
         self.peers.on_tick(now_ms);
-        self.peers.take_events();
+        self.track_departures(now_ms);
         self.node.on_tick(now_ms);
         self.plan_as_master(now_ms, stamp);
         for command in self.node.take_commands() {
@@ -336,6 +349,27 @@ impl TaskLoop {
             self.outgoing.push(to_wire(&message, &mut self.counter, &outgoing));
         }
         twist
+    }
+
+    /// Tells the task node which robots left (token gone, or never seen since start-up) and
+    /// which came back; a robot only silent for a while stays in.
+    fn track_departures(&mut self, now_ms: u64) {
+        for event in self.peers.take_events() {
+            match event {
+                PeerEvent::Joined(id) => self.node.on_peer_departed(id.0, false),
+                PeerEvent::Gone(id, GoneReason::Liveliness) => self.node.on_peer_departed(id.0, true),
+                PeerEvent::Gone(_, GoneReason::Silent) => {}
+            }
+        }
+        let first = *self.first_step_ms.get_or_insert(now_ms);
+        if !self.missing_checked && now_ms >= first + MISSING_AFTER_MS {
+            self.missing_checked = true;
+            for &id in &self.config.swarm {
+                if id != self.me.0 && self.peers.get(RobotId(id)).is_none() {
+                    self.node.on_peer_departed(id, true);
+                }
+            }
+        }
     }
 
     /// Task messages to publish on this robot's task key.

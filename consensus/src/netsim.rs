@@ -27,6 +27,10 @@ pub struct RunConfig {
     pub travel_ms: u64,
     /// Message delay without faults, milliseconds.
     pub base_delay_ms: u64,
+    /// This long after the first command of the run (mid-task: the robots are driving) the
+    /// master (the robot commanding, else the lowest that thinks itself master) dies for good,
+    /// and every other robot sees its liveliness token vanish, milliseconds.
+    pub kill_master_after_command_ms: Option<u64>,
 }
 
 impl RunConfig {
@@ -41,6 +45,7 @@ impl RunConfig {
             deadline_ms: 120_000,
             travel_ms: 2_000,
             base_delay_ms: 5,
+            kill_master_after_command_ms: None,
         }
     }
 }
@@ -63,6 +68,8 @@ pub struct RunReport {
     pub messages: u64,
     /// The final master.
     pub master: Option<Id>,
+    /// The master killed for good (`RunConfig::kill_master_at_ms`).
+    pub killed: Option<Id>,
     /// Its term.
     pub term: u64,
     /// Every state change any robot made.
@@ -77,6 +84,7 @@ enum Event {
     Restart(usize),
     Partition(u64),
     Heal,
+    KillMaster,
 }
 
 struct Rng(u64);
@@ -145,6 +153,9 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
             last_fault_end = last_fault_end.max(end);
         }
     }
+    // Robots dead for good.
+    let mut departed = vec![false; n];
+    let mut kill_scheduled = false;
     // One to three robots' detectors see the object within the same 10 ms, from 50 ms on
     // (several robots seeing it at once must not split the vote).
     let mut detectors: Vec<(u64, usize)> = (0..1 + rng.below(3.min(n as u64)))
@@ -199,8 +210,13 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                 bodies[i].driving = None;
             }
             Event::Restart(i) => {
-                if nodes[i].is_none() {
-                    nodes[i] = Some(TaskNode::new(ids[i], &ids, *task, disks[i].clone(), now));
+                if nodes[i].is_none() && !departed[i] {
+                    let mut node = TaskNode::new(ids[i], &ids, *task, disks[i].clone(), now);
+                    // Its peer table never sees the dead robots' tokens: they are out.
+                    for (&id, _) in ids.iter().zip(&departed).filter(|(_, &gone)| gone) {
+                        node.on_peer_departed(id, true);
+                    }
+                    nodes[i] = Some(node);
                 }
             }
             Event::Partition(bits) => {
@@ -213,6 +229,26 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                 }
             }
             Event::Heal => side.iter_mut().for_each(|s| *s = 0),
+            Event::KillMaster => {
+                let master = nodes
+                    .iter()
+                    .position(|node| node.as_ref().is_some_and(|n| n.commanding(now)))
+                    .or_else(|| nodes.iter().position(|node| node.as_ref().is_some_and(TaskNode::is_master)));
+                last_fault_end = last_fault_end.max(now);
+                if master.is_none() && report.killed.is_none() {
+                    // No master just now (crashed or stepping down): try again shortly.
+                    push(&mut queue, now + 100, Event::KillMaster);
+                }
+                if let Some(i) = master {
+                    nodes[i] = None;
+                    departed[i] = true;
+                    bodies[i].driving = None;
+                    for node in nodes.iter_mut().flatten() {
+                        node.on_peer_departed(ids[i], true);
+                    }
+                    report.killed = Some(ids[i]);
+                }
+            }
         }
         let Some(i) = touched else { continue };
         let Some(node) = nodes[i].as_mut() else { continue };
@@ -241,6 +277,11 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
         let messages = node.take_messages();
         for message in messages {
             if let crate::task::Body::PathFollowing { .. } = message.body {
+                if let (Some(after), false) = (config.kill_master_after_command_ms, kill_scheduled) {
+                    kill_scheduled = true;
+                    push(&mut queue, now + after, Event::KillMaster);
+                    last_fault_end = last_fault_end.max(now + after);
+                }
                 match commanders.get(&message.term) {
                     Some(&m) if m != message.from => report
                         .violations
@@ -291,16 +332,17 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                 report.violations.push(format!("at {now} ms robots drive for masters {drivers:?}"));
             }
         }
-        // Complete: every robot alive, done, following one master.
+        // Complete: every robot alive (but those dead for good), done, following one master.
+        let living = || nodes.iter().zip(&departed).filter(|(_, &gone)| !gone).map(|(node, _)| node);
         if completed_at.is_none()
             && now >= last_fault_end
-            && nodes.iter().all(|node| node.as_ref().is_some_and(|n| n.done()))
+            && living().all(|node| node.as_ref().is_some_and(|n| n.done()))
         {
-            let masters: Vec<Option<Id>> = nodes.iter().map(|node| node.as_ref().and_then(|n| n.master())).collect();
+            let masters: Vec<Option<Id>> = living().map(|node| node.as_ref().and_then(|n| n.master())).collect();
             if masters.iter().all(|m| m.is_some() && *m == masters[0]) {
                 completed_at = Some(now);
                 report.master = masters[0];
-                report.term = nodes.iter().flatten().map(TaskNode::term).max().unwrap_or(0);
+                report.term = living().flatten().map(TaskNode::term).max().unwrap_or(0);
                 break;
             }
         }
@@ -323,6 +365,23 @@ mod tests {
             assert!(report.completed, "{robots} robots: {report:?}");
             assert_eq!(report.election_rounds, Some(3), "{robots} robots: {report:?}");
             assert_eq!(report.term, 1);
+        }
+    }
+
+    #[test]
+    fn when_the_master_dies_for_good_the_others_elect_another_and_complete_without_it() {
+        for seed in 0..300 {
+            let robots = 3 + (seed % 7) as usize;
+            let (loss, faults) = if seed % 2 == 0 { (0.0, false) } else { (0.3, true) };
+            let mut config = RunConfig::new(robots, loss, faults, seed);
+            // Mid-task: the robots still driving (travel takes 2 s).
+            config.kill_master_after_command_ms = Some(500 + seed % 1_000);
+            let report = run(&config, &TaskConfig::default());
+            assert!(report.violations.is_empty(), "seed {seed}: {:?}", report.violations);
+            let killed = report.killed.expect("a master to kill");
+            assert!(report.completed, "seed {seed}, {robots} robots, master {killed} killed: {report:?}");
+            assert_ne!(report.master, Some(killed), "seed {seed}");
+            assert!(report.term >= 2, "seed {seed}: a new term");
         }
     }
 

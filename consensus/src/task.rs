@@ -197,6 +197,11 @@ pub struct TaskNode {
     driving: Option<(Id, u64, u64)>,
     arrived: bool,
     done: bool,
+    /// Robots whose liveliness token vanished (a process that died or left): out of every
+    /// formation planned until they come back.
+    departed: BTreeSet<Id>,
+    /// As master: the robots of this term's formation (those not departed when it won).
+    formation: Vec<Id>,
     out: Vec<Message>,
     commands: Vec<Command>,
     transitions: Vec<(State, State)>,
@@ -228,6 +233,8 @@ impl TaskNode {
             driving: None,
             arrived: false,
             done: false,
+            departed: BTreeSet::new(),
+            formation: Vec::new(),
             out: Vec::new(),
             commands: Vec::new(),
             transitions: Vec::new(),
@@ -272,6 +279,30 @@ impl TaskNode {
     /// Whether the formation is complete (as far as this robot knows).
     pub fn done(&self) -> bool {
         self.done
+    }
+
+    /// A peer's liveliness token vanished (`departed`) or came back. A departed robot is left out
+    /// of the formations planned from then on, and the master does not wait for it to arrive;
+    /// it rejoins at the next term.
+    pub fn on_peer_departed(&mut self, id: Id, departed: bool) {
+        if id == self.me {
+            return;
+        }
+        if departed {
+            self.departed.insert(id);
+        } else {
+            self.departed.remove(&id);
+        }
+    }
+
+    /// The robots counted as departed.
+    pub fn departed(&self) -> impl Iterator<Item = Id> + '_ {
+        self.departed.iter().copied()
+    }
+
+    /// As master: the robots of this term's formation, in swarm order (empty otherwise).
+    pub fn formation(&self) -> &[Id] {
+        &self.formation
     }
 
     /// Messages to broadcast, in order.
@@ -389,6 +420,7 @@ impl TaskNode {
         self.master = Some((self.me, now_ms));
         // The voters answered just now: they start the lease.
         self.answers = votes.iter().map(|&id| (id, (now_ms, false))).collect();
+        self.formation = self.swarm.iter().copied().filter(|id| !self.departed.contains(id)).collect();
         // The first term had no master before it; later ones may have had one still driving.
         self.command_from_ms = if self.persistent.term > 1 { now_ms + self.config.takeover_wait_ms() } else { now_ms };
         self.send(Body::TaskSuccessful { object: self.persistent.object });
@@ -419,14 +451,20 @@ impl TaskNode {
             self.send(Body::TaskSuccessful { object: self.persistent.object });
             return;
         }
-        self.send(Body::PathFollowing { slots: self.swarm.clone() });
+        self.send(Body::PathFollowing { slots: self.formation.clone() });
         // The master drives itself to its own slot.
         if self.driving.is_none() {
             self.commands.push(Command::Drive { master: self.me, term: self.persistent.term });
         }
         self.driving = Some((self.me, self.persistent.term, now_ms));
         self.answers.insert(self.me, (now_ms, self.arrived));
-        let everyone = self.swarm.iter().all(|id| self.answers.get(id).is_some_and(|(_, arrived)| *arrived));
+        // Everyone of the formation still here has arrived (a robot that departed during the
+        // term leaves its slot empty).
+        let everyone = self
+            .formation
+            .iter()
+            .filter(|id| !self.departed.contains(id))
+            .all(|id| self.answers.get(id).is_some_and(|(_, arrived)| *arrived));
         if everyone && !self.done {
             self.done = true;
         }

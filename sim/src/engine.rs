@@ -32,6 +32,10 @@ pub struct SimConfig {
     pub robot: RobotConfig,
     /// The incarnation stamped on every message (a server uses its start time).
     pub incarnation: u64,
+    /// A robot whose wheel commands stop for this long stops its wheels, as the real robot's
+    /// watchdog does (an agent that crashed must not leave its robot driving), nanoseconds;
+    /// `None`: the last command holds forever.
+    pub command_timeout_ns: Option<u64>,
 }
 
 impl Default for SimConfig {
@@ -45,6 +49,7 @@ impl Default for SimConfig {
             lidar: LidarConfig::default(),
             robot: RobotConfig::default(),
             incarnation: 1,
+            command_timeout_ns: Some(200_000_000),
         }
     }
 }
@@ -131,6 +136,8 @@ struct RobotSlot {
     scan_poses: Vec<Pose2>,
     scan_counter: MessageCounter,
     wheel_counter: MessageCounter,
+    /// When its last wheel command arrived; `None` once the watchdog stopped it (or before any).
+    commanded_at: Option<Stamp>,
 }
 
 /// The running simulation.
@@ -192,6 +199,7 @@ impl Sim {
                 scan_poses: vec![spec.start],
                 scan_counter: MessageCounter::new(config.incarnation),
                 wheel_counter: MessageCounter::new(config.incarnation),
+                commanded_at: None,
             });
         }
         Ok(Self {
@@ -256,6 +264,7 @@ impl Sim {
             });
         }
         slot.robot.command(&command.moving_speed_raw);
+        slot.commanded_at = Some(self.now);
         Ok(())
     }
 
@@ -273,6 +282,15 @@ impl Sim {
         let dt_s = self.config.physics_step_ns as f64 * 1e-9;
         self.footprints.clear();
         self.footprints.extend(self.slots.iter().map(|s| s.robot.footprint()));
+        if let Some(timeout) = self.config.command_timeout_ns {
+            for slot in &mut self.slots {
+                if slot.commanded_at.is_some_and(|at| self.now.0.saturating_sub(at.0) > timeout) {
+                    slot.commanded_at = None;
+                    let stop = vec![0; slot.robot.wheel_count()];
+                    slot.robot.command(&stop);
+                }
+            }
+        }
         for (i, slot) in self.slots.iter_mut().enumerate() {
             all_but(&self.footprints, i, &mut self.others);
             slot.robot.step(dt_s, &self.scene, &self.others);
@@ -380,7 +398,8 @@ mod tests {
 
     fn run(seed: u64, seconds: f64) -> Vec<Output> {
         let world = World::default_arena().expect("valid");
-        let mut sim = Sim::new(world, SimConfig { seed, ..SimConfig::default() }).expect("valid config");
+        let config = SimConfig { seed, command_timeout_ns: None, ..SimConfig::default() };
+        let mut sim = Sim::new(world, config).expect("valid config");
         let word = swarm_agent::control::wheel_speed::moving_speed_word(0.2);
         sim.command(&WheelCommands {
             robot_id: RobotId(1),
@@ -428,6 +447,36 @@ mod tests {
         assert!((last.robots[0].pose.theta - starts[0].theta).abs() > 0.5, "robot 1 turned on the spot");
         assert_eq!(last.robots[1].pose, starts[1]);
         assert_eq!(last.robots[2].pose, starts[2]);
+    }
+
+    #[test]
+    fn the_watchdog_stops_a_robot_whose_commands_stop() {
+        let mut sim = Sim::new(World::default_arena().expect("valid"), SimConfig::default()).expect("valid");
+        let word = swarm_agent::control::wheel_speed::moving_speed_word(0.2);
+        let command = |at_ms: u64| WheelCommands {
+            robot_id: RobotId(1),
+            incarnation: 1,
+            message_id: at_ms,
+            stamp_ns: Stamp(at_ms * 1_000_000),
+            moving_speed_raw: vec![word; 4],
+        };
+        let mut out = Vec::new();
+        // Commands every 20 ms keep it turning for 0.5 s.
+        for at_ms in (0..500).step_by(20) {
+            sim.command(&command(at_ms)).expect("valid");
+            sim.advance(Stamp((at_ms + 20) * 1_000_000), &mut out);
+        }
+        assert!(sim.robots().next().expect("robot 1").words().iter().all(|&w| w == word), "still commanded");
+        // Then silence: stopped 200 ms after the last command, and it stays put.
+        sim.advance(Stamp(700_000_000), &mut out);
+        assert!(sim.robots().next().expect("robot 1").words().iter().all(|&w| w == 0), "the watchdog stopped it");
+        // It coasts to rest through the motor's lag, then stays.
+        let pose = |sim: &Sim| sim.robots().next().map(|r| r.world_from_base()).expect("robot 1");
+        sim.advance(Stamp(2_000_000_000), &mut out);
+        let before = pose(&sim);
+        sim.advance(Stamp(3_000_000_000), &mut out);
+        let after = pose(&sim);
+        assert!((after.theta - before.theta).abs() < 1e-3, "{before:?} then {after:?}");
     }
 
     #[test]

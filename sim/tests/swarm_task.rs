@@ -77,19 +77,7 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
     assert!(masters.iter().all(|m| *m == masters[0] && !m.is_null()), "one master: {masters:?}");
     let truth = last.expect("true poses");
     let ring = target.radius_m + 0.05 + 0.1;
-    for robot in &truth.robots {
-        let (dx, dy) = (target.center.x - robot.pose.x, target.center.y - robot.pose.y);
-        let off_ring = (dx.hypot(dy) - ring).abs();
-        let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - robot.pose.theta);
-        eprintln!(
-            "robot {}: {:.1} mm off the ring, {:.2}° from facing the target",
-            robot.robot_id.0,
-            off_ring * 1e3,
-            facing.to_degrees()
-        );
-        assert!(off_ring <= 0.02, "robot {}: {off_ring} m off the ring", robot.robot_id.0);
-        assert!(facing.abs().to_degrees() <= 4.0, "robot {}: {}°", robot.robot_id.0, facing.to_degrees());
-    }
+    swarm_tests::swarm::assert_in_formation(&truth, [target.center.x, target.center.y], ring, &[]);
     assert_eq!(stopped["contacts"], 0, "{stopped}");
     let _ = RobotId(0);
 }

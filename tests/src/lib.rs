@@ -1,8 +1,9 @@
 //! Multi-process integration tests that start the real binaries on loopback Zenoh, and the small
-//! helpers they share: free loopback endpoints, child processes that are always reaped, and
-//! waiting for liveliness.
+//! helpers they share: free loopback endpoints, child processes that are always reaped,
+//! waiting for liveliness, and a whole swarm of processes started in any order.
 #![warn(missing_docs)]
 
 pub mod liveliness;
 pub mod net;
 pub mod process;
+pub mod swarm;

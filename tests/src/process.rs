@@ -70,6 +70,11 @@ impl TestChild {
         }
     }
 
+    /// The exit status if the process has exited.
+    pub fn try_status(&mut self) -> Option<ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
     /// Sends `signal` (a libc signal number) to the process.
     pub fn signal(&self, signal: i32) -> Result<(), String> {
         let pid = i32::try_from(self.child.id()).map_err(|_| format!("{}: pid out of range", self.name))?;

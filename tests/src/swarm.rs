@@ -1,0 +1,200 @@
+//! A swarm of real processes for the multi-process tests: `swarm-sim serve`, `swarm-agent`s with
+//! the task (from the default arena's start poses or from the overhead camera) and
+//! `overhead-cam`, started in any order and meshed on loopback Zenoh (each newcomer connects
+//! to every process running and to the test's own session), stopped or killed one by one, and
+//! every process reaped when the swarm drops.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use serde_json::Value;
+
+use crate::net::free_loopback_endpoint;
+use crate::process::TestChild;
+
+/// One process of the swarm.
+struct Member {
+    child: TestChild,
+    endpoint: String,
+}
+
+/// The processes of one test's swarm.
+pub struct Swarm {
+    name: String,
+    bin_dir: PathBuf,
+    root: PathBuf,
+    own_endpoint: String,
+    members: BTreeMap<String, Member>,
+    starts: BTreeMap<u32, [f64; 3]>,
+}
+
+/// The default arena's robots and their start poses, from sim/worlds/default.toml.
+fn default_starts(root: &Path) -> Result<BTreeMap<u32, [f64; 3]>, String> {
+    let path = root.join("sim/worlds/default.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let world: toml::Value = text.parse().map_err(|e| format!("{}: {e}", path.display()))?;
+    let robots = world.get("robots").and_then(toml::Value::as_array).ok_or("the world has no robots")?;
+    robots
+        .iter()
+        .map(|robot| {
+            let id = robot.get("id").and_then(toml::Value::as_integer).ok_or("a robot without an id")?;
+            let start = robot.get("start").and_then(toml::Value::as_array).ok_or("a robot without a start")?;
+            let pose: Vec<f64> =
+                start.iter().filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64))).collect();
+            let pose: [f64; 3] = pose.try_into().map_err(|_| format!("robot {id}: start is not x, y, theta"))?;
+            Ok((u32::try_from(id).map_err(|_| format!("robot id {id}"))?, pose))
+        })
+        .collect()
+}
+
+impl Swarm {
+    /// A swarm named `name` whose binaries sit in `bin_dir` (the folder of a test's
+    /// `CARGO_BIN_EXE_*`), with the test's own session to listen on [`own_endpoint`](Self::own_endpoint).
+    pub fn new(bin_dir: &Path, name: &str) -> Result<Self, String> {
+        let root = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+        for binary in ["swarm-sim", "swarm-agent", "overhead-cam"] {
+            if !bin_dir.join(binary).exists() {
+                return Err(format!("{} is missing: build the workspace first", bin_dir.join(binary).display()));
+            }
+        }
+        Ok(Swarm {
+            name: name.to_owned(),
+            bin_dir: bin_dir.to_owned(),
+            starts: default_starts(&root)?,
+            root,
+            own_endpoint: free_loopback_endpoint().map_err(|e| e.to_string())?,
+            members: BTreeMap::new(),
+        })
+    }
+
+    /// The endpoint the test's own Zenoh session listens on: every process connects to it.
+    pub fn own_endpoint(&self) -> &str {
+        &self.own_endpoint
+    }
+
+    /// The swarm's name (in every key).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The robots of the default arena.
+    pub fn robots(&self) -> Vec<u32> {
+        self.starts.keys().copied().collect()
+    }
+
+    /// A file of the repository.
+    pub fn repo_file(&self, relative: &str) -> PathBuf {
+        self.root.join(relative)
+    }
+
+    /// Starts `command` as member `name`, listening on a fresh endpoint and connected to the
+    /// test and to every member running.
+    fn start(&mut self, name: &str, mut command: Command) -> Result<(), String> {
+        if self.members.contains_key(name) {
+            return Err(format!("{name} is already running"));
+        }
+        let endpoint = free_loopback_endpoint().map_err(|e| e.to_string())?;
+        command.args(["--listen", &endpoint, "--connect", &self.own_endpoint]);
+        for member in self.members.values() {
+            command.args(["--connect", &member.endpoint]);
+        }
+        let child = TestChild::spawn(name, command).map_err(|e| format!("{name}: {e}"))?;
+        self.members.insert(name.to_owned(), Member { child, endpoint });
+        Ok(())
+    }
+
+    /// `swarm-sim serve` on the default arena at real time for `duration_s` sim seconds, with
+    /// `extra` flags; waits for it to be ready.
+    pub fn start_serve(&mut self, duration_s: f64, extra: &[&str]) -> Result<(), String> {
+        let mut command = Command::new(self.bin_dir.join("swarm-sim"));
+        command.args(["serve", "--swarm", &self.name, "--rate", "1", "--duration-s", &duration_s.to_string()]);
+        command.args(extra);
+        self.start("serve", command)?;
+        self.wait_line("serve", Duration::from_secs(30), |l| l.contains("\"ready\"")).map(|_| ())
+    }
+
+    /// `swarm-agent` for robot `id` with the task config of the default arena, starting from its
+    /// start pose or (`from_camera`) from the overhead camera's first ground truth; waits for it
+    /// to be ready.
+    pub fn start_agent(&mut self, id: u32, from_camera: bool) -> Result<(), String> {
+        let start = *self.starts.get(&id).ok_or(format!("robot {id} is not in the default arena"))?;
+        let mut command = Command::new(self.bin_dir.join("swarm-agent"));
+        command
+            .args(["--id", &id.to_string(), "--hardware", "sim", "--swarm", &self.name, "--config"])
+            .arg(self.root.join("config/agent-task.example.toml"));
+        if !from_camera {
+            command.arg(format!("--start-pose={},{},{}", start[0], start[1], start[2]));
+        }
+        let name = format!("agent {id}");
+        self.start(&name, command)?;
+        self.wait_line(&name, Duration::from_secs(30), |l| l.contains("\"ready\"")).map(|_| ())
+    }
+
+    /// `overhead-cam run --source sim` with the example config. It is ready (prints so) once it
+    /// has registered on the simulator's frames: wait for that with [`wait_line`](Self::wait_line)
+    /// if the test needs it.
+    pub fn start_camera(&mut self) -> Result<(), String> {
+        let mut command = Command::new(self.bin_dir.join("overhead-cam"));
+        command
+            .args(["run", "--config"])
+            .arg(self.root.join("config/overhead-cam.example.toml"))
+            .args(["--source", "sim", "--swarm", &self.name]);
+        self.start("camera", command)
+    }
+
+    /// The next stdout line of member `name` that satisfies `wanted`.
+    pub fn wait_line(&self, name: &str, timeout: Duration, wanted: impl Fn(&str) -> bool) -> Result<String, String> {
+        self.members.get(name).ok_or(format!("no member {name}"))?.child.wait_line(timeout, wanted)
+    }
+
+    /// Sends `signal` to member `name`.
+    pub fn signal(&self, name: &str, signal: i32) -> Result<(), String> {
+        self.members.get(name).ok_or(format!("no member {name}"))?.child.signal(signal)
+    }
+
+    /// SIGKILLs member `name` and forgets it (later members do not connect to it).
+    pub fn kill(&mut self, name: &str) -> Result<(), String> {
+        let mut member = self.members.remove(name).ok_or(format!("no member {name}"))?;
+        member.child.kill();
+        Ok(())
+    }
+
+    /// SIGTERMs member `name`, waits for its final JSON line (`"stopped"`) and its exit, and
+    /// returns that line parsed. A member that does not stop cleanly is an error.
+    pub fn stop(&mut self, name: &str) -> Result<Value, String> {
+        let mut member = self.members.remove(name).ok_or(format!("no member {name}"))?;
+        member.child.signal(libc::SIGTERM)?;
+        let line = member.child.wait_line(Duration::from_secs(30), |l| l.contains("\"stopped\""))?;
+        let status = member.child.wait_exit(Duration::from_secs(15))?;
+        if !status.success() {
+            return Err(format!("{name} exited with {status}"));
+        }
+        let json = line.find('{').map_or("", |at| &line[at..]);
+        serde_json::from_str(json).map_err(|e| format!("{name}: its summary is not JSON ({e}): {line}"))
+    }
+
+    /// Whether member `name` is still running.
+    pub fn running(&mut self, name: &str) -> bool {
+        self.members.get_mut(name).is_some_and(|m| m.child.try_status().is_none())
+    }
+}
+
+/// Checks that every robot of `truth` but those in `except` stands on the formation's ring of
+/// radius `ring_m` around `target` (within 2 cm) facing it (within 4°); panics naming the robot
+/// otherwise.
+pub fn assert_in_formation(truth: &swarm_protocols::TruePoses, target: [f64; 2], ring_m: f64, except: &[u32]) {
+    for robot in truth.robots.iter().filter(|r| !except.contains(&r.robot_id.0)) {
+        let (dx, dy) = (target[0] - robot.pose.x, target[1] - robot.pose.y);
+        let off_ring = (dx.hypot(dy) - ring_m).abs();
+        let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - robot.pose.theta).to_degrees();
+        eprintln!(
+            "robot {}: {:.1} mm off the ring, {facing:.2}° from facing the target",
+            robot.robot_id.0,
+            off_ring * 1e3
+        );
+        assert!(off_ring <= 0.02, "robot {}: {off_ring} m off the ring", robot.robot_id.0);
+        assert!(facing.abs() <= 4.0, "robot {}: {facing}° from facing the target", robot.robot_id.0);
+    }
+}
