@@ -101,10 +101,8 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
                     break;
                 }
             }
-            Received::Swarm(SwarmMessage::Estop(e)) => {
-                if e.engaged && engaged_at.is_none() {
-                    engaged_at = last.as_ref().map(|(t, _)| *t);
-                }
+            Received::Swarm(SwarmMessage::Estop(e)) if e.engaged && engaged_at.is_none() => {
+                engaged_at = last.as_ref().map(|(t, _)| *t);
             }
             _ => {}
         }

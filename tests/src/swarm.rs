@@ -79,6 +79,11 @@ impl Swarm {
         &self.name
     }
 
+    /// A binary of the workspace.
+    pub fn binary(&self, name: &str) -> PathBuf {
+        self.bin_dir.join(name)
+    }
+
     /// The robots of the default arena.
     pub fn robots(&self) -> Vec<u32> {
         self.starts.keys().copied().collect()
@@ -89,9 +94,9 @@ impl Swarm {
         self.root.join(relative)
     }
 
-    /// Starts `command` as member `name`, listening on a fresh endpoint and connected to the
-    /// test and to every member running.
-    fn start(&mut self, name: &str, mut command: Command) -> Result<(), String> {
+    /// Starts `command` (a binary that takes `--listen` and `--connect`) as member `name`,
+    /// listening on a fresh endpoint and connected to the test and to every member running.
+    pub fn start(&mut self, name: &str, mut command: Command) -> Result<(), String> {
         if self.members.contains_key(name) {
             return Err(format!("{name} is already running"));
         }
@@ -196,5 +201,80 @@ pub fn assert_in_formation(truth: &swarm_protocols::TruePoses, target: [f64; 2],
         );
         assert!(off_ring <= 0.02, "robot {}: {off_ring} m off the ring", robot.robot_id.0);
         assert!(facing.abs() <= 4.0, "robot {}: {facing}° from facing the target", robot.robot_id.0);
+    }
+}
+
+/// The test's view of a running swarm over its own Zenoh session: true poses and task messages.
+pub struct Watch<S: swarm_protocols::Subscriber> {
+    swarm: swarm_protocols::SwarmName,
+    truth: S,
+    tasks: S,
+    /// The latest sim time seen, seconds.
+    pub sim_s: f64,
+    /// The latest true poses.
+    pub last_truth: Option<swarm_protocols::TruePoses>,
+}
+
+/// What a watch saw next.
+pub enum Seen {
+    /// True poses (also kept in [`Watch::last_truth`]).
+    Truth,
+    /// A message on a task key.
+    Task(swarm_protocols::SwarmMessage),
+}
+
+impl<S: swarm_protocols::Subscriber> Watch<S> {
+    /// Subscribes `bus` to swarm `name`'s true poses and task keys.
+    pub async fn open<B: swarm_protocols::Bus<Subscriber = S>>(bus: &B, name: &str) -> Result<Self, String> {
+        use swarm_protocols::{Pattern, Topic};
+        let swarm = swarm_protocols::SwarmName::new(name).map_err(|e| e.to_string())?;
+        let truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.map_err(|e| e.to_string())?;
+        let tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await.map_err(|e| e.to_string())?;
+        Ok(Watch { swarm, truth, tasks, sim_s: 0.0, last_truth: None })
+    }
+
+    /// The next true poses or task message, within `timeout` of wall time.
+    pub async fn next(&mut self, timeout: Duration) -> Result<Seen, String> {
+        use swarm_protocols::{decode_on_key, Received, SimMessage};
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            let sample = tokio::select! {
+                s = self.truth.recv() => s,
+                s = self.tasks.recv() => s,
+                _ = tokio::time::sleep_until(deadline) => return Err(format!("nothing within {timeout:?}")),
+            };
+            let sample = sample.ok_or("the session closed")?;
+            match decode_on_key(&self.swarm, &sample.key, &sample.payload) {
+                Ok((_, Received::Sim(SimMessage::TruePoses(t)))) => {
+                    self.sim_s = t.stamp_ns.as_secs_f64();
+                    self.last_truth = Some(t);
+                    return Ok(Seen::Truth);
+                }
+                Ok((_, Received::Swarm(message))) => return Ok(Seen::Task(message)),
+                _ => continue,
+            }
+        }
+    }
+
+    /// Waits (at most `wall_timeout`) for the first `task_done`; returns its sender and term.
+    pub async fn until_done(&mut self, wall_timeout: Duration) -> Result<(u32, u64), String> {
+        let deadline = tokio::time::Instant::now() + wall_timeout;
+        loop {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            if let Seen::Task(swarm_protocols::SwarmMessage::TaskDone(m)) =
+                self.next(left).await.map_err(|e| format!("no task_done: {e}"))?
+            {
+                return Ok((m.robot_id.0, m.term));
+            }
+        }
+    }
+
+    /// Lets `seconds` of sim time pass; returns the true poses then.
+    pub async fn settle(&mut self, seconds: f64) -> Result<swarm_protocols::TruePoses, String> {
+        let until = self.sim_s + seconds;
+        while self.sim_s < until || self.last_truth.is_none() {
+            self.next(Duration::from_secs(10)).await?;
+        }
+        self.last_truth.clone().ok_or_else(|| "no true poses".to_owned())
     }
 }

@@ -30,7 +30,16 @@ struct Counters {
     wheel_readings_not_fused: u64,
     ground_truth: u64,
     ground_truth_not_fused: u64,
+    /// Payloads that do not decode (syntax, size, schema, NaN, covariance, wrong kind for the
+    /// key): by reason in `dropped`.
     malformed: u64,
+    /// Messages whose sender id lies: a payload id that is not its key's, or this robot's own id
+    /// on a message it did not send.
+    spoofed: u64,
+    /// Task messages and probes from a robot outside the configured swarm.
+    unknown_robot: u64,
+    /// Every message refused by the decoder, by reason.
+    dropped: std::collections::BTreeMap<&'static str, u64>,
     wrong_robot: u64,
     out_of_sequence: u64,
     probes: u64,
@@ -46,6 +55,8 @@ struct Counters {
 /// The swarm task, when the config has one.
 struct TaskPart {
     task: TaskLoop,
+    /// The configured swarm.
+    members: Vec<u32>,
     base_from_laser: Pose2,
     range_max_m: f64,
 }
@@ -57,6 +68,10 @@ struct Agent {
     counters: Counters,
     sequences: swarm_protocols::SequenceTracker<Topic>,
     probe_counter: MessageCounter,
+    /// The id of the last probe this process published.
+    last_probe_id: Option<u64>,
+    /// This process's incarnation (in every message it sends).
+    incarnation: u64,
     probe_period_ns: u64,
     next_probe: Stamp,
     clock: Option<Stamp>,
@@ -86,8 +101,15 @@ impl Agent {
         let (topic, received) = match decode_on_key(&self.swarm, &sample.key, &sample.payload) {
             Ok(decoded) => decoded,
             Err(err) => {
-                self.counters.malformed += 1;
-                tracing::warn!(key = %sample.key, "dropped a malformed message: {err}");
+                let kind = err.kind();
+                *self.counters.dropped.entry(kind.as_str()).or_default() += 1;
+                if kind == swarm_protocols::DecodeErrorKind::KeyIdMismatch {
+                    self.counters.spoofed += 1;
+                    tracing::warn!(key = %sample.key, "dropped a spoofed message: {err}");
+                } else {
+                    self.counters.malformed += 1;
+                    tracing::warn!(key = %sample.key, "dropped a malformed message: {err}");
+                }
                 return;
             }
         };
@@ -157,7 +179,20 @@ impl Agent {
                     self.queue_wheel_command(command);
                 }
             }
-            Received::Swarm(SwarmMessage::Probe(probe)) if self.task.is_some() && probe.robot_id != self.id => {
+            Received::Swarm(SwarmMessage::Probe(probe)) if probe.robot_id == self.id => {
+                // Our own probes come back; one we did not send claims our id.
+                let ours = probe.incarnation == self.incarnation
+                    && self.last_probe_id.is_some_and(|last| probe.message_id <= last);
+                if !ours {
+                    self.counters.spoofed += 1;
+                    tracing::warn!(key = %sample.key, "dropped a probe that claims this robot's id");
+                }
+            }
+            Received::Swarm(ref message) if self.is_outsiders(message) => {
+                self.counters.unknown_robot += 1;
+                tracing::warn!(key = %sample.key, robot = message.robot_id().0, "dropped a message from outside the swarm");
+            }
+            Received::Swarm(SwarmMessage::Probe(probe)) if self.task.is_some() => {
                 if !self.sequences.observe(topic, probe.incarnation, probe.message_id).is_fresh() {
                     self.counters.out_of_sequence += 1;
                     return;
@@ -170,6 +205,11 @@ impl Agent {
             }
             Received::Swarm(message) if self.task.is_some() && matches!(topic, Topic::Task(_)) => {
                 if message.robot_id() == self.id {
+                    // Our own messages come back; one of another process claims our id.
+                    if message.sequence().0 != self.incarnation {
+                        self.counters.spoofed += 1;
+                        tracing::warn!(key = %sample.key, "dropped a task message that claims this robot's id");
+                    }
                     return;
                 }
                 let (incarnation, message_id) = message.sequence();
@@ -183,12 +223,18 @@ impl Agent {
                     part.task.on_task_message(&message, now_ms);
                 }
             }
-            Received::Swarm(SwarmMessage::Probe(probe)) if probe.robot_id == self.id => {}
             other => {
                 self.counters.malformed += 1;
                 tracing::warn!(key = %sample.key, "unexpected message: {other:?}");
             }
         }
+    }
+
+    /// Whether a task message or probe comes from a robot outside the configured swarm (only
+    /// with a task: without one the agent listens to no peers).
+    fn is_outsiders(&self, message: &SwarmMessage) -> bool {
+        let peer_message = matches!(message, SwarmMessage::Probe(_)) || message.term().is_some();
+        peer_message && self.task.as_ref().is_some_and(|p| !p.members.contains(&message.robot_id().0))
     }
 
     /// A liveliness change of a peer.
@@ -350,6 +396,7 @@ pub async fn run(
     let mut alive =
         if with_task { Some(bus.watch_liveliness(&Pattern::AllAlive.key_expr(&swarm)).await?) } else { None };
     let incarnation = incarnation_at(Stamp::now_wall_clock());
+    let task_config_members = task.as_ref().map(|t| t.swarm.clone()).unwrap_or_default();
     let task = task.map(|task_config| {
         let task = TaskLoop::new(id, task_config, Default::default(), incarnation, 0);
         let task = if drive_sim {
@@ -357,7 +404,12 @@ pub async fn run(
         } else {
             task
         };
-        TaskPart { task, base_from_laser: config.lidar.base_from_laser, range_max_m: config.lidar.range_max_m }
+        TaskPart {
+            task,
+            members: task_config_members.clone(),
+            base_from_laser: config.lidar.base_from_laser,
+            range_max_m: config.lidar.range_max_m,
+        }
     });
     let probe_key = Topic::Probe(id).key(&swarm);
     let mut agent = Agent {
@@ -367,6 +419,8 @@ pub async fn run(
         counters: Counters::default(),
         sequences: swarm_protocols::SequenceTracker::new(),
         probe_counter: MessageCounter::new(incarnation),
+        last_probe_id: None,
+        incarnation,
         probe_period_ns: (1e9 / probe_rate_hz).round().max(1.0) as u64,
         next_probe: Stamp(0),
         clock: None,
@@ -408,9 +462,11 @@ pub async fn run(
             bus.publish(&key, payload).await?;
         }
         if let Some(probe) = agent.due_probe() {
+            let probe_id = probe.message_id;
             let payload = SwarmMessage::Probe(probe).encode().context("encoding a probe")?;
             bus.publish(&probe_key, payload).await?;
             agent.counters.probes += 1;
+            agent.last_probe_id = Some(probe_id);
         }
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
