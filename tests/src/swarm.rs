@@ -124,11 +124,15 @@ impl Swarm {
     /// start pose or (`from_camera`) from the overhead camera's first ground truth; waits for it
     /// to be ready.
     pub fn start_agent(&mut self, id: u32, from_camera: bool) -> Result<(), String> {
+        let config = self.root.join("config/agent-task.example.toml");
+        self.start_agent_with(id, from_camera, &config)
+    }
+
+    /// [`start_agent`](Self::start_agent) with another config file.
+    pub fn start_agent_with(&mut self, id: u32, from_camera: bool, config: &Path) -> Result<(), String> {
         let start = *self.starts.get(&id).ok_or(format!("robot {id} is not in the default arena"))?;
         let mut command = Command::new(self.bin_dir.join("swarm-agent"));
-        command
-            .args(["--id", &id.to_string(), "--hardware", "sim", "--swarm", &self.name, "--config"])
-            .arg(self.root.join("config/agent-task.example.toml"));
+        command.args(["--id", &id.to_string(), "--hardware", "sim", "--swarm", &self.name, "--config"]).arg(config);
         if !from_camera {
             command.arg(format!("--start-pose={},{},{}", start[0], start[1], start[2]));
         }

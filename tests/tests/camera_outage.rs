@@ -1,0 +1,151 @@
+//! The overhead camera killed for 10 s, with real processes on loopback Zenoh: `swarm-sim serve`
+//! driving the three robots of the default arena along figure-eights at 0.3 m/s,
+//! `overhead-cam --source sim`, and three `swarm-agent`s that start from the camera's ground
+//! truth and fuse it. The camera process is SIGKILLed mid-run and a new one started 10 s later.
+//! Without it the agents keep localizing on wheels and LiDAR (every probe within 3 cm of the
+//! truth); once it is back, its ground truth flows again and the estimates return to the
+//! camera's accuracy (within 5 mm).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::{
+    decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic,
+};
+use swarm_tests::swarm::Swarm;
+
+const BUS_PEER: &str = env!("CARGO_BIN_EXE_bus-peer");
+const DURATION_S: f64 = 42.0;
+const KILL_AT_S: f64 = 12.0;
+const OUTAGE_S: f64 = 10.0;
+/// Judged recovered over this last stretch of the run, sim seconds.
+const RECOVERED_FROM_S: f64 = 34.0;
+
+/// The true pose of one robot at `t`, linearly between the samples around it.
+fn truth_at(history: &[(f64, Pose2)], t: f64) -> Option<Pose2> {
+    let after = history.partition_point(|(s, _)| *s < t);
+    let (t1, p1) = *history.get(after)?;
+    if after == 0 {
+        return (t1 - t <= 1e-6).then_some(p1);
+    }
+    let (t0, p0) = history[after - 1];
+    let a = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+    Some(Pose2::new(p0.x + a * (p1.x - p0.x), p0.y + a * (p1.y - p0.y), p0.theta))
+}
+
+#[derive(Default)]
+struct Errors {
+    before: f64,
+    outage: f64,
+    recovered: f64,
+    probes_in_outage: u64,
+    probes_recovered: u64,
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_agents_keep_localizing_without_the_camera_and_recover_when_it_returns() {
+    let bin_dir = PathBuf::from(BUS_PEER).parent().expect("a folder").to_owned();
+    let name = format!("outage{}", std::process::id());
+    let mut swarm = Swarm::new(&bin_dir, &name).expect("the binaries are built");
+    let key_swarm = SwarmName::new(&name).expect("valid");
+    let bus = ZenohBus::open(&ZenohConfig::loopback(&[swarm.own_endpoint().to_owned()], &[])).await.expect("bus");
+    let mut truth = bus.subscribe(&Topic::SimTruth.key(&key_swarm)).await.expect("truth");
+    let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(&key_swarm)).await.expect("probes");
+    let mut ground_truth = bus.subscribe(&Pattern::AllGroundTruth.key_expr(&key_swarm)).await.expect("gt");
+    // Localization only (no task): every default, no start pose, so each starts from the camera.
+    let config = std::env::temp_dir().join(format!("{name}-agent.toml"));
+    std::fs::write(&config, "# every default; the start pose comes from the camera\n").expect("config");
+    swarm.start_camera().expect("the camera starts");
+    for id in swarm.robots() {
+        swarm.start_agent_with(id, true, &config).expect("the agent starts");
+    }
+    let drive = ["--drive", "figure-eight", "--max-speed-m-s", "0.3", "--drive-after-s", "3"];
+    swarm.start_serve(DURATION_S, &drive).expect("serve starts");
+
+    let mut history: BTreeMap<u32, Vec<(f64, Pose2)>> = BTreeMap::new();
+    let mut errors: BTreeMap<u32, Errors> = BTreeMap::new();
+    // Ground truth received per robot after the camera came back.
+    let mut back: BTreeMap<u32, u64> = BTreeMap::new();
+    let (mut sim_t, mut killed_at, mut restarted_at) = (0.0f64, None::<f64>, None::<f64>);
+    let mut pending: Vec<swarm_protocols::Probe> = Vec::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(DURATION_S * 2.0 + 40.0);
+    while sim_t < DURATION_S - 0.3 {
+        let sample = tokio::select! {
+            s = truth.recv() => s.expect("open"),
+            s = probes.recv() => s.expect("open"),
+            s = ground_truth.recv() => s.expect("open"),
+            _ = tokio::time::sleep_until(deadline) => panic!("the run did not finish in time"),
+        };
+        let Ok((_, received)) = decode_on_key(&key_swarm, &sample.key, &sample.payload) else { continue };
+        match received {
+            Received::Sim(SimMessage::TruePoses(t)) => {
+                sim_t = t.stamp_ns.as_secs_f64();
+                for r in &t.robots {
+                    history.entry(r.robot_id.0).or_default().push((sim_t, r.pose));
+                }
+            }
+            Received::Swarm(SwarmMessage::Probe(p)) => pending.push(p),
+            Received::Swarm(SwarmMessage::GroundTruth(g)) if restarted_at.is_some() => {
+                *back.entry(g.robot_id.0).or_default() += 1;
+            }
+            _ => {}
+        }
+        // Score the probes whose time the truth has reached.
+        pending.retain(|p| {
+            let t = p.stamp_ns.as_secs_f64();
+            let Some(h) = history.get(&p.robot_id.0) else { return true };
+            if h.last().is_none_or(|(last, _)| *last < t) {
+                return true;
+            }
+            let Some(truth) = truth_at(h, t) else { return false };
+            let error = (p.pose.x - truth.x).hypot(p.pose.y - truth.y);
+            let e = errors.entry(p.robot_id.0).or_default();
+            let in_outage = killed_at.is_some_and(|k| t >= k) && restarted_at.is_none_or(|r| t < r + 1.0);
+            if in_outage {
+                e.outage = e.outage.max(error);
+                e.probes_in_outage += 1;
+            } else if t >= RECOVERED_FROM_S {
+                e.recovered = e.recovered.max(error);
+                e.probes_recovered += 1;
+            } else if killed_at.is_none() && t >= 6.0 {
+                e.before = e.before.max(error);
+            }
+            false
+        });
+        if killed_at.is_none() && sim_t >= KILL_AT_S {
+            swarm.kill("camera").expect("kill");
+            killed_at = Some(sim_t);
+            eprintln!("camera killed at {sim_t:.2} s");
+        }
+        if let (Some(k), None) = (killed_at, restarted_at) {
+            if sim_t >= k + OUTAGE_S {
+                swarm.start_camera().expect("the camera starts again");
+                restarted_at = Some(sim_t);
+                eprintln!("camera restarted at {sim_t:.2} s");
+            }
+        }
+    }
+    for id in swarm.robots() {
+        let e = errors.get(&id).expect("probes from every robot");
+        eprintln!(
+            "robot {id}: max error {:.1} mm before, {:.1} mm without the camera ({} probes), {:.1} mm after {RECOVERED_FROM_S} s ({} probes); {} ground truths after the restart",
+            e.before * 1e3,
+            e.outage * 1e3,
+            e.probes_in_outage,
+            e.recovered * 1e3,
+            e.probes_recovered,
+            back.get(&id).copied().unwrap_or(0)
+        );
+        assert!(e.probes_in_outage >= 150, "robot {id}: probes kept coming without the camera");
+        assert!(e.outage <= 0.03, "robot {id}: {} m without the camera", e.outage);
+        assert!(back.get(&id).copied().unwrap_or(0) >= 100, "robot {id}: the camera's ground truth is back");
+        assert!(e.probes_recovered >= 100, "robot {id}");
+        assert!(e.recovered <= 0.005, "robot {id}: {} m after the camera came back", e.recovered);
+        let summary = swarm.stop(&format!("agent {id}")).expect("stops cleanly");
+        assert_eq!(summary["counters"]["malformed"], 0, "{summary}");
+    }
+    std::fs::remove_file(&config).ok();
+    let _ = bus.close().await;
+}
