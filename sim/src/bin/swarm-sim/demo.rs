@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
@@ -18,6 +18,7 @@ use swarm_protocols::{
 };
 use swarm_sim::eval::metrics::{absolute_error, Trajectory};
 
+use crate::launch::{free_endpoint, repo_file, sibling, Processes};
 use crate::load_world;
 
 /// Options of `demo`.
@@ -44,80 +45,6 @@ pub struct DemoArgs {
     /// Swarm name in every key (runs with different names do not hear each other).
     #[arg(long, default_value = "demo")]
     swarm: String,
-}
-
-/// The processes the demo started: stopped (SIGTERM, then SIGKILL) whatever happens.
-struct Processes {
-    children: Vec<(String, Child)>,
-}
-
-impl Processes {
-    fn spawn(&mut self, name: &str, mut command: Command, log: &Path) -> Result<()> {
-        let file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
-        let err = file.try_clone()?;
-        command.stdout(Stdio::from(file)).stderr(Stdio::from(err)).stdin(Stdio::null());
-        let child = command.spawn().with_context(|| format!("starting {name}"))?;
-        self.children.push((name.to_owned(), child));
-        Ok(())
-    }
-
-    /// The first process that has exited, with its status.
-    fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
-        self.children.iter_mut().find_map(|(name, child)| child.try_wait().ok().flatten().map(|s| (name.clone(), s)))
-    }
-
-    fn stop(&mut self) {
-        for (_, child) in &self.children {
-            // SAFETY: kill(2) with a pid we own and a signal number; no memory is touched.
-            unsafe {
-                libc::kill(child.id() as i32, libc::SIGTERM);
-            }
-        }
-        let deadline = Instant::now() + Duration::from_secs(10);
-        for (name, child) in &mut self.children {
-            loop {
-                match child.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
-                    _ => {
-                        tracing::warn!("{name} did not stop on SIGTERM: killing it");
-                        let _ = child.kill();
-                        let _ = child.wait();
-                        break;
-                    }
-                }
-            }
-        }
-        self.children.clear();
-    }
-}
-
-impl Drop for Processes {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
-
-fn free_endpoint() -> Result<String> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
-}
-
-fn sibling(name: &str) -> Result<PathBuf> {
-    let me = std::env::current_exe().context("locating swarm-sim")?;
-    let path = me.with_file_name(name);
-    if !path.exists() {
-        bail!("{} is missing: build the workspace (cargo build --workspace)", path.display());
-    }
-    Ok(path)
-}
-
-fn repo_file(relative: &str) -> Result<PathBuf> {
-    let candidates = [PathBuf::from(relative), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)];
-    candidates
-        .into_iter()
-        .find(|p| p.exists())
-        .with_context(|| format!("{relative} not found (run from the repository)"))
 }
 
 /// One robot's record.
@@ -167,7 +94,7 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
         &task_config,
         format!("probe_rate_hz = 20.0\n\n[task]\nswarm = [{swarm_list}]\ntarget_radius_m = {target_radius}\narena = [{}, {}, {hw}, {hh}]\nrobot_radius_m = 0.1\nstandoff_m = 0.05\nmax_speed_m_s = 0.25\ndrive_sim = true\n", -hw, -hh),
     )?;
-    let mut processes = Processes { children: Vec::new() };
+    let mut processes = Processes::default();
     let started = Instant::now();
     let mut cam = Command::new(sibling("overhead-cam")?);
     cam.args(["run", "--config"]).arg(repo_file("config/overhead-cam.example.toml")?).args([

@@ -2,6 +2,8 @@
 //! `record` drives a scripted trajectory without Zenoh and writes the run to a folder.
 
 mod demo;
+mod launch;
+mod scale;
 mod serve;
 
 use std::path::PathBuf;
@@ -32,6 +34,9 @@ enum Command {
     /// The collaborative-transport scenario, every part a separate process on loopback Zenoh:
     /// serve, the agents, the overhead camera; a report and recordings in the output folder.
     Demo(demo::DemoArgs),
+    /// N agents (localization only, from configured start poses, no camera) against the
+    /// simulator: CPU %, resident memory and probe rate of each, for docs/PERFORMANCE.md.
+    Scale(scale::ScaleArgs),
 }
 
 /// Options of `record`.
@@ -128,5 +133,6 @@ fn main() -> Result<()> {
         Command::Serve(args) => serve::run(args),
         Command::Record(args) => run_record(args),
         Command::Demo(args) => demo::run(args),
+        Command::Scale(args) => scale::run(args),
     }
 }

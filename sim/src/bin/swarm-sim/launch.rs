@@ -1,0 +1,93 @@
+//! Starting and stopping the processes of a multi-process run (the demo, the scale run): log
+//! files, free loopback endpoints, the workspace's binaries, and a stop that always reaps.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+
+/// The processes a launcher started: stopped (SIGTERM, then SIGKILL) whatever happens.
+#[derive(Default)]
+pub struct Processes {
+    children: Vec<(String, Child)>,
+}
+
+impl Processes {
+    /// Starts `command` as `name`, its stdout and stderr to the file `log`.
+    pub fn spawn(&mut self, name: &str, mut command: Command, log: &Path) -> Result<()> {
+        let file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let err = file.try_clone()?;
+        command.stdout(Stdio::from(file)).stderr(Stdio::from(err)).stdin(Stdio::null());
+        let child = command.spawn().with_context(|| format!("starting {name}"))?;
+        self.children.push((name.to_owned(), child));
+        Ok(())
+    }
+
+    /// The process id of `name`.
+    pub fn pid(&self, name: &str) -> Option<u32> {
+        self.children.iter().find(|(n, _)| n == name).map(|(_, c)| c.id())
+    }
+
+    /// The first process that has exited, with its status.
+    pub fn exited(&mut self) -> Option<(String, std::process::ExitStatus)> {
+        self.children.iter_mut().find_map(|(name, child)| child.try_wait().ok().flatten().map(|s| (name.clone(), s)))
+    }
+
+    /// SIGTERM to every process, SIGKILL to those still running 10 s later; all reaped.
+    pub fn stop(&mut self) {
+        for (_, child) in &self.children {
+            // SAFETY: kill(2) with a pid we own and a signal number; no memory is touched.
+            unsafe {
+                libc::kill(child.id() as i32, libc::SIGTERM);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(10);
+        for (name, child) in &mut self.children {
+            loop {
+                match child.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
+                    _ => {
+                        tracing::warn!("{name} did not stop on SIGTERM: killing it");
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        break;
+                    }
+                }
+            }
+        }
+        self.children.clear();
+    }
+}
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// A loopback endpoint on a port that was free a moment ago.
+pub fn free_endpoint() -> Result<String> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
+}
+
+/// A binary of the workspace next to swarm-sim.
+pub fn sibling(name: &str) -> Result<PathBuf> {
+    let me = std::env::current_exe().context("locating swarm-sim")?;
+    let path = me.with_file_name(name);
+    if !path.exists() {
+        bail!("{} is missing: build the workspace (cargo build --workspace)", path.display());
+    }
+    Ok(path)
+}
+
+/// A file of the repository, from the current folder or from the source tree.
+pub fn repo_file(relative: &str) -> Result<PathBuf> {
+    let candidates = [PathBuf::from(relative), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(relative)];
+    candidates
+        .into_iter()
+        .find(|p| p.exists())
+        .with_context(|| format!("{relative} not found (run from the repository)"))
+}
