@@ -3,7 +3,8 @@
 //! camera's first ground truth), and `overhead-cam` with the sim source. It watches the run over
 //! its own Zenoh session, ends when the task is done (or at its time limit, or when a process
 //! fails), stops every process it started, prints a per-robot table and the consensus timeline,
-//! and writes summary.json, TUM trajectories and an SVG plot to the output folder.
+//! and writes summary.json, TUM trajectories, an SVG plot and an MCAP recording (served live to
+//! Foxglove with `--live`) to the output folder.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -18,6 +19,7 @@ use swarm_protocols::{
 };
 use swarm_sim::eval::metrics::{absolute_error, Trajectory};
 
+use crate::foxglove_out::FoxgloveOut;
 use crate::launch::{free_endpoint, repo_file, sibling, Processes};
 use crate::load_world;
 
@@ -36,9 +38,12 @@ pub struct DemoArgs {
     /// Seed of the simulator's random streams.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Serve the Foxglove WebSocket while it runs (not built yet: refused).
+    /// Also serve the Foxglove WebSocket while it runs (open ws://127.0.0.1:PORT in Foxglove).
     #[arg(long)]
     live: bool,
+    /// Port of the live Foxglove WebSocket.
+    #[arg(long, default_value_t = 8765)]
+    live_port: u16,
     /// Give up after this many seconds of wall time.
     #[arg(long, default_value_t = 90.0)]
     timeout_s: f64,
@@ -57,9 +62,6 @@ struct RobotRecord {
 
 /// Runs the demo.
 pub fn run(args: DemoArgs) -> Result<()> {
-    if args.live {
-        bail!("--live (the Foxglove WebSocket) is not built yet (issue 7)");
-    }
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         bail!("--timeout-s must be positive, got {}", args.timeout_s);
     }
@@ -124,6 +126,15 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await?;
     let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?;
     let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?;
+    let mut scans = bus.subscribe(&format!("sim/{swarm}/robot/*/scan")).await?;
+    let recording = out.join("recording.mcap");
+    if recording.exists() {
+        std::fs::remove_file(&recording).with_context(|| format!("replacing {}", recording.display()))?;
+    }
+    let mut fox = FoxgloveOut::open(&recording, &world, &ids, args.live.then_some(args.live_port)).await?;
+    if args.live {
+        println!("demo: live Foxglove WebSocket on ws://127.0.0.1:{}", args.live_port);
+    }
     tokio::time::sleep(Duration::from_secs(2)).await;
     let mut serve = Command::new(std::env::current_exe()?);
     serve.args([
@@ -156,6 +167,7 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
             s = truth.recv() => s,
             s = probes.recv() => s,
             s = tasks.recv() => s,
+            s = scans.recv() => s,
             _ = check.tick() => {
                 if let Some((name, status)) = processes.exited() {
                     break format!("{name} exited ({status})");
@@ -173,12 +185,15 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
                 for r in &t.robots {
                     if let Some(record) = records.get_mut(&r.robot_id.0) {
                         record.truth.push(sim_t, r.pose);
+                        fox.truth(r.robot_id.0, &r.pose, t.stamp_ns);
                     }
                 }
             }
+            Received::Sim(SimMessage::Scan(scan)) => fox.scan(&scan),
             Received::Swarm(SwarmMessage::Probe(p)) => {
                 if let Some(record) = records.get_mut(&p.robot_id.0) {
                     record.estimate.push(p.stamp_ns.as_secs_f64(), p.pose);
+                    fox.estimate(p.robot_id.0, &p.pose, p.stamp_ns);
                     let d = p.covariance.diagonal();
                     record.last_covariance = Some([d[0].sqrt(), d[1].sqrt(), d[2].sqrt().to_degrees()]);
                 }
@@ -190,7 +205,9 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
                 let first = seen_kinds.insert((kind.clone(), from, term), ()).is_none();
                 let interesting = matches!(kind.as_str(), "object_detected" | "task" | "task_successful" | "task_done");
                 if first && interesting {
-                    timeline.push((sim_t, format!("{kind} from robot {from}, term {term}")));
+                    let event = format!("{kind} from robot {from}, term {term}");
+                    fox.event(&event, swarm_protocols::Stamp((sim_t * 1e9) as u64));
+                    timeline.push((sim_t, event));
                 }
                 if let SwarmMessage::TaskSuccessful(m) = &message {
                     if master.is_none_or(|(_, t)| m.term >= t) {
@@ -213,6 +230,7 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let elapsed_s = started.elapsed().as_secs_f64();
     processes.stop();
     let _ = bus.close().await;
+    fox.close()?;
     report(
         &out,
         &records,
@@ -286,7 +304,10 @@ fn report(
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     std::fs::write(out.join("paths.svg"), svg(records, target, world))?;
-    println!("wrote {}/summary.json, robot-*.estimate.tum, robot-*.truth.tum, paths.svg", out.display());
+    println!(
+        "wrote {}/summary.json, robot-*.estimate.tum, robot-*.truth.tum, paths.svg, recording.mcap",
+        out.display()
+    );
     if !completed {
         bail!("the task did not complete ({reason})");
     }
