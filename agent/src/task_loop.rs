@@ -78,7 +78,14 @@ pub struct TaskLoop {
     /// The first step's time: robots not seen at all by `MISSING_AFTER_MS` later are out.
     first_step_ms: Option<u64>,
     missing_checked: bool,
+    /// After a failed formation plan: not again before this time.
+    plan_retry_at_ms: Option<u64>,
+    plan_failures: u64,
 }
+
+/// A formation plan that failed (no collision-free assignment) is tried again this much later
+/// (the robots will have moved, a departed one may be back), milliseconds.
+pub const PLAN_RETRY_MS: u64 = 1_000;
 
 /// A robot of the swarm whose token and probes have not been seen this long after the loop's
 /// first step is counted as departed (it rejoins with its first probe or token), milliseconds.
@@ -123,6 +130,8 @@ impl TaskLoop {
             paused: false,
             first_step_ms: None,
             missing_checked: false,
+            plan_retry_at_ms: None,
+            plan_failures: 0,
         }
     }
 
@@ -262,6 +271,10 @@ impl TaskLoop {
         if !self.node.commanding(now_ms) || self.plans.contains_key(&term) {
             return;
         }
+        // A plan that failed is tried again after a while, not at every step.
+        if self.plan_retry_at_ms.is_some_and(|at| now_ms < at) {
+            return;
+        }
         let Some(object) = self.node.persistent().object else { return };
         let members = self.node.formation().to_vec();
         let mut starts = Vec::with_capacity(members.len());
@@ -287,6 +300,8 @@ impl TaskLoop {
         let Ok(formation) =
             plan(&arena, object, self.config.target_radius_m, &starts, &self.config.formation, &self.config.planner)
         else {
+            self.plan_retry_at_ms = Some(now_ms + PLAN_RETRY_MS);
+            self.plan_failures += 1;
             return;
         };
         let paths: Vec<RobotPath> = members
@@ -370,6 +385,11 @@ impl TaskLoop {
                 }
             }
         }
+    }
+
+    /// Formation plans that failed so far (as master).
+    pub fn plan_failures(&self) -> u64 {
+        self.plan_failures
     }
 
     /// Task messages to publish on this robot's task key.

@@ -76,8 +76,17 @@ pub struct TaskSection {
     pub swarm: Vec<u32>,
     /// The target cylinder's radius, metres.
     pub target_radius_m: Option<f64>,
+    /// How far a fitted circle's radius may be from the target's, metres (keep it under half
+    /// the gap to the robots' radius, or a robot not yet sharing its pose looks like the target).
+    pub radius_tolerance_m: Option<f64>,
     /// The arena's walls (min x, min y, max x, max y), metres.
     pub arena: Option<[f64; 4]>,
+    /// Boxes inside the arena the paths keep clear of, each (min x, min y, max x, max y), metres.
+    #[serde(default)]
+    pub boxes: Vec<[f64; 4]>,
+    /// Posts (cylinders other than the target), each (x, y, radius), metres.
+    #[serde(default)]
+    pub posts: Vec<[f64; 3]>,
     /// Robot radius, metres.
     pub robot_radius_m: Option<f64>,
     /// Gap between the target and the robots in formation, metres.
@@ -160,7 +169,7 @@ impl AgentFile {
         use swarm_consensus::{
             follow::FollowerConfig,
             formation::FormationConfig,
-            paths::{ArenaMap, PlannerConfig},
+            paths::{ArenaMap, Obstacle, PlannerConfig},
         };
         let Some(task) = &self.task else { return Ok(None) };
         let mut swarm = task.swarm.clone();
@@ -172,6 +181,19 @@ impl AgentFile {
         let arena = task.arena.unwrap_or([-1.05, -0.7, 1.05, 0.7]);
         if !(arena.iter().all(|v| v.is_finite()) && arena[0] < arena[2] && arena[1] < arena[3]) {
             bail!("task.arena must be [min_x, min_y, max_x, max_y], got {arena:?}");
+        }
+        let mut obstacles = Vec::new();
+        for b in &task.boxes {
+            if !(b.iter().all(|v| v.is_finite()) && b[0] < b[2] && b[1] < b[3]) {
+                bail!("each of task.boxes must be [min_x, min_y, max_x, max_y], got {b:?}");
+            }
+            obstacles.push(Obstacle::Rect { min: [b[0], b[1]], max: [b[2], b[3]] });
+        }
+        for p in &task.posts {
+            if !(p.iter().all(|v| v.is_finite()) && p[2] > 0.0) {
+                bail!("each of task.posts must be [x, y, radius > 0], got {p:?}");
+            }
+            obstacles.push(Obstacle::Circle { centre: [p[0], p[1]], radius_m: p[2] });
         }
         let robot_radius_m = positive("task.robot_radius_m", task.robot_radius_m, 0.1)?;
         let formation = FormationConfig {
@@ -186,10 +208,10 @@ impl AgentFile {
         Ok(Some(swarm_agent::task_loop::TaskLoopConfig {
             swarm,
             target_radius_m: positive("task.target_radius_m", task.target_radius_m, 0.055)?,
-            radius_tolerance_m: 0.02,
+            radius_tolerance_m: positive("task.radius_tolerance_m", task.radius_tolerance_m, 0.02)?,
             peer_gate_m: robot_radius_m + 0.02,
             sightings: 3,
-            arena: ArenaMap { bounds: arena, obstacles: Vec::new() },
+            arena: ArenaMap { bounds: arena, obstacles },
             formation,
             planner: PlannerConfig::default(),
             follower,

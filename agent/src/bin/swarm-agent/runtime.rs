@@ -329,6 +329,7 @@ impl Agent {
                 "done": p.task.node().done(),
                 "object": p.task.node().persistent().object,
                 "follow": p.task.status().map(|s| format!("{s:?}")),
+                "plan_failures": p.task.plan_failures(),
             })),
         })
     }

@@ -19,6 +19,7 @@ use swarm_protocols::{
 };
 use swarm_sim::eval::metrics::{absolute_error, Trajectory};
 
+use crate::demo_config::{self, task_config as task_config_for};
 use crate::foxglove_out::FoxgloveOut;
 use crate::launch::{free_endpoint, repo_file, sibling, Processes};
 use crate::load_world;
@@ -87,19 +88,17 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let target = world.cylinders.iter().find(|c| c.target).map(|c| c.circle);
     let (sim_ep, cam_ep) = (free_endpoint()?, free_endpoint()?);
     let agent_eps: Vec<String> = ids.iter().map(|_| free_endpoint()).collect::<Result<_>>()?;
-    // The agents' task config for this swarm.
+    // The agents' task config and the camera's config for this world.
     let task_config = out.join("agent-task.toml");
-    let swarm_list = ids.iter().map(|id| id.to_string()).collect::<Vec<_>>().join(", ");
-    let (hw, hh) = (world.width_m / 2.0, world.height_m / 2.0);
-    let target_radius = target.map_or(0.055, |t| t.radius_m);
-    std::fs::write(
-        &task_config,
-        format!("probe_rate_hz = 20.0\n\n[task]\nswarm = [{swarm_list}]\ntarget_radius_m = {target_radius}\narena = [{}, {}, {hw}, {hh}]\nrobot_radius_m = 0.1\nstandoff_m = 0.05\nmax_speed_m_s = 0.25\ndrive_sim = true\n", -hw, -hh),
-    )?;
+    std::fs::write(&task_config, task_config_for(&world, &ids))?;
+    let camera_config = out.join("overhead-cam.toml");
+    let example = repo_file("config/overhead-cam.example.toml")?;
+    let calibration = repo_file("config/overhead-cam-sim.yml")?.canonicalize()?;
+    std::fs::write(&camera_config, demo_config::camera_config(&example, &calibration, &world, &ids)?)?;
     let mut processes = Processes::default();
     let started = Instant::now();
     let mut cam = Command::new(sibling("overhead-cam")?);
-    cam.args(["run", "--config"]).arg(repo_file("config/overhead-cam.example.toml")?).args([
+    cam.args(["run", "--config"]).arg(&camera_config).args([
         "--source",
         "sim",
         "--swarm",
@@ -145,6 +144,8 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
         &args.seed.to_string(),
         "--duration-s",
         &(args.timeout_s + 5.0).to_string(),
+        "--robots",
+        &ids.len().to_string(),
         "--listen",
         &sim_ep,
     ]);

@@ -2,6 +2,7 @@
 //! `record` drives a scripted trajectory without Zenoh and writes the run to a folder.
 
 mod demo;
+mod demo_config;
 mod foxglove_out;
 mod launch;
 mod scale;

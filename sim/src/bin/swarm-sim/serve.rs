@@ -43,6 +43,9 @@ pub struct ServeArgs {
     /// With --drive: hold the robots still for this many sim seconds first.
     #[arg(long, default_value_t = 0.0)]
     drive_after_s: f64,
+    /// Simulate only the world's first N robots (the others are left out of the arena).
+    #[arg(long)]
+    robots: Option<usize>,
     /// Stop after this many sim seconds (default: run until SIGINT or SIGTERM).
     #[arg(long)]
     duration_s: Option<f64>,
@@ -87,7 +90,13 @@ pub fn run(args: ServeArgs) -> Result<()> {
 
 async fn serve(args: ServeArgs) -> Result<()> {
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
-    let (world, source) = load_world(args.world.as_ref())?;
+    let (mut world, source) = load_world(args.world.as_ref())?;
+    if let Some(n) = args.robots {
+        if n == 0 || n > world.robots.len() {
+            bail!("--robots {n}: {} has {} robots", world.name, world.robots.len());
+        }
+        world.robots.truncate(n);
+    }
     let incarnation = incarnation_at(Stamp::now_wall_clock());
     let config = SimConfig { seed: args.seed, incarnation, ..SimConfig::default() };
     let mut driver = match args.drive {
