@@ -434,6 +434,8 @@ pub async fn run(
         serde_json::json!({"event": "ready", "robot": id.0, "probe_key": probe_key, "probe_rate_hz": probe_rate_hz, "zenoh_id": bus.id()})
     );
     tracing::info!(robot = id.0, probe_rate_hz, "agent running");
+    let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
+        .context("installing the SIGINT handler")?;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("installing the SIGTERM handler")?;
     let end = args.duration_s.map(|s| Stamp((s * 1e9) as u64));
@@ -454,7 +456,7 @@ pub async fn run(
                 }
                 continue;
             }
-            _ = tokio::signal::ctrl_c() => break "SIGINT",
+            _ = sigint.recv() => break "SIGINT",
             _ = sigterm.recv() => break "SIGTERM",
         };
         let Some(sample) = sample else { break "the Zenoh session closed" };

@@ -181,6 +181,8 @@ async fn serve(
     // Ready once registered.
     let started = Instant::now();
     let deadline = args.duration_s.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
+    let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
+        .context("installing the SIGINT handler")?;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("installing the SIGTERM handler")?;
     let sleep_until = |d: Option<tokio::time::Instant>| async move {
@@ -227,7 +229,7 @@ async fn serve(
                     counters.dropped_busy.load(Ordering::Relaxed)
                 );
             }
-            _ = tokio::signal::ctrl_c() => break "SIGINT",
+            _ = sigint.recv() => break "SIGINT",
             _ = sigterm.recv() => break "SIGTERM",
             _ = sleep_until(deadline) => break "duration",
         }

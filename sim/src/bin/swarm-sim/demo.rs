@@ -19,6 +19,8 @@ use swarm_protocols::{
 };
 use swarm_sim::eval::metrics::{absolute_error, Trajectory};
 
+use tokio::signal::unix::{signal, SignalKind};
+
 use crate::demo_config::{self, task_config as task_config_for};
 use crate::foxglove_out::FoxgloveOut;
 use crate::launch::{free_endpoint, repo_file, sibling, Processes};
@@ -82,6 +84,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
 }
 
 async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> Result<()> {
+    // Signals are caught from the start: whenever one comes, the processes below are stopped.
+    let (mut sigint, mut sigterm) = (signal(SignalKind::interrupt())?, signal(SignalKind::terminate())?);
     let swarm_name = args.swarm.as_str();
     let swarm = SwarmName::new(swarm_name).with_context(|| format!("--swarm {swarm_name:?}"))?;
     let ids: Vec<u32> = world.robots.iter().take(args.robots).map(|r| r.id.0).collect();
@@ -134,7 +138,12 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     if args.live {
         println!("demo: live Foxglove WebSocket on ws://127.0.0.1:{}", args.live_port);
     }
-    tokio::time::sleep(Duration::from_secs(2)).await;
+    // The agents and the camera come up before the simulator starts.
+    tokio::select! {
+        _ = tokio::time::sleep(Duration::from_secs(2)) => {}
+        _ = sigint.recv() => bail!("interrupted (SIGINT) while starting"),
+        _ = sigterm.recv() => bail!("stopped (SIGTERM) while starting"),
+    }
     let mut serve = Command::new(std::env::current_exe()?);
     serve.args([
         "serve",
@@ -175,7 +184,8 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
                 }
                 continue;
             }
-            _ = tokio::signal::ctrl_c() => break "SIGINT".to_owned(),
+            _ = sigint.recv() => break "SIGINT".to_owned(),
+            _ = sigterm.recv() => break "SIGTERM".to_owned(),
             _ = tokio::time::sleep_until(deadline) => break format!("time limit of {} s", args.timeout_s),
         };
         let Some(sample) = sample else { break "the Zenoh session closed".to_owned() };

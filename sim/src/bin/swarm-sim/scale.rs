@@ -18,6 +18,7 @@ use swarm_protocols::{
     decode_on_key, Bus, Liveliness, LivelinessWatcher, Pattern, Received, Subscriber, SwarmMessage, SwarmName,
 };
 use swarm_sim::world::World;
+use tokio::signal::unix::{signal, SignalKind};
 
 use crate::launch::{free_endpoint, sibling, Processes};
 
@@ -112,6 +113,8 @@ pub fn run(args: ScaleArgs) -> Result<()> {
 }
 
 async fn scale(args: ScaleArgs, out: PathBuf) -> Result<()> {
+    // Signals are caught from the start, so that the processes below are always stopped.
+    let (mut sigint, mut sigterm) = (signal(SignalKind::interrupt())?, signal(SignalKind::terminate())?);
     let swarm = SwarmName::new(&args.swarm).with_context(|| format!("--swarm {:?}", args.swarm))?;
     let world_path = out.join("world.toml");
     std::fs::write(&world_path, grid_world(args.robots))?;
@@ -228,7 +231,8 @@ async fn scale(args: ScaleArgs, out: PathBuf) -> Result<()> {
                     break;
                 }
             }
-            _ = tokio::signal::ctrl_c() => bail!("interrupted (SIGINT)"),
+            _ = sigint.recv() => bail!("interrupted (SIGINT)"),
+            _ = sigterm.recv() => bail!("stopped (SIGTERM)"),
         }
     }
     let window_s = window_started.map_or(args.seconds, |w| w.elapsed().as_secs_f64());

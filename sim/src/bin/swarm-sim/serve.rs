@@ -156,6 +156,8 @@ async fn serve(args: ServeArgs) -> Result<()> {
     );
     tracing::info!(world = %world_name, rate = args.rate, ?robots, "serving");
 
+    let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
+        .context("installing the SIGINT handler")?;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("installing the SIGTERM handler")?;
     let started = Instant::now();
@@ -168,7 +170,7 @@ async fn serve(args: ServeArgs) -> Result<()> {
     let stop_reason = loop {
         tokio::select! {
             _ = ticker.tick() => {}
-            _ = tokio::signal::ctrl_c() => break "SIGINT",
+            _ = sigint.recv() => break "SIGINT",
             _ = sigterm.recv() => break "SIGTERM",
         }
         while let Ok(command) = command_rx.try_recv() {
