@@ -213,12 +213,14 @@ pub fn plan(
     config: &FormationConfig,
     planner: &crate::paths::PlannerConfig,
 ) -> Result<FormationPlan, crate::paths::PlanError> {
-    use crate::paths::{plan_formation, plan_path, Obstacle, PlanError};
+    use crate::paths::{plan_formation, FreeGrid, Obstacle, PlanError};
     let n = starts.len();
     let mut map = map.clone();
     map.obstacles.push(Obstacle::Circle { centre: object, radius_m: object_radius_m });
     let r = config.robot_radius_m;
     let ring = object_radius_m + config.standoff_m + r;
+    // One grid for every robot-to-slot path of every rotation.
+    let grid = FreeGrid::new(&map, r, &[], planner);
     // (total travel, slots, assignment, travel matrix) per feasible ring rotation.
     type Candidate = (f64, Vec<Slot>, Vec<usize>, Vec<Vec<f64>>);
     let mut candidates: Vec<Candidate> = Vec::new();
@@ -231,7 +233,7 @@ pub fn plan(
         let mut travel = vec![vec![f64::INFINITY; n]; n];
         for (i, start) in starts.iter().enumerate() {
             for (j, slot) in candidate.iter().enumerate() {
-                if let Some(path) = plan_path(&map, r, *start, [slot.x, slot.y], &[], planner) {
+                if let Some(path) = grid.path(*start, [slot.x, slot.y]) {
                     travel[i][j] = path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
                 }
             }

@@ -23,6 +23,13 @@ pub enum Obstacle {
         /// Upper corner, metres.
         max: [f64; 2],
     },
+    /// A thin wall from `a` to `b` (an edge of any polygon: an L-shaped wall is its edges).
+    Segment {
+        /// One end, metres.
+        a: [f64; 2],
+        /// The other end, metres.
+        b: [f64; 2],
+    },
 }
 
 impl Obstacle {
@@ -38,6 +45,16 @@ impl Obstacle {
                 } else {
                     dx.max(0.0).hypot(dy.max(0.0))
                 }
+            }
+            Obstacle::Segment { a, b } => {
+                let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
+                let length2 = ux * ux + uy * uy;
+                let t = if length2 > 0.0 {
+                    (((p[0] - a[0]) * ux + (p[1] - a[1]) * uy) / length2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                (p[0] - a[0] - t * ux).hypot(p[1] - a[1] - t * uy)
             }
         }
     }
@@ -196,6 +213,127 @@ fn segment_clear(map: &ArenaMap, discs: &[Obstacle], a: [f64; 2], b: [f64; 2], n
     })
 }
 
+/// The free cells of the arena's grid for a disc of one radius: computed once, searched for
+/// many paths (the formation planner asks for every robot and slot of every ring rotation).
+pub struct FreeGrid<'a> {
+    map: &'a ArenaMap,
+    radius: f64,
+    discs: &'a [Obstacle],
+    config: &'a PlannerConfig,
+    origin: [f64; 2],
+    cell_m: f64,
+    width: usize,
+    height: usize,
+    free: Vec<bool>,
+}
+
+impl<'a> FreeGrid<'a> {
+    /// The grid of `map` where a disc of `radius` keeps `config.margin_m` from every wall,
+    /// obstacle and disc of `discs`.
+    pub fn new(map: &'a ArenaMap, radius: f64, discs: &'a [Obstacle], config: &'a PlannerConfig) -> Self {
+        let [x0, y0, x1, y1] = map.bounds;
+        let r = config.resolution_m;
+        let (width, height) = (((x1 - x0) / r).ceil().max(1.0) as usize, ((y1 - y0) / r).ceil().max(1.0) as usize);
+        let needed = radius + config.margin_m;
+        let mut grid =
+            FreeGrid { map, radius, discs, config, origin: [x0, y0], cell_m: r, width, height, free: Vec::new() };
+        grid.free = (0..width * height)
+            .map(|c| {
+                let p = grid.centre(c);
+                map.clearance(p) >= needed && discs.iter().all(|d| d.distance(p) >= needed)
+            })
+            .collect();
+        grid
+    }
+
+    fn centre(&self, c: usize) -> [f64; 2] {
+        let r = self.cell_m;
+        [self.origin[0] + ((c % self.width) as f64 + 0.5) * r, self.origin[1] + ((c / self.width) as f64 + 0.5) * r]
+    }
+
+    fn cell_of(&self, p: [f64; 2]) -> usize {
+        let r = self.cell_m;
+        let cx = (((p[0] - self.origin[0]) / r).floor().max(0.0) as usize).min(self.width - 1);
+        let cy = (((p[1] - self.origin[1]) / r).floor().max(0.0) as usize).min(self.height - 1);
+        cy * self.width + cx
+    }
+
+    /// A shortest path from `start` to `goal` over the free cells, shortened by line of sight,
+    /// as waypoints.
+    pub fn path(&self, start: [f64; 2], goal: [f64; 2]) -> Option<Vec<[f64; 2]>> {
+        let (map, radius, discs, config) = (self.map, self.radius, self.discs, self.config);
+        let (w, h, r) = (self.width, self.height, self.cell_m);
+        let free = &self.free;
+        let (from, to) = (self.cell_of(start), self.cell_of(goal));
+        let goal_centre = self.centre(to);
+        let heuristic = |c: usize| {
+            let p = self.centre(c);
+            (p[0] - goal_centre[0]).hypot(p[1] - goal_centre[1])
+        };
+        let mut cost = vec![f64::INFINITY; w * h];
+        let mut came = vec![usize::MAX; w * h];
+        let mut open = BinaryHeap::new();
+        cost[from] = 0.0;
+        open.push(Open { f: heuristic(from), cell: from });
+        while let Some(Open { cell, .. }) = open.pop() {
+            if cell == to {
+                break;
+            }
+            let (cx, cy) = ((cell % w) as isize, (cell / w) as isize);
+            for (dx, dy) in [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
+                let (nx, ny) = (cx + dx, cy + dy);
+                if nx < 0 || ny < 0 || nx >= w as isize || ny >= h as isize {
+                    continue;
+                }
+                let next = ny as usize * w + nx as usize;
+                // The start and goal cells are allowed: the robot is already there or is sent there.
+                if !free[next] && next != to {
+                    continue;
+                }
+                // Diagonal steps must not cut a blocked corner.
+                if dx != 0 && dy != 0 && (!free[cy as usize * w + nx as usize] || !free[ny as usize * w + cx as usize])
+                {
+                    continue;
+                }
+                let step = if dx != 0 && dy != 0 { r * std::f64::consts::SQRT_2 } else { r };
+                let candidate = cost[cell] + step;
+                if candidate < cost[next] {
+                    cost[next] = candidate;
+                    came[next] = cell;
+                    open.push(Open { f: candidate + heuristic(next), cell: next });
+                }
+            }
+        }
+        if !cost[to].is_finite() {
+            return None;
+        }
+        let mut cells = vec![to];
+        while let Some(&last) = cells.last() {
+            if last == from {
+                break;
+            }
+            cells.push(came[last]);
+        }
+        cells.reverse();
+        let mut raw: Vec<[f64; 2]> = vec![start];
+        raw.extend(cells.iter().skip(1).take(cells.len().saturating_sub(2)).map(|&c| self.centre(c)));
+        raw.push(goal);
+        // Line of sight: from each kept point jump to the farthest one visible.
+        let sweep = radius + config.margin_m / 2.0;
+        let mut path = vec![start];
+        let mut i = 0;
+        while i + 1 < raw.len() {
+            let mut j = raw.len() - 1;
+            while j > i + 1 && !segment_clear(map, discs, raw[i], raw[j], sweep, r / 2.0) {
+                j -= 1;
+            }
+            path.push(raw[j]);
+            i = j;
+        }
+        Some(path)
+    }
+}
+
 /// A shortest path for a disc of `radius` from `start` to `goal` that also keeps clear of
 /// `discs` (robots parked on the way), as waypoints.
 pub fn plan_path(
@@ -206,87 +344,7 @@ pub fn plan_path(
     discs: &[Obstacle],
     config: &PlannerConfig,
 ) -> Option<Vec<[f64; 2]>> {
-    let [x0, y0, x1, y1] = map.bounds;
-    let r = config.resolution_m;
-    let (w, h) = (((x1 - x0) / r).ceil() as usize, ((y1 - y0) / r).ceil() as usize);
-    let centre = |c: usize| [x0 + ((c % w) as f64 + 0.5) * r, y0 + ((c / w) as f64 + 0.5) * r];
-    let cell_of = |p: [f64; 2]| {
-        let cx = (((p[0] - x0) / r).floor().max(0.0) as usize).min(w - 1);
-        let cy = (((p[1] - y0) / r).floor().max(0.0) as usize).min(h - 1);
-        cy * w + cx
-    };
-    let needed = radius + config.margin_m;
-    let free: Vec<bool> = (0..w * h)
-        .map(|c| {
-            let p = centre(c);
-            map.clearance(p) >= needed && discs.iter().all(|d| d.distance(p) >= needed)
-        })
-        .collect();
-    let (from, to) = (cell_of(start), cell_of(goal));
-    let heuristic = |c: usize| {
-        let (p, q) = (centre(c), centre(to));
-        (p[0] - q[0]).hypot(p[1] - q[1])
-    };
-    let mut cost = vec![f64::INFINITY; w * h];
-    let mut came = vec![usize::MAX; w * h];
-    let mut open = BinaryHeap::new();
-    cost[from] = 0.0;
-    open.push(Open { f: heuristic(from), cell: from });
-    while let Some(Open { cell, .. }) = open.pop() {
-        if cell == to {
-            break;
-        }
-        let (cx, cy) = ((cell % w) as isize, (cell / w) as isize);
-        for (dx, dy) in [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)] {
-            let (nx, ny) = (cx + dx, cy + dy);
-            if nx < 0 || ny < 0 || nx >= w as isize || ny >= h as isize {
-                continue;
-            }
-            let next = ny as usize * w + nx as usize;
-            // The start and goal cells are allowed: the robot is already there or is sent there.
-            if !free[next] && next != to {
-                continue;
-            }
-            // Diagonal steps must not cut a blocked corner.
-            if dx != 0 && dy != 0 && (!free[cy as usize * w + nx as usize] || !free[ny as usize * w + cx as usize]) {
-                continue;
-            }
-            let step = if dx != 0 && dy != 0 { r * std::f64::consts::SQRT_2 } else { r };
-            let candidate = cost[cell] + step;
-            if candidate < cost[next] {
-                cost[next] = candidate;
-                came[next] = cell;
-                open.push(Open { f: candidate + heuristic(next), cell: next });
-            }
-        }
-    }
-    if !cost[to].is_finite() {
-        return None;
-    }
-    let mut cells = vec![to];
-    while let Some(&last) = cells.last() {
-        if last == from {
-            break;
-        }
-        cells.push(came[last]);
-    }
-    cells.reverse();
-    let mut raw: Vec<[f64; 2]> = vec![start];
-    raw.extend(cells.iter().skip(1).take(cells.len().saturating_sub(2)).map(|&c| centre(c)));
-    raw.push(goal);
-    // Line of sight: from each kept point jump to the farthest one visible.
-    let sweep = radius + config.margin_m / 2.0;
-    let mut path = vec![start];
-    let mut i = 0;
-    while i + 1 < raw.len() {
-        let mut j = raw.len() - 1;
-        while j > i + 1 && !segment_clear(map, discs, raw[i], raw[j], sweep, r / 2.0) {
-            j -= 1;
-        }
-        path.push(raw[j]);
-        i = j;
-    }
-    Some(path)
+    FreeGrid::new(map, radius, discs, config).path(start, goal)
 }
 
 /// Paths for every robot from its start to its goal, each departing when its whole way is clear

@@ -238,7 +238,8 @@ pub enum Identity {
 
 /// Tells a circle (in the world frame) apart: a peer when a peer's shared pose lies within
 /// `peer_gate_m` of its centre, the target when its radius matches `target_radius_m` within
-/// three standard deviations (and `radius_tolerance_m`), something else otherwise.
+/// `radius_tolerance_m` less one standard deviation of the fit (an uncertain fit, of a thin post
+/// seen from afar say, must not pass for the target), something else otherwise.
 pub fn classify(
     centre_in_world: [f64; 2],
     circle: &Circle,
@@ -252,7 +253,7 @@ pub fn classify(
     {
         return Identity::Peer(*id);
     }
-    let allowed = radius_tolerance_m.max(3.0 * circle.radius_variance.sqrt());
+    let allowed = radius_tolerance_m - circle.radius_variance.sqrt();
     if (circle.radius_m - target_radius_m).abs() <= allowed {
         Identity::Target
     } else {

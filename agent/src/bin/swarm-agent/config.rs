@@ -87,6 +87,9 @@ pub struct TaskSection {
     /// Posts (cylinders other than the target), each (x, y, radius), metres.
     #[serde(default)]
     pub posts: Vec<[f64; 3]>,
+    /// Thin walls, each (x1, y1, x2, y2), metres: the edges of any other obstacle.
+    #[serde(default)]
+    pub walls: Vec<[f64; 4]>,
     /// Robot radius, metres.
     pub robot_radius_m: Option<f64>,
     /// Gap between the target and the robots in formation, metres.
@@ -188,6 +191,12 @@ impl AgentFile {
                 bail!("each of task.boxes must be [min_x, min_y, max_x, max_y], got {b:?}");
             }
             obstacles.push(Obstacle::Rect { min: [b[0], b[1]], max: [b[2], b[3]] });
+        }
+        for w in &task.walls {
+            if !w.iter().all(|v| v.is_finite()) {
+                bail!("each of task.walls must be [x1, y1, x2, y2], got {w:?}");
+            }
+            obstacles.push(Obstacle::Segment { a: [w[0], w[1]], b: [w[2], w[3]] });
         }
         for p in &task.posts {
             if !(p.iter().all(|v| v.is_finite()) && p[2] > 0.0) {

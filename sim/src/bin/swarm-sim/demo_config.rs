@@ -30,16 +30,22 @@ pub fn task_config(world: &World, ids: &[u32]) -> String {
     let gap = others.map(|r| (r - target_radius).abs()).fold(f64::INFINITY, f64::min);
     let tolerance = (0.45 * gap).clamp(0.003, 0.02);
     let list = |items: Vec<String>| items.join(", ");
-    let boxes: Vec<String> = world
-        .obstacles
-        .iter()
-        .map(|o| {
-            let (xs, ys) = (o.polygon.iter().map(|p| p.x), o.polygon.iter().map(|p| p.y));
-            let (x0, x1) = (xs.clone().fold(f64::INFINITY, f64::min), xs.fold(f64::NEG_INFINITY, f64::max));
-            let (y0, y1) = (ys.clone().fold(f64::INFINITY, f64::min), ys.fold(f64::NEG_INFINITY, f64::max));
-            format!("[{x0}, {y0}, {x1}, {y1}]")
-        })
-        .collect();
+    // Axis-aligned rectangles as boxes; any other outline as its edges.
+    let (mut boxes, mut walls) = (Vec::new(), Vec::new());
+    for o in &world.obstacles {
+        let (xs, ys) = (o.polygon.iter().map(|p| p.x), o.polygon.iter().map(|p| p.y));
+        let (x0, x1) = (xs.clone().fold(f64::INFINITY, f64::min), xs.fold(f64::NEG_INFINITY, f64::max));
+        let (y0, y1) = (ys.clone().fold(f64::INFINITY, f64::min), ys.fold(f64::NEG_INFINITY, f64::max));
+        let on_box = |p: &swarm_protocols::Point2| (p.x == x0 || p.x == x1) && (p.y == y0 || p.y == y1);
+        if o.polygon.len() == 4 && o.polygon.iter().all(on_box) {
+            boxes.push(format!("[{x0}, {y0}, {x1}, {y1}]"));
+        } else {
+            for (i, a) in o.polygon.iter().enumerate() {
+                let b = &o.polygon[(i + 1) % o.polygon.len()];
+                walls.push(format!("[{}, {}, {}, {}]", a.x, a.y, b.x, b.y));
+            }
+        }
+    }
     let posts: Vec<String> = world
         .cylinders
         .iter()
@@ -47,13 +53,14 @@ pub fn task_config(world: &World, ids: &[u32]) -> String {
         .map(|c| format!("[{}, {}, {}]", c.circle.center.x, c.circle.center.y, c.circle.radius_m))
         .collect();
     format!(
-        "# Written by swarm-sim demo for {name}.\nprobe_rate_hz = 20.0\n\n[task]\nswarm = [{swarm}]\ntarget_radius_m = {target_radius}\nradius_tolerance_m = {tolerance:.4}\narena = [{x0}, {y0}, {hw}, {hh}]\n# Obstacles as their bounding boxes.\nboxes = [{boxes}]\nposts = [{posts}]\nrobot_radius_m = 0.1\nstandoff_m = 0.05\nmax_speed_m_s = 0.25\ndrive_sim = true\n",
+        "# Written by swarm-sim demo for {name}.\nprobe_rate_hz = 20.0\n\n[task]\nswarm = [{swarm}]\ntarget_radius_m = {target_radius}\nradius_tolerance_m = {tolerance:.4}\narena = [{x0}, {y0}, {hw}, {hh}]\nboxes = [{boxes}]\nposts = [{posts}]\nwalls = [{walls}]\nrobot_radius_m = 0.1\nstandoff_m = 0.05\nmax_speed_m_s = 0.25\ndrive_sim = true\n",
         name = world.name,
         swarm = list(ids.iter().map(u32::to_string).collect()),
         x0 = -hw,
         y0 = -hh,
         boxes = list(boxes),
         posts = list(posts),
+        walls = list(walls),
     )
 }
 
@@ -144,7 +151,9 @@ mod tests {
         assert!((scale - height / BASE_HEIGHT_M).abs() < 1e-12);
         let task = task_config(&cluttered, &[1, 2, 3]);
         let parsed: Value = task.parse().expect("TOML");
-        assert_eq!(parsed["task"]["boxes"].as_array().expect("boxes").len(), cluttered.obstacles.len());
+        // The L-shaped wall goes in as its six edges, the three rectangles as boxes.
+        assert_eq!(parsed["task"]["boxes"].as_array().expect("boxes").len(), cluttered.obstacles.len() - 1);
+        assert_eq!(parsed["task"]["walls"].as_array().expect("walls").len(), 6);
         assert_eq!(parsed["task"]["posts"].as_array().expect("posts").len(), cluttered.cylinders.len() - 1);
     }
 }
