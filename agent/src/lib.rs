@@ -10,6 +10,7 @@
 
 pub mod ax12w;
 pub mod control;
+pub mod dynamixel;
 pub mod encoders;
 pub mod fusion;
 pub mod kinematics;
