@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 
 use swarm_consensus::follow::{FollowStatus, FollowerConfig, PathFollower, Twist};
 use swarm_consensus::formation::{plan, FormationConfig};
-use swarm_consensus::paths::{ArenaMap, Obstacle, PlannerConfig};
+use swarm_consensus::paths::{ArenaMap, FreeGrid, Obstacle, PlannerConfig};
 use swarm_consensus::peers::{GoneReason, PeerConfig, PeerEvent, PeerTable};
 use swarm_consensus::task::{Command, Persistent, State, TaskConfig, TaskNode};
 use swarm_consensus::wire::{from_wire, to_wire, Outgoing};
@@ -49,6 +49,21 @@ pub struct TaskLoopConfig {
     pub peers: PeerConfig,
     /// Detector parameters.
     pub detector: CylinderConfig,
+    /// With no target known this long after the first step, the robot searches for it
+    /// (milliseconds; `None`: it waits where it stands).
+    pub search_after_ms: Option<u64>,
+}
+
+/// Search waypoints lie on a grid of this pitch over the arena's free floor, metres.
+pub const SEARCH_PITCH_M: f64 = 0.6;
+/// A search waypoint counts as seen once the robot has been this close to it, metres.
+pub const SEARCH_SEEN_M: f64 = 0.35;
+
+/// The robot's search for the target: the waypoints still to visit and the leg driven now.
+#[derive(Debug)]
+struct Search {
+    unseen: Vec<[f64; 2]>,
+    leg: Option<PathFollower>,
 }
 
 /// One robot's task loop.
@@ -81,6 +96,7 @@ pub struct TaskLoop {
     /// After a failed formation plan: not again before this time.
     plan_retry_at_ms: Option<u64>,
     plan_failures: u64,
+    search: Option<Search>,
 }
 
 /// A formation plan that failed (no collision-free assignment) is tried again this much later
@@ -132,6 +148,7 @@ impl TaskLoop {
             missing_checked: false,
             plan_retry_at_ms: None,
             plan_failures: 0,
+            search: None,
         }
     }
 
@@ -357,6 +374,11 @@ impl TaskLoop {
                 self.node.on_arrived(status == FollowStatus::Arrived, now_ms);
             }
         }
+        if self.driving.is_none() {
+            if let Some(t) = self.search_step(pose, covariance, now_ms, stamp, dt_s) {
+                twist = t;
+            }
+        }
         let term = self.node.term();
         let paths = self.plans.get(&term).cloned().unwrap_or_default();
         let outgoing = Outgoing { stamp, object_estimate: self.object_estimate, paths: &paths };
@@ -385,6 +407,82 @@ impl TaskLoop {
                 }
             }
         }
+    }
+
+    /// While no target is known (and `search_after_ms` has passed): drive from one unseen
+    /// waypoint of the arena's floor to the nearest next, planned around the walls, obstacles
+    /// and the peers where they were last seen. Returns the twist, or `None` when not
+    /// searching (the search ends for good once a target is known).
+    fn search_step(
+        &mut self,
+        pose: &Pose2,
+        covariance: &[[f64; 3]; 3],
+        now_ms: u64,
+        stamp: Stamp,
+        dt_s: f64,
+    ) -> Option<Twist> {
+        let after = self.config.search_after_ms?;
+        if self.node.persistent().object.is_some() || self.node.state() != State::Idle {
+            self.search = None;
+            return None;
+        }
+        if now_ms < self.first_step_ms? + after {
+            return None;
+        }
+        let r = self.config.formation.robot_radius_m;
+        let arena = &self.config.arena;
+        let search = self.search.get_or_insert_with(|| {
+            let [x0, y0, x1, y1] = arena.bounds;
+            let mut unseen = Vec::new();
+            let mut y = y0 + SEARCH_PITCH_M / 2.0;
+            while y < y1 {
+                let mut x = x0 + SEARCH_PITCH_M / 2.0;
+                while x < x1 {
+                    if arena.clearance([x, y]) >= r + 0.1 {
+                        unseen.push([x, y]);
+                    }
+                    x += SEARCH_PITCH_M;
+                }
+                y += SEARCH_PITCH_M;
+            }
+            Search { unseen, leg: None }
+        });
+        search.unseen.retain(|w| (w[0] - pose.x).hypot(w[1] - pose.y) > SEARCH_SEEN_M);
+        let arrived = match search.leg.as_mut() {
+            Some(leg) => {
+                let (twist, status) = leg.step([pose.x, pose.y, pose.theta], covariance, stamp.as_secs_f64(), dt_s);
+                if status != FollowStatus::Arrived {
+                    return Some(twist);
+                }
+                true
+            }
+            None => true,
+        };
+        if arrived {
+            search.leg = None;
+            let peers: Vec<Obstacle> = self
+                .peers
+                .present(now_ms)
+                .iter()
+                .filter_map(|(id, _)| self.peers.get(*id).and_then(|p| p.probe.as_ref()))
+                .map(|p| Obstacle::Circle { centre: [p.pose.x, p.pose.y], radius_m: r })
+                .collect();
+            let grid = FreeGrid::new(arena, r, &peers, &self.config.planner);
+            let mut candidates = search.unseen.clone();
+            candidates.sort_by(|a, b| {
+                let d = |w: &[f64; 2]| (w[0] - pose.x).hypot(w[1] - pose.y);
+                d(a).total_cmp(&d(b))
+            });
+            // The nearest reachable one; those out of reach are dropped.
+            for goal in candidates {
+                if let Some(path) = grid.path([pose.x, pose.y], goal) {
+                    search.leg = Some(PathFollower::new(self.config.follower, path, pose.theta, stamp.as_secs_f64()));
+                    break;
+                }
+                search.unseen.retain(|w| *w != goal);
+            }
+        }
+        Some(Twist::default())
     }
 
     /// Formation plans that failed so far (as master).

@@ -40,6 +40,7 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
         task: TaskConfig::default(),
         peers: PeerConfig::default(),
         detector: CylinderConfig::default(),
+        search_after_ms: None,
     };
     let config = SimConfig::default();
     let mut drives: Vec<TwistDrive> = ids

@@ -96,6 +96,9 @@ pub struct TaskSection {
     pub standoff_m: Option<f64>,
     /// Top speed while following a path, m/s.
     pub max_speed_m_s: Option<f64>,
+    /// With no target known this long after start, search the arena for it, seconds (negative:
+    /// never search). Default 5.
+    pub search_after_s: Option<f64>,
     /// Publish wheel commands to the simulator (`sim/{swarm}/robot/{id}/cmd`).
     #[serde(default)]
     pub drive_sim: bool,
@@ -227,6 +230,12 @@ impl AgentFile {
             task: Default::default(),
             peers: Default::default(),
             detector: Default::default(),
+            search_after_ms: match task.search_after_s {
+                Some(s) if s < 0.0 => None,
+                Some(s) if s.is_finite() => Some((s * 1e3) as u64),
+                Some(s) => bail!("task.search_after_s must be a number of seconds, got {s}"),
+                None => Some(5_000),
+            },
         }))
     }
 
