@@ -17,5 +17,6 @@ pub mod kinematics;
 pub mod lidar;
 pub mod localizer;
 pub mod odometry;
+pub mod rplidar;
 pub mod se2;
 pub mod task_loop;
