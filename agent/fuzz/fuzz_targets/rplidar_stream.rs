@@ -1,0 +1,30 @@
+//! The RPLidar decoders on arbitrary bytes: the dense-capsule stream fed in arbitrary chunks,
+//! and the descriptor, node and answer decoders on every offset. None panics, and every
+//! measurement the stream returns has a bearing in [0, 360).
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+#[path = "../../src/rplidar/protocol.rs"]
+#[allow(dead_code)]
+mod protocol;
+
+fuzz_target!(|data: &[u8]| {
+    let Some((&split, rest)) = data.split_first() else { return };
+    let mut stream = protocol::DenseStream::new();
+    for piece in rest.chunks(usize::from(split).max(1)) {
+        for m in stream.push(piece) {
+            assert!((0.0..360.0).contains(&m.angle_deg), "{m:?}");
+            assert!(m.distance_mm >= 0.0);
+        }
+    }
+    for at in 0..rest.len().min(64) {
+        let tail = &rest[at..];
+        let _ = protocol::Descriptor::decode(tail);
+        let _ = protocol::decode_node(tail);
+        let _ = protocol::DeviceInfo::decode(tail);
+        let _ = protocol::Health::decode(tail);
+        let _ = protocol::SampleRate::decode(tail);
+        let _ = protocol::DenseCapsule::decode(tail);
+    }
+});
