@@ -12,6 +12,7 @@
 pub mod encoder;
 pub mod engine;
 pub mod eval;
+pub mod fake_ax12;
 pub mod geometry;
 pub mod lidar;
 pub mod logs;

@@ -132,22 +132,37 @@ pub struct DecodeStats {
     pub bad_lengths: u64,
 }
 
-/// Decodes status packets from a byte stream, resynchronising on the next `FF FF` after noise
-/// or a corrupt packet.
+/// One frame off the wire: `FF FF id length code params… checksum`, where `code` is the
+/// instruction (from the master) or the error byte (from a servo).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    /// The id byte.
+    pub id: u8,
+    /// The instruction or error byte.
+    pub code: u8,
+    /// The parameters.
+    pub params: Vec<u8>,
+    /// Whether the checksum matched. A frame that fails is still reported (a servo answers it
+    /// with its checksum error bit), and the search resumes inside it.
+    pub checksum_ok: bool,
+}
+
+/// Finds frames in a byte stream, resynchronising on the next `FF FF` after noise or a corrupt
+/// frame; counts what it skips.
 #[derive(Debug, Default)]
-pub struct StatusDecoder {
+pub struct FrameDecoder {
     buffer: Vec<u8>,
     stats: DecodeStats,
 }
 
-impl StatusDecoder {
+impl FrameDecoder {
     /// An empty decoder.
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// Feeds received bytes; returns every complete, valid status packet they finish.
-    pub fn push(&mut self, bytes: &[u8]) -> Vec<Status> {
+    /// Feeds received bytes; returns every complete frame they finish, good or not.
+    pub fn push(&mut self, bytes: &[u8]) -> Vec<Frame> {
         self.buffer.extend_from_slice(bytes);
         let mut out = Vec::new();
         let mut start = 0;
@@ -182,19 +197,20 @@ impl StatusDecoder {
                 start = head;
                 break;
             }
-            let body = &self.buffer[head + 2..end - 1];
-            if checksum(body) != self.buffer[end - 1] {
+            let checksum_ok = checksum(&self.buffer[head + 2..end - 1]) == self.buffer[end - 1];
+            out.push(Frame {
+                id,
+                code: self.buffer[head + 4],
+                params: self.buffer[head + 5..end - 1].to_vec(),
+                checksum_ok,
+            });
+            if checksum_ok {
+                self.stats.packets += 1;
+                start = end;
+            } else {
                 self.stats.bad_checksums += 1;
                 start = head + 2;
-                continue;
             }
-            out.push(Status {
-                id,
-                error: ErrorBits(self.buffer[head + 4]),
-                params: self.buffer[head + 5..end - 1].to_vec(),
-            });
-            self.stats.packets += 1;
-            start = end;
         }
         self.buffer.drain(..start);
         out
@@ -210,6 +226,45 @@ impl StatusDecoder {
         self.stats.skipped_bytes += self.buffer.len() as u64;
         self.buffer.clear();
     }
+}
+
+/// Decodes status packets from a byte stream: the frames whose checksum holds.
+#[derive(Debug, Default)]
+pub struct StatusDecoder {
+    frames: FrameDecoder,
+}
+
+impl StatusDecoder {
+    /// An empty decoder.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Feeds received bytes; returns every complete, valid status packet they finish.
+    pub fn push(&mut self, bytes: &[u8]) -> Vec<Status> {
+        self.frames
+            .push(bytes)
+            .into_iter()
+            .filter(|f| f.checksum_ok)
+            .map(|f| Status { id: f.id, error: ErrorBits(f.code), params: f.params })
+            .collect()
+    }
+
+    /// What was decoded and thrown away so far.
+    pub fn stats(&self) -> DecodeStats {
+        self.frames.stats()
+    }
+
+    /// Forgets buffered bytes.
+    pub fn clear(&mut self) {
+        self.frames.clear();
+    }
+}
+
+/// The instruction of a code byte, if it is one.
+pub fn instruction_of(code: u8) -> Option<Instruction> {
+    use Instruction::*;
+    [Ping, Read, Write, RegWrite, Action, Reset, SyncWrite].into_iter().find(|i| *i as u8 == code)
 }
 
 #[cfg(test)]
