@@ -13,6 +13,7 @@ pub mod encoder;
 pub mod engine;
 pub mod eval;
 pub mod fake_ax12;
+pub mod fake_rplidar;
 pub mod geometry;
 pub mod lidar;
 pub mod logs;

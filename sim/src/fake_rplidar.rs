@@ -1,0 +1,177 @@
+//! A fake RPLidar S3 on its serial line, sans-IO: it answers GET_INFO, GET_HEALTH and
+//! GET_SAMPLERATE with their descriptors, starts streaming dense capsules on EXPRESS_SCAN and
+//! stops on STOP (a request with a bad checksum is ignored, as the device does), and turns a
+//! synthesised turn of measurements into the capsules the device sends. The serial tests put it
+//! behind a pseudo-terminal and corrupt or drop bytes on the way.
+
+use swarm_agent::rplidar::protocol::{answer, Command, DenseCapsule, DENSE_CABINS};
+
+/// The fake's identity and state.
+#[derive(Debug, Clone)]
+pub struct FakeRplidar {
+    /// The GET_INFO answer's 20 bytes.
+    pub info: [u8; 20],
+    /// The GET_HEALTH answer: status and error code.
+    pub health: (u8, u16),
+    /// Microseconds per sample (standard, express).
+    pub sample_rate_us: (u16, u16),
+    scanning: bool,
+    requests: Vec<u8>,
+    /// Requests understood so far.
+    pub handled: u64,
+}
+
+impl Default for FakeRplidar {
+    fn default() -> Self {
+        let mut info = [0u8; 20];
+        // Model 0x61 (S3), firmware 1.02, hardware 18, a made-up serial number.
+        info[..4].copy_from_slice(&[0x61, 0x02, 0x01, 0x12]);
+        for (i, b) in info[4..].iter_mut().enumerate() {
+            *b = 0xA0 + i as u8;
+        }
+        FakeRplidar {
+            info,
+            health: (0, 0),
+            sample_rate_us: (31, 31),
+            scanning: false,
+            requests: Vec::new(),
+            handled: 0,
+        }
+    }
+}
+
+fn descriptor(length: u32, multiple: bool, data_type: u8) -> Vec<u8> {
+    let word = length | (u32::from(multiple) << 30);
+    let mut d = vec![0xA5, 0x5A];
+    d.extend_from_slice(&word.to_le_bytes());
+    d.push(data_type);
+    d
+}
+
+impl FakeRplidar {
+    /// Whether it streams capsules.
+    pub fn scanning(&self) -> bool {
+        self.scanning
+    }
+
+    /// Bytes from the host: the answers to the requests they complete.
+    pub fn on_bytes(&mut self, bytes: &[u8]) -> Vec<u8> {
+        self.requests.extend_from_slice(bytes);
+        let mut out = Vec::new();
+        loop {
+            let Some(at) = self.requests.iter().position(|&b| b == 0xA5) else {
+                self.requests.clear();
+                break;
+            };
+            self.requests.drain(..at);
+            let Some(&cmd) = self.requests.get(1) else { break };
+            // Commands with the 0x80 bit carry a size, a payload and a checksum.
+            let len = if cmd & 0x80 != 0 {
+                let Some(&size) = self.requests.get(2) else { break };
+                4 + usize::from(size)
+            } else {
+                2
+            };
+            if self.requests.len() < len {
+                break;
+            }
+            let request: Vec<u8> = self.requests.drain(..len).collect();
+            if cmd & 0x80 != 0 && request.iter().fold(0u8, |x, b| x ^ b) != 0 {
+                // A bad checksum: the device ignores the request.
+                continue;
+            }
+            self.handled += 1;
+            match cmd {
+                c if c == Command::GetInfo as u8 => {
+                    out.extend(descriptor(20, false, answer::DEVICE_INFO));
+                    out.extend_from_slice(&self.info);
+                }
+                c if c == Command::GetHealth as u8 => {
+                    out.extend(descriptor(3, false, answer::DEVICE_HEALTH));
+                    out.push(self.health.0);
+                    out.extend_from_slice(&self.health.1.to_le_bytes());
+                }
+                c if c == Command::GetSampleRate as u8 => {
+                    out.extend(descriptor(4, false, answer::SAMPLE_RATE));
+                    out.extend_from_slice(&self.sample_rate_us.0.to_le_bytes());
+                    out.extend_from_slice(&self.sample_rate_us.1.to_le_bytes());
+                }
+                c if c == Command::ExpressScan as u8 => {
+                    out.extend(descriptor(84, true, answer::DENSE_CAPSULED));
+                    self.scanning = true;
+                }
+                c if c == Command::Stop as u8 || c == Command::Reset as u8 => self.scanning = false,
+                _ => self.handled -= 1,
+            }
+        }
+        out
+    }
+
+    /// One turn as dense capsules: `distances_mm` evenly spread clockwise from `start_deg`
+    /// (a multiple of 40 of them; the first capsule carries the new-scan flag).
+    pub fn turn(&self, start_deg: f64, distances_mm: &[u16]) -> Vec<u8> {
+        let n = distances_mm.len();
+        let mut out = Vec::with_capacity(n / DENSE_CABINS * 84);
+        for (k, chunk) in distances_mm.chunks_exact(DENSE_CABINS).enumerate() {
+            let mut distances = [0u16; DENSE_CABINS];
+            distances.copy_from_slice(chunk);
+            let capsule = DenseCapsule {
+                start_angle_deg: (start_deg + 360.0 * (k * DENSE_CABINS) as f64 / n as f64).rem_euclid(360.0),
+                start: k == 0,
+                distances_mm: distances,
+            };
+            out.extend_from_slice(&capsule.encode());
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_agent::rplidar::protocol::{request, DenseStream, Descriptor, DeviceInfo, Health, SampleRate};
+
+    #[test]
+    fn it_answers_the_queries_with_their_descriptors() {
+        let mut lidar = FakeRplidar::default();
+        let mut bytes = request(Command::GetHealth, &[]).expect("valid");
+        bytes.extend(request(Command::GetInfo, &[]).expect("valid"));
+        bytes.extend(request(Command::GetSampleRate, &[]).expect("valid"));
+        let out = lidar.on_bytes(&bytes);
+        let health = Descriptor::decode(&out).expect("descriptor");
+        assert_eq!((health.length, health.data_type), (3, answer::DEVICE_HEALTH));
+        assert_eq!(Health::decode(&out[7..]).expect("health"), Health { status: 0, error_code: 0 });
+        let info = Descriptor::decode(&out[10..]).expect("descriptor");
+        assert_eq!(info.length, 20);
+        assert_eq!(DeviceInfo::decode(&out[17..]).expect("info").model, 0x61);
+        assert_eq!(SampleRate::decode(&out[44..]).expect("rate").express_us, 31);
+        assert_eq!(lidar.handled, 3);
+    }
+
+    #[test]
+    fn a_turn_streams_as_capsules_the_host_decodes_back() {
+        let mut lidar = FakeRplidar::default();
+        // The request arrives split, after noise; a corrupt request is ignored.
+        assert!(lidar.on_bytes(&[0x00, 0x13]).is_empty());
+        assert!(lidar.on_bytes(&[0xA5, 0x82, 0x05, 0, 0, 0, 0, 0, 0x23]).is_empty(), "bad checksum");
+        let express = request(Command::ExpressScan, &[0, 0, 0, 0, 0]).expect("valid");
+        let answer_bytes = [lidar.on_bytes(&express[..3]), lidar.on_bytes(&express[3..])].concat();
+        let descriptor = Descriptor::decode(&answer_bytes).expect("descriptor");
+        assert_eq!((descriptor.length, descriptor.send_mode, descriptor.data_type), (84, 1, answer::DENSE_CAPSULED));
+        assert!(lidar.scanning());
+        let distances: Vec<u16> = (0..3200).map(|i| 500 + (i % 700) as u16).collect();
+        let mut stream = DenseStream::new();
+        let first = stream.push(&lidar.turn(0.0, &distances));
+        // The last capsule waits for the next turn's first.
+        assert_eq!(first.len(), 3200 - DENSE_CABINS);
+        let next = stream.push(&lidar.turn(0.0, &distances));
+        assert_eq!(next.len(), 3200 - DENSE_CABINS + DENSE_CABINS);
+        for (i, m) in first.iter().enumerate() {
+            assert!((m.angle_deg - 360.0 * i as f64 / 3200.0).abs() < 0.02, "{i}: {m:?}");
+            assert_eq!(m.distance_mm, f64::from(distances[i]));
+        }
+        assert!(first[0].start && !first[1].start);
+        lidar.on_bytes(&request(Command::Stop, &[]).expect("valid"));
+        assert!(!lidar.scanning());
+    }
+}
