@@ -92,7 +92,6 @@ pub struct TaskLoop {
     paused: bool,
     /// The first step's time: robots not seen at all by `MISSING_AFTER_MS` later are out.
     first_step_ms: Option<u64>,
-    missing_checked: bool,
     /// After a failed formation plan: not again before this time.
     plan_retry_at_ms: Option<u64>,
     plan_failures: u64,
@@ -106,6 +105,16 @@ pub const PLAN_RETRY_MS: u64 = 1_000;
 /// A robot of the swarm whose token and probes have not been seen this long after the loop's
 /// first step is counted as departed (it rejoins with its first probe or token), milliseconds.
 pub const MISSING_AFTER_MS: u64 = 3_000;
+
+/// Where a peer was last seen: its latest probe's position.
+fn last_seen(peers: &PeerTable, id: RobotId) -> Option<[f64; 2]> {
+    peers.get(id).and_then(|p| p.probe.as_ref()).map(|p| [p.pose.x, p.pose.y])
+}
+
+/// A robot-sized disc to plan around.
+fn disc(centre: [f64; 2], radius_m: f64) -> Obstacle {
+    Obstacle::Circle { centre, radius_m }
+}
 
 fn rotate(covariance: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
     let (s, c) = theta.sin_cos();
@@ -145,7 +154,6 @@ impl TaskLoop {
             drive: None,
             paused: false,
             first_step_ms: None,
-            missing_checked: false,
             plan_retry_at_ms: None,
             plan_failures: 0,
             search: None,
@@ -222,9 +230,7 @@ impl TaskLoop {
             .peers
             .present(now_ms)
             .iter()
-            .filter_map(|(id, _)| {
-                self.peers.get(*id).and_then(|p| p.probe.as_ref()).map(|p| (id.0, [p.pose.x, p.pose.y]))
-            })
+            .filter_map(|(id, _)| last_seen(&self.peers, *id).map(|c| (id.0, c)))
             .collect();
         let d = &self.config.detector;
         for circle in detect(points_in_base, d) {
@@ -306,14 +312,10 @@ impl TaskLoop {
         }
         // A departed robot stands where it was last seen: an obstacle to plan around.
         let mut arena = self.config.arena.clone();
-        for id in self.node.departed() {
-            if let Some(probe) = self.peers.get(RobotId(id)).and_then(|p| p.probe.as_ref()) {
-                arena.obstacles.push(Obstacle::Circle {
-                    centre: [probe.pose.x, probe.pose.y],
-                    radius_m: self.config.formation.robot_radius_m,
-                });
-            }
-        }
+        let r = self.config.formation.robot_radius_m;
+        arena
+            .obstacles
+            .extend(self.node.departed().filter_map(|id| last_seen(&self.peers, RobotId(id))).map(|c| disc(c, r)));
         let Ok(formation) =
             plan(&arena, object, self.config.target_radius_m, &starts, &self.config.formation, &self.config.planner)
         else {
@@ -399,8 +401,8 @@ impl TaskLoop {
             }
         }
         let first = *self.first_step_ms.get_or_insert(now_ms);
-        if !self.missing_checked && now_ms >= first + MISSING_AFTER_MS {
-            self.missing_checked = true;
+        // Marking a never-seen robot again is a no-op, so no flag keeps this to once.
+        if now_ms >= first + MISSING_AFTER_MS {
             for &id in &self.config.swarm {
                 if id != self.me.0 && self.peers.get(RobotId(id)).is_none() {
                     self.node.on_peer_departed(id, true);
@@ -464,8 +466,8 @@ impl TaskLoop {
                 .peers
                 .present(now_ms)
                 .iter()
-                .filter_map(|(id, _)| self.peers.get(*id).and_then(|p| p.probe.as_ref()))
-                .map(|p| Obstacle::Circle { centre: [p.pose.x, p.pose.y], radius_m: r })
+                .filter_map(|(id, _)| last_seen(&self.peers, *id))
+                .map(|c| disc(c, r))
                 .collect();
             let grid = FreeGrid::new(arena, r, &peers, &self.config.planner);
             let mut candidates = search.unseen.clone();

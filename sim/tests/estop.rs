@@ -10,7 +10,6 @@ use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{decode_on_key, Bus, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic};
 use swarm_sim::world::World;
 use swarm_tests::net::free_loopback_endpoint;
-use swarm_tests::process::TestChild;
 
 mod support;
 
@@ -39,20 +38,7 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &connect)).await.expect("bus");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
     let mut estops = bus.subscribe(&Topic::Estop.key(&swarm)).await.expect("estop");
-    let mut sim_command = Command::new(SWARM_SIM);
-    sim_command.args([
-        "serve",
-        "--swarm",
-        swarm_name,
-        "--rate",
-        "1",
-        "--duration-s",
-        &DURATION_S.to_string(),
-        "--listen",
-        &sim_endpoint,
-    ]);
-    let sim = TestChild::spawn("swarm-sim serve", sim_command).expect("starts");
-    sim.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve ready");
+    let sim = support::spawn_serve(SWARM_SIM, swarm_name, DURATION_S, &sim_endpoint);
 
     let swarm_arg = ["--swarm", swarm_name];
     let mut last: Option<(f64, Vec<Pose2>)> = None;

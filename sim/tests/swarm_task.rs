@@ -5,7 +5,6 @@
 //! robot stands in formation around the target (on the ring within 2 cm, facing it), under one
 //! master, with the task done.
 
-use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
@@ -13,7 +12,6 @@ use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{decode_on_key, Bus, Received, RobotId, SimMessage, Subscriber, SwarmName, Topic};
 use swarm_sim::world::World;
 use swarm_tests::net::free_loopback_endpoint;
-use swarm_tests::process::TestChild;
 
 mod support;
 
@@ -30,20 +28,7 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
     let (mut agents, _endpoints) = support::spawn_task_agents(SWARM_SIM, &world, swarm_name, &sim_endpoint);
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[], std::slice::from_ref(&sim_endpoint))).await.expect("bus");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
-    let mut sim_command = Command::new(SWARM_SIM);
-    sim_command.args([
-        "serve",
-        "--swarm",
-        swarm_name,
-        "--rate",
-        "1",
-        "--duration-s",
-        &DURATION_S.to_string(),
-        "--listen",
-        &sim_endpoint,
-    ]);
-    let sim = TestChild::spawn("swarm-sim serve", sim_command).expect("starts");
-    sim.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve ready");
+    let sim = support::spawn_serve(SWARM_SIM, swarm_name, DURATION_S, &sim_endpoint);
     let mut last;
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(DURATION_S * 3.0 + 30.0);
     loop {

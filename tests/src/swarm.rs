@@ -50,8 +50,14 @@ fn default_starts(root: &Path) -> Result<BTreeMap<u32, [f64; 3]>, String> {
 }
 
 impl Swarm {
-    /// A swarm named `name` whose binaries sit in `bin_dir` (the folder of a test's
-    /// `CARGO_BIN_EXE_*`), with the test's own session to listen on [`own_endpoint`](Self::own_endpoint).
+    /// A swarm named `name` whose binaries sit next to `exe` (a test's `CARGO_BIN_EXE_*`), with
+    /// the test's own session to listen on [`own_endpoint`](Self::own_endpoint).
+    pub fn beside(exe: &str, name: &str) -> Result<Self, String> {
+        let bin_dir = Path::new(exe).parent().ok_or_else(|| format!("{exe} has no folder"))?;
+        Self::new(bin_dir, name)
+    }
+
+    /// A swarm named `name` whose binaries sit in `bin_dir`.
     pub fn new(bin_dir: &Path, name: &str) -> Result<Self, String> {
         let root = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
         for binary in ["swarm-sim", "swarm-agent", "overhead-cam"] {
@@ -67,6 +73,12 @@ impl Swarm {
             own_endpoint: free_loopback_endpoint().map_err(|e| e.to_string())?,
             members: BTreeMap::new(),
         })
+    }
+
+    /// The test's own Zenoh session, listening on [`own_endpoint`](Self::own_endpoint).
+    pub async fn session(&self) -> Result<swarm_protocols::bus::zenoh::ZenohBus, String> {
+        let config = swarm_protocols::bus::zenoh::ZenohConfig::loopback(std::slice::from_ref(&self.own_endpoint), &[]);
+        swarm_protocols::bus::zenoh::ZenohBus::open(&config).await.map_err(|e| e.to_string())
     }
 
     /// The endpoint the test's own Zenoh session listens on: every process connects to it.

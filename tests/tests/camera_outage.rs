@@ -7,10 +7,8 @@
 //! camera's accuracy (within 5 mm).
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::time::Duration;
 
-use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{
     decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic,
 };
@@ -46,11 +44,10 @@ struct Errors {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_agents_keep_localizing_without_the_camera_and_recover_when_it_returns() {
-    let bin_dir = PathBuf::from(BUS_PEER).parent().expect("a folder").to_owned();
     let name = format!("outage{}", std::process::id());
-    let mut swarm = Swarm::new(&bin_dir, &name).expect("the binaries are built");
+    let mut swarm = Swarm::beside(BUS_PEER, &name).expect("the binaries are built");
     let key_swarm = SwarmName::new(&name).expect("valid");
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[swarm.own_endpoint().to_owned()], &[])).await.expect("bus");
+    let bus = swarm.session().await.expect("bus");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&key_swarm)).await.expect("truth");
     let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(&key_swarm)).await.expect("probes");
     let mut ground_truth = bus.subscribe(&Pattern::AllGroundTruth.key_expr(&key_swarm)).await.expect("gt");

@@ -5,10 +5,8 @@
 //! without the dead robot (around it, as an obstacle), and the task completes: both robots stand
 //! on the ring around the target, facing it, and both report the task done under the new master.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
-use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{decode_on_key, Bus, Pattern, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic};
 use swarm_tests::swarm::{assert_in_formation, Swarm};
 
@@ -22,11 +20,10 @@ const RING_M: f64 = 0.055 + 0.05 + 0.1;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn when_the_master_is_killed_mid_task_the_others_reassign_and_complete() {
-    let bin_dir = PathBuf::from(BUS_PEER).parent().expect("a folder").to_owned();
     let name = format!("failover{}", std::process::id());
-    let mut swarm = Swarm::new(&bin_dir, &name).expect("the binaries are built");
+    let mut swarm = Swarm::beside(BUS_PEER, &name).expect("the binaries are built");
     let key_swarm = SwarmName::new(&name).expect("valid");
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[swarm.own_endpoint().to_owned()], &[])).await.expect("bus");
+    let bus = swarm.session().await.expect("bus");
     let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&key_swarm)).await.expect("tasks");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&key_swarm)).await.expect("truth");
     for id in swarm.robots() {

@@ -6,14 +6,12 @@
 //! crashes, and every agent's drop counters (and the simulator's) show exactly
 //! what the rogue says it sent each of them.
 
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
 use std::collections::BTreeMap;
 
-use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{decode_on_key, Bus, Pose2, Received, Subscriber, SwarmMessage, SwarmName};
 use swarm_tests::swarm::{Swarm, Watch};
 
@@ -22,10 +20,9 @@ const ROGUE: &str = env!("CARGO_BIN_EXE_rogue-peer");
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_rogue_publisher_changes_nothing_and_every_drop_is_counted() {
-    let bin_dir = PathBuf::from(BUS_PEER).parent().expect("a folder").to_owned();
     let name = format!("rogue{}", std::process::id());
-    let mut swarm = Swarm::new(&bin_dir, &name).expect("the binaries are built");
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[swarm.own_endpoint().to_owned()], &[])).await.expect("bus");
+    let mut swarm = Swarm::beside(BUS_PEER, &name).expect("the binaries are built");
+    let bus = swarm.session().await.expect("bus");
     let mut watch = Watch::open(&bus, &name).await.expect("watch");
     let key_swarm = SwarmName::new(&name).expect("valid");
     for id in swarm.robots() {

@@ -5,10 +5,8 @@
 //! stand in formation around the target, and every agent reports the task done under the one
 //! master.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
-use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_tests::swarm::{assert_in_formation, Swarm, Watch};
 
 const BUS_PEER: &str = env!("CARGO_BIN_EXE_bus-peer");
@@ -25,10 +23,9 @@ enum Step {
 
 async fn run(order: &[Step], tag: &str) {
     eprintln!("order {tag}: {order:?}");
-    let bin_dir = PathBuf::from(BUS_PEER).parent().expect("a folder").to_owned();
     let name = format!("order{tag}{}", std::process::id());
-    let mut swarm = Swarm::new(&bin_dir, &name).expect("the binaries are built");
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[swarm.own_endpoint().to_owned()], &[])).await.expect("bus");
+    let mut swarm = Swarm::beside(BUS_PEER, &name).expect("the binaries are built");
+    let bus = swarm.session().await.expect("bus");
     let mut watch = Watch::open(&bus, &name).await.expect("watch");
     for step in order {
         match *step {

@@ -1,5 +1,5 @@
 //! What the multi-process swarm tests share: starting one task agent per robot of a world,
-//! meshed with each other and connected to the simulator.
+//! meshed with each other and connected to the simulator, and the simulator itself.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -43,4 +43,15 @@ pub fn spawn_task_agents(
         agents.push(agent);
     }
     (agents, endpoints)
+}
+
+/// `swarm-sim serve` on the default arena at real time for `duration_s` sim seconds, listening
+/// on `listen`; returned once it is ready.
+pub fn spawn_serve(swarm_sim: &str, swarm_name: &str, duration_s: f64, listen: &str) -> TestChild {
+    let mut command = Command::new(swarm_sim);
+    command.args(["serve", "--swarm", swarm_name, "--rate", "1", "--duration-s", &duration_s.to_string()]);
+    command.args(["--listen", listen]);
+    let sim = TestChild::spawn("swarm-sim serve", command).expect("starts");
+    sim.wait_line(Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("serve ready");
+    sim
 }
