@@ -4,8 +4,8 @@
 //! Here so far: [`kinematics`], [`se2`], [`encoders`], [`control`] (the wheel speed loop),
 //! [`odometry`] (wheel odometry), [`lidar`] (LiDAR odometry and the cylinder detector),
 //! [`fusion`] (the EKF), [`localizer`] (one robot's pipeline), [`task_loop`] (its part in the
-//! swarm's task) and the `swarm-agent` binary for the simulator. The RPLidar and Dynamixel
-//! drivers come with issue 8.
+//! swarm's task), the drivers of the real robot's devices ([`rplidar`], [`dynamixel`], over
+//! [`serial`] ports) and the `swarm-agent` binary.
 #![warn(missing_docs)]
 
 pub mod ax12w;
@@ -19,4 +19,5 @@ pub mod localizer;
 pub mod odometry;
 pub mod rplidar;
 pub mod se2;
+pub mod serial;
 pub mod task_loop;

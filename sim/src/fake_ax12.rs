@@ -1,9 +1,9 @@
 //! A fake AX-12W on the protocol-1.0 bus, sans-IO: its control table, and its answer to each
 //! instruction frame as the manual describes it (status with the checksum, range or
 //! instruction error bit when the frame deserves one; no answer to a broadcast, to another id,
-//! or while told to stay silent). It knows ping, read and write; the registered writes, reset
-//! and sync write answer the instruction error bit (Action without a RegWrite is one by the
-//! manual). The serial tests put it behind a pseudo-terminal; the simulator's motor model
+//! or while told to stay silent). It knows ping, read, write and sync write (its own slice of a
+//! broadcast SYNC WRITE); the registered writes and reset answer the instruction error bit
+//! (Action without a RegWrite is one by the manual). The serial tests put it behind a pseudo-terminal; the simulator's motor model
 //! writes its present position, speed and load.
 
 use swarm_agent::dynamixel::ax12::address;
@@ -66,6 +66,24 @@ impl FakeAx12 {
         }
     }
 
+    /// The time the servo waits before it answers: the return delay register, 2 µs per unit.
+    pub fn return_delay(&self) -> std::time::Duration {
+        std::time::Duration::from_micros(2 * u64::from(self.table[usize::from(address::RETURN_DELAY_TIME)]))
+    }
+
+    /// Its slice of a SYNC WRITE: `address, length, (id, data…)…`; a malformed one is ignored,
+    /// as a servo cannot answer a broadcast.
+    fn sync_write(&mut self, params: &[u8]) {
+        let [at, len, rest @ ..] = params else { return };
+        let (at, len) = (usize::from(*at), usize::from(*len));
+        if len == 0 || rest.len() % (len + 1) != 0 || at < 4 || at + len > 0x24 {
+            return;
+        }
+        if let Some(chunk) = rest.chunks_exact(len + 1).find(|c| c[0] == self.id) {
+            self.table[at..at + len].copy_from_slice(&chunk[1..]);
+        }
+    }
+
     fn status(&mut self, error: u8, params: &[u8]) -> Vec<u8> {
         let mut packet = vec![0xFF, 0xFF, self.id, params.len() as u8 + 2, error | self.forced_error];
         packet.extend_from_slice(params);
@@ -77,6 +95,10 @@ impl FakeAx12 {
     /// Its answer to a frame off the bus, if it gives one.
     pub fn answer(&mut self, frame: &Frame) -> Option<Vec<u8>> {
         let broadcast = frame.id == BROADCAST_ID;
+        if broadcast && frame.checksum_ok && instruction_of(frame.code) == Some(Instruction::SyncWrite) {
+            self.sync_write(&frame.params);
+            return None;
+        }
         if self.silent || (frame.id != self.id && !broadcast) {
             return None;
         }

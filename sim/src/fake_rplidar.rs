@@ -1,6 +1,6 @@
-//! A fake RPLidar S3 on its serial line, sans-IO: it answers GET_INFO, GET_HEALTH and
-//! GET_SAMPLERATE with their descriptors, starts streaming dense capsules on EXPRESS_SCAN and
-//! stops on STOP (a request with a bad checksum is ignored, as the device does), and turns a
+//! A fake RPLidar S3 on its serial line, sans-IO: it answers GET_INFO, GET_HEALTH,
+//! GET_SAMPLERATE and the typical scan mode (GET_LIDAR_CONF) with their descriptors, takes the
+//! motor speed, starts streaming dense capsules on EXPRESS_SCAN and stops on STOP (a request with a bad checksum is ignored, as the device does), and turns a
 //! synthesised turn of measurements into the capsules the device sends. The serial tests put it
 //! behind a pseudo-terminal and corrupt or drop bytes on the way.
 
@@ -16,6 +16,12 @@ pub struct FakeRplidar {
     /// Microseconds per sample (standard, express).
     pub sample_rate_us: (u16, u16),
     scanning: bool,
+    /// The typical scan mode it reports (the S3's DenseBoost).
+    pub typical_mode: u16,
+    /// The mode the last EXPRESS_SCAN asked for.
+    pub scan_mode: Option<u8>,
+    /// The motor speed last set, rpm.
+    pub motor_rpm: u16,
     requests: Vec<u8>,
     /// Requests understood so far.
     pub handled: u64,
@@ -34,6 +40,9 @@ impl Default for FakeRplidar {
             health: (0, 0),
             sample_rate_us: (31, 31),
             scanning: false,
+            typical_mode: 1,
+            scan_mode: None,
+            motor_rpm: 0,
             requests: Vec::new(),
             handled: 0,
         }
@@ -96,7 +105,23 @@ impl FakeRplidar {
                     out.extend_from_slice(&self.sample_rate_us.0.to_le_bytes());
                     out.extend_from_slice(&self.sample_rate_us.1.to_le_bytes());
                 }
+                c if c == Command::GetLidarConf as u8 => {
+                    let asked = request.get(3..7).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+                    if asked != Some(0x7C) {
+                        self.handled -= 1;
+                        continue;
+                    }
+                    out.extend(descriptor(6, false, answer::LIDAR_CONF));
+                    out.extend_from_slice(&0x7Cu32.to_le_bytes());
+                    out.extend_from_slice(&self.typical_mode.to_le_bytes());
+                }
+                c if c == Command::MotorSpeed as u8 => {
+                    if let Some(b) = request.get(3..5) {
+                        self.motor_rpm = u16::from_le_bytes([b[0], b[1]]);
+                    }
+                }
                 c if c == Command::ExpressScan as u8 => {
+                    self.scan_mode = request.get(3).copied();
                     out.extend(descriptor(84, true, answer::DENSE_CAPSULED));
                     self.scanning = true;
                 }

@@ -5,8 +5,8 @@
 //! [`robot`] (a body: kinematics, slip, motors, contact), [`motor`] and [`encoder`] (the AX-12W
 //! in wheel mode), [`lidar`] (the RPLidar S3 model), [`engine`] (the sans-IO simulation),
 //! [`script`] (scripted drives), [`logs`] (CARMEN logs and relations), [`record`] (runs written
-//! to a folder) and [`rng`] (seeded randomness). Frame rendering and the demo launcher come
-//! with issues 5 and 7.
+//! to a folder) and [`rng`] (seeded randomness); the fake serial devices ([`fake_ax12`],
+//! [`fake_rplidar`]) and the pseudo-terminals they answer on ([`pty_devices`]).
 #![warn(missing_docs)]
 
 pub mod encoder;
@@ -18,6 +18,7 @@ pub mod geometry;
 pub mod lidar;
 pub mod logs;
 pub mod motor;
+pub mod pty_devices;
 pub mod record;
 pub mod rng;
 pub mod robot;

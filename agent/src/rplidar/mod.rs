@@ -1,4 +1,7 @@
-//! The RPLidar S3, sans-IO: the serial protocol (`protocol`). The serial transport that turns
-//! the stream into Scan messages with a time per point comes with issue 8.
+//! The RPLidar S3: the serial protocol, sans-IO (`protocol`), revolutions assembled into scans
+//! with a time per point in REP-103 (`turns`, sans-IO), and the driver over a serial port
+//! (`driver`).
 
+pub mod driver;
 pub mod protocol;
+pub mod turns;

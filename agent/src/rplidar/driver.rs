@@ -1,0 +1,208 @@
+//! The RPLidar on a port: stop, probe (info, health, typical scan mode), motor speed, the dense
+//! scan started and stopped, and the capsule stream read into turns.
+
+use std::io;
+use std::time::{Duration, Instant};
+
+use super::protocol::{
+    answer, request, Command, Descriptor, DenseStream, DeviceInfo, Health, ProtocolError, StreamStats, DESCRIPTOR_LEN,
+};
+use super::turns::{Turn, TurnAssembler, TurnConfig, TurnStats};
+use crate::serial::{read_some, Port};
+
+/// The configuration entry holding the typical scan mode's id.
+const CONF_SCAN_MODE_TYPICAL: u32 = 0x7C;
+
+/// Why the device was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum LidarError {
+    /// The port failed.
+    #[error("serial port: {0}")]
+    Io(#[from] io::Error),
+    /// The device's bytes do not follow the protocol.
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+    /// No answer in time.
+    #[error("the LiDAR did not answer {what} within {timeout_ms} ms")]
+    Silent {
+        /// The request.
+        what: &'static str,
+        /// How long we waited.
+        timeout_ms: u64,
+    },
+    /// An answer of another type than the request's.
+    #[error("the LiDAR answered {what} with type 0x{got:02X} (expected 0x{expected:02X})")]
+    WrongAnswer {
+        /// The request.
+        what: &'static str,
+        /// The type expected.
+        expected: u8,
+        /// The type received.
+        got: u8,
+    },
+    /// The device reports an error state.
+    #[error("the LiDAR reports an error (health status {status}, code 0x{code:04X}): power-cycle it")]
+    Unhealthy {
+        /// Its status.
+        status: u8,
+        /// Its error code.
+        code: u16,
+    },
+    /// The scan stream stopped.
+    #[error("the LiDAR sent nothing for {0} ms while scanning")]
+    StreamSilent(u64),
+}
+
+/// A LiDAR on `port`.
+pub struct Lidar<P: Port> {
+    port: P,
+    timeout: Duration,
+    buffer: Vec<u8>,
+}
+
+impl<P: Port> Lidar<P> {
+    /// The device on an open port; `timeout` bounds each answer.
+    pub fn new(port: P, timeout: Duration) -> Self {
+        Self { port, timeout, buffer: vec![0; 4096] }
+    }
+
+    fn send(&mut self, command: Command, payload: &[u8]) -> Result<(), LidarError> {
+        self.port.write_all(&request(command, payload)?)?;
+        self.port.flush()?;
+        Ok(())
+    }
+
+    /// Leaves any scan, and drops whatever the device had sent.
+    pub fn stop(&mut self) -> Result<(), LidarError> {
+        self.send(Command::Stop, &[])?;
+        // The protocol asks for at least 1 ms before the next request; let the stream drain.
+        std::thread::sleep(Duration::from_millis(20));
+        self.port.discard_input()?;
+        Ok(())
+    }
+
+    /// Reads exactly `n` bytes within the timeout.
+    fn read_exact(&mut self, n: usize, what: &'static str) -> Result<Vec<u8>, LidarError> {
+        let deadline = Instant::now() + self.timeout;
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(LidarError::Silent { what, timeout_ms: self.timeout.as_millis() as u64 });
+            }
+            self.port.set_read_timeout(left.max(Duration::from_millis(1)))?;
+            let want = (n - out.len()).min(self.buffer.len());
+            let got = read_some(&mut self.port, &mut self.buffer[..want])?;
+            out.extend_from_slice(&self.buffer[..got]);
+        }
+        Ok(out)
+    }
+
+    /// A request and its single answer of type `expected`.
+    fn ask(&mut self, command: Command, payload: &[u8], expected: u8, what: &'static str) -> Result<Vec<u8>, LidarError> {
+        self.send(command, payload)?;
+        let descriptor = Descriptor::decode(&self.read_exact(DESCRIPTOR_LEN, what)?)?;
+        if descriptor.data_type != expected {
+            return Err(LidarError::WrongAnswer { what, expected, got: descriptor.data_type });
+        }
+        self.read_exact(descriptor.length as usize, what)
+    }
+
+    /// Model, firmware, hardware and serial number.
+    pub fn info(&mut self) -> Result<DeviceInfo, LidarError> {
+        Ok(DeviceInfo::decode(&self.ask(Command::GetInfo, &[], answer::DEVICE_INFO, "GET_INFO")?)?)
+    }
+
+    /// The health; an error state is refused.
+    pub fn health(&mut self) -> Result<Health, LidarError> {
+        let health = Health::decode(&self.ask(Command::GetHealth, &[], answer::DEVICE_HEALTH, "GET_HEALTH")?)?;
+        if health.status >= 2 {
+            return Err(LidarError::Unhealthy { status: health.status, code: health.error_code });
+        }
+        Ok(health)
+    }
+
+    /// The id of the device's typical (recommended) scan mode.
+    pub fn typical_scan_mode(&mut self) -> Result<u16, LidarError> {
+        let answer =
+            self.ask(Command::GetLidarConf, &CONF_SCAN_MODE_TYPICAL.to_le_bytes(), answer::LIDAR_CONF, "the typical scan mode")?;
+        match answer[..] {
+            [_, _, _, _, lo, hi, ..] => Ok(u16::from_le_bytes([lo, hi])),
+            _ => Err(ProtocolError::Short { what: "the typical scan mode", needed: 6, got: answer.len() }.into()),
+        }
+    }
+
+    /// Sets the motor's speed (S-series: in rpm; 0 stops it).
+    pub fn set_motor_rpm(&mut self, rpm: u16) -> Result<(), LidarError> {
+        self.send(Command::MotorSpeed, &rpm.to_le_bytes())
+    }
+
+    /// Starts the express scan in `mode` and checks the device streams dense capsules.
+    pub fn start_dense_scan(&mut self, mode: u16) -> Result<(), LidarError> {
+        let mode = u8::try_from(mode).unwrap_or(u8::MAX);
+        self.send(Command::ExpressScan, &[mode, 0, 0, 0, 0])?;
+        let descriptor = Descriptor::decode(&self.read_exact(DESCRIPTOR_LEN, "EXPRESS_SCAN")?)?;
+        if descriptor.data_type != answer::DENSE_CAPSULED {
+            return Err(LidarError::WrongAnswer {
+                what: "EXPRESS_SCAN",
+                expected: answer::DENSE_CAPSULED,
+                got: descriptor.data_type,
+            });
+        }
+        Ok(())
+    }
+
+    /// The scanning device as a stream of turns.
+    pub fn into_scanner(self, config: TurnConfig, silence: Duration) -> Scanner<P> {
+        Scanner { lidar: self, stream: DenseStream::new(), turns: TurnAssembler::new(config), silence }
+    }
+}
+
+/// A scanning device: bytes in, turns out.
+pub struct Scanner<P: Port> {
+    lidar: Lidar<P>,
+    stream: DenseStream,
+    turns: TurnAssembler,
+    silence: Duration,
+}
+
+impl<P: Port> Scanner<P> {
+    /// Reads what arrived (waiting at most `wait`) and returns the turns it completed;
+    /// `now_ns()` stamps the arrival. Fails when nothing arrived for the silence time.
+    pub fn poll(&mut self, wait: Duration, mut now_ns: impl FnMut() -> u64, quiet_since: &mut Instant) -> Result<Vec<Turn>, LidarError> {
+        self.lidar.port.set_read_timeout(wait.max(Duration::from_millis(1)))?;
+        let n = read_some(&mut self.lidar.port, &mut self.lidar.buffer)?;
+        if n == 0 {
+            if quiet_since.elapsed() > self.silence {
+                return Err(LidarError::StreamSilent(self.silence.as_millis() as u64));
+            }
+            return Ok(Vec::new());
+        }
+        *quiet_since = Instant::now();
+        let arrival = now_ns();
+        let measurements = self.stream.push(&self.lidar.buffer[..n]);
+        Ok(self.turns.push(&measurements, arrival))
+    }
+
+    /// What the capsule decoder skipped and lost.
+    pub fn stream_stats(&self) -> StreamStats {
+        self.stream.stats()
+    }
+
+    /// What the turn assembler threw away.
+    pub fn turn_stats(&self) -> TurnStats {
+        self.turns.stats()
+    }
+
+    /// The turn period measured, nanoseconds.
+    pub fn period_ns(&self) -> f64 {
+        self.turns.period_ns()
+    }
+
+    /// Stops the scan and the motor; gives the device back.
+    pub fn stop(mut self) -> Result<Lidar<P>, LidarError> {
+        self.lidar.stop()?;
+        self.lidar.set_motor_rpm(0)?;
+        Ok(self.lidar)
+    }
+}
