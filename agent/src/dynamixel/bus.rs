@@ -24,7 +24,7 @@ impl Default for BusConfig {
 }
 
 /// What the bus has seen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct BusStats {
     /// Instructions sent (each attempt).
     pub sent: u64,

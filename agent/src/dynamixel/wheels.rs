@@ -83,7 +83,7 @@ pub fn mounted_reading(present: Present, direction: i8, stamp_ns: Stamp) -> Whee
 }
 
 /// What the servos did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct WheelStats {
     /// Sweeps in which every servo answered.
     pub sweeps: u64,

@@ -278,7 +278,7 @@ impl DenseCapsule {
 }
 
 /// What the capsule stream decoder threw away, counted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct StreamStats {
     /// Capsules decoded.
     pub capsules: u64,

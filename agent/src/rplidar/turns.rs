@@ -35,7 +35,7 @@ pub struct Turn {
 }
 
 /// What the assembler threw away.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct TurnStats {
     /// Turns made into scans.
     pub turns: u64,

@@ -32,6 +32,63 @@ pub struct AgentFile {
     /// The swarm's task (election, formation, path following); without it the agent only
     /// localizes.
     pub task: Option<TaskSection>,
+    /// The real robot's devices (`--hardware real`).
+    #[serde(default)]
+    pub hardware: HardwareSection,
+}
+
+/// `[hardware]`: the serial devices of `--hardware real`.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HardwareSection {
+    /// The wheel servos.
+    #[serde(default)]
+    pub servos: ServoSection,
+    /// The LiDAR.
+    #[serde(default)]
+    pub lidar: LidarDeviceSection,
+}
+
+/// `[hardware.servos]`: four AX-12W in wheel mode on one Dynamixel protocol 1.0 bus.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoSection {
+    /// Serial device (default /dev/swarm-servos, the udev rule's name).
+    pub port: Option<String>,
+    /// Baud rate (default 1,000,000, the AX-12W's factory setting).
+    pub baud: Option<u32>,
+    /// Servo ids in the robot's wheel order (default 1, 2, 3, 4).
+    pub ids: Option<Vec<u8>>,
+    /// 1, or -1 where a servo is mounted reversed (default all 1).
+    pub directions: Option<Vec<i8>>,
+    /// Sweeps over every servo per second (default 50).
+    pub sample_rate_hz: Option<f64>,
+    /// Wait for each answer, milliseconds (default 5).
+    pub timeout_ms: Option<u64>,
+    /// Further attempts after a missing or corrupt answer (default 2).
+    pub retries: Option<u32>,
+    /// The wheels stop when commands stop for this long, milliseconds (default 200).
+    pub watchdog_ms: Option<u64>,
+}
+
+/// `[hardware.lidar]`: the RPLidar S3.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidarDeviceSection {
+    /// Serial device (default /dev/swarm-lidar).
+    pub port: Option<String>,
+    /// Baud rate (default 1,000,000, the S3's).
+    pub baud: Option<u32>,
+    /// Motor speed, rpm (default 600: 10 scans per second).
+    pub motor_rpm: Option<u16>,
+    /// The express scan mode (default: the device's typical mode).
+    pub scan_mode: Option<u16>,
+    /// Arrival of a capsule minus its measurement, milliseconds (default 2; calibrate).
+    pub latency_ms: Option<f64>,
+    /// Shorter returns are dropped, metres (default 0.05).
+    pub range_min_m: Option<f64>,
+    /// Longer returns are dropped, metres (default 40, the S3's limit).
+    pub range_max_m: Option<f64>,
 }
 
 /// `[robot]`.
@@ -237,6 +294,73 @@ impl AgentFile {
                 None => Some(5_000),
             },
         }))
+    }
+
+    /// The devices of `--hardware real`, checked.
+    pub fn hardware(&self) -> Result<crate::hardware::HardwareConfig> {
+        use crate::hardware::{HardwareConfig, LidarSettings, ServoSettings};
+        use std::time::Duration;
+        let s = &self.hardware.servos;
+        let ids = s.ids.clone().unwrap_or_else(|| vec![1, 2, 3, 4]);
+        let directions = s.directions.clone().unwrap_or_else(|| vec![1; ids.len()]);
+        let wheels = swarm_agent::dynamixel::wheels::WheelServosConfig {
+            ids,
+            directions,
+            watchdog: Duration::from_millis(s.watchdog_ms.unwrap_or(200)),
+        };
+        wheels.check().context("hardware.servos")?;
+        if s.watchdog_ms == Some(0) {
+            bail!("hardware.servos.watchdog_ms must be positive");
+        }
+        let timeout_ms = s.timeout_ms.unwrap_or(5);
+        if timeout_ms == 0 {
+            bail!("hardware.servos.timeout_ms must be positive");
+        }
+        let l = &self.hardware.lidar;
+        let motor_rpm = l.motor_rpm.unwrap_or(600);
+        if !(60..=1200).contains(&motor_rpm) {
+            bail!("hardware.lidar.motor_rpm must lie in 60..=1200, got {motor_rpm}");
+        }
+        let latency_ms = l.latency_ms.unwrap_or(2.0);
+        if !(latency_ms.is_finite() && (0.0..1000.0).contains(&latency_ms)) {
+            bail!("hardware.lidar.latency_ms must lie in [0, 1000), got {latency_ms}");
+        }
+        let range_min_m = l.range_min_m.unwrap_or(0.05);
+        let range_max_m = positive("hardware.lidar.range_max_m", l.range_max_m, 40.0)?;
+        if !(range_min_m.is_finite() && range_min_m >= 0.0 && range_min_m < range_max_m) {
+            bail!("hardware.lidar.range_min_m must lie in [0, range_max_m), got {range_min_m}");
+        }
+        let baud = |name: &str, b: Option<u32>| -> Result<u32> {
+            match b.unwrap_or(1_000_000) {
+                0 => bail!("{name} must be positive"),
+                b => Ok(b),
+            }
+        };
+        Ok(HardwareConfig {
+            servos: ServoSettings {
+                port: s.port.clone().unwrap_or_else(|| "/dev/swarm-servos".into()),
+                baud: baud("hardware.servos.baud", s.baud)?,
+                wheels,
+                sample_rate_hz: positive("hardware.servos.sample_rate_hz", s.sample_rate_hz, 50.0)?,
+                bus: swarm_agent::dynamixel::bus::BusConfig {
+                    timeout: Duration::from_millis(timeout_ms),
+                    retries: s.retries.unwrap_or(2),
+                },
+            },
+            lidar: LidarSettings {
+                port: l.port.clone().unwrap_or_else(|| "/dev/swarm-lidar".into()),
+                baud: baud("hardware.lidar.baud", l.baud)?,
+                motor_rpm,
+                scan_mode: l.scan_mode,
+                turns: swarm_agent::rplidar::turns::TurnConfig {
+                    latency_ns: (latency_ms * 1e6) as u64,
+                    nominal_period_ns: 60_000_000_000 / u64::from(motor_rpm),
+                    min_points: 100,
+                },
+                range_min_m,
+                range_max_m,
+            },
+        })
     }
 
     /// Whether the agent drives the simulator's robot.

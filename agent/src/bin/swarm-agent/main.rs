@@ -4,7 +4,9 @@
 //! runs.
 
 mod config;
+mod device_tools;
 mod estop;
+mod hardware;
 mod runtime;
 
 use std::path::PathBuf;
@@ -18,7 +20,8 @@ use swarm_protocols::bus::zenoh_args::ZenohArgs;
 pub enum Hardware {
     /// `swarm-sim serve` over Zenoh; time is the sim clock.
     Sim,
-    /// The RPLidar and AX-12W servos on serial ports (issue 8).
+    /// The RPLidar and the AX-12W servos on serial ports ([hardware] in the config); time is
+    /// the wall clock.
     Real,
 }
 
@@ -62,6 +65,14 @@ pub struct Args {
 pub enum Tool {
     /// Send the emergency stop to every agent of the swarm (or release it).
     Estop(estop::EstopArgs),
+    /// Check a robot's devices and its Zenoh session: one JSON line; exit 1 when something is
+    /// missing.
+    Check(device_tools::CheckArgs),
+    /// Stop the wheels: moving speed 0 to every servo on the bus (for systemd's ExecStopPost).
+    StopWheels(device_tools::StopArgs),
+    /// The wheel guard the agent starts beside itself: stops the wheels when its stdin closes.
+    #[command(hide = true)]
+    WheelGuard(device_tools::GuardArgs),
 }
 
 /// `x,y,theta` as three finite numbers.
@@ -79,15 +90,16 @@ fn parse_pose(text: &str) -> Result<[f64; 3], String> {
 fn main() -> Result<()> {
     swarm_protocols::logging::init("info,zenoh=warn");
     let args = Args::parse();
-    if let Some(Tool::Estop(estop)) = &args.tool {
-        return estop::run(estop);
+    match &args.tool {
+        Some(Tool::Estop(a)) => return estop::run(a),
+        Some(Tool::Check(a)) => return device_tools::check(a),
+        Some(Tool::StopWheels(a)) => return device_tools::stop_wheels(a),
+        Some(Tool::WheelGuard(a)) => return device_tools::guard(a),
+        None => {}
     }
     let (Some(id), Some(hardware)) = (args.id, args.hardware) else {
         bail!("--id and --hardware are required to run an agent");
     };
-    if hardware == Hardware::Real {
-        bail!("--hardware real needs the RPLidar and Dynamixel drivers, which are not built yet (issue 8)");
-    }
     if let Some(d) = args.duration_s {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration-s must be positive, got {d}");
@@ -97,14 +109,19 @@ fn main() -> Result<()> {
         Some(path) => config::AgentFile::load(path)?,
         None => config::AgentFile::default(),
     };
-    let localizer = file.localizer(args.start_pose)?;
-    let probe_rate_hz = file.probe_rate_hz()?;
-    let task = file.task(id)?;
-    let drive_sim = file.drive_sim();
+    let real = hardware == Hardware::Real;
+    let setup = runtime::Setup {
+        localizer: file.localizer(args.start_pose)?,
+        probe_rate_hz: file.probe_rate_hz()?,
+        task: file.task(id)?,
+        // On the real robot a task always drives its wheels.
+        drive: real || file.drive_sim(),
+        hardware: if real { Some(file.hardware()?) } else { None },
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .map_err(|e| anyhow::anyhow!("starting the async runtime: {e}"))?;
-    runtime.block_on(runtime::run(args, localizer, probe_rate_hz, task, drive_sim))
+    runtime.block_on(runtime::run(args, setup))
 }

@@ -15,6 +15,7 @@ use swarm_protocols::{
     PoseSource, Probe, Received, RobotId, Sample, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
 };
 
+use crate::hardware::{Event, Hardware, HardwareConfig};
 use crate::Args;
 
 const REPORT_EVERY: Duration = Duration::from_secs(5);
@@ -80,6 +81,10 @@ struct Agent {
     estopped: bool,
     /// Messages to publish: key and payload.
     outgoing: Vec<(String, Vec<u8>)>,
+    /// Wheel commands for the simulator or the servos.
+    wheel_out: Vec<swarm_protocols::WheelCommands>,
+    /// The emergency stop changed to this (for the servos).
+    estop_changed: Option<bool>,
 }
 
 impl Agent {
@@ -113,6 +118,12 @@ impl Agent {
                 return;
             }
         };
+        self.on_message(topic, received, &sample.key);
+    }
+
+    /// A decoded message, from Zenoh or from this robot's own devices (`key` names its origin
+    /// in the logs).
+    fn on_message(&mut self, topic: Topic, received: Received, key: &str) {
         match received {
             Received::Sim(SimMessage::Scan(scan)) => {
                 if !self.admit(topic, scan.robot_id, scan.incarnation, scan.message_id) {
@@ -174,6 +185,7 @@ impl Agent {
                     }
                 }
                 self.estopped = estop.engaged;
+                self.estop_changed = Some(estop.engaged);
                 let stamp = self.clock.unwrap_or(Stamp(0));
                 if let Some(command) = self.task.as_mut().and_then(|p| p.task.on_estop(estop.engaged, stamp)) {
                     self.queue_wheel_command(command);
@@ -185,12 +197,12 @@ impl Agent {
                     && self.last_probe_id.is_some_and(|last| probe.message_id <= last);
                 if !ours {
                     self.counters.spoofed += 1;
-                    tracing::warn!(key = %sample.key, "dropped a probe that claims this robot's id");
+                    tracing::warn!(key = %key, "dropped a probe that claims this robot's id");
                 }
             }
             Received::Swarm(ref message) if self.is_outsiders(message) => {
                 self.counters.unknown_robot += 1;
-                tracing::warn!(key = %sample.key, robot = message.robot_id().0, "dropped a message from outside the swarm");
+                tracing::warn!(key = %key, robot = message.robot_id().0, "dropped a message from outside the swarm");
             }
             Received::Swarm(SwarmMessage::Probe(probe)) if self.task.is_some() => {
                 if !self.sequences.observe(topic, probe.incarnation, probe.message_id).is_fresh() {
@@ -208,7 +220,7 @@ impl Agent {
                     // Our own messages come back; one of another process claims our id.
                     if message.sequence().0 != self.incarnation {
                         self.counters.spoofed += 1;
-                        tracing::warn!(key = %sample.key, "dropped a task message that claims this robot's id");
+                        tracing::warn!(key = %key, "dropped a task message that claims this robot's id");
                     }
                     return;
                 }
@@ -225,7 +237,7 @@ impl Agent {
             }
             other => {
                 self.counters.malformed += 1;
-                tracing::warn!(key = %sample.key, "unexpected message: {other:?}");
+                tracing::warn!(key = %key, "unexpected message: {other:?}");
             }
         }
     }
@@ -275,13 +287,8 @@ impl Agent {
     }
 
     fn queue_wheel_command(&mut self, command: swarm_protocols::WheelCommands) {
-        match SimMessage::WheelCommands(command).encode() {
-            Ok(payload) => {
-                self.outgoing.push((Topic::SimCommand(self.id).key(&self.swarm), payload));
-                self.counters.wheel_commands += 1;
-            }
-            Err(e) => tracing::error!("refused to publish a wheel command: {e}"),
-        }
+        self.counters.wheel_commands += 1;
+        self.wheel_out.push(command);
     }
 
     /// The probe due at the current clock, if one is due.
@@ -373,20 +380,71 @@ async fn watch_optional<W: LivelinessWatcher>(watcher: &mut Option<W>) -> Option
     }
 }
 
+/// What the agent runs with.
+pub struct Setup {
+    /// The localizer.
+    pub localizer: LocalizerConfig,
+    /// Probes per second.
+    pub probe_rate_hz: f64,
+    /// The swarm's task, if any.
+    pub task: Option<TaskLoopConfig>,
+    /// Whether the task drives the wheels (the simulator's, or the servos with real hardware).
+    pub drive: bool,
+    /// The real robot's devices (`--hardware real`); `None`: the simulator over Zenoh.
+    pub hardware: Option<HardwareConfig>,
+}
+
+/// Where sensor data comes from.
+enum Source<S: Subscriber> {
+    /// `swarm-sim serve`: scans, wheel readings and the clock over Zenoh.
+    Sim { scans: S, wheels: S, clock: S },
+    /// This robot's serial devices; the clock is the wall clock.
+    Real(Hardware),
+}
+
+/// What woke the loop.
+enum Input {
+    Sample(Option<Sample>),
+    Device(Option<Event>),
+}
+
+impl<S: Subscriber> Source<S> {
+    async fn next(&mut self) -> Input {
+        match self {
+            Source::Sim { scans, wheels, clock } => Input::Sample(tokio::select! {
+                s = scans.recv() => s,
+                s = wheels.recv() => s,
+                s = clock.recv() => s,
+            }),
+            Source::Real(hardware) => Input::Device(hardware.events.recv().await),
+        }
+    }
+}
+
 /// Runs the agent until a signal or `--duration-s`.
-pub async fn run(
-    args: Args,
-    config: LocalizerConfig,
-    probe_rate_hz: f64,
-    task: Option<TaskLoopConfig>,
-    drive_sim: bool,
-) -> Result<()> {
+pub async fn run(args: Args, setup: Setup) -> Result<()> {
+    let Setup { localizer: config, probe_rate_hz, task, drive, hardware } = setup;
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
     let id = RobotId(args.id.unwrap_or_default());
+    let incarnation = incarnation_at(Stamp::now_wall_clock());
+    // The devices first: a robot whose servos or LiDAR do not answer must not join the swarm.
+    let hardware = match hardware {
+        Some(h) => Some(
+            tokio::task::spawn_blocking(move || Hardware::start(&h, id, incarnation))
+                .await
+                .context("starting the devices")??,
+        ),
+        None => None,
+    };
     let bus = ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?;
-    let mut scans = bus.subscribe(&Topic::SimScan(id).key(&swarm)).await?;
-    let mut wheels = bus.subscribe(&Topic::SimWheels(id).key(&swarm)).await?;
-    let mut clock = bus.subscribe(&Topic::SimClock.key(&swarm)).await?;
+    let mut source = match hardware {
+        Some(h) => Source::Real(h),
+        None => Source::Sim {
+            scans: bus.subscribe(&Topic::SimScan(id).key(&swarm)).await?,
+            wheels: bus.subscribe(&Topic::SimWheels(id).key(&swarm)).await?,
+            clock: bus.subscribe(&Topic::SimClock.key(&swarm)).await?,
+        },
+    };
     let mut truth = bus.subscribe(&Topic::GroundTruth(id).key(&swarm)).await?;
     let mut estop = bus.subscribe(&Topic::Estop.key(&swarm)).await?;
     let token = bus.declare_liveliness(&Topic::Alive(id).key(&swarm)).await?;
@@ -396,11 +454,10 @@ pub async fn run(
     let mut tasks = if with_task { Some(bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?) } else { None };
     let mut alive =
         if with_task { Some(bus.watch_liveliness(&Pattern::AllAlive.key_expr(&swarm)).await?) } else { None };
-    let incarnation = incarnation_at(Stamp::now_wall_clock());
     let task_config_members = task.as_ref().map(|t| t.swarm.clone()).unwrap_or_default();
     let task = task.map(|task_config| {
         let task = TaskLoop::new(id, task_config, Default::default(), incarnation, 0);
-        let task = if drive_sim {
+        let task = if drive {
             task.with_drive(TwistDrive::new(id, config.drive.clone(), incarnation, &WheelSpeedConfig::default()))
         } else {
             task
@@ -413,6 +470,7 @@ pub async fn run(
         }
     });
     let probe_key = Topic::Probe(id).key(&swarm);
+    let command_key = Topic::SimCommand(id).key(&swarm);
     let mut agent = Agent {
         id,
         swarm,
@@ -428,23 +486,47 @@ pub async fn run(
         task,
         estopped: false,
         outgoing: Vec::new(),
+        wheel_out: Vec::new(),
+        estop_changed: None,
     };
+    let hardware_mode = if matches!(source, Source::Real(_)) { "real" } else { "sim" };
     println!(
         "{}",
-        serde_json::json!({"event": "ready", "robot": id.0, "probe_key": probe_key, "probe_rate_hz": probe_rate_hz, "zenoh_id": bus.id()})
+        serde_json::json!({"event": "ready", "robot": id.0, "hardware": hardware_mode, "probe_key": probe_key, "probe_rate_hz": probe_rate_hz, "zenoh_id": bus.id()})
     );
-    tracing::info!(robot = id.0, probe_rate_hz, "agent running");
+    tracing::info!(robot = id.0, probe_rate_hz, hardware = hardware_mode, "agent running");
     let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
         .context("installing the SIGINT handler")?;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
         .context("installing the SIGTERM handler")?;
     let end = args.duration_s.map(|s| Stamp((s * 1e9) as u64));
+    let started = Stamp::now_wall_clock();
     let mut last_report = Instant::now();
+    let mut fault: Option<String> = None;
     let reason = loop {
+        let mut from_device = false;
         let sample = tokio::select! {
-            s = scans.recv() => s,
-            s = wheels.recv() => s,
-            s = clock.recv() => s,
+            input = source.next() => match input {
+                Input::Sample(s) => s,
+                Input::Device(Some(Event::Fault(why))) => {
+                    fault = Some(why);
+                    break "a device failed";
+                }
+                Input::Device(Some(event)) => {
+                    // The robot's own devices: the wall clock is its clock.
+                    let now = Stamp::now_wall_clock();
+                    agent.clock = Some(agent.clock.map_or(now, |c| c.max(now)));
+                    let (topic, received) = match event {
+                        Event::Scan(scan) => (Topic::SimScan(id), Received::Sim(SimMessage::Scan(scan))),
+                        Event::Wheels(w) => (Topic::SimWheels(id), Received::Sim(SimMessage::WheelReadings(w))),
+                        Event::Fault(_) => unreachable!("handled above"),
+                    };
+                    agent.on_message(topic, received, "device");
+                    from_device = true;
+                    None
+                }
+                Input::Device(None) => break "the devices stopped",
+            },
             s = truth.recv() => s,
             s = estop.recv() => s,
             s = recv_optional(&mut peer_probes) => s,
@@ -459,10 +541,29 @@ pub async fn run(
             _ = sigint.recv() => break "SIGINT",
             _ = sigterm.recv() => break "SIGTERM",
         };
-        let Some(sample) = sample else { break "the Zenoh session closed" };
-        agent.on_sample(&sample);
+        match sample {
+            Some(sample) => agent.on_sample(&sample),
+            None if from_device => {}
+            None => break "the Zenoh session closed",
+        }
         for (key, payload) in std::mem::take(&mut agent.outgoing) {
             bus.publish(&key, payload).await?;
+        }
+        if let Source::Real(hardware) = &source {
+            if let Some(engaged) = agent.estop_changed.take() {
+                hardware.estop(engaged);
+            }
+            for command in std::mem::take(&mut agent.wheel_out) {
+                hardware.command(command.moving_speed_raw);
+            }
+        } else {
+            agent.estop_changed = None;
+            for command in std::mem::take(&mut agent.wheel_out) {
+                match SimMessage::WheelCommands(command).encode() {
+                    Ok(payload) => bus.publish(&command_key, payload).await?,
+                    Err(e) => tracing::error!("refused to publish a wheel command: {e}"),
+                }
+            }
         }
         if let Some(probe) = agent.due_probe() {
             let probe_id = probe.message_id;
@@ -473,18 +574,40 @@ pub async fn run(
         }
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
-            tracing::info!("{}", agent.report());
+            let mut report = agent.report();
+            if let Source::Real(hardware) = &mut source {
+                report["devices"] = serde_json::to_value(hardware.stats()).unwrap_or_default();
+                if !hardware.guard_alive() {
+                    tracing::error!("the wheel guard is gone: a crash of this agent would leave the wheels turning");
+                }
+            }
+            tracing::info!("{report}");
         }
-        if end.zip(agent.clock).is_some_and(|(end, now)| now >= end) {
+        // The duration counts from the start on the wall clock, from zero on the sim clock.
+        let elapsed = match &source {
+            Source::Real(_) => agent.clock.map(|c| Stamp(c.0.saturating_sub(started.0))),
+            Source::Sim { .. } => agent.clock,
+        };
+        if end.zip(elapsed).is_some_and(|(end, now)| now >= end) {
             break "duration reached";
         }
     };
     drop(token);
     let mut summary = agent.report();
+    if let Source::Real(hardware) = source {
+        summary["devices"] = serde_json::to_value(hardware.stats()).unwrap_or_default();
+        tokio::task::spawn_blocking(move || hardware.shutdown()).await.context("stopping the devices")?;
+    }
     summary["event"] = "stopped".into();
     summary["reason"] = reason.into();
+    if let Some(why) = &fault {
+        summary["fault"] = why.clone().into();
+    }
     tracing::info!("stopped ({reason})");
     println!("{summary}");
     bus.close().await?;
-    Ok(())
+    match fault {
+        Some(why) => anyhow::bail!("{why}"),
+        None => Ok(()),
+    }
 }

@@ -1,8 +1,11 @@
 //! `swarm-sim`: the simulated arena. `serve` runs a world over Zenoh in (scaled) real time;
-//! `record` drives a scripted trajectory without Zenoh and writes the run to a folder.
+//! `record` drives a scripted trajectory without Zenoh and writes the run to a folder; `demo`
+//! launches the whole swarm; `scale` measures agents; `devices` puts one robot's fake serial
+//! devices on pseudo-terminals.
 
 mod demo;
 mod demo_config;
+mod devices;
 mod foxglove_out;
 mod launch;
 mod scale;
@@ -39,6 +42,9 @@ enum Command {
     /// N agents (localization only, from configured start poses, no camera) against the
     /// simulator: CPU %, resident memory and probe rate of each, for docs/PERFORMANCE.md.
     Scale(scale::ScaleArgs),
+    /// One simulated robot's AX-12W servos and RPLidar S3 on pseudo-terminals, for
+    /// `swarm-agent --hardware real` without the robot (prints the pty paths).
+    Devices(devices::DevicesArgs),
 }
 
 /// Options of `record`.
@@ -136,5 +142,6 @@ fn main() -> Result<()> {
         Command::Record(args) => run_record(args),
         Command::Demo(args) => demo::run(args),
         Command::Scale(args) => scale::run(args),
+        Command::Devices(args) => devices::run(args),
     }
 }
