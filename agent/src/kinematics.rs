@@ -165,6 +165,30 @@ impl Drive {
         self.wheel_from_body.nrows()
     }
 
+    /// The same drive with only the wheels `keep` (indices, in that order), when they still
+    /// determine every motion the full drive can make (a wheel whose encoder is not tracked is
+    /// left out of the odometry); `None` when they do not.
+    pub fn with_wheels(&self, keep: &[usize]) -> Option<Drive> {
+        if keep.len() < self.rank() || keep.iter().any(|&i| i >= self.wheel_count()) {
+            return None;
+        }
+        let rows: Vec<[f64; 3]> = keep
+            .iter()
+            .map(|&i| [self.wheel_from_body[(i, 0)], self.wheel_from_body[(i, 1)], self.wheel_from_body[(i, 2)]])
+            .collect();
+        let sub = Drive::from_rows(self.kind, &rows);
+        let largest = self.wheel_from_body.norm();
+        let rank = sub
+            .wheel_from_body
+            .clone()
+            .svd(false, false)
+            .singular_values
+            .iter()
+            .filter(|&&v| v > 1e-9 * largest)
+            .count();
+        (rank >= self.rank()).then_some(sub)
+    }
+
     /// Whether the base can make this twist (a differential base cannot move sideways).
     pub fn can_make(&self, twist: &BodyTwist) -> bool {
         self.kind != DriveKind::Differential || twist.vy_m_s == 0.0
@@ -243,6 +267,23 @@ impl ForwardSolution {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn three_omni_wheels_still_determine_the_twist_and_two_do_not() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let twist = BodyTwist { vx_m_s: 0.2, vy_m_s: -0.1, omega_rad_s: 0.4 };
+        let speeds = drive.inverse(&twist);
+        let three = drive.with_wheels(&[0, 2, 3]).expect("rank 3");
+        let solved = three.forward(&[speeds[0], speeds[2], speeds[3]]).expect("three speeds").twist;
+        assert!((solved.vx_m_s - 0.2).abs() < 1e-12 && (solved.vy_m_s + 0.1).abs() < 1e-12);
+        assert!((solved.omega_rad_s - 0.4).abs() < 1e-12);
+        assert!(drive.with_wheels(&[0, 2]).is_none());
+        assert!(drive.with_wheels(&[]).is_none());
+        assert!(drive.with_wheels(&[0, 1, 9]).is_none());
+        let differential = Drive::differential(0.03, 0.1).expect("geometry");
+        assert!(differential.with_wheels(&[1]).is_none());
+        assert!(differential.with_wheels(&[0, 1]).is_some());
+    }
 
     #[test]
     fn omni4_moves_forward_with_the_seed_sign_pattern() {

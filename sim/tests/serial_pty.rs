@@ -5,10 +5,10 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use swarm_agent::dynamixel::ax12::{address, AnswerError};
 use swarm_agent::dynamixel::bus::{Bus, BusConfig, BusError};
 use swarm_agent::dynamixel::packet::ErrorBits;
 use swarm_agent::dynamixel::wheels::{WheelServos, WheelServosConfig};
-use swarm_agent::dynamixel::ax12::{address, AnswerError};
 use swarm_agent::rplidar::driver::Lidar;
 use swarm_agent::rplidar::protocol::DENSE_CABINS;
 use swarm_agent::rplidar::turns::TurnConfig;
@@ -92,7 +92,11 @@ fn an_echoing_adapter_is_read_past() {
 #[test]
 fn the_wheels_take_commands_with_directions_and_stop_on_the_watchdog_and_the_estop() {
     let (fakes, device) = servos(&[1, 2, 3, 4]);
-    let config = WheelServosConfig { ids: vec![1, 2, 3, 4], directions: vec![1, -1, 1, -1], watchdog: Duration::from_millis(200) };
+    let config = WheelServosConfig {
+        ids: vec![1, 2, 3, 4],
+        directions: vec![1, -1, 1, -1],
+        watchdog: Duration::from_millis(200),
+    };
     let mut wheels = WheelServos::new(bus(&device.path, 2), config).expect("valid");
     assert_eq!(wheels.setup().expect("all four answer"), vec![0x012C; 4]);
     assert!(lock(&fakes).iter().all(|f| f.wheel_mode() && f.return_delay().is_zero()));

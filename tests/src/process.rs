@@ -54,6 +54,12 @@ impl TestChild {
         }
     }
 
+    /// Forgets the lines printed so far (so that the next wait sees only what comes after);
+    /// returns the last of them.
+    pub fn drain_lines(&self) -> Option<String> {
+        self.lines.try_iter().last()
+    }
+
     /// Waits for the process to exit within `timeout`; kills it if it does not.
     pub fn wait_exit(&mut self, timeout: Duration) -> Result<ExitStatus, String> {
         let deadline = Instant::now() + timeout;

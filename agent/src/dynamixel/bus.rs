@@ -72,7 +72,10 @@ const RETRYABLE: u8 = ErrorBits::CHECKSUM | ErrorBits::INSTRUCTION;
 /// Whether `status` is `packet` read back: same id, its instruction where the error byte sits,
 /// same parameters.
 fn is_echo(status: &Status, packet: &[u8]) -> bool {
-    packet.len() >= 6 && status.id == packet[2] && status.error.0 == packet[4] && status.params == packet[5..packet.len() - 1]
+    packet.len() >= 6
+        && status.id == packet[2]
+        && status.error.0 == packet[4]
+        && status.params == packet[5..packet.len() - 1]
 }
 
 /// A Dynamixel protocol 1.0 bus on `port`.

@@ -73,7 +73,8 @@ pub fn mounted_word(word: u16, direction: i8) -> u16 {
 /// (1023 − p keeps the blind zone where it was and shifts the angle by a constant, which
 /// odometry never sees), its speed and load change sign.
 pub fn mounted_reading(present: Present, direction: i8, stamp_ns: Stamp) -> WheelReading {
-    let position_raw = if direction < 0 { 1023u16.saturating_sub(present.position_raw.min(1023)) } else { present.position_raw };
+    let position_raw =
+        if direction < 0 { 1023u16.saturating_sub(present.position_raw.min(1023)) } else { present.position_raw };
     WheelReading {
         stamp_ns,
         position_raw,
@@ -143,7 +144,8 @@ impl<P: Port> WheelServos<P> {
     pub fn command(&mut self, words: &[u16], now: Instant) -> Result<(), BusError> {
         self.stats.commands += 1;
         self.commanded_at = Some(now);
-        let mut words: Vec<u16> = self.config.ids.iter().enumerate().map(|(i, _)| words.get(i).copied().unwrap_or(0)).collect();
+        let mut words: Vec<u16> =
+            self.config.ids.iter().enumerate().map(|(i, _)| words.get(i).copied().unwrap_or(0)).collect();
         if self.estopped && words.iter().any(|w| w & 0x03FF != 0) {
             self.stats.estopped_commands += 1;
             words.iter_mut().for_each(|w| *w = 0);

@@ -82,7 +82,8 @@ pub struct WheelOdometry {
     drive: Drive,
     config: WheelOdometryConfig,
     unwrappers: Vec<Ax12Unwrapper>,
-    last: Option<(Stamp, Vec<WheelAngle>)>,
+    /// The previous readings' time and each wheel's angle (none while it is not tracked).
+    last: Option<(Stamp, Vec<Option<WheelAngle>>)>,
     origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
@@ -104,7 +105,7 @@ impl WheelOdometry {
         }
     }
 
-    /// When every wheel was first tracked: the time of the odometry frame's origin.
+    /// When enough wheels were first tracked: the time of the odometry frame's origin.
     pub fn origin(&self) -> Option<Stamp> {
         self.origin
     }
@@ -124,8 +125,10 @@ impl WheelOdometry {
         &self.unwrappers
     }
 
-    /// Takes one set of readings. Returns the step once every wheel is tracked (the first such
-    /// readings only start the odometry and return `None`).
+    /// Takes one set of readings. Returns the step once enough wheels are tracked to determine
+    /// the motion (the first such readings only start the odometry and return `None`). A wheel
+    /// whose encoder is not tracked yet (one parked in the blind zone when the agent starts) or
+    /// any more is left out while the others still determine the twist.
     pub fn update(&mut self, readings: &WheelReadings) -> Result<Option<OdometryStep>, WheelOdometryError> {
         let expected = self.drive.wheel_count();
         if readings.wheels.len() != expected {
@@ -136,46 +139,59 @@ impl WheelOdometry {
                 return Err(WheelOdometryError::OutOfOrder { previous: *previous, got: readings.stamp_ns });
             }
         }
-        let mut angles = Vec::with_capacity(expected);
-        for (unwrapper, reading) in self.unwrappers.iter_mut().zip(&readings.wheels) {
-            // Every outcome leaves the unwrapper's state as the wheel's angle (none until tracked).
-            unwrapper.step(reading);
-            angles.extend(unwrapper.state());
-        }
-        if angles.len() != expected {
+        let angles: Vec<Option<WheelAngle>> = self
+            .unwrappers
+            .iter_mut()
+            .zip(&readings.wheels)
+            .map(|(unwrapper, reading)| {
+                // Every outcome leaves the unwrapper's state as the wheel's angle (none until tracked).
+                unwrapper.step(reading);
+                unwrapper.state()
+            })
+            .collect();
+        let tracked: Vec<usize> = (0..expected).filter(|&i| angles[i].is_some()).collect();
+        let Some(drive_now) = self.drive_of(&tracked) else {
             return Ok(None);
-        }
+        };
         let Some((previous_stamp, previous)) = self.last.replace((readings.stamp_ns, angles.clone())) else {
             self.origin = Some(readings.stamp_ns);
             return Ok(None);
         };
+        // The wheels tracked at both readings make this step.
+        let both: Vec<usize> = tracked.iter().copied().filter(|&i| previous[i].is_some()).collect();
+        let drive = if both.len() == tracked.len() {
+            drive_now
+        } else {
+            match self.drive_of(&both) {
+                Some(d) => d,
+                None => return Ok(None),
+            }
+        };
+        let pairs: Vec<(usize, WheelAngle, WheelAngle)> =
+            both.iter().filter_map(|&i| Some((i, angles[i]?, previous[i]?))).collect();
         let dt = readings.stamp_ns.seconds_since(previous_stamp);
         let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time.
-        let speeds: Vec<f64> = angles
-            .iter()
-            .zip(&previous)
-            .enumerate()
-            .map(|(i, (a, b))| direction(i) * (a.angle_rad - b.angle_rad) / dt)
-            .collect();
+        let speeds: Vec<f64> = pairs.iter().map(|(i, a, b)| direction(*i) * (a.angle_rad - b.angle_rad) / dt).collect();
         let solution =
-            self.drive.forward(&speeds).map_err(|_| WheelOdometryError::WheelCount { expected, got: speeds.len() })?;
+            drive.forward(&speeds).map_err(|_| WheelOdometryError::WheelCount { expected, got: speeds.len() })?;
         // Variance of each wheel's speed over the interval: what the tracked angle's variance
         // gained or lost over it (the tracker's errors at consecutive readings are all but the
         // same, so a steady variance adds nothing, while the growth over a blind-zone bridge and
         // the correction that ends it do), and the slip floor.
-        let wheel_variance = angles
+        let wheel_variance = pairs
             .iter()
-            .zip(&previous)
-            .map(|(a, b)| {
+            .map(|(_, a, b)| {
                 (a.angle_variance_rad2 - b.angle_variance_rad2).abs() / (dt * dt)
                     + self.config.slip_variance_rad2_per_s / dt
             })
             .fold(0.0, f64::max);
-        let twist_covariance = self.drive.twist_covariance(wheel_variance.sqrt());
+        let twist_covariance = drive.twist_covariance(wheel_variance.sqrt());
         let step = se2::integrate(&self.pose, &solution.twist, dt);
         self.covariance = se2::propagate_covariance(&self.covariance, &step, &twist_covariance);
         self.pose = Pose2::new(step.pose.x, step.pose.y, se2::wrap_angle(step.pose.theta));
+        // A wheel left out gets the speed the twist gives it.
+        let implied = self.drive.inverse(&solution.twist);
         Ok(Some(OdometryStep {
             previous_stamp,
             stamp: readings.stamp_ns,
@@ -183,10 +199,22 @@ impl WheelOdometry {
             covariance: self.covariance,
             twist: solution.twist,
             twist_covariance,
-            wheel_speeds_rad_s: angles.iter().enumerate().map(|(i, a)| direction(i) * a.speed_rad_s).collect(),
+            wheel_speeds_rad_s: (0..expected)
+                .map(|i| angles[i].map_or(implied[i], |a| direction(i) * a.speed_rad_s))
+                .collect(),
             slip_statistic: solution.slip_statistic(wheel_variance.sqrt()),
-            bridging: angles.iter().any(|a| a.bridging),
+            bridging: pairs.len() < expected || angles.iter().flatten().any(|a| a.bridging),
         }))
+    }
+
+    /// The drive made of the wheels `tracked`: the whole drive when all are, a reduced one when
+    /// they still determine the motion, else `None`.
+    fn drive_of(&self, tracked: &[usize]) -> Option<Drive> {
+        if tracked.len() == self.drive.wheel_count() {
+            Some(self.drive.clone())
+        } else {
+            self.drive.with_wheels(tracked)
+        }
     }
 }
 
@@ -238,6 +266,43 @@ mod tests {
         assert!(error < 0.01, "{:?} vs {expected:?}", last.pose);
         assert!(se2::wrap_angle(last.pose.theta - expected.theta).abs() < 0.01);
         assert!(last.covariance[(0, 0)] > 0.0 && last.covariance[(2, 2)] > 0.0);
+    }
+
+    #[test]
+    fn a_wheel_parked_in_the_blind_zone_is_left_out_until_it_is_tracked() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let twist = BodyTwist { vx_m_s: 0.15, vy_m_s: 0.0, omega_rad_s: 0.0 };
+        let speeds = drive.inverse(&twist);
+        let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
+        // Wheel 0 rests deep in the zone (330°) and reads garbage; the robot stands, then drives.
+        let mut angles = vec![330f64.to_radians(), 1.0, 2.0, 3.0];
+        let mut garbage = 12345u64;
+        let mut first_step = None;
+        let mut last = None;
+        for k in 0..100u64 {
+            let driving = k >= 10;
+            if driving {
+                angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * 0.02);
+            }
+            let stamp = Stamp(1_000_000_000 + k * 20_000_000);
+            let now_speeds: Vec<f64> = if driving { speeds.clone() } else { vec![0.0; 4] };
+            let mut r = readings(stamp, &angles, &now_speeds);
+            let wrapped = angles[0].rem_euclid(std::f64::consts::TAU);
+            if wrapped > RANGE_DEG.to_radians() {
+                garbage = garbage.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                r.wheels[0].position_raw = ((garbage >> 33) % 1024) as u16;
+            }
+            if let Some(step) = odometry.update(&r).expect("valid readings") {
+                first_step.get_or_insert(k);
+                last = Some(step);
+            }
+        }
+        // Three wheels determine the twist: the odometry runs before wheel 0 leaves the zone.
+        assert!(first_step.expect("odometry ran") < 10, "{first_step:?}");
+        let last = last.expect("steps");
+        // 90 steps of 20 ms at 0.15 m/s along x.
+        assert!((last.pose.x - 0.15 * 1.8).abs() < 0.005 && last.pose.y.abs() < 0.005, "{:?}", last.pose);
+        assert!(odometry.unwrappers()[0].state().is_some(), "wheel 0 tracked once it left the zone");
     }
 
     #[test]

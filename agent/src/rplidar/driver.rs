@@ -5,7 +5,7 @@ use std::io;
 use std::time::{Duration, Instant};
 
 use super::protocol::{
-    answer, request, Command, Descriptor, DenseStream, DeviceInfo, Health, ProtocolError, StreamStats, DESCRIPTOR_LEN,
+    answer, request, Command, DenseStream, Descriptor, DeviceInfo, Health, ProtocolError, StreamStats, DESCRIPTOR_LEN,
 };
 use super::turns::{Turn, TurnAssembler, TurnConfig, TurnStats};
 use crate::serial::{read_some, Port};
@@ -99,7 +99,13 @@ impl<P: Port> Lidar<P> {
     }
 
     /// A request and its single answer of type `expected`.
-    fn ask(&mut self, command: Command, payload: &[u8], expected: u8, what: &'static str) -> Result<Vec<u8>, LidarError> {
+    fn ask(
+        &mut self,
+        command: Command,
+        payload: &[u8],
+        expected: u8,
+        what: &'static str,
+    ) -> Result<Vec<u8>, LidarError> {
         self.send(command, payload)?;
         let descriptor = Descriptor::decode(&self.read_exact(DESCRIPTOR_LEN, what)?)?;
         if descriptor.data_type != expected {
@@ -124,8 +130,12 @@ impl<P: Port> Lidar<P> {
 
     /// The id of the device's typical (recommended) scan mode.
     pub fn typical_scan_mode(&mut self) -> Result<u16, LidarError> {
-        let answer =
-            self.ask(Command::GetLidarConf, &CONF_SCAN_MODE_TYPICAL.to_le_bytes(), answer::LIDAR_CONF, "the typical scan mode")?;
+        let answer = self.ask(
+            Command::GetLidarConf,
+            &CONF_SCAN_MODE_TYPICAL.to_le_bytes(),
+            answer::LIDAR_CONF,
+            "the typical scan mode",
+        )?;
         match answer[..] {
             [_, _, _, _, lo, hi, ..] => Ok(u16::from_le_bytes([lo, hi])),
             _ => Err(ProtocolError::Short { what: "the typical scan mode", needed: 6, got: answer.len() }.into()),
@@ -169,7 +179,12 @@ pub struct Scanner<P: Port> {
 impl<P: Port> Scanner<P> {
     /// Reads what arrived (waiting at most `wait`) and returns the turns it completed;
     /// `now_ns()` stamps the arrival. Fails when nothing arrived for the silence time.
-    pub fn poll(&mut self, wait: Duration, mut now_ns: impl FnMut() -> u64, quiet_since: &mut Instant) -> Result<Vec<Turn>, LidarError> {
+    pub fn poll(
+        &mut self,
+        wait: Duration,
+        mut now_ns: impl FnMut() -> u64,
+        quiet_since: &mut Instant,
+    ) -> Result<Vec<Turn>, LidarError> {
         self.lidar.port.set_read_timeout(wait.max(Duration::from_millis(1)))?;
         let n = read_some(&mut self.lidar.port, &mut self.lidar.buffer)?;
         if n == 0 {

@@ -213,7 +213,12 @@ fn check_zenoh(args: &CheckArgs) -> serde_json::Value {
         bus.close().await?;
         anyhow::Ok(seen.into_iter().collect::<Vec<_>>())
     };
-    let result = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(anyhow::Error::from).and_then(|rt| rt.block_on(run));
+    let result = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .map_err(anyhow::Error::from)
+        .and_then(|rt| rt.block_on(run));
     match result {
         Ok(agents) => serde_json::json!({"ok": true, "agents_alive": agents}),
         Err(e) => serde_json::json!({"ok": false, "error": format!("{e:#}")}),

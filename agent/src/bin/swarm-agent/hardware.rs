@@ -145,7 +145,9 @@ pub fn open_servos(s: &ServoSettings) -> Result<WheelServos<serialport::TTYPort>
     let port = serial::open(&s.port, s.baud)?;
     let mut wheels = WheelServos::new(Bus::new(port, s.bus), s.wheels.clone()).context("hardware.servos")?;
     match wheels.setup() {
-        Ok(models) => tracing::info!(port = %s.port, ids = ?s.wheels.ids, ?models, "servos in wheel mode, return delay 0"),
+        Ok(models) => {
+            tracing::info!(port = %s.port, ids = ?s.wheels.ids, ?models, "servos in wheel mode, return delay 0")
+        }
         Err((id, e)) => bail!("servo {id} on {} could not be set up: {e}", s.port),
     }
     Ok(wheels)
@@ -160,7 +162,9 @@ pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, s
     let health = lidar.health()?;
     let mode = match l.scan_mode {
         Some(m) => m,
-        None => lidar.typical_scan_mode().context("asking the LiDAR for its typical scan mode (set hardware.lidar.scan_mode)")?,
+        None => lidar
+            .typical_scan_mode()
+            .context("asking the LiDAR for its typical scan mode (set hardware.lidar.scan_mode)")?,
     };
     lidar.set_motor_rpm(l.motor_rpm)?;
     lidar.start_dense_scan(mode)?;
@@ -316,8 +320,13 @@ fn servo_loop(
         }
         if let Some(all) = readings.into_iter().collect::<Option<Vec<_>>>() {
             failing_since = None;
-            let message =
-                WheelReadings { robot_id: robot, incarnation, message_id: counter.next_id(), stamp_ns: stamp, wheels: all };
+            let message = WheelReadings {
+                robot_id: robot,
+                incarnation,
+                message_id: counter.next_id(),
+                stamp_ns: stamp,
+                wheels: all,
+            };
             if events.try_send(Event::Wheels(message)).is_err() {
                 lock(&stats).events_dropped += 1;
             }

@@ -77,7 +77,9 @@ async fn serve(args: DevicesArgs) -> Result<()> {
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
     let mut truth_out = match &args.truth_out {
-        Some(p) => Some(std::io::LineWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
+        Some(p) => Some(std::io::LineWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
         None => None,
     };
     println!(
@@ -97,6 +99,8 @@ async fn serve(args: DevicesArgs) -> Result<()> {
     let mut counter = MessageCounter::new(1);
     let mut applied = vec![0u16; wheels];
     let mut commands = 0u64;
+    // How far the world fell behind the wall clock at worst (served data is that much old).
+    let mut lag_max_ns = 0u64;
     let mut out = Vec::new();
     let end = args.duration_s.map(Duration::from_secs_f64);
     let reason = loop {
@@ -119,12 +123,17 @@ async fn serve(args: DevicesArgs) -> Result<()> {
             };
             sim.command(&command)?;
             commands += 1;
-            println!("{}", serde_json::json!({"event": "speeds", "t_s": started.elapsed().as_secs_f64(), "words": words}));
+            println!(
+                "{}",
+                serde_json::json!({"event": "speeds", "t_s": started.elapsed().as_secs_f64(), "words": words})
+            );
             let _ = std::io::stdout().flush();
             applied = words;
         }
         out.clear();
-        sim.advance(Stamp(started.elapsed().as_nanos() as u64), &mut out);
+        let target = started.elapsed().as_nanos() as u64;
+        lag_max_ns = lag_max_ns.max(target.saturating_sub(sim.now().as_nanos()));
+        sim.advance(Stamp(target), &mut out);
         for output in out.drain(..) {
             match output {
                 Output::Wheels(w) if w.robot_id == id => {
@@ -135,8 +144,12 @@ async fn serve(args: DevicesArgs) -> Result<()> {
                 Output::Scan(s) if s.robot_id == id => {
                     let Some(first) = s.points.0.first() else { continue };
                     let start_deg = (-f64::from(first.angle_rad).to_degrees()).rem_euclid(360.0);
-                    let distances: Vec<u16> =
-                        s.points.0.iter().map(|p| (f64::from(p.range_m) * 1000.0).round().clamp(0.0, 65535.0) as u16).collect();
+                    let distances: Vec<u16> = s
+                        .points
+                        .0
+                        .iter()
+                        .map(|p| (f64::from(p.range_m) * 1000.0).round().clamp(0.0, 65535.0) as u16)
+                        .collect();
                     let capsules = distances.len() / swarm_agent::rplidar::protocol::DENSE_CABINS;
                     if capsules == 0 {
                         continue;
@@ -166,7 +179,7 @@ async fn serve(args: DevicesArgs) -> Result<()> {
     };
     println!(
         "{}",
-        serde_json::json!({"event": "stopped", "reason": reason, "speed_changes": commands, "capsules_sent": sent, "capsules_corrupted": corrupted})
+        serde_json::json!({"event": "stopped", "reason": reason, "speed_changes": commands, "capsules_sent": sent, "capsules_corrupted": corrupted, "lag_max_ms": lag_max_ns as f64 * 1e-6})
     );
     drop((servos, lidar));
     Ok(())
