@@ -18,6 +18,8 @@ pub struct FakeRplidar {
     scanning: bool,
     /// The typical scan mode it reports (the S3's DenseBoost).
     pub typical_mode: u16,
+    /// Its scan modes: name, microseconds per sample, range in metres, answer type.
+    pub modes: Vec<(String, f64, f64, u8)>,
     /// The mode the last EXPRESS_SCAN asked for.
     pub scan_mode: Option<u8>,
     /// The motor speed last set, rpm.
@@ -41,6 +43,10 @@ impl Default for FakeRplidar {
             sample_rate_us: (31, 31),
             scanning: false,
             typical_mode: 1,
+            modes: vec![
+                ("Standard".into(), 62.5, 40.0, answer::MEASUREMENT),
+                ("DenseBoost".into(), 31.25, 40.0, answer::DENSE_CAPSULED),
+            ],
             scan_mode: None,
             motor_rpm: 0,
             requests: Vec::new(),
@@ -58,6 +64,26 @@ fn descriptor(length: u32, multiple: bool, data_type: u8) -> Vec<u8> {
 }
 
 impl FakeRplidar {
+    /// The answer to a GET_LIDAR_CONF request (the entry echoed, then its data), or `None` for
+    /// an entry or mode it does not know.
+    fn conf_answer(&self, request: &[u8]) -> Option<Vec<u8>> {
+        let b = request.get(3..7)?;
+        let entry = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        let mode = request.get(7..9).map(|m| usize::from(u16::from_le_bytes([m[0], m[1]])));
+        let of_mode = || mode.and_then(|m| self.modes.get(m));
+        let q8 = |v: f64| ((v * 256.0).round() as u32).to_le_bytes().to_vec();
+        let data = match entry {
+            0x70 => (self.modes.len() as u16).to_le_bytes().to_vec(),
+            0x7C => self.typical_mode.to_le_bytes().to_vec(),
+            0x71 => q8(of_mode()?.1),
+            0x74 => q8(of_mode()?.2),
+            0x75 => vec![of_mode()?.3],
+            0x7F => [of_mode()?.0.as_bytes(), &[0]].concat(),
+            _ => return None,
+        };
+        Some([entry.to_le_bytes().to_vec(), data].concat())
+    }
+
     /// Whether it streams capsules.
     pub fn scanning(&self) -> bool {
         self.scanning
@@ -106,14 +132,12 @@ impl FakeRplidar {
                     out.extend_from_slice(&self.sample_rate_us.1.to_le_bytes());
                 }
                 c if c == Command::GetLidarConf as u8 => {
-                    let asked = request.get(3..7).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-                    if asked != Some(0x7C) {
+                    let Some(data) = self.conf_answer(&request) else {
                         self.handled -= 1;
                         continue;
-                    }
-                    out.extend(descriptor(6, false, answer::LIDAR_CONF));
-                    out.extend_from_slice(&0x7Cu32.to_le_bytes());
-                    out.extend_from_slice(&self.typical_mode.to_le_bytes());
+                    };
+                    out.extend(descriptor(data.len() as u32, false, answer::LIDAR_CONF));
+                    out.extend(data);
                 }
                 c if c == Command::MotorSpeed as u8 => {
                     if let Some(b) = request.get(3..5) {

@@ -7,9 +7,10 @@
 //!   binned into readings from −180° counter-clockwise at 360°/samples, no return written as the
 //!   maximum range; both pose triples come from wheel odometry integrated from the simulated
 //!   encoders (the odometry frame starts at the first wheel readings); the timestamp is the
-//!   scan's stamp (the start of the revolution), in seconds. Scans before every wheel's
-//!   encoder is tracked (a wheel that starts in its blind zone) have no odometry and are left
-//!   out (counted in run.json). The truth stays out of it.
+//!   scan's stamp (the start of the revolution), in seconds. Scans before enough
+//!   wheels' encoders are tracked to determine the motion (three of four: a wheel that starts
+//!   in its blind zone is left out until it turns) have no odometry and are left out (counted
+//!   in run.json). The truth stays out of it.
 //! - `run.relations`: the true motion between pairs of run.clf's scans (consecutive ones, and
 //!   ones `relation_gap_s` apart), in the format of Kümmerle et al. 2009.
 //! - `run.json`: what was recorded and how.
@@ -248,7 +249,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
         let next = Stamp((sim.now().0 + chunk_ns).min(until.0));
         out.clear();
         driver.run(&mut sim, next, &mut out)?;
-        // The driver's odometry of the logged robot: the origin once every wheel is tracked,
+        // The driver's odometry of the logged robot: the origin once enough wheels are tracked,
         // then each step.
         let (origin, steps) = driver.take_odometry(robot);
         if let (None, Some(origin)) = (odometry_origin, origin) {
@@ -275,8 +276,8 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
                 }
                 Output::Scan(scan) => {
                     if scan.robot_id == robot {
-                        // Until every wheel's encoder is tracked there is no odometry to log
-                        // (a wheel that starts in its blind zone reads garbage until it turns).
+                        // Until enough wheels' encoders are tracked there is no odometry to
+                        // log (a wheel in its blind zone reads garbage until it turns).
                         let pose = match odometry_origin {
                             Some(origin) if origin <= scan.stamp_ns => pose_at(&odometry_poses, scan.stamp_ns),
                             _ => None,

@@ -298,7 +298,7 @@ impl ScriptedDriver {
     }
 
     /// The robot's odometry steps kept since the last call, and the time its odometry frame
-    /// started (`None` until every wheel is tracked).
+    /// started (`None` until enough wheels are tracked).
     pub fn take_odometry(&mut self, id: RobotId) -> (Option<Stamp>, Vec<OdometryStep>) {
         match self.robots.iter_mut().find(|r| r.id == id) {
             Some(robot) => {

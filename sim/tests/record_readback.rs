@@ -97,7 +97,9 @@ fn clf_and_relations_agree_with_the_recorded_truth() {
 
     // Its poses are wheel odometry, not truth: they start at the origin, follow the true
     // motion closely over a tenth of a second, and drift over the run.
-    assert_eq!(records[0].robot_pose, Pose2::default());
+    // (The odometry may start a step before the first scan: within encoder noise of it.)
+    let first = records[0].robot_pose;
+    assert!(first.x.hypot(first.y) < 1e-3 && first.theta.abs() < 2e-3, "{first:?}");
     let true_at = |t: f64| pose_at(&truth, Stamp((t * 1e9).round() as u64)).expect("truth covers the run");
     let relative = |a: &Pose2, b: &Pose2| se2::compose(&se2::inverse(a), b);
     let (mut moved, mut worst_step, mut worst_turn) = (0.0, 0.0f64, 0.0f64);

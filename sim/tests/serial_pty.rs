@@ -169,6 +169,10 @@ fn the_lidar_streams_turns_in_rep103_through_corrupted_bytes() {
     assert_eq!(lidar.health().expect("healthy").status, 0);
     let mode = lidar.typical_scan_mode().expect("the typical mode");
     assert_eq!(mode, 1);
+    let modes = lidar.scan_modes().expect("the scan modes");
+    assert_eq!(modes.len(), 2);
+    assert_eq!((modes[1].id, modes[1].name.as_str(), modes[1].answer_type), (1, "DenseBoost", 0x85));
+    assert!((modes[1].us_per_sample - 31.25).abs() < 1e-9 && (modes[1].max_distance_m - 40.0).abs() < 1e-9);
     lidar.set_motor_rpm(600).expect("motor");
     lidar.start_dense_scan(mode).expect("dense capsules");
     {

@@ -2,8 +2,9 @@
 //! AX-12W servos and a fake RPLidar S3 on pseudo-terminals, driven by the simulated default
 //! arena, with LiDAR capsules corrupted on the way. The agent alone in its swarm localizes and
 //! drives the task; the emergency stop zeroes its wheels; a SIGKILLed agent leaves its wheel
-//! guard to stop them (the fake servos, like real AX-12Ws, turn until told otherwise); a second
-//! agent finishes the task from where the first left the robot and stops the wheels on SIGTERM.
+//! guard to stop them (the fake servos, like real AX-12Ws, turn until told otherwise); a third
+//! agent finishes the task from where the others left the robot. Every way an agent ends, on
+//! SIGTERM, on SIGKILL (its guard) and after the task, leaves the wheels standing.
 //! There is no overhead camera here: the probes must track the truth within 3 cm, the bound
 //! the camera-outage test holds the simulator's agents to without it (the scans' stamps, rebuilt
 //! from when their capsules arrived, were measured within 3 ms of the simulator's).
@@ -129,18 +130,32 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     devices.wait_line(Duration::from_secs(5), moving).expect("the task resumes after the release");
     collect(&mut seen, 1.0).await;
 
-    // SIGKILL while driving: the guard stops the wheels.
+    // SIGTERM while driving: the agent stops the wheels and exits cleanly.
     devices.wait_line(Duration::from_secs(5), moving).expect("driving again");
     devices.drain_lines();
+    let terminated = Instant::now();
+    let first = swarm.stop("agent").expect("a clean stop on SIGTERM");
+    devices.wait_line(Duration::from_secs(3), stopped).expect("the wheels stop when the agent exits");
+    let term_ms = terminated.elapsed().as_secs_f64() * 1e3;
+    assert!(first["devices"]["wheels"]["commands"].as_u64().unwrap_or(0) > 10, "the agent drove the servos: {first}");
+
+    // A second agent from where the robot stands; SIGKILL while driving: the guard stops the
+    // wheels.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let here = read_truth(&truth_path).last().map(|(_, p)| *p).expect("true poses");
+    start_agent(&mut swarm, "agent 2", here);
+    devices.wait_line(Duration::from_secs(30), moving).expect("the second agent drives");
+    collect(&mut seen, 1.0).await;
+    devices.drain_lines();
     let killed = Instant::now();
-    swarm.kill("agent").expect("killed");
+    swarm.kill("agent 2").expect("killed");
     devices.wait_line(Duration::from_secs(3), stopped).expect("the wheel guard stops the wheels after a SIGKILL");
     let guard_ms = killed.elapsed().as_secs_f64() * 1e3;
 
     // A new agent, from where the robot stands, finishes the task.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let here = read_truth(&truth_path).last().map(|(_, p)| *p).expect("true poses");
-    start_agent(&mut swarm, "agent again", here);
+    start_agent(&mut swarm, "agent 3", here);
     let until = tokio::time::Instant::now() + Duration::from_secs(60);
     let mut done = false;
     while !done {
@@ -155,7 +170,7 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     }
     collect(&mut seen, 1.0).await;
     let words_before = devices.drain_lines();
-    let summary = swarm.stop("agent again").expect("a clean stop on SIGTERM");
+    let summary = swarm.stop("agent 3").expect("a clean stop on SIGTERM");
     let words_after = devices.wait_line(Duration::from_millis(500), |l| l.contains("\"speeds\"")).ok().or(words_before);
     assert!(words_after.as_deref().is_some_and(stopped), "the wheels stand after SIGTERM: {words_after:?}");
     devices.signal(libc::SIGTERM).expect("signalled");
@@ -188,7 +203,7 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     assert_eq!(devices_stats["wheels"]["incomplete_sweeps"], 0, "{devices_stats}");
     assert!(end.contains("capsules_corrupted"), "{end}");
     println!(
-        "hardware_real: {} probes, error RMSE {:.2} mm, largest {:.2} mm; estop→wheels 0 in {estop_ms:.0} ms; SIGKILL→wheels 0 in {guard_ms:.0} ms; sweep {:.1} Hz; final {:?}; after SIGTERM {:?}; devices {end}",
+        "hardware_real: {} probes, error RMSE {:.2} mm, largest {:.2} mm; estop→wheels 0 in {estop_ms:.0} ms; SIGTERM→wheels 0 in {term_ms:.0} ms; SIGKILL→wheels 0 in {guard_ms:.0} ms; sweep {:.1} Hz; final {:?}; after SIGTERM {:?}; devices {end}",
         errors.len(), rmse * 1e3, worst * 1e3, devices_stats["sweep_hz"].as_f64().unwrap_or(0.0), last, words_after
     );
     let _ = std::fs::remove_dir_all(&dir);

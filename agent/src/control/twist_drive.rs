@@ -45,7 +45,7 @@ impl TwistDrive {
         self.id
     }
 
-    /// When the wheel odometry's frame started (`None` until every wheel is tracked).
+    /// When the wheel odometry's frame started (`None` until enough wheels are tracked).
     pub fn odometry_origin(&self) -> Option<Stamp> {
         self.odometry.origin()
     }

@@ -343,4 +343,14 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn the_fuzz_seeds_hold_valid_status_packets() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/seeds/dynamixel_status/present_and_errors");
+        let bytes = std::fs::read(path).expect("the seed");
+        let statuses = StatusDecoder::new().push(&bytes[1..]);
+        assert_eq!(statuses.len(), 3);
+        assert_eq!((statuses[0].id, statuses[0].params.len()), (1, 6));
+        assert_eq!(statuses[1].error, ErrorBits(ErrorBits::OVERLOAD));
+    }
 }

@@ -1,17 +1,15 @@
-//! The RPLidar on a port: stop, probe (info, health, typical scan mode), motor speed, the dense
+//! The RPLidar on a port: stop, probe (info, health, the scan modes), motor speed, the dense
 //! scan started and stopped, and the capsule stream read into turns.
 
 use std::io;
 use std::time::{Duration, Instant};
 
 use super::protocol::{
-    answer, request, Command, DenseStream, Descriptor, DeviceInfo, Health, ProtocolError, StreamStats, DESCRIPTOR_LEN,
+    answer, conf, conf_data, conf_name, conf_payload, conf_u32, request, Command, DenseStream, Descriptor, DeviceInfo,
+    Health, ProtocolError, ScanMode, StreamStats, DESCRIPTOR_LEN,
 };
 use super::turns::{Turn, TurnAssembler, TurnConfig, TurnStats};
 use crate::serial::{read_some, Port};
-
-/// The configuration entry holding the typical scan mode's id.
-const CONF_SCAN_MODE_TYPICAL: u32 = 0x7C;
 
 /// Why the device was refused.
 #[derive(Debug, thiserror::Error)]
@@ -128,18 +126,36 @@ impl<P: Port> Lidar<P> {
         Ok(health)
     }
 
+    /// One configuration entry's data (`mode` for the per-mode entries).
+    fn conf(&mut self, entry: u32, mode: Option<u16>, what: &'static str) -> Result<Vec<u8>, LidarError> {
+        let answer = self.ask(Command::GetLidarConf, &conf_payload(entry, mode), answer::LIDAR_CONF, what)?;
+        Ok(conf_data(entry, &answer)?.to_vec())
+    }
+
     /// The id of the device's typical (recommended) scan mode.
     pub fn typical_scan_mode(&mut self) -> Result<u16, LidarError> {
-        let answer = self.ask(
-            Command::GetLidarConf,
-            &CONF_SCAN_MODE_TYPICAL.to_le_bytes(),
-            answer::LIDAR_CONF,
-            "the typical scan mode",
-        )?;
-        match answer[..] {
-            [_, _, _, _, lo, hi, ..] => Ok(u16::from_le_bytes([lo, hi])),
-            _ => Err(ProtocolError::Short { what: "the typical scan mode", needed: 6, got: answer.len() }.into()),
-        }
+        let what = "the typical scan mode";
+        Ok(conf_u32(&self.conf(conf::SCAN_MODE_TYPICAL, None, what)?, what)? as u16)
+    }
+
+    /// Every scan mode the device offers.
+    pub fn scan_modes(&mut self) -> Result<Vec<ScanMode>, LidarError> {
+        let count = conf_u32(&self.conf(conf::SCAN_MODE_COUNT, None, "the scan mode count")?, "the scan mode count")?;
+        (0..count.min(32) as u16)
+            .map(|id| {
+                let value = |l: &mut Self, entry, what| -> Result<u32, LidarError> {
+                    Ok(conf_u32(&l.conf(entry, Some(id), what)?, what)?)
+                };
+                Ok(ScanMode {
+                    id,
+                    name: conf_name(&self.conf(conf::SCAN_MODE_NAME, Some(id), "a scan mode's name")?),
+                    us_per_sample: f64::from(value(self, conf::SCAN_MODE_US_PER_SAMPLE, "a mode's sample time")?)
+                        / 256.0,
+                    max_distance_m: f64::from(value(self, conf::SCAN_MODE_MAX_DISTANCE, "a mode's range")?) / 256.0,
+                    answer_type: value(self, conf::SCAN_MODE_ANS_TYPE, "a mode's answer type")? as u8,
+                })
+            })
+            .collect()
     }
 
     /// Sets the motor's speed (S-series: in rpm; 0 stops it).

@@ -1,5 +1,6 @@
 //! The RPLidar serial protocol, sans-IO: requests with their checksum, response descriptors,
-//! the device info, health and sample-rate answers, standard scan nodes, and the dense capsules
+//! the device info, health and sample-rate answers, the configuration entries that describe the
+//! scan modes, standard scan nodes, and the dense capsules
 //! the S2/S3 stream, decoded from a byte stream that may hold corrupt or missing bytes (the
 //! capsule decoder resynchronises on the next capsule whose sync nibbles and checksum hold).
 //!
@@ -63,6 +64,73 @@ pub mod answer {
     pub const DENSE_CAPSULED: u8 = 0x85;
 }
 
+/// Entries of GET_LIDAR_CONF (the request's payload: the entry, u32 little-endian, then the
+/// mode id, u16, for the per-mode entries).
+pub mod conf {
+    /// How many scan modes (u16).
+    pub const SCAN_MODE_COUNT: u32 = 0x70;
+    /// A mode's time per sample (u32, microseconds × 256).
+    pub const SCAN_MODE_US_PER_SAMPLE: u32 = 0x71;
+    /// A mode's longest range (u32, metres × 256).
+    pub const SCAN_MODE_MAX_DISTANCE: u32 = 0x74;
+    /// The answer type a mode's EXPRESS_SCAN streams (u8, see [`super::answer`]).
+    pub const SCAN_MODE_ANS_TYPE: u32 = 0x75;
+    /// The mode the device recommends (u16).
+    pub const SCAN_MODE_TYPICAL: u32 = 0x7C;
+    /// A mode's name (text, NUL-terminated).
+    pub const SCAN_MODE_NAME: u32 = 0x7F;
+}
+
+/// The GET_LIDAR_CONF payload for `entry`, with `mode` for the per-mode entries.
+pub fn conf_payload(entry: u32, mode: Option<u16>) -> Vec<u8> {
+    let mut payload = entry.to_le_bytes().to_vec();
+    if let Some(m) = mode {
+        payload.extend_from_slice(&m.to_le_bytes());
+    }
+    payload
+}
+
+/// The data of a GET_LIDAR_CONF answer, after the entry it echoes (which must be `entry`).
+pub fn conf_data(entry: u32, bytes: &[u8]) -> Result<&[u8], ProtocolError> {
+    let head = need(bytes, 4, "a configuration answer")?;
+    let echoed = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
+    if echoed != entry {
+        return Err(ProtocolError::WrongConfEntry { asked: entry, got: echoed });
+    }
+    Ok(&bytes[4..])
+}
+
+/// A u16, u32 or u8 configuration value.
+pub fn conf_u32(data: &[u8], what: &'static str) -> Result<u32, ProtocolError> {
+    match *data {
+        [a] => Ok(u32::from(a)),
+        [a, b] => Ok(u32::from(u16::from_le_bytes([a, b]))),
+        [a, b, c, d, ..] => Ok(u32::from_le_bytes([a, b, c, d])),
+        _ => Err(ProtocolError::Short { what, needed: 1, got: data.len() }),
+    }
+}
+
+/// A scan mode, as the device describes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanMode {
+    /// Its id (the EXPRESS_SCAN payload's first byte).
+    pub id: u16,
+    /// Its name ("Standard", "DenseBoost", …).
+    pub name: String,
+    /// Time per sample, microseconds.
+    pub us_per_sample: f64,
+    /// Longest range, metres.
+    pub max_distance_m: f64,
+    /// The answer type its scan streams (0x85: dense capsules).
+    pub answer_type: u8,
+}
+
+/// A mode's name from its configuration data: text up to the first NUL.
+pub fn conf_name(data: &[u8]) -> String {
+    let end = data.iter().position(|&b| b == 0).unwrap_or(data.len());
+    String::from_utf8_lossy(&data[..end]).into_owned()
+}
+
 /// Why bytes were refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ProtocolError {
@@ -82,6 +150,14 @@ pub enum ProtocolError {
     /// A descriptor without its A5 5A.
     #[error("a response descriptor starts A5 5A, got {0:02X} {1:02X}")]
     BadDescriptorSync(u8, u8),
+    /// A configuration answer for another entry than the one asked.
+    #[error("asked for configuration entry 0x{asked:X}, the answer is for 0x{got:X}")]
+    WrongConfEntry {
+        /// The entry asked for.
+        asked: u32,
+        /// The entry answered.
+        got: u32,
+    },
     /// A scan node whose check bits are wrong.
     #[error("a scan node's check bits are wrong (start flags {start:?}, check bit {check})")]
     BadNode {
@@ -278,7 +354,7 @@ impl DenseCapsule {
 }
 
 /// What the capsule stream decoder threw away, counted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct StreamStats {
     /// Capsules decoded.
     pub capsules: u64,
@@ -482,5 +558,19 @@ mod tests {
         assert!((rep103_angle_rad(90.0) + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!((rep103_angle_rad(270.0) - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!((rep103_angle_rad(180.0).abs() - std::f64::consts::PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_fuzz_seeds_hold_valid_capsules() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fuzz/seeds/rplidar_stream/dense_turn");
+        let bytes = std::fs::read(path).expect("the seed");
+        let descriptor = Descriptor::decode(&bytes[1..]).expect("a descriptor first");
+        assert_eq!((descriptor.length, descriptor.data_type), (84, answer::DENSE_CAPSULED));
+        let mut stream = DenseStream::new();
+        let measurements = stream.push(&bytes[1 + DESCRIPTOR_LEN..]);
+        // 20 capsules: 19 placed (the last waits for its successor), none skipped.
+        assert_eq!(measurements.len(), 19 * DENSE_CABINS);
+        assert_eq!(stream.stats().skipped_bytes, 0);
+        assert!(measurements[0].start);
     }
 }

@@ -390,4 +390,39 @@ mod tests {
         let nan: AgentFile = toml::from_str("start_pose = [0.0, nan, 0.0]").expect("parses");
         assert!(nan.localizer(None).is_err());
     }
+
+    #[test]
+    fn the_deployment_configs_load_with_their_hardware_and_task() {
+        for id in 1..=3u32 {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../deploy/robots/robot-{id}.toml"));
+            let file = AgentFile::load(&path).expect("a valid deployment config");
+            let hw = file.hardware().expect("a valid [hardware] section");
+            assert_eq!(hw.servos.port, "/dev/swarm-servos");
+            assert_eq!(hw.lidar.port, "/dev/swarm-lidar");
+            assert_eq!(hw.servos.wheels.ids.len(), 4);
+            let task = file.task(id).expect("a valid [task]").expect("a task");
+            assert_eq!(task.swarm, vec![1, 2, 3]);
+            assert!(file.localizer(None).expect("a localizer").fusion.initial_pose.is_some());
+        }
+    }
+
+    #[test]
+    fn bad_hardware_sections_are_refused_with_the_key() {
+        for (text, key) in [
+            ("[hardware.servos]\nids = [1, 2]\ndirections = [1]", "hardware.servos"),
+            ("[hardware.servos]\ndirections = [1, 1, 2, 1]", "hardware.servos"),
+            ("[hardware.servos]\nwatchdog_ms = 0", "watchdog_ms"),
+            ("[hardware.lidar]\nmotor_rpm = 5000", "motor_rpm"),
+            ("[hardware.lidar]\nlatency_ms = nan", "latency_ms"),
+            ("[hardware.lidar]\nrange_min_m = 50.0", "range_min_m"),
+        ] {
+            let file: AgentFile = toml::from_str(text).expect("parses");
+            let err = format!("{:#}", file.hardware().expect_err(text));
+            assert!(err.contains(key), "{text}: {err}");
+        }
+        assert!(toml::from_str::<AgentFile>("[hardware.servos]\nport_name = \"x\"").is_err(), "unknown key");
+        let defaults = AgentFile::default().hardware().expect("every key has a default");
+        assert_eq!((defaults.servos.baud, defaults.lidar.motor_rpm), (1_000_000, 600));
+        assert_eq!(defaults.lidar.turns.nominal_period_ns, 100_000_000);
+    }
 }

@@ -93,6 +93,7 @@ pub struct DeviceStats {
     /// Turns per second over the last report period.
     pub scan_hz: f64,
     /// The capsule decoder's counts.
+    #[serde(serialize_with = "stream_counts")]
     pub stream: StreamStats,
     /// The turn assembler's counts.
     pub turns: TurnStats,
@@ -100,6 +101,12 @@ pub struct DeviceStats {
     pub lidar_restarts: u64,
     /// Events the event loop had no room for (counted, never silently lost).
     pub events_dropped: u64,
+}
+
+/// The capsule decoder's counts as a map (the decoder stays free of serde: the fuzz targets
+/// compile its file on its own).
+fn stream_counts<S: serde::Serializer>(s: &StreamStats, out: S) -> Result<S::Ok, S::Error> {
+    serde_json::json!({"capsules": s.capsules, "skipped_bytes": s.skipped_bytes, "orphaned": s.orphaned}).serialize(out)
 }
 
 /// The running devices.
@@ -142,7 +149,17 @@ impl Rate {
 
 /// Opens the servo bus and sets every servo up.
 pub fn open_servos(s: &ServoSettings) -> Result<WheelServos<serialport::TTYPort>> {
-    let port = serial::open(&s.port, s.baud)?;
+    // A wheel guard of an agent that just ended may still hold the port for a few milliseconds.
+    let deadline = Instant::now() + Duration::from_secs(1);
+    let port = loop {
+        match serial::open(&s.port, s.baud) {
+            Ok(p) => break p,
+            Err(e) if e.source.kind() == serialport::ErrorKind::NoDevice && Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            Err(e) => return Err(e.into()),
+        }
+    };
     let mut wheels = WheelServos::new(Bus::new(port, s.bus), s.wheels.clone()).context("hardware.servos")?;
     match wheels.setup() {
         Ok(models) => {
@@ -166,11 +183,32 @@ pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, s
             .typical_scan_mode()
             .context("asking the LiDAR for its typical scan mode (set hardware.lidar.scan_mode)")?,
     };
+    // The modes as the device describes them; firmware without the entries still scans.
+    let modes = match lidar.scan_modes() {
+        Ok(modes) => modes,
+        Err(e) => {
+            tracing::warn!("the LiDAR does not describe its scan modes ({e}); trying mode {mode}");
+            Vec::new()
+        }
+    };
+    let dense = swarm_agent::rplidar::protocol::answer::DENSE_CAPSULED;
+    if let Some(m) = modes.iter().find(|m| m.id == mode && m.answer_type != dense) {
+        let choices: Vec<String> =
+            modes.iter().filter(|m| m.answer_type == dense).map(|m| format!("{} ({})", m.id, m.name)).collect();
+        bail!(
+            "LiDAR scan mode {} ({}) streams answer type 0x{:02X}; this driver reads dense capsules (0x85): set hardware.lidar.scan_mode to one of {choices:?}",
+            m.id,
+            m.name,
+            m.answer_type
+        );
+    }
     lidar.set_motor_rpm(l.motor_rpm)?;
     lidar.start_dense_scan(mode)?;
     let about = serde_json::json!({
         "port": l.port, "model": info.model, "firmware": format!("{}.{:02}", info.firmware.0, info.firmware.1),
         "hardware": info.hardware, "serial": info.serial, "health": health.status, "scan_mode": mode,
+    "scan_modes": modes.iter().map(|m| serde_json::json!({"id": m.id, "name": m.name, "us_per_sample": m.us_per_sample,
+            "max_distance_m": m.max_distance_m, "answer_type": m.answer_type})).collect::<Vec<_>>(),
     });
     tracing::info!("LiDAR scanning: {about}");
     Ok((lidar.into_scanner(l.turns, Duration::from_secs(1)), about))
