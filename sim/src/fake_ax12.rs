@@ -23,6 +23,8 @@ pub struct FakeAx12 {
     pub forced_error: u8,
     /// Instruction frames answered so far.
     pub answered: u64,
+    /// Extra time before each answer, beyond the return delay (a servo that answers late).
+    pub late_by: std::time::Duration,
 }
 
 impl FakeAx12 {
@@ -35,7 +37,7 @@ impl FakeAx12 {
         table[usize::from(address::RETURN_DELAY_TIME)] = 250;
         table[usize::from(address::CCW_ANGLE_LIMIT)..usize::from(address::CCW_ANGLE_LIMIT) + 2]
             .copy_from_slice(&1023u16.to_le_bytes());
-        FakeAx12 { id, table, silent: false, forced_error: 0, answered: 0 }
+        FakeAx12 { id, table, silent: false, forced_error: 0, answered: 0, late_by: std::time::Duration::ZERO }
     }
 
     /// Its id.

@@ -81,8 +81,10 @@ pub fn spawn_servos(servos: Arc<Mutex<Vec<FakeAx12>>>, echo: bool) -> std::io::R
                 let _ = port.write_all(&buffer[..n]);
             }
             for frame in decoder.push(&buffer[..n]) {
-                let answers: Vec<(Duration, Vec<u8>)> =
-                    lock(&servos).iter_mut().filter_map(|s| s.answer(&frame).map(|a| (s.return_delay(), a))).collect();
+                let answers: Vec<(Duration, Vec<u8>)> = lock(&servos)
+                    .iter_mut()
+                    .filter_map(|s| s.answer(&frame).map(|a| (s.return_delay() + s.late_by, a)))
+                    .collect();
                 for (delay, answer) in answers {
                     if !delay.is_zero() {
                         spin_for(delay);

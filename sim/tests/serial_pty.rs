@@ -77,6 +77,21 @@ fn the_bus_sets_up_samples_and_reports_error_bits_and_silence() {
 }
 
 #[test]
+fn a_late_answer_is_not_taken_for_the_next_request() {
+    let (fakes, device) = servos(&[1]);
+    let mut bus = bus(&device.path, 0);
+    // The model number's answer (2 bytes) comes 40 ms late: the 20 ms wait gives up on it, and
+    // it arrives while the next request (1 byte) waits for its own answer.
+    lock(&fakes)[0].late_by = Duration::from_millis(40);
+    assert!(matches!(bus.read(1, address::MODEL_NUMBER, 2), Err(BusError::Silent { .. })));
+    lock(&fakes)[0].late_by = Duration::ZERO;
+    let mut patient = Bus::new(bus.into_port(), BusConfig { timeout: Duration::from_millis(100), retries: 0 });
+    assert_eq!(patient.read(1, address::RETURN_DELAY_TIME, 1).expect("its own answer"), vec![250]);
+    assert_eq!(patient.stats().strays, 1, "the late answer was skipped");
+    drop(device);
+}
+
+#[test]
 fn an_echoing_adapter_is_read_past() {
     let (fakes, device) = servos_on_line(&[1], true);
     let mut bus = bus(&device.path, 0);

@@ -36,7 +36,8 @@ pub struct BusStats {
     pub retries: u64,
     /// Status packets with a hardware alarm bit (voltage, angle, heat, range, overload).
     pub alarms: u64,
-    /// Status packets from another id than the one asked.
+    /// Status packets from another id than the one asked, or of another size than the request
+    /// gets (a late answer to an earlier one).
     pub strays: u64,
     /// Our own instructions read back (an adapter with TX and RX tied together echoes them).
     pub echoes: u64,
@@ -93,6 +94,11 @@ impl<P: Port> Bus<P> {
         Self { port, config, decoder: StatusDecoder::new(), stats: BusStats::default(), buffer: vec![0; 256] }
     }
 
+    /// The port back.
+    pub fn into_port(self) -> P {
+        self.port
+    }
+
     /// What the bus has seen so far.
     pub fn stats(&self) -> BusStats {
         self.stats
@@ -104,9 +110,12 @@ impl<P: Port> Bus<P> {
         s.skipped_bytes + s.bad_checksums + s.bad_lengths
     }
 
-    /// Sends `packet` to servo `id` and returns its status (hardware alarm bits included: the
-    /// caller decides what they mean), retrying on silence, corruption and refused packets.
-    pub fn exchange(&mut self, id: u8, packet: &[u8]) -> Result<Status, BusError> {
+    /// Sends `packet` to servo `id` and returns its status with `params` parameters (hardware
+    /// alarm bits included: the caller decides what they mean), retrying on silence, corruption
+    /// and refused packets. A status of the wrong size is a late answer to an earlier request,
+    /// not this one's: it is skipped (counted as a stray), unless it is an error status, which
+    /// carries none.
+    pub fn exchange(&mut self, id: u8, packet: &[u8], params: usize) -> Result<Status, BusError> {
         let attempts = self.config.retries + 1;
         for attempt in 0..attempts {
             if attempt > 0 {
@@ -117,7 +126,7 @@ impl<P: Port> Bus<P> {
             self.port.write_all(packet)?;
             self.port.flush()?;
             self.stats.sent += 1;
-            match self.await_status(id, packet)? {
+            match self.await_status(id, packet, params)? {
                 Some(status) if status.error.0 & RETRYABLE != 0 => continue,
                 Some(status) => {
                     self.stats.answered += 1;
@@ -133,7 +142,7 @@ impl<P: Port> Bus<P> {
     }
 
     /// The first valid status of servo `id` within the timeout, skipping the echo of `packet`.
-    fn await_status(&mut self, id: u8, packet: &[u8]) -> Result<Option<Status>, BusError> {
+    fn await_status(&mut self, id: u8, packet: &[u8], params: usize) -> Result<Option<Status>, BusError> {
         let mut echo_pending = true;
         let deadline = Instant::now() + self.config.timeout;
         loop {
@@ -152,7 +161,8 @@ impl<P: Port> Bus<P> {
                     self.stats.echoes += 1;
                     continue;
                 }
-                if status.id == id {
+                let fits = status.params.len() == params || (!status.error.is_ok() && status.params.is_empty());
+                if status.id == id && fits {
                     return Ok(Some(status));
                 }
                 self.stats.strays += 1;
@@ -170,20 +180,20 @@ impl<P: Port> Bus<P> {
 
     /// Whether servo `id` answers.
     pub fn ping(&mut self, id: u8) -> Result<(), BusError> {
-        let status = self.exchange(id, &ax12::ping(id)?)?;
+        let status = self.exchange(id, &ax12::ping(id)?, 0)?;
         Ok(ax12::check_answer(&status, id, 0)?)
     }
 
     /// `count` bytes of servo `id`'s control table from `at`.
     pub fn read(&mut self, id: u8, at: u8, count: u8) -> Result<Vec<u8>, BusError> {
-        let status = self.exchange(id, &ax12::read(id, at, count)?)?;
+        let status = self.exchange(id, &ax12::read(id, at, count)?, usize::from(count))?;
         ax12::check_answer(&status, id, usize::from(count))?;
         Ok(status.params)
     }
 
     /// Writes `data` at `at` of servo `id`.
     pub fn write(&mut self, id: u8, at: u8, data: &[u8]) -> Result<(), BusError> {
-        let status = self.exchange(id, &ax12::write(id, at, data)?)?;
+        let status = self.exchange(id, &ax12::write(id, at, data)?, 0)?;
         Ok(ax12::check_answer(&status, id, 0)?)
     }
 
@@ -204,7 +214,7 @@ impl<P: Port> Bus<P> {
 
     /// Present position, speed and load of servo `id`, with the alarm bits it reported.
     pub fn read_present(&mut self, id: u8) -> Result<(Present, ErrorBits), BusError> {
-        let status = self.exchange(id, &ax12::read_present(id)?)?;
+        let status = self.exchange(id, &ax12::read_present(id)?, 6)?;
         let alarms = status.error;
         let clean = Status { error: ErrorBits(0), ..status };
         Ok((ax12::decode_present(&clean, id)?, alarms))

@@ -378,6 +378,8 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/agent.example.toml");
         let file = AgentFile::load(&path).expect("the example is valid");
         assert_eq!(file.probe_rate_hz().expect("rate"), 20.0);
+        let hw = file.hardware().expect("the example's [hardware] section");
+        assert_eq!((hw.servos.sample_rate_hz, hw.lidar.turns.latency_ns), (50.0, 2_000_000));
         let config = file.localizer(None).expect("a localizer");
         let (start, _) = config.fusion.initial_pose.expect("the example has a start pose");
         assert_eq!((start.x, start.y), (-0.75, -0.45));
