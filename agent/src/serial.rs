@@ -47,6 +47,21 @@ pub fn open(path: &str, baud: u32) -> Result<serialport::TTYPort, OpenError> {
         .map_err(|source| OpenError { path: path.to_string(), baud, source })
 }
 
+/// [`open`], waiting up to `wait` while another process still holds the device (an agent or
+/// its wheel guard that is exiting): a busy device is retried every 20 ms, other errors are
+/// returned at once.
+pub fn open_waiting(path: &str, baud: u32, wait: Duration) -> Result<serialport::TTYPort, OpenError> {
+    let deadline = std::time::Instant::now() + wait;
+    loop {
+        match open(path, baud) {
+            Err(e) if e.source.kind() == serialport::ErrorKind::NoDevice && std::time::Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            result => return result,
+        }
+    }
+}
+
 /// Reads into `buffer`: `Ok(0)` when the timeout passed without a byte.
 pub fn read_some<P: Port + ?Sized>(port: &mut P, buffer: &mut [u8]) -> io::Result<usize> {
     match port.read(buffer) {

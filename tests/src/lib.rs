@@ -1,9 +1,11 @@
 //! Multi-process integration tests that start the real binaries on loopback Zenoh, and the small
 //! helpers they share: free loopback endpoints, child processes that are always reaped,
-//! waiting for liveliness, and a whole swarm of processes started in any order.
+//! waiting for liveliness, a whole swarm of processes started in any order, and recorded true
+//! poses.
 #![warn(missing_docs)]
 
 pub mod liveliness;
 pub mod net;
 pub mod process;
 pub mod swarm;
+pub mod truth;

@@ -13,6 +13,7 @@ use swarm_protocols::{
     decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic,
 };
 use swarm_tests::swarm::Swarm;
+use swarm_tests::truth::truth_at;
 
 const BUS_PEER: &str = env!("CARGO_BIN_EXE_bus-peer");
 const DURATION_S: f64 = 42.0;
@@ -20,18 +21,6 @@ const KILL_AT_S: f64 = 12.0;
 const OUTAGE_S: f64 = 10.0;
 /// Judged recovered over this last stretch of the run, sim seconds.
 const RECOVERED_FROM_S: f64 = 34.0;
-
-/// The true pose of one robot at `t`, linearly between the samples around it.
-fn truth_at(history: &[(f64, Pose2)], t: f64) -> Option<Pose2> {
-    let after = history.partition_point(|(s, _)| *s < t);
-    let (t1, p1) = *history.get(after)?;
-    if after == 0 {
-        return (t1 - t <= 1e-6).then_some(p1);
-    }
-    let (t0, p0) = history[after - 1];
-    let a = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
-    Some(Pose2::new(p0.x + a * (p1.x - p0.x), p0.y + a * (p1.y - p0.y), p0.theta))
-}
 
 #[derive(Default)]
 struct Errors {

@@ -19,6 +19,7 @@ use swarm_protocols::{
 };
 use swarm_tests::process::TestChild;
 use swarm_tests::swarm::{assert_in_formation, Swarm};
+use swarm_tests::truth::truth_at;
 
 const BUS_PEER: &str = env!("CARGO_BIN_EXE_bus-peer");
 /// The default arena's target and the formation's ring (robot radius 0.1 m, standoff 0.05 m).
@@ -34,14 +35,6 @@ fn read_truth(path: &Path) -> Vec<(f64, Pose2)> {
             (v.len() == 4).then(|| (v[0], Pose2::new(v[1], v[2], v[3])))
         })
         .collect()
-}
-
-fn truth_at(history: &[(f64, Pose2)], t: f64) -> Option<Pose2> {
-    let after = history.partition_point(|(s, _)| *s < t);
-    let (t1, p1) = *history.get(after)?;
-    let (t0, p0) = *history.get(after.checked_sub(1)?)?;
-    let a = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
-    Some(Pose2::new(p0.x + a * (p1.x - p0.x), p0.y + a * (p1.y - p0.y), p0.theta))
 }
 
 /// The words of a `speeds` line of the devices.

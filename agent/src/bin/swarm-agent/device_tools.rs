@@ -60,14 +60,7 @@ fn load(config: &Option<PathBuf>) -> Result<AgentFile> {
 /// Moving speed 0 to every servo of the bus, three times; waits up to 2 s for the port (the
 /// agent that held it may still be exiting).
 fn stop_wheels_on(port: &str, baud: u32) -> Result<()> {
-    let deadline = Instant::now() + Duration::from_secs(2);
-    let port = loop {
-        match serial::open(port, baud) {
-            Ok(p) => break p,
-            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
-            Err(e) => return Err(e.into()),
-        }
-    };
+    let port = serial::open_waiting(port, baud, Duration::from_secs(2))?;
     let mut bus = Bus::new(port, BusConfig::default());
     for _ in 0..3 {
         bus.stop_all()?;

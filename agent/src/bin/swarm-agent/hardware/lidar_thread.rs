@@ -1,0 +1,140 @@
+//! The LiDAR thread: the device opened, checked (info, health, a scan mode that streams dense
+//! capsules) and started, then the capsule stream read into `Scan` messages, a silent stream
+//! restarted, and the motor stopped when the thread ends.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use swarm_agent::rplidar::driver::{Lidar, LidarError, Scanner};
+use swarm_agent::rplidar::turns::Turn;
+use swarm_agent::serial;
+use swarm_protocols::{MessageCounter, RobotId, Scan, ScanPoints, Stamp};
+use tokio::sync::mpsc;
+
+use super::{lock, DeviceStats, Event, LidarSettings, Rate};
+
+/// Opens the LiDAR, checks it and starts its dense scan.
+pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, serde_json::Value)> {
+    let port = serial::open(&l.port, l.baud)?;
+    let mut lidar = Lidar::new(port, Duration::from_millis(500));
+    lidar.stop().context("stopping the LiDAR")?;
+    let info = lidar.info().with_context(|| format!("no RPLidar answers on {}", l.port))?;
+    let health = lidar.health()?;
+    let mode = match l.scan_mode {
+        Some(m) => m,
+        None => lidar
+            .typical_scan_mode()
+            .context("asking the LiDAR for its typical scan mode (set hardware.lidar.scan_mode)")?,
+    };
+    // The modes as the device describes them; firmware without the entries still scans.
+    let modes = match lidar.scan_modes() {
+        Ok(modes) => modes,
+        Err(e) => {
+            tracing::warn!("the LiDAR does not describe its scan modes ({e}); trying mode {mode}");
+            Vec::new()
+        }
+    };
+    let dense = swarm_agent::rplidar::protocol::answer::DENSE_CAPSULED;
+    if let Some(m) = modes.iter().find(|m| m.id == mode && m.answer_type != dense) {
+        let choices: Vec<String> =
+            modes.iter().filter(|m| m.answer_type == dense).map(|m| format!("{} ({})", m.id, m.name)).collect();
+        bail!(
+            "LiDAR scan mode {} ({}) streams answer type 0x{:02X}; this driver reads dense capsules (0x85): set hardware.lidar.scan_mode to one of {choices:?}",
+            m.id,
+            m.name,
+            m.answer_type
+        );
+    }
+    lidar.set_motor_rpm(l.motor_rpm)?;
+    lidar.start_dense_scan(mode)?;
+    let about = serde_json::json!({
+        "port": l.port, "model": info.model, "firmware": format!("{}.{:02}", info.firmware.0, info.firmware.1),
+        "hardware": info.hardware, "serial": info.serial, "health": health.status, "scan_mode": mode,
+    "scan_modes": modes.iter().map(|m| serde_json::json!({"id": m.id, "name": m.name, "us_per_sample": m.us_per_sample,
+            "max_distance_m": m.max_distance_m, "answer_type": m.answer_type})).collect::<Vec<_>>(),
+    });
+    tracing::info!("LiDAR scanning: {about}");
+    Ok((lidar.into_scanner(l.turns, Duration::from_secs(1)), about))
+}
+
+/// A turn as a scan message; returns outside the valid ranges become "no return".
+pub fn turn_scan(turn: Turn, robot: RobotId, counter: &mut MessageCounter, l: &LidarSettings) -> Scan {
+    let mut points = turn.points;
+    for p in &mut points {
+        let r = f64::from(p.range_m);
+        if !(r >= l.range_min_m && r <= l.range_max_m) {
+            p.range_m = 0.0;
+        }
+    }
+    Scan {
+        robot_id: robot,
+        incarnation: counter.incarnation(),
+        message_id: counter.next_id(),
+        stamp_ns: turn.stamp,
+        range_min_m: l.range_min_m,
+        range_max_m: l.range_max_m,
+        points: ScanPoints(points),
+    }
+}
+
+pub(super) fn lidar_loop(
+    mut scanner: Scanner<serialport::TTYPort>,
+    l: &LidarSettings,
+    robot: RobotId,
+    incarnation: u64,
+    events: mpsc::Sender<Event>,
+    stop: Arc<AtomicBool>,
+    stats: Arc<Mutex<DeviceStats>>,
+) {
+    let mut counter = MessageCounter::new(incarnation);
+    let mut quiet = Instant::now();
+    let mut rate = Rate::new();
+    while !stop.load(Ordering::Relaxed) {
+        let turns = match scanner.poll(Duration::from_millis(20), || Stamp::now_wall_clock().as_nanos(), &mut quiet) {
+            Ok(t) => t,
+            Err(LidarError::StreamSilent(ms)) if lock(&stats).lidar_restarts < 3 => {
+                tracing::warn!("the LiDAR sent nothing for {ms} ms: restarting its scan");
+                lock(&stats).lidar_restarts += 1;
+                let restarted = scanner.stop().map_err(anyhow::Error::from).and_then(|lidar| {
+                    drop(lidar);
+                    start_lidar(l).map(|(s, _)| s)
+                });
+                match restarted {
+                    Ok(s) => {
+                        scanner = s;
+                        quiet = Instant::now();
+                        continue;
+                    }
+                    Err(e) => {
+                        let _ = events.blocking_send(Event::Fault(format!("the LiDAR could not restart: {e:#}")));
+                        return;
+                    }
+                }
+            }
+            Err(e) => {
+                let _ = events.blocking_send(Event::Fault(format!("the LiDAR failed: {e}")));
+                return;
+            }
+        };
+        for turn in turns {
+            let scan = turn_scan(turn, robot, &mut counter, l);
+            if events.try_send(Event::Scan(scan)).is_err() {
+                lock(&stats).events_dropped += 1;
+            }
+            let scan_hz = rate.tick();
+            let mut st = lock(&stats);
+            if let Some(hz) = scan_hz {
+                st.scan_hz = hz;
+            }
+        }
+        let mut st = lock(&stats);
+        st.stream = scanner.stream_stats();
+        st.turns = scanner.turn_stats();
+    }
+    match scanner.stop() {
+        Ok(_) => tracing::info!("LiDAR stopped"),
+        Err(e) => tracing::error!("could not stop the LiDAR: {e}"),
+    }
+}

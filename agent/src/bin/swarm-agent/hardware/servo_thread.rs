@@ -1,0 +1,107 @@
+//! The servo thread: the bus opened and every servo set up, then sweeps at the configured rate,
+//! wheel commands and the emergency stop as they come, the watchdog, and the wheels stopped
+//! when the thread ends.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc as std_mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use swarm_agent::dynamixel::bus::Bus;
+use swarm_agent::dynamixel::wheels::WheelServos;
+use swarm_agent::serial;
+use swarm_protocols::{MessageCounter, RobotId, Stamp, WheelReadings};
+use tokio::sync::mpsc;
+
+use super::{lock, DeviceStats, Event, Rate, Request, ServoSettings};
+
+/// Opens the servo bus and sets every servo up.
+pub fn open_servos(s: &ServoSettings) -> Result<WheelServos<serialport::TTYPort>> {
+    // A wheel guard of an agent that just ended may still hold the port for a few milliseconds.
+    let port = serial::open_waiting(&s.port, s.baud, Duration::from_secs(1))?;
+    let mut wheels = WheelServos::new(Bus::new(port, s.bus), s.wheels.clone()).context("hardware.servos")?;
+    match wheels.setup() {
+        Ok(models) => {
+            tracing::info!(port = %s.port, ids = ?s.wheels.ids, ?models, "servos in wheel mode, return delay 0")
+        }
+        Err((id, e)) => bail!("servo {id} on {} could not be set up: {e}", s.port),
+    }
+    Ok(wheels)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn servo_loop(
+    mut wheels: WheelServos<serialport::TTYPort>,
+    s: &ServoSettings,
+    robot: RobotId,
+    incarnation: u64,
+    requests: std_mpsc::Receiver<Request>,
+    events: mpsc::Sender<Event>,
+    stop: Arc<AtomicBool>,
+    stats: Arc<Mutex<DeviceStats>>,
+) {
+    let period = Duration::from_secs_f64(1.0 / s.sample_rate_hz);
+    let mut counter = MessageCounter::new(incarnation);
+    let mut next = Instant::now();
+    let mut rate = Rate::new();
+    let mut failing_since: Option<Instant> = None;
+    let fault = |why: String| {
+        let _ = events.blocking_send(Event::Fault(why));
+    };
+    while !stop.load(Ordering::Relaxed) {
+        // Commands as they come until the next sweep is due.
+        let wait = next.saturating_duration_since(Instant::now());
+        let result = match requests.recv_timeout(wait) {
+            Ok(Request::Command(words)) => wheels.command(&words, Instant::now()),
+            Ok(Request::Estop(engaged)) => wheels.set_estop(engaged),
+            Err(std_mpsc::RecvTimeoutError::Timeout) => Ok(()),
+            Err(std_mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        if let Err(e) = result.and_then(|_| wheels.check_watchdog(Instant::now()).map(|_| ())) {
+            fault(format!("the servo bus failed: {e}"));
+            break;
+        }
+        if Instant::now() < next {
+            continue;
+        }
+        next += period;
+        if next < Instant::now() {
+            next = Instant::now() + period;
+        }
+        let stamp = Stamp::now_wall_clock();
+        let (readings, errors) = wheels.sweep(Stamp::now_wall_clock);
+        for (id, e) in &errors {
+            tracing::warn!("servo {id}: {e}");
+        }
+        if let Some(all) = readings.into_iter().collect::<Option<Vec<_>>>() {
+            failing_since = None;
+            let message = WheelReadings {
+                robot_id: robot,
+                incarnation,
+                message_id: counter.next_id(),
+                stamp_ns: stamp,
+                wheels: all,
+            };
+            if events.try_send(Event::Wheels(message)).is_err() {
+                lock(&stats).events_dropped += 1;
+            }
+        } else if failing_since.get_or_insert_with(Instant::now).elapsed() > Duration::from_secs(1) {
+            let _ = wheels.stop();
+            fault(format!("servos have not all answered for 1 s (last: {errors:?})"));
+            break;
+        }
+        let sweep_hz = rate.tick();
+        let mut st = lock(&stats);
+        if let Some(hz) = sweep_hz {
+            st.sweep_hz = hz;
+        }
+        st.wheels = wheels.stats();
+        st.bus = wheels.bus().stats();
+    }
+    if let Err(e) = wheels.stop() {
+        tracing::error!("could not stop the wheels: {e}");
+    } else {
+        tracing::info!("wheels stopped");
+    }
+}
