@@ -4,7 +4,7 @@
 //! synthesised turn of measurements into the capsules the device sends. The serial tests put it
 //! behind a pseudo-terminal and corrupt or drop bytes on the way.
 
-use swarm_agent::rplidar::protocol::{answer, Command, DenseCapsule, DENSE_CABINS};
+use swarm_agent::rplidar::protocol::{answer, Command, DenseCapsule, ExpressCapsule, DENSE_CABINS, EXPRESS_SAMPLES};
 
 /// The fake's identity and state.
 #[derive(Debug, Clone)]
@@ -24,6 +24,8 @@ pub struct FakeRplidar {
     pub scan_mode: Option<u8>,
     /// The motor speed last set, rpm.
     pub motor_rpm: u16,
+    /// Stream legacy express capsules (an A-series device) instead of dense ones.
+    pub legacy_express: bool,
     requests: Vec<u8>,
     /// Requests understood so far.
     pub handled: u64,
@@ -49,6 +51,7 @@ impl Default for FakeRplidar {
             ],
             scan_mode: None,
             motor_rpm: 0,
+            legacy_express: false,
             requests: Vec::new(),
             handled: 0,
         }
@@ -146,7 +149,8 @@ impl FakeRplidar {
                 }
                 c if c == Command::ExpressScan as u8 => {
                     self.scan_mode = request.get(3).copied();
-                    out.extend(descriptor(84, true, answer::DENSE_CAPSULED));
+                    let kind = if self.legacy_express { answer::CAPSULED } else { answer::DENSE_CAPSULED };
+                    out.extend(descriptor(84, true, kind));
                     self.scanning = true;
                 }
                 c if c == Command::Stop as u8 || c == Command::Reset as u8 => self.scanning = false,
@@ -156,10 +160,27 @@ impl FakeRplidar {
         out
     }
 
-    /// One turn as dense capsules: `distances_mm` evenly spread clockwise from `start_deg`
-    /// (a multiple of 40 of them; the first capsule carries the new-scan flag).
+    /// One turn as capsules (dense, or legacy express with no angle compensation):
+    /// `distances_mm` evenly spread clockwise from `start_deg` (a multiple of 40, or of 32, of
+    /// them; the first capsule carries the new-scan flag).
     pub fn turn(&self, start_deg: f64, distances_mm: &[u16]) -> Vec<u8> {
         let n = distances_mm.len();
+        if self.legacy_express {
+            let mut out = Vec::with_capacity(n / EXPRESS_SAMPLES * 84);
+            for (k, chunk) in distances_mm.chunks_exact(EXPRESS_SAMPLES).enumerate() {
+                let mut samples = [(0.0, 0.0); EXPRESS_SAMPLES];
+                for (s, &d) in samples.iter_mut().zip(chunk) {
+                    *s = (f64::from(d), 0.0);
+                }
+                let capsule = ExpressCapsule {
+                    start_angle_deg: (start_deg + 360.0 * (k * EXPRESS_SAMPLES) as f64 / n as f64).rem_euclid(360.0),
+                    start: k == 0,
+                    samples,
+                };
+                out.extend_from_slice(&capsule.encode());
+            }
+            return out;
+        }
         let mut out = Vec::with_capacity(n / DENSE_CABINS * 84);
         for (k, chunk) in distances_mm.chunks_exact(DENSE_CABINS).enumerate() {
             let mut distances = [0u16; DENSE_CABINS];
@@ -178,7 +199,7 @@ impl FakeRplidar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_agent::rplidar::protocol::{request, DenseStream, Descriptor, DeviceInfo, Health, SampleRate};
+    use swarm_agent::rplidar::protocol::{request, CapsuleStream, Descriptor, DeviceInfo, Health, SampleRate};
 
     #[test]
     fn it_answers_the_queries_with_their_descriptors() {
@@ -209,7 +230,7 @@ mod tests {
         assert_eq!((descriptor.length, descriptor.send_mode, descriptor.data_type), (84, 1, answer::DENSE_CAPSULED));
         assert!(lidar.scanning());
         let distances: Vec<u16> = (0..3200).map(|i| 500 + (i % 700) as u16).collect();
-        let mut stream = DenseStream::new();
+        let mut stream = CapsuleStream::new();
         let first = stream.push(&lidar.turn(0.0, &distances));
         // The last capsule waits for the next turn's first.
         assert_eq!(first.len(), 3200 - DENSE_CABINS);

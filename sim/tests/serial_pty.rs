@@ -10,7 +10,7 @@ use swarm_agent::dynamixel::bus::{Bus, BusConfig, BusError};
 use swarm_agent::dynamixel::packet::ErrorBits;
 use swarm_agent::dynamixel::wheels::{WheelServos, WheelServosConfig};
 use swarm_agent::rplidar::driver::Lidar;
-use swarm_agent::rplidar::protocol::DENSE_CABINS;
+use swarm_agent::rplidar::protocol::{CapsuleKind, DENSE_CABINS};
 use swarm_agent::rplidar::turns::TurnConfig;
 use swarm_agent::serial;
 use swarm_protocols::Stamp;
@@ -189,7 +189,7 @@ fn the_lidar_streams_turns_in_rep103_through_corrupted_bytes() {
     assert_eq!((modes[1].id, modes[1].name.as_str(), modes[1].answer_type), (1, "DenseBoost", 0x85));
     assert!((modes[1].us_per_sample - 31.25).abs() < 1e-9 && (modes[1].max_distance_m - 40.0).abs() < 1e-9);
     lidar.set_motor_rpm(600).expect("motor");
-    lidar.start_dense_scan(mode).expect("dense capsules");
+    assert_eq!(lidar.start_express_scan(mode).expect("capsules"), CapsuleKind::Dense);
     {
         let mut f = lock(&feed);
         assert_eq!((f.fake.motor_rpm, f.fake.scan_mode, f.fake.scanning()), (600, Some(1), true));
@@ -200,8 +200,9 @@ fn the_lidar_streams_turns_in_rep103_through_corrupted_bytes() {
             f.queue_capsules(&turn, now + Duration::from_millis(100) * k, Duration::from_micros(1250));
         }
     }
-    let config = TurnConfig { latency_ns: 1_000_000, nominal_period_ns: 100_000_000, min_points: 1000 };
-    let mut scanner = lidar.into_scanner(config, Duration::from_millis(500));
+    let config =
+        TurnConfig { latency_ns: 1_000_000, nominal_period_ns: 100_000_000, min_points: 1000, ..Default::default() };
+    let mut scanner = lidar.into_scanner(CapsuleKind::Dense, config, Duration::from_millis(500));
     let mut turns = Vec::new();
     let mut quiet = Instant::now();
     let started = Instant::now();
@@ -248,6 +249,42 @@ fn the_lidar_streams_turns_in_rep103_through_corrupted_bytes() {
 }
 
 #[test]
+fn a_legacy_express_lidar_streams_turns_too() {
+    let feed = Arc::new(Mutex::new(LidarFeed::default()));
+    lock(&feed).fake.legacy_express = true;
+    let device = spawn_lidar(feed.clone(), 3).expect("a pty");
+    let mut lidar = Lidar::new(serial::open(&device.path, BAUD).expect("opens"), Duration::from_millis(200));
+    assert_eq!(lidar.start_express_scan(0).expect("capsules"), CapsuleKind::Express);
+    {
+        let mut f = lock(&feed);
+        let turn = f.fake.turn(0.0, &distances());
+        let now = Instant::now();
+        for k in 0..4u32 {
+            // 100 capsules of 32 a turn.
+            f.queue_capsules(&turn, now + Duration::from_millis(100) * k, Duration::from_millis(1));
+        }
+    }
+    let mut scanner = lidar.into_scanner(CapsuleKind::Express, TurnConfig::default(), Duration::from_millis(500));
+    let (mut turns, mut quiet, started) = (Vec::new(), Instant::now(), Instant::now());
+    while turns.len() < 3 && started.elapsed() < Duration::from_secs(5) {
+        turns.extend(
+            scanner.poll(Duration::from_millis(10), || Stamp::now_wall_clock().as_nanos(), &mut quiet).expect("flows"),
+        );
+    }
+    assert_eq!(turns.len(), 3);
+    let expected = distances();
+    for turn in &turns {
+        assert_eq!(turn.points.len(), 3200);
+        for (i, p) in turn.points.iter().enumerate() {
+            let device_deg = (-f64::from(p.angle_rad).to_degrees()).rem_euclid(360.0);
+            assert!((device_deg - 360.0 * i as f64 / 3200.0).abs() < 0.02, "{i}: {device_deg}");
+            assert!((f64::from(p.range_m) - f64::from(expected[i]) / 1000.0).abs() < 1e-6);
+        }
+    }
+    drop(device);
+}
+
+#[test]
 fn an_unhealthy_or_silent_lidar_is_a_clear_error() {
     let feed = Arc::new(Mutex::new(LidarFeed::default()));
     lock(&feed).fake.health = (2, 0x8001);
@@ -256,8 +293,8 @@ fn an_unhealthy_or_silent_lidar_is_a_clear_error() {
     let err = lidar.health().expect_err("an error state");
     assert!(err.to_string().contains("0x8001"), "{err}");
     // Scanning, but nothing is queued: the stream is silent.
-    lidar.start_dense_scan(1).expect("the descriptor comes");
-    let mut scanner = lidar.into_scanner(TurnConfig::default(), Duration::from_millis(150));
+    let kind = lidar.start_express_scan(1).expect("the descriptor comes");
+    let mut scanner = lidar.into_scanner(kind, TurnConfig::default(), Duration::from_millis(150));
     let mut quiet = Instant::now();
     let started = Instant::now();
     let err = loop {

@@ -5,8 +5,8 @@ use std::io;
 use std::time::{Duration, Instant};
 
 use super::protocol::{
-    answer, conf, conf_data, conf_name, conf_payload, conf_u32, request, Command, DenseStream, Descriptor, DeviceInfo,
-    Health, ProtocolError, ScanMode, StreamStats, DESCRIPTOR_LEN,
+    answer, conf, conf_data, conf_name, conf_payload, conf_u32, request, CapsuleKind, CapsuleStream, Command,
+    Descriptor, DeviceInfo, Health, ProtocolError, ScanMode, StreamStats, DESCRIPTOR_LEN,
 };
 use super::turns::{Turn, TurnAssembler, TurnConfig, TurnStats};
 use crate::serial::{read_some, Port};
@@ -163,31 +163,30 @@ impl<P: Port> Lidar<P> {
         self.send(Command::MotorSpeed, &rpm.to_le_bytes())
     }
 
-    /// Starts the express scan in `mode` and checks the device streams dense capsules.
-    pub fn start_dense_scan(&mut self, mode: u16) -> Result<(), LidarError> {
+    /// Starts the express scan in `mode`; returns the capsules the device streams (dense or
+    /// legacy express), refusing any other answer.
+    pub fn start_express_scan(&mut self, mode: u16) -> Result<CapsuleKind, LidarError> {
         let mode = u8::try_from(mode).unwrap_or(u8::MAX);
         self.send(Command::ExpressScan, &[mode, 0, 0, 0, 0])?;
         let descriptor = Descriptor::decode(&self.read_exact(DESCRIPTOR_LEN, "EXPRESS_SCAN")?)?;
-        if descriptor.data_type != answer::DENSE_CAPSULED {
-            return Err(LidarError::WrongAnswer {
-                what: "EXPRESS_SCAN",
-                expected: answer::DENSE_CAPSULED,
-                got: descriptor.data_type,
-            });
-        }
-        Ok(())
+        CapsuleKind::of_answer(descriptor.data_type).ok_or(LidarError::WrongAnswer {
+            what: "EXPRESS_SCAN",
+            expected: answer::DENSE_CAPSULED,
+            got: descriptor.data_type,
+        })
     }
 
-    /// The scanning device as a stream of turns.
-    pub fn into_scanner(self, config: TurnConfig, silence: Duration) -> Scanner<P> {
-        Scanner { lidar: self, stream: DenseStream::new(), turns: TurnAssembler::new(config), silence }
+    /// The scanning device, streaming capsules of `kind`, as a stream of turns.
+    pub fn into_scanner(self, kind: CapsuleKind, config: TurnConfig, silence: Duration) -> Scanner<P> {
+        let config = TurnConfig { capsule_samples: kind.samples(), ..config };
+        Scanner { lidar: self, stream: CapsuleStream::of(kind), turns: TurnAssembler::new(config), silence }
     }
 }
 
 /// A scanning device: bytes in, turns out.
 pub struct Scanner<P: Port> {
     lidar: Lidar<P>,
-    stream: DenseStream,
+    stream: CapsuleStream,
     turns: TurnAssembler,
     silence: Duration,
 }

@@ -1,8 +1,9 @@
 //! The RPLidar serial protocol, sans-IO: requests with their checksum, response descriptors,
 //! the device info, health and sample-rate answers, the configuration entries that describe the
-//! scan modes, standard scan nodes, and the dense capsules
-//! the S2/S3 stream, decoded from a byte stream that may hold corrupt or missing bytes (the
-//! capsule decoder resynchronises on the next capsule whose sync nibbles and checksum hold).
+//! scan modes, standard scan nodes, and the capsules of the express scan: dense capsules (the
+//! S2/S3's DenseBoost) and the legacy express capsules with their angle compensation (the
+//! A-series), decoded from a byte stream that may hold corrupt or missing bytes (the capsule
+//! decoder resynchronises on the next capsule whose sync nibbles and checksum hold).
 //!
 //! Angles here are the device's own: degrees, clockwise seen from above. [`rep103_angle_rad`]
 //! turns one into REP-103 (counter-clockwise, radians).
@@ -19,6 +20,8 @@ pub const NODE_LEN: usize = 5;
 pub const CAPSULE_LEN: usize = 84;
 /// Distances in a dense capsule.
 pub const DENSE_CABINS: usize = 40;
+/// Distances in a legacy express capsule: 16 cabins of two.
+pub const EXPRESS_SAMPLES: usize = 32;
 
 /// Requests.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -323,6 +326,13 @@ fn capsule_ok(b: &[u8]) -> bool {
     }
 }
 
+/// Writes a capsule's sync nibbles and checksum (the XOR of its other 82 bytes).
+fn seal(b: &mut [u8; CAPSULE_LEN]) {
+    let checksum = b[2..].iter().fold(0u8, |x, y| x ^ y);
+    b[0] = 0xA0 | (checksum & 0x0F);
+    b[1] = 0x50 | (checksum >> 4);
+}
+
 impl DenseCapsule {
     /// Decodes 84 bytes, or `None` when their sync nibbles or checksum are wrong.
     pub fn decode(bytes: &[u8]) -> Option<Self> {
@@ -346,10 +356,153 @@ impl DenseCapsule {
         for (i, d) in self.distances_mm.iter().enumerate() {
             b[4 + 2 * i..6 + 2 * i].copy_from_slice(&d.to_le_bytes());
         }
-        let checksum = b[2..].iter().fold(0u8, |x, y| x ^ y);
-        b[0] = 0xA0 | (checksum & 0x0F);
-        b[1] = 0x50 | (checksum >> 4);
+        seal(&mut b);
         b
+    }
+}
+
+/// A legacy express capsule (answer type 0x82): the start angle and 16 cabins of two samples,
+/// each with its distance and its angle compensation dθ. Sample k of a capsule lies at
+/// `start + span·k/32 − dθ_k`, the span reaching the next capsule's start angle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExpressCapsule {
+    /// The capsule's start angle, degrees clockwise.
+    pub start_angle_deg: f64,
+    /// The first capsule of a new scan.
+    pub start: bool,
+    /// Per sample: the distance (millimetres: a quarter-millimetre word whose two low bits
+    /// carry dθ, so whole millimetres) and dθ (degrees, 0 to 7.875 in eighths).
+    pub samples: [(f64, f64); EXPRESS_SAMPLES],
+}
+
+impl ExpressCapsule {
+    /// Decodes 84 bytes, or `None` when their sync nibbles or checksum are wrong. A cabin is
+    /// two words (distance in quarter millimetres above bits 0–1, which are the high bits of
+    /// that sample's dθ) and a byte with the low four bits of both dθ (in eighths of a degree).
+    pub fn decode(bytes: &[u8]) -> Option<Self> {
+        if !capsule_ok(bytes) {
+            return None;
+        }
+        let word = u16::from_le_bytes([bytes[2], bytes[3]]);
+        let mut samples = [(0.0, 0.0); EXPRESS_SAMPLES];
+        for (c, cabin) in bytes[4..CAPSULE_LEN].chunks_exact(5).enumerate() {
+            let d1 = u16::from_le_bytes([cabin[0], cabin[1]]);
+            let d2 = u16::from_le_bytes([cabin[2], cabin[3]]);
+            let o1 = (cabin[4] & 0x0F) | (((d1 & 0x3) as u8) << 4);
+            let o2 = (cabin[4] >> 4) | (((d2 & 0x3) as u8) << 4);
+            samples[2 * c] = (f64::from(d1 & 0xFFFC) / 4.0, f64::from(o1) / 8.0);
+            samples[2 * c + 1] = (f64::from(d2 & 0xFFFC) / 4.0, f64::from(o2) / 8.0);
+        }
+        Some(ExpressCapsule { start_angle_deg: f64::from(word & 0x7FFF) / 64.0, start: word & 0x8000 != 0, samples })
+    }
+
+    /// Encodes the capsule (what a fake device sends); distances round to whole millimetres
+    /// (at most 16,383 mm), dθ to eighths of a degree (at most 7.875°).
+    pub fn encode(&self) -> [u8; CAPSULE_LEN] {
+        let mut b = [0u8; CAPSULE_LEN];
+        let q6 =
+            ((self.start_angle_deg.rem_euclid(360.0) * 64.0).round() as u16 & 0x7FFF) | (u16::from(self.start) << 15);
+        b[2..4].copy_from_slice(&q6.to_le_bytes());
+        for (c, cabin) in b[4..].chunks_exact_mut(5).enumerate() {
+            let part = |(mm, dtheta): (f64, f64)| -> (u16, u8) {
+                let q2 = ((mm * 4.0).round().clamp(0.0, 65532.0) as u16) & 0xFFFC;
+                let q3 = ((dtheta * 8.0).round().clamp(0.0, 63.0)) as u8;
+                (q2 | u16::from(q3 >> 4), q3 & 0x0F)
+            };
+            let (w1, l1) = part(self.samples[2 * c]);
+            let (w2, l2) = part(self.samples[2 * c + 1]);
+            cabin[0..2].copy_from_slice(&w1.to_le_bytes());
+            cabin[2..4].copy_from_slice(&w2.to_le_bytes());
+            cabin[4] = l1 | (l2 << 4);
+        }
+        seal(&mut b);
+        b
+    }
+}
+
+/// Which capsules a stream carries (the express scan's descriptor says).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CapsuleKind {
+    /// Dense capsules (answer type 0x85): 40 distances evenly spread.
+    #[default]
+    Dense,
+    /// Legacy express capsules (answer type 0x82): 32 samples with angle compensation.
+    Express,
+}
+
+impl CapsuleKind {
+    /// The kind an express scan's answer type streams, if it is a capsule type.
+    pub fn of_answer(data_type: u8) -> Option<Self> {
+        match data_type {
+            answer::DENSE_CAPSULED => Some(CapsuleKind::Dense),
+            answer::CAPSULED => Some(CapsuleKind::Express),
+            _ => None,
+        }
+    }
+
+    /// Samples per capsule.
+    pub fn samples(self) -> usize {
+        match self {
+            CapsuleKind::Dense => DENSE_CABINS,
+            CapsuleKind::Express => EXPRESS_SAMPLES,
+        }
+    }
+
+    /// The largest span one capsule may cover; more means capsules were lost in between.
+    fn max_span_deg(self) -> f64 {
+        match self {
+            CapsuleKind::Dense => 20.0,
+            // 32 samples at the A-series' coarsest spacing (about 0.9°).
+            CapsuleKind::Express => 45.0,
+        }
+    }
+}
+
+/// A decoded capsule of either kind.
+#[derive(Debug, Clone, PartialEq)]
+enum Capsule {
+    Dense(DenseCapsule),
+    Express(Box<ExpressCapsule>),
+}
+
+impl Capsule {
+    fn decode(kind: CapsuleKind, bytes: &[u8]) -> Option<Self> {
+        match kind {
+            CapsuleKind::Dense => DenseCapsule::decode(bytes).map(Capsule::Dense),
+            CapsuleKind::Express => ExpressCapsule::decode(bytes).map(|c| Capsule::Express(Box::new(c))),
+        }
+    }
+
+    fn start(&self) -> (f64, bool) {
+        match self {
+            Capsule::Dense(c) => (c.start_angle_deg, c.start),
+            Capsule::Express(c) => (c.start_angle_deg, c.start),
+        }
+    }
+
+    /// Its measurements, spread over `span` degrees from its start angle.
+    fn measurements(&self, span: f64, out: &mut Vec<Measurement>) {
+        let (start_deg, start) = self.start();
+        match self {
+            Capsule::Dense(c) => {
+                let step = span / DENSE_CABINS as f64;
+                out.extend(c.distances_mm.iter().enumerate().map(|(i, &d)| Measurement {
+                    angle_deg: (start_deg + step * i as f64).rem_euclid(360.0),
+                    distance_mm: f64::from(d),
+                    quality: 0,
+                    start: start && i == 0,
+                }));
+            }
+            Capsule::Express(c) => {
+                let step = span / EXPRESS_SAMPLES as f64;
+                out.extend(c.samples.iter().enumerate().map(|(i, &(d, dtheta))| Measurement {
+                    angle_deg: (start_deg + step * i as f64 - dtheta).rem_euclid(360.0),
+                    distance_mm: d,
+                    quality: 0,
+                    start: start && i == 0,
+                }));
+            }
+        }
     }
 }
 
@@ -365,23 +518,31 @@ pub struct StreamStats {
     pub orphaned: u64,
 }
 
-/// Turns a stream of dense-capsule bytes into measurements. A capsule's measurements come out
-/// once the next capsule arrives (its start angle closes the span); bytes that do not make a
-/// valid capsule are skipped one at a time until one does.
+/// Turns a stream of capsule bytes (dense or express) into measurements. A capsule's
+/// measurements come out once the next capsule arrives (its start angle closes the span); bytes
+/// that do not make a valid capsule are skipped one at a time until one does.
 #[derive(Debug, Default)]
-pub struct DenseStream {
+pub struct CapsuleStream {
+    kind: CapsuleKind,
     buffer: Vec<u8>,
-    previous: Option<DenseCapsule>,
+    previous: Option<Capsule>,
     stats: StreamStats,
 }
 
-/// The largest span a capsule may cover: more means capsules were lost in between, degrees.
-const MAX_CAPSULE_SPAN_DEG: f64 = 20.0;
-
-impl DenseStream {
-    /// An empty decoder.
+impl CapsuleStream {
+    /// An empty decoder of dense capsules.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// An empty decoder of capsules of `kind`.
+    pub fn of(kind: CapsuleKind) -> Self {
+        Self { kind, ..Self::default() }
+    }
+
+    /// The capsules it decodes.
+    pub fn kind(&self) -> CapsuleKind {
+        self.kind
     }
 
     /// Feeds received bytes; returns the measurements they complete, in order.
@@ -390,7 +551,7 @@ impl DenseStream {
         let mut out = Vec::new();
         let mut at = 0;
         while self.buffer.len() - at >= CAPSULE_LEN {
-            let Some(capsule) = DenseCapsule::decode(&self.buffer[at..at + CAPSULE_LEN]) else {
+            let Some(capsule) = Capsule::decode(self.kind, &self.buffer[at..at + CAPSULE_LEN]) else {
                 at += 1;
                 self.stats.skipped_bytes += 1;
                 // A gap in the stream: the capsule waiting for its successor cannot be placed.
@@ -401,21 +562,14 @@ impl DenseStream {
             };
             at += CAPSULE_LEN;
             self.stats.capsules += 1;
-            if let Some(previous) = self.previous.replace(capsule.clone()) {
-                let span = (capsule.start_angle_deg - previous.start_angle_deg).rem_euclid(360.0);
-                if span == 0.0 || span > MAX_CAPSULE_SPAN_DEG {
+            let next_start = capsule.start().0;
+            if let Some(previous) = self.previous.replace(capsule) {
+                let span = (next_start - previous.start().0).rem_euclid(360.0);
+                if span == 0.0 || span > self.kind.max_span_deg() {
                     self.stats.orphaned += 1;
                     continue;
                 }
-                let step = span / DENSE_CABINS as f64;
-                for (i, &d) in previous.distances_mm.iter().enumerate() {
-                    out.push(Measurement {
-                        angle_deg: (previous.start_angle_deg + step * i as f64).rem_euclid(360.0),
-                        distance_mm: f64::from(d),
-                        quality: 0,
-                        start: previous.start && i == 0,
-                    });
-                }
+                previous.measurements(span, &mut out);
             }
         }
         self.buffer.drain(..at);
@@ -511,7 +665,7 @@ mod tests {
     fn dense_capsules_round_trip_and_spread_their_angles_to_the_next() {
         let (a, b) = (capsule(350.0, false, 1000), capsule(355.0, true, 2000));
         assert_eq!(DenseCapsule::decode(&a.encode()), Some(a.clone()));
-        let mut stream = DenseStream::new();
+        let mut stream = CapsuleStream::new();
         assert!(stream.push(&a.encode()).is_empty(), "a capsule waits for the next one's angle");
         let out = stream.push(&b.encode());
         assert_eq!(out.len(), DENSE_CABINS);
@@ -539,7 +693,7 @@ mod tests {
             }
             bytes.extend(encoded);
         }
-        let mut stream = DenseStream::new();
+        let mut stream = CapsuleStream::new();
         let mut out = Vec::new();
         for chunk in bytes.chunks(13) {
             out.extend(stream.push(chunk));
@@ -566,11 +720,41 @@ mod tests {
         let bytes = std::fs::read(path).expect("the seed");
         let descriptor = Descriptor::decode(&bytes[1..]).expect("a descriptor first");
         assert_eq!((descriptor.length, descriptor.data_type), (84, answer::DENSE_CAPSULED));
-        let mut stream = DenseStream::new();
+        let mut stream = CapsuleStream::new();
         let measurements = stream.push(&bytes[1 + DESCRIPTOR_LEN..]);
         // 20 capsules: 19 placed (the last waits for its successor), none skipped.
         assert_eq!(measurements.len(), 19 * DENSE_CABINS);
         assert_eq!(stream.stats().skipped_bytes, 0);
         assert!(measurements[0].start);
+    }
+
+    #[test]
+    fn express_capsules_round_trip_and_their_angles_take_the_compensation() {
+        let mut samples = [(0.0, 0.0); EXPRESS_SAMPLES];
+        for (k, sample) in samples.iter_mut().enumerate() {
+            *sample = (1000.0 + k as f64, (k % 8) as f64 * 0.625);
+        }
+        let first = ExpressCapsule { start_angle_deg: 10.0, start: true, samples };
+        let bytes = first.encode();
+        assert_eq!(ExpressCapsule::decode(&bytes), Some(first.clone()));
+        // Sample 7 (second of cabin 3): 1007 mm, dθ 4.375° = 35 eighths = 0b10_0011: low nibble
+        // 0x3 in the upper half of the cabin's offsets byte, high bits 0b10 in its distance word.
+        let cabin3 = &bytes[4 + 15..4 + 20];
+        assert_eq!(u16::from_le_bytes([cabin3[2], cabin3[3]]), (1007 << 2) | 0b10);
+        assert_eq!(cabin3[4] >> 4, 0x3);
+        let second = ExpressCapsule { start_angle_deg: 26.0, start: false, samples };
+        let mut stream = CapsuleStream::of(CapsuleKind::Express);
+        assert!(stream.push(&bytes).is_empty(), "the first waits for the second's start angle");
+        let out = stream.push(&second.encode());
+        assert_eq!(out.len(), EXPRESS_SAMPLES);
+        // 16° over 32 samples: sample 3 at 10 + 1.5 − 1.875 degrees.
+        assert!((out[3].angle_deg - 9.625).abs() < 1e-9, "{:?}", out[3]);
+        assert_eq!(out[3].distance_mm, 1003.0);
+        assert!(out[0].start && !out[1].start);
+        // A dense decoder refuses nothing here (the checksum holds) but an express stream is
+        // told by the descriptor: the kinds are the answer types.
+        assert_eq!(CapsuleKind::of_answer(answer::CAPSULED), Some(CapsuleKind::Express));
+        assert_eq!(CapsuleKind::of_answer(answer::DENSE_CAPSULED), Some(CapsuleKind::Dense));
+        assert_eq!(CapsuleKind::of_answer(answer::MEASUREMENT), None);
     }
 }

@@ -3,7 +3,7 @@
 
 use swarm_protocols::{ScanPoint, Stamp};
 
-use super::protocol::{rep103_angle_rad, Measurement, DENSE_CABINS};
+use super::protocol::{rep103_angle_rad, Measurement};
 
 /// How arrival times become measurement times.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -15,11 +15,14 @@ pub struct TurnConfig {
     pub nominal_period_ns: u64,
     /// Fewer points than this make no scan (a turn cut short by a gap).
     pub min_points: usize,
+    /// Samples per capsule (40 dense, 32 express): a capsule's samples come out one capsule
+    /// late, which the stamps take off.
+    pub capsule_samples: usize,
 }
 
 impl Default for TurnConfig {
     fn default() -> Self {
-        Self { latency_ns: 2_000_000, nominal_period_ns: 100_000_000, min_points: 100 }
+        Self { latency_ns: 2_000_000, nominal_period_ns: 100_000_000, min_points: 100, capsule_samples: 40 }
     }
 }
 
@@ -116,7 +119,7 @@ impl TurnAssembler {
         }
         // A capsule's measurements arrive once the next capsule has: its first point was
         // measured two capsule times before the bytes that released it arrived.
-        let capsule_ns = self.period_ns * DENSE_CABINS as f64 / n as f64;
+        let capsule_ns = self.period_ns * self.config.capsule_samples as f64 / n as f64;
         let measured_at = started_at.saturating_sub(self.config.latency_ns + (2.0 * capsule_ns) as u64);
         let step = self.period_ns / n as f64;
         let points = measurements
@@ -151,7 +154,8 @@ mod tests {
 
     #[test]
     fn turns_are_cut_at_start_flags_with_times_and_rep103_angles() {
-        let config = TurnConfig { latency_ns: 1_000_000, nominal_period_ns: 100_000_000, min_points: 10 };
+        let config =
+            TurnConfig { latency_ns: 1_000_000, nominal_period_ns: 100_000_000, min_points: 10, capsule_samples: 40 };
         let mut a = TurnAssembler::new(config);
         // Half a turn before the first start flag: dropped.
         let half: Vec<Measurement> = turn(400, 180.0).into_iter().map(|m| Measurement { start: false, ..m }).collect();

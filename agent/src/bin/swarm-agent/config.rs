@@ -356,6 +356,7 @@ impl AgentFile {
                     latency_ns: (latency_ms * 1e6) as u64,
                     nominal_period_ns: 60_000_000_000 / u64::from(motor_rpm),
                     min_points: 100,
+                    ..Default::default()
                 },
                 range_min_m,
                 range_max_m,

@@ -1,5 +1,5 @@
-//! The LiDAR thread: the device opened, checked (info, health, a scan mode that streams dense
-//! capsules) and started, then the capsule stream read into `Scan` messages, a silent stream
+//! The LiDAR thread: the device opened, checked (info, health, a scan mode that streams
+//! capsules, dense or express) and started, then the capsule stream read into `Scan` messages, a silent stream
 //! restarted, and the motor stopped when the thread ends.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use swarm_agent::rplidar::driver::{Lidar, LidarError, Scanner};
+use swarm_agent::rplidar::protocol::CapsuleKind;
 use swarm_agent::rplidar::turns::Turn;
 use swarm_agent::serial;
 use swarm_protocols::{MessageCounter, RobotId, Scan, ScanPoints, Stamp};
@@ -15,7 +16,7 @@ use tokio::sync::mpsc;
 
 use super::{lock, DeviceStats, Event, LidarSettings, Rate};
 
-/// Opens the LiDAR, checks it and starts its dense scan.
+/// Opens the LiDAR, checks it and starts its express scan (dense or legacy capsules).
 pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, serde_json::Value)> {
     let port = serial::open(&l.port, l.baud)?;
     let mut lidar = Lidar::new(port, Duration::from_millis(500));
@@ -36,27 +37,27 @@ pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, s
             Vec::new()
         }
     };
-    let dense = swarm_agent::rplidar::protocol::answer::DENSE_CAPSULED;
-    if let Some(m) = modes.iter().find(|m| m.id == mode && m.answer_type != dense) {
+    let capsules = |t: u8| CapsuleKind::of_answer(t).is_some();
+    if let Some(m) = modes.iter().find(|m| m.id == mode && !capsules(m.answer_type)) {
         let choices: Vec<String> =
-            modes.iter().filter(|m| m.answer_type == dense).map(|m| format!("{} ({})", m.id, m.name)).collect();
+            modes.iter().filter(|m| capsules(m.answer_type)).map(|m| format!("{} ({})", m.id, m.name)).collect();
         bail!(
-            "LiDAR scan mode {} ({}) streams answer type 0x{:02X}; this driver reads dense capsules (0x85): set hardware.lidar.scan_mode to one of {choices:?}",
+            "LiDAR scan mode {} ({}) streams answer type 0x{:02X}; this driver reads the express scan's capsules (0x85 dense, 0x82 express): set hardware.lidar.scan_mode to one of {choices:?}",
             m.id,
             m.name,
             m.answer_type
         );
     }
     lidar.set_motor_rpm(l.motor_rpm)?;
-    lidar.start_dense_scan(mode)?;
+    let kind = lidar.start_express_scan(mode)?;
     let about = serde_json::json!({
         "port": l.port, "model": info.model, "firmware": format!("{}.{:02}", info.firmware.0, info.firmware.1),
-        "hardware": info.hardware, "serial": info.serial, "health": health.status, "scan_mode": mode,
+        "capsules": format!("{kind:?}"), "hardware": info.hardware, "serial": info.serial, "health": health.status, "scan_mode": mode,
     "scan_modes": modes.iter().map(|m| serde_json::json!({"id": m.id, "name": m.name, "us_per_sample": m.us_per_sample,
             "max_distance_m": m.max_distance_m, "answer_type": m.answer_type})).collect::<Vec<_>>(),
     });
     tracing::info!("LiDAR scanning: {about}");
-    Ok((lidar.into_scanner(l.turns, Duration::from_secs(1)), about))
+    Ok((lidar.into_scanner(kind, l.turns, Duration::from_secs(1)), about))
 }
 
 /// A turn as a scan message; returns outside the valid ranges become "no return".
