@@ -80,12 +80,13 @@ fn the_bus_sets_up_samples_and_reports_error_bits_and_silence() {
 fn a_late_answer_is_not_taken_for_the_next_request() {
     let (fakes, device) = servos(&[1]);
     let mut bus = bus(&device.path, 0);
-    // The model number's answer (2 bytes) comes 40 ms late: the 20 ms wait gives up on it, and
-    // it arrives while the next request (1 byte) waits for its own answer.
-    lock(&fakes)[0].late_by = Duration::from_millis(40);
+    // The model number's answer (2 bytes) comes 150 ms late: the 20 ms wait gives up on it, and
+    // it arrives while the next request (1 byte) waits for its own answer (the margin leaves
+    // room for a loaded machine between the two requests).
+    lock(&fakes)[0].late_by = Duration::from_millis(150);
     assert!(matches!(bus.read(1, address::MODEL_NUMBER, 2), Err(BusError::Silent { .. })));
     lock(&fakes)[0].late_by = Duration::ZERO;
-    let mut patient = Bus::new(bus.into_port(), BusConfig { timeout: Duration::from_millis(100), retries: 0 });
+    let mut patient = Bus::new(bus.into_port(), BusConfig { timeout: Duration::from_millis(500), retries: 0 });
     assert_eq!(patient.read(1, address::RETURN_DELAY_TIME, 1).expect("its own answer"), vec![250]);
     assert_eq!(patient.stats().strays, 1, "the late answer was skipped");
     drop(device);
@@ -102,6 +103,13 @@ fn an_echoing_adapter_is_read_past() {
     assert_eq!(bus.stats().echoes, 2);
     assert_eq!(bus.stats().retries, 0);
     drop(device);
+}
+
+/// A sweep as a barrier: the fake answers frames in the order they come, so once every servo has
+/// answered, the broadcasts sent before have been applied.
+fn barrier(wheels: &mut WheelServos<serialport::TTYPort>) {
+    let (_, errors) = wheels.sweep(|| Stamp(0));
+    assert!(errors.iter().all(|(id, _)| *id == 3), "{errors:?}");
 }
 
 #[test]
@@ -123,7 +131,7 @@ fn the_wheels_take_commands_with_directions_and_stop_on_the_watchdog_and_the_est
     // broadcast, so give the fake a moment.
     let t0 = Instant::now();
     wheels.command(&[300, 300, 0x0400 | 100, 0], t0).expect("sent");
-    std::thread::sleep(Duration::from_millis(20));
+    barrier(&mut wheels);
     assert_eq!(speed(&fakes), vec![300, 0x0400 | 300, 0x0400 | 100, 0]);
 
     // Readings come back in the robot's convention.
@@ -136,24 +144,24 @@ fn the_wheels_take_commands_with_directions_and_stop_on_the_watchdog_and_the_est
     // The watchdog holds within its time and stops the wheels after it.
     assert!(!wheels.check_watchdog(t0 + Duration::from_millis(150)).expect("bus"));
     assert!(wheels.check_watchdog(t0 + Duration::from_millis(201)).expect("bus"));
-    std::thread::sleep(Duration::from_millis(20));
+    barrier(&mut wheels);
     assert_eq!(speed(&fakes), vec![0; 4]);
     assert_eq!(wheels.stats().watchdog_stops, 1);
 
     // The emergency stop zeroes at once and holds against later commands until released.
     wheels.command(&[200; 4], Instant::now()).expect("sent");
-    std::thread::sleep(Duration::from_millis(20));
+    barrier(&mut wheels);
     assert_eq!(speed(&fakes)[0], 200);
     wheels.set_estop(true).expect("sent");
-    std::thread::sleep(Duration::from_millis(20));
+    barrier(&mut wheels);
     assert_eq!(speed(&fakes), vec![0; 4]);
     wheels.command(&[200; 4], Instant::now()).expect("sent");
-    std::thread::sleep(Duration::from_millis(20));
+    barrier(&mut wheels);
     assert_eq!(speed(&fakes), vec![0; 4], "no motion under the emergency stop");
     assert_eq!(wheels.stats().estopped_commands, 1);
     wheels.set_estop(false).expect("sent");
     wheels.command(&[200; 4], Instant::now()).expect("sent");
-    std::thread::sleep(Duration::from_millis(20));
+    barrier(&mut wheels);
     assert_eq!(speed(&fakes)[0], 200);
 
     // A silent servo makes the sweep incomplete, not wrong.
@@ -238,7 +246,10 @@ fn the_lidar_streams_turns_in_rep103_through_corrupted_bytes() {
     }
     assert!(checked > 5 * 3000);
     let lidar = scanner.stop().expect("stopped");
-    std::thread::sleep(Duration::from_millis(20));
+    let until = Instant::now() + Duration::from_secs(2);
+    while (lock(&feed).fake.scanning() || lock(&feed).fake.motor_rpm != 0) && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(5));
+    }
     {
         let f = lock(&feed);
         assert!(!f.fake.scanning());
