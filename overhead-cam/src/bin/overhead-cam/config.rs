@@ -199,3 +199,17 @@ impl ServiceFile {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_example_and_the_deployment_configs_load() {
+        for file in ["../config/overhead-cam.example.toml", "../deploy/camera.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+            let config = ServiceFile::load(&path).unwrap_or_else(|e| panic!("{file}: {e:#}"));
+            assert!(config.anchors.len() >= 2 && !config.robots.is_empty(), "{file}");
+        }
+    }
+}
