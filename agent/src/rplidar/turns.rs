@@ -1,7 +1,7 @@
 //! Measurements grouped into revolutions: each turn becomes one scan in REP-103 with a time
 //! per point, stamped from when its bytes arrived, the link's latency taken off.
 
-use swarm_protocols::{ScanPoint, Stamp};
+use swarm_protocols::{MessageCounter, RobotId, Scan, ScanPoint, ScanPoints, Stamp};
 
 use super::protocol::{rep103_angle_rad, Measurement};
 
@@ -35,6 +35,29 @@ pub struct Turn {
     pub points: Vec<ScanPoint>,
     /// The period the times were spread over, nanoseconds.
     pub period_ns: u64,
+}
+
+impl Turn {
+    /// The turn as robot `robot`'s next scan message: returns outside
+    /// `[range_min_m, range_max_m]` become "no return" (range 0).
+    pub fn into_scan(self, robot: RobotId, counter: &mut MessageCounter, range_min_m: f64, range_max_m: f64) -> Scan {
+        let mut points = self.points;
+        for p in &mut points {
+            let r = f64::from(p.range_m);
+            if !(r >= range_min_m && r <= range_max_m) {
+                p.range_m = 0.0;
+            }
+        }
+        Scan {
+            robot_id: robot,
+            incarnation: counter.incarnation(),
+            message_id: counter.next_id(),
+            stamp_ns: self.stamp,
+            range_min_m,
+            range_max_m,
+            points: ScanPoints(points),
+        }
+    }
 }
 
 /// What the assembler threw away.
@@ -186,5 +209,16 @@ mod tests {
             a.push(&turn(100, 0.0), k * 110_000_000);
         }
         assert!((a.period_ns() - 110e6).abs() < 1e5, "{}", a.period_ns());
+    }
+
+    #[test]
+    fn a_turn_becomes_a_scan_with_returns_out_of_range_dropped() {
+        let point = |r: f32| ScanPoint { angle_rad: 0.0, range_m: r, offset_ns: 0, intensity: 0 };
+        let turn = Turn { stamp: Stamp(9), points: vec![point(0.01), point(1.0), point(50.0)], period_ns: 1 };
+        let mut counter = MessageCounter::new(4);
+        let scan = turn.into_scan(RobotId(2), &mut counter, 0.05, 40.0);
+        let ranges: Vec<f32> = scan.points.0.iter().map(|p| p.range_m).collect();
+        assert_eq!(ranges, vec![0.0, 1.0, 0.0]);
+        assert_eq!((scan.robot_id, scan.incarnation, scan.stamp_ns), (RobotId(2), 4, Stamp(9)));
     }
 }

@@ -13,7 +13,7 @@ use swarm_protocols::bus::zenoh_args::ZenohArgs;
 use swarm_protocols::{Bus as _, Liveliness, LivelinessWatcher, Pattern, Stamp, SwarmName};
 
 use crate::config::AgentFile;
-use crate::hardware::{open_servos, start_lidar};
+use crate::hardware::{setup_servos, start_lidar};
 
 /// Options of the wheel guard (started by the agent, not by hand).
 #[derive(Debug, clap::Args)]
@@ -127,11 +127,11 @@ fn check_servos(hw: &crate::hardware::HardwareConfig, window: Duration) -> serde
     };
     let mut bus = Bus::new(port, s.bus);
     let (found, missing): (Vec<u8>, Vec<u8>) = s.wheels.ids.iter().partition(|&&id| bus.ping(id).is_ok());
-    drop(bus);
     if !missing.is_empty() {
         return serde_json::json!({"ok": false, "port": s.port, "found": found, "missing": missing});
     }
-    let mut wheels = match open_servos(s) {
+    // The same port, now for the wheels.
+    let mut wheels = match setup_servos(bus, s) {
         Ok(w) => w,
         Err(e) => return serde_json::json!({"ok": false, "port": s.port, "found": found, "error": format!("{e:#}")}),
     };

@@ -2,19 +2,15 @@
 //! capsules, dense or express) and started, then the capsule stream read into `Scan` messages, a silent stream
 //! restarted, and the motor stopped when the thread ends.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use swarm_agent::rplidar::driver::{Lidar, LidarError, Scanner};
 use swarm_agent::rplidar::protocol::CapsuleKind;
-use swarm_agent::rplidar::turns::Turn;
 use swarm_agent::serial;
-use swarm_protocols::{MessageCounter, RobotId, Scan, ScanPoints, Stamp};
-use tokio::sync::mpsc;
+use swarm_protocols::{MessageCounter, Stamp};
 
-use super::{lock, DeviceStats, Event, LidarSettings, Rate};
+use super::{lock, Event, LidarSettings, Rate, ThreadContext};
 
 /// Opens the LiDAR, checks it and starts its express scan (dense or legacy capsules).
 pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, serde_json::Value)> {
@@ -60,44 +56,16 @@ pub fn start_lidar(l: &LidarSettings) -> Result<(Scanner<serialport::TTYPort>, s
     Ok((lidar.into_scanner(kind, l.turns, Duration::from_secs(1)), about))
 }
 
-/// A turn as a scan message; returns outside the valid ranges become "no return".
-pub fn turn_scan(turn: Turn, robot: RobotId, counter: &mut MessageCounter, l: &LidarSettings) -> Scan {
-    let mut points = turn.points;
-    for p in &mut points {
-        let r = f64::from(p.range_m);
-        if !(r >= l.range_min_m && r <= l.range_max_m) {
-            p.range_m = 0.0;
-        }
-    }
-    Scan {
-        robot_id: robot,
-        incarnation: counter.incarnation(),
-        message_id: counter.next_id(),
-        stamp_ns: turn.stamp,
-        range_min_m: l.range_min_m,
-        range_max_m: l.range_max_m,
-        points: ScanPoints(points),
-    }
-}
-
-pub(super) fn lidar_loop(
-    mut scanner: Scanner<serialport::TTYPort>,
-    l: &LidarSettings,
-    robot: RobotId,
-    incarnation: u64,
-    events: mpsc::Sender<Event>,
-    stop: Arc<AtomicBool>,
-    stats: Arc<Mutex<DeviceStats>>,
-) {
-    let mut counter = MessageCounter::new(incarnation);
+pub(super) fn lidar_loop(mut scanner: Scanner<serialport::TTYPort>, l: &LidarSettings, context: &ThreadContext) {
+    let mut counter = MessageCounter::new(context.incarnation);
     let mut quiet = Instant::now();
     let mut rate = Rate::new();
-    while !stop.load(Ordering::Relaxed) {
+    while !context.stopping() {
         let turns = match scanner.poll(Duration::from_millis(20), || Stamp::now_wall_clock().as_nanos(), &mut quiet) {
             Ok(t) => t,
-            Err(LidarError::StreamSilent(ms)) if lock(&stats).lidar_restarts < 3 => {
+            Err(LidarError::StreamSilent(ms)) if lock(&context.stats).lidar_restarts < 3 => {
                 tracing::warn!("the LiDAR sent nothing for {ms} ms: restarting its scan");
-                lock(&stats).lidar_restarts += 1;
+                lock(&context.stats).lidar_restarts += 1;
                 let restarted = scanner.stop().map_err(anyhow::Error::from).and_then(|lidar| {
                     drop(lidar);
                     start_lidar(l).map(|(s, _)| s)
@@ -109,28 +77,26 @@ pub(super) fn lidar_loop(
                         continue;
                     }
                     Err(e) => {
-                        let _ = events.blocking_send(Event::Fault(format!("the LiDAR could not restart: {e:#}")));
+                        context.fault(format!("the LiDAR could not restart: {e:#}"));
                         return;
                     }
                 }
             }
             Err(e) => {
-                let _ = events.blocking_send(Event::Fault(format!("the LiDAR failed: {e}")));
+                context.fault(format!("the LiDAR failed: {e}"));
                 return;
             }
         };
         for turn in turns {
-            let scan = turn_scan(turn, robot, &mut counter, l);
-            if events.try_send(Event::Scan(scan)).is_err() {
-                lock(&stats).events_dropped += 1;
-            }
+            let scan = turn.into_scan(context.robot, &mut counter, l.range_min_m, l.range_max_m);
+            context.deliver(Event::Scan(scan));
             let scan_hz = rate.tick();
-            let mut st = lock(&stats);
+            let mut st = lock(&context.stats);
             if let Some(hz) = scan_hz {
                 st.scan_hz = hz;
             }
         }
-        let mut st = lock(&stats);
+        let mut st = lock(&context.stats);
         st.stream = scanner.stream_stats();
         st.turns = scanner.turn_stats();
     }

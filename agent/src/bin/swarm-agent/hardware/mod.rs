@@ -23,7 +23,7 @@ use swarm_protocols::{RobotId, Scan, WheelReadings};
 use tokio::sync::mpsc;
 
 pub use lidar_thread::start_lidar;
-pub use servo_thread::open_servos;
+pub use servo_thread::{open_servos, setup_servos};
 
 /// The servos' settings.
 #[derive(Debug, Clone)]
@@ -152,6 +152,36 @@ impl Rate {
     }
 }
 
+/// What both device threads share: whose messages they make, where they send them, when to
+/// stop, and where they count.
+#[derive(Clone)]
+struct ThreadContext {
+    robot: RobotId,
+    incarnation: u64,
+    events: mpsc::Sender<Event>,
+    stop: Arc<AtomicBool>,
+    stats: Arc<Mutex<DeviceStats>>,
+}
+
+impl ThreadContext {
+    /// Whether the agent asked the threads to end.
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Hands a scan or wheel readings to the event loop; a full channel counts a drop.
+    fn deliver(&self, event: Event) {
+        if self.events.try_send(event).is_err() {
+            lock(&self.stats).events_dropped += 1;
+        }
+    }
+
+    /// Reports a failure the agent must stop on.
+    fn fault(&self, why: String) {
+        let _ = self.events.blocking_send(Event::Fault(why));
+    }
+}
+
 impl Hardware {
     /// Arms the wheel guard, opens and sets up both devices and starts their threads.
     pub fn start(config: &HardwareConfig, robot: RobotId, incarnation: u64) -> Result<Self> {
@@ -162,18 +192,17 @@ impl Hardware {
         let (requests, requests_rx) = std_mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Mutex::new(DeviceStats::default()));
+        let context = ThreadContext { robot, incarnation, events: events_tx, stop: stop.clone(), stats: stats.clone() };
         let servo_thread = {
-            let (events_tx, stop, stats, s) = (events_tx.clone(), stop.clone(), stats.clone(), config.servos.clone());
-            std::thread::Builder::new().name("servos".into()).spawn(move || {
-                servo_thread::servo_loop(wheels, &s, robot, incarnation, requests_rx, events_tx, stop, stats)
-            })?
-        };
-        let lidar_thread = {
-            let (stop, stats, l) = (stop.clone(), stats.clone(), config.lidar.clone());
+            let (context, s) = (context.clone(), config.servos.clone());
             std::thread::Builder::new()
-                .name("lidar".into())
-                .spawn(move || lidar_thread::lidar_loop(scanner, &l, robot, incarnation, events_tx, stop, stats))?
+                .name("servos".into())
+                .spawn(move || servo_thread::servo_loop(wheels, &s, requests_rx, &context))?
         };
+        let l = config.lidar.clone();
+        let lidar_thread = std::thread::Builder::new()
+            .name("lidar".into())
+            .spawn(move || lidar_thread::lidar_loop(scanner, &l, &context))?;
         Ok(Self { events, requests, stop, threads: vec![servo_thread, lidar_thread], guard: Some(guard), stats })
     }
 

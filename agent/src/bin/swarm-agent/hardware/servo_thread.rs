@@ -2,25 +2,27 @@
 //! wheel commands and the emergency stop as they come, the watchdog, and the wheels stopped
 //! when the thread ends.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc as std_mpsc;
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use swarm_agent::dynamixel::bus::Bus;
 use swarm_agent::dynamixel::wheels::WheelServos;
 use swarm_agent::serial;
-use swarm_protocols::{MessageCounter, RobotId, Stamp, WheelReadings};
-use tokio::sync::mpsc;
+use swarm_protocols::{MessageCounter, Stamp, WheelReadings};
 
-use super::{lock, DeviceStats, Event, Rate, Request, ServoSettings};
+use super::{lock, Event, Rate, Request, ServoSettings, ThreadContext};
 
 /// Opens the servo bus and sets every servo up.
 pub fn open_servos(s: &ServoSettings) -> Result<WheelServos<serialport::TTYPort>> {
     // A wheel guard of an agent that just ended may still hold the port for a few milliseconds.
     let port = serial::open_waiting(&s.port, s.baud, Duration::from_secs(1))?;
-    let mut wheels = WheelServos::new(Bus::new(port, s.bus), s.wheels.clone()).context("hardware.servos")?;
+    setup_servos(Bus::new(port, s.bus), s)
+}
+
+/// Sets every servo of `bus` up for the wheels.
+pub fn setup_servos(bus: Bus<serialport::TTYPort>, s: &ServoSettings) -> Result<WheelServos<serialport::TTYPort>> {
+    let mut wheels = WheelServos::new(bus, s.wheels.clone()).context("hardware.servos")?;
     match wheels.setup() {
         Ok(models) => {
             tracing::info!(port = %s.port, ids = ?s.wheels.ids, ?models, "servos in wheel mode, return delay 0")
@@ -30,26 +32,18 @@ pub fn open_servos(s: &ServoSettings) -> Result<WheelServos<serialport::TTYPort>
     Ok(wheels)
 }
 
-#[allow(clippy::too_many_arguments)]
 pub(super) fn servo_loop(
     mut wheels: WheelServos<serialport::TTYPort>,
     s: &ServoSettings,
-    robot: RobotId,
-    incarnation: u64,
     requests: std_mpsc::Receiver<Request>,
-    events: mpsc::Sender<Event>,
-    stop: Arc<AtomicBool>,
-    stats: Arc<Mutex<DeviceStats>>,
+    context: &ThreadContext,
 ) {
     let period = Duration::from_secs_f64(1.0 / s.sample_rate_hz);
-    let mut counter = MessageCounter::new(incarnation);
+    let mut counter = MessageCounter::new(context.incarnation);
     let mut next = Instant::now();
     let mut rate = Rate::new();
     let mut failing_since: Option<Instant> = None;
-    let fault = |why: String| {
-        let _ = events.blocking_send(Event::Fault(why));
-    };
-    while !stop.load(Ordering::Relaxed) {
+    while !context.stopping() {
         // Commands as they come until the next sweep is due.
         let wait = next.saturating_duration_since(Instant::now());
         let result = match requests.recv_timeout(wait) {
@@ -59,7 +53,7 @@ pub(super) fn servo_loop(
             Err(std_mpsc::RecvTimeoutError::Disconnected) => break,
         };
         if let Err(e) = result.and_then(|_| wheels.check_watchdog(Instant::now()).map(|_| ())) {
-            fault(format!("the servo bus failed: {e}"));
+            context.fault(format!("the servo bus failed: {e}"));
             break;
         }
         if Instant::now() < next {
@@ -77,22 +71,20 @@ pub(super) fn servo_loop(
         if let Some(all) = readings.into_iter().collect::<Option<Vec<_>>>() {
             failing_since = None;
             let message = WheelReadings {
-                robot_id: robot,
-                incarnation,
+                robot_id: context.robot,
+                incarnation: context.incarnation,
                 message_id: counter.next_id(),
                 stamp_ns: stamp,
                 wheels: all,
             };
-            if events.try_send(Event::Wheels(message)).is_err() {
-                lock(&stats).events_dropped += 1;
-            }
+            context.deliver(Event::Wheels(message));
         } else if failing_since.get_or_insert_with(Instant::now).elapsed() > Duration::from_secs(1) {
             let _ = wheels.stop();
-            fault(format!("servos have not all answered for 1 s (last: {errors:?})"));
+            context.fault(format!("servos have not all answered for 1 s (last: {errors:?})"));
             break;
         }
         let sweep_hz = rate.tick();
-        let mut st = lock(&stats);
+        let mut st = lock(&context.stats);
         if let Some(hz) = sweep_hz {
             st.sweep_hz = hz;
         }
