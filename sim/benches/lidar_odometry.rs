@@ -46,10 +46,12 @@ fn per_scan(c: &mut Criterion) {
             || {
                 let (state, k) = primed[next % primed.len()].clone();
                 next += 1;
-                (state, cloud(&scans[k].0, &config), scans[k].0.stamp_ns, prior(k))
+                (state, k, prior(k))
             },
-            |(mut state, cloud, stamp, prior)| {
-                let iterations = state.process(stamp, &cloud, &prior).expect("registers").iterations;
+            |(mut state, k, prior)| {
+                let scan = &scans[k].0;
+                let iterations =
+                    state.process(scan.stamp_ns, &cloud(scan, &config), &prior).expect("registers").iterations;
                 (state, iterations)
             },
             BatchSize::SmallInput,

@@ -199,9 +199,13 @@ pub fn register(
             break;
         }
     }
-    pair(source, map, &pose, max_distance_m, config, &mut pairs);
-    if pairs.len() < config.min_correspondences {
-        return Err(too_few(pairs.len()));
+    // Converged, the last pairs were made within the convergence bound of the final pose and
+    // stand for it; otherwise pair once more at the pose reached.
+    if !converged {
+        pair(source, map, &pose, max_distance_m, config, &mut pairs);
+        if pairs.len() < config.min_correspondences {
+            return Err(too_few(pairs.len()));
+        }
     }
     let normal = accumulate(&pairs, &pose, kernel_m);
     let dof = (normal.weights - 3.0).max(1.0);

@@ -2,11 +2,12 @@
 //! robust point-to-line ICP, with an adaptive correspondence threshold, a keyframe rule that
 //! keeps noise at rest out of the map, and a covariance read off the registration's geometry.
 //!
-//! The pieces, each sans-IO: [`cloud`] (polar returns → timed points, deskew), [`voxel`]
-//! (hashing, downsampling and the local map), [`normals`] (line directions from a scan's
-//! neighbours), [`icp`] (one registration), [`threshold`] (the adaptive threshold) and
-//! [`odometry`] (the per-scan pipeline).
+//! The pieces, each sans-IO: [`cloud`] (polar returns → timed points, deskew), [`cell_means`]
+//! (downsampling to cell means), [`voxel`] (hashing and the local map), [`normals`] (line
+//! directions from a scan's neighbours), [`icp`] (one registration), [`threshold`] (the adaptive
+//! threshold) and [`odometry`] (the per-scan pipeline).
 
+pub mod cell_means;
 pub mod cloud;
 pub mod cylinders;
 pub mod icp;

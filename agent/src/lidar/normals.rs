@@ -25,53 +25,67 @@ pub fn normal_at(points: &[[f64; 2]], i: usize, config: &NormalConfig) -> Option
     let from = i.saturating_sub(config.half_window);
     let to = (i + config.half_window + 1).min(points.len());
     let r2 = config.radius_m * config.radius_m;
-    let mut neighbours = [[0.0; 2]; 64];
-    let mut count = 0;
+    // One pass of sums over the neighbours' offsets from the centre (small numbers, so the
+    // scatter taken from the sums loses nothing to cancellation).
+    let mut sums = Sums::default();
     for p in &points[from..to] {
         let (dx, dy) = (p[0] - center[0], p[1] - center[1]);
-        if dx * dx + dy * dy <= r2 && count < neighbours.len() {
-            neighbours[count] = *p;
-            count += 1;
+        if dx * dx + dy * dy <= r2 {
+            sums.add(dx, dy);
         }
     }
-    if count < 3 {
+    if sums.n < 3.0 {
         return None;
     }
-    fit_normal(&neighbours[..count], config.max_flatness)
+    sums.normal(config.max_flatness)
 }
 
-/// The unit normal of the total-least-squares line through `points`, when the small spread is
-/// at most `max_flatness` times the large one (`None` for fewer than two points or a blob).
-pub fn fit_normal(points: &[[f64; 2]], max_flatness: f64) -> Option<[f64; 2]> {
-    if points.len() < 2 {
-        return None;
+/// First and second moments of a set of offsets: the total-least-squares line through them.
+#[derive(Debug, Default, Clone, Copy)]
+struct Sums {
+    n: f64,
+    x: f64,
+    y: f64,
+    xx: f64,
+    xy: f64,
+    yy: f64,
+}
+
+impl Sums {
+    fn add(&mut self, dx: f64, dy: f64) {
+        self.n += 1.0;
+        self.x += dx;
+        self.y += dy;
+        self.xx += dx * dx;
+        self.xy += dx * dy;
+        self.yy += dy * dy;
     }
-    let n = points.len() as f64;
-    let (mx, my) = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
-    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
-    for p in points {
-        let (dx, dy) = (p[0] - mx, p[1] - my);
-        cxx += dx * dx;
-        cxy += dx * dy;
-        cyy += dy * dy;
+
+    /// The normal of the line the offsets lie on, if they look like one.
+    fn normal(&self, max_flatness: f64) -> Option<[f64; 2]> {
+        let (mx, my) = (self.x / self.n, self.y / self.n);
+        // The scatter matrix about the mean.
+        let cxx = self.xx - self.n * mx * mx;
+        let cxy = self.xy - self.n * mx * my;
+        let cyy = self.yy - self.n * my * my;
+        // Eigen-decomposition of the symmetric 2×2 scatter matrix in closed form.
+        let half_trace = 0.5 * (cxx + cyy);
+        let root = (0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy).sqrt();
+        let (large, small) = (half_trace + root, (half_trace - root).max(0.0));
+        if large <= 0.0 || small > max_flatness * large {
+            return None;
+        }
+        // Normal: the eigenvector of the small eigenvalue.
+        let (nx, ny) = if cxy.abs() > 1e-15 {
+            (cxy, small - cxx)
+        } else if cxx <= cyy {
+            (1.0, 0.0)
+        } else {
+            (0.0, 1.0)
+        };
+        let norm = (nx * nx + ny * ny).sqrt();
+        (norm > 0.0).then(|| [nx / norm, ny / norm])
     }
-    // Eigen-decomposition of the symmetric 2×2 scatter matrix in closed form.
-    let half_trace = 0.5 * (cxx + cyy);
-    let root = (0.25 * (cxx - cyy) * (cxx - cyy) + cxy * cxy).sqrt();
-    let (large, small) = (half_trace + root, half_trace - root);
-    if large <= 0.0 || small / large > max_flatness {
-        return None;
-    }
-    // Normal: the eigenvector of the small eigenvalue.
-    let (nx, ny) = if cxy.abs() > 1e-15 {
-        (cxy, small - cxx)
-    } else if cxx <= cyy {
-        (1.0, 0.0)
-    } else {
-        (0.0, 1.0)
-    };
-    let norm = (nx * nx + ny * ny).sqrt();
-    (norm > 0.0).then(|| [nx / norm, ny / norm])
 }
 
 #[cfg(test)]

@@ -7,11 +7,12 @@ use nalgebra::Matrix3;
 use swarm_protocols::{Pose2, Stamp};
 
 use crate::kinematics::BodyTwist;
-use crate::lidar::cloud::{transform, Cloud};
+use crate::lidar::cell_means::CellMeans;
+use crate::lidar::cloud::{transformer, Cloud};
 use crate::lidar::icp::{register, IcpConfig, IcpError};
 use crate::lidar::normals::{normal_at, NormalConfig};
 use crate::lidar::threshold::AdaptiveThreshold;
-use crate::lidar::voxel::{downsample_mean, downsample_mean_counted, MapPoint, VoxelMap};
+use crate::lidar::voxel::{MapPoint, VoxelMap};
 use crate::se2;
 
 /// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
@@ -156,6 +157,8 @@ pub struct LidarOdometry {
     /// The founding scan's cloud while the map rests on it undeskewed (it came without a
     /// twist): the next scan's registered motion deskews it and the map is founded again.
     provisional: Option<Cloud>,
+    /// Scratch space of the cell means, kept from scan to scan.
+    means: CellMeans,
 }
 
 impl LidarOdometry {
@@ -172,6 +175,7 @@ impl LidarOdometry {
             last_dt_s: 0.0,
             keyframe: (0, Pose2::default()),
             provisional: None,
+            means: CellMeans::default(),
         }
     }
 
@@ -241,7 +245,7 @@ impl LidarOdometry {
             });
         };
 
-        let source = downsample_mean(&deskewed, self.config.source_spacing_m);
+        let source = self.means.means(&deskewed, self.config.source_spacing_m);
         let guess = se2::compose(&last_pose, &guess_motion);
         let sigma = self.threshold.sigma_m();
         let max_correspondence_m =
@@ -256,7 +260,7 @@ impl LidarOdometry {
             // No measured twist: deskew again with the motion just registered, and refine.
             let motion = se2::compose(&se2::inverse(&last_pose), &registration.pose);
             deskewed = cloud.deskewed(&self.config.base_from_laser, &BodyTwist::covering(&motion, dt_s));
-            let again = downsample_mean(&deskewed, self.config.source_spacing_m);
+            let again = self.means.means(&deskewed, self.config.source_spacing_m);
             let start = registration.pose;
             registration = register(&again, &self.map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
             refined = Some(again);
@@ -272,7 +276,7 @@ impl LidarOdometry {
                 // again, and register this scan to that. A robot that was still keeps its map.
                 let mut map = VoxelMap::new(self.config.voxel_m, self.config.max_points_per_voxel);
                 let founding = founding.deskewed(&self.config.base_from_laser, &BodyTwist::covering(&m, dt_s));
-                insert(&mut map, &self.config, &founding, &last_pose);
+                insert(&mut map, &mut self.means, &self.config, &founding, &last_pose);
                 let start = registration.pose;
                 let points = refined.as_deref().unwrap_or(&source);
                 registration = register(points, &map, &start, max_correspondence_m, kernel_m, &self.config.icp)?;
@@ -316,21 +320,28 @@ impl LidarOdometry {
 
     /// Adds a deskewed scan seen from `odom_from_base` to the map.
     fn insert(&mut self, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
-        insert(&mut self.map, &self.config, deskewed, odom_from_base);
+        insert(&mut self.map, &mut self.means, &self.config, deskewed, odom_from_base);
     }
 }
 
 /// Adds a deskewed scan seen from `odom_from_base` to `map`: cell means at the map spacing, weighed
 /// by the returns behind them (a full cell trades its lightest point for a much heavier one), each
 /// with the normal of the line through its neighbours.
-fn insert(map: &mut VoxelMap, config: &LidarOdometryConfig, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
+fn insert(
+    map: &mut VoxelMap,
+    means: &mut CellMeans,
+    config: &LidarOdometryConfig,
+    deskewed: &[[f64; 2]],
+    odom_from_base: &Pose2,
+) {
     let (s, c) = odom_from_base.theta.sin_cos();
-    let counted = downsample_mean_counted(deskewed, config.map_spacing_m);
+    let odom_from_base = transformer(odom_from_base);
+    let counted = means.counted(deskewed, config.map_spacing_m);
     let means: Vec<[f64; 2]> = counted.iter().map(|(m, _)| *m).collect();
     let points: Vec<(MapPoint, f64)> = (0..means.len())
         .map(|i| {
             let point = MapPoint {
-                xy: transform(odom_from_base, means[i]),
+                xy: odom_from_base(means[i]),
                 normal: normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
             };
             (point, counted[i].1 as f64)

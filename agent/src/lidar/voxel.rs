@@ -72,45 +72,6 @@ pub fn downsample(points: &[[f64; 2]], size: f64) -> Vec<usize> {
     kept
 }
 
-/// The mean of the points in each cell of `size` metres, in the order the cells are first met
-/// (a scan in bearing order stays in bearing order). Averaging the dense returns of a cell
-/// divides their range noise by the square root of their number.
-pub fn downsample_mean(points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
-    downsample_mean_counted(points, size).into_iter().map(|(mean, _)| mean).collect()
-}
-
-/// [`downsample_mean`] with the number of points behind each mean.
-pub fn downsample_mean_counted(points: &[[f64; 2]], size: f64) -> Vec<([f64; 2], usize)> {
-    let mut cells: VoxelHashMap<usize> = VoxelHashMap::with_capacity_and_hasher(points.len(), Default::default());
-    let mut sums: Vec<([f64; 2], f64)> = Vec::new();
-    // Neighbours in scan order mostly fall in a cell met just before (range noise scatters them
-    // over two or three cells across a wall): the last few cells are checked before the hash.
-    const RECENT: usize = 4;
-    let mut recent: [Option<(VoxelKey, usize)>; RECENT] = [None; RECENT];
-    let mut next = 0;
-    let inverse = 1.0 / size;
-    for p in points {
-        let key = VoxelKey::of_inverse(*p, inverse);
-        let index = match recent.iter().flatten().find(|(k, _)| *k == key) {
-            Some((_, i)) => *i,
-            None => {
-                let i = *cells.entry(key).or_insert_with(|| {
-                    sums.push(([0.0, 0.0], 0.0));
-                    sums.len() - 1
-                });
-                recent[next] = Some((key, i));
-                next = (next + 1) % RECENT;
-                i
-            }
-        };
-        let (sum, n) = &mut sums[index];
-        sum[0] += p[0];
-        sum[1] += p[1];
-        *n += 1.0;
-    }
-    sums.into_iter().map(|(sum, n)| ([sum[0] / n, sum[1] / n], n as usize)).collect()
-}
-
 /// A point of the map, with the unit normal of the surface it was seen on when the scan showed
 /// a line there.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -300,37 +261,55 @@ impl VoxelMap {
         // Offsets of the query inside its cell, for the distance to each neighbouring cell.
         let fx = query[0] - f64::from(home.0) * size;
         let fy = query[1] - f64::from(home.1) * size;
-        let gap = |d: i32, f: f64| -> f64 {
-            match d.signum() {
-                1 => f64::from(d) * size - f,
-                -1 => f - f64::from(d + 1) * size,
-                _ => 0.0,
+        // Distance along one axis from the query to the cell `d` cells away (0 for its own).
+        let gap = |d: i32, f: f64| -> f64 { (f64::from(d) * size - f).max(f - f64::from(d + 1) * size).max(0.0) };
+        // Every cell of ring k lies at least (k − 1) cells and the query's distance to the
+        // nearest border of its own cell away: once that exceeds the best distance found, the
+        // rings left cannot hold a nearer point.
+        let border = fx.min(size - fx).min(fy).min(size - fy).max(0.0);
+        let mut found: (Option<(MapPoint, f64)>, f64) = (None, max_distance_m * max_distance_m);
+        let scan = |dx: i32, dy: i32, found: &mut (Option<(MapPoint, f64)>, f64)| {
+            for p in cell(VoxelKey(home.0.saturating_add(dx), home.1.saturating_add(dy))) {
+                let d2 = distance2(p.xy, query);
+                if d2 < found.1 {
+                    *found = (Some((*p, d2)), d2);
+                }
             }
         };
-        let mut best: Option<(MapPoint, f64)> = None;
-        let mut best_d2 = max_distance_m * max_distance_m;
-        // Nearest cells first, so that the bound prunes the rest.
-        for ring in 0..=reach {
-            for dx in -ring..=ring {
-                for dy in -ring..=ring {
-                    if dx.abs() != ring && dy.abs() != ring {
-                        continue;
-                    }
-                    let (gx, gy) = (gap(dx, fx), gap(dy, fy));
-                    if gx * gx + gy * gy >= best_d2 {
-                        continue;
-                    }
-                    for p in cell(VoxelKey(home.0.saturating_add(dx), home.1.saturating_add(dy))) {
-                        let d2 = distance2(p.xy, query);
-                        if d2 < best_d2 {
-                            best_d2 = d2;
-                            best = Some((*p, d2));
-                        }
-                    }
+        // A cell of a farther ring, unless its gap alone exceeds the best distance.
+        let visit = |dx: i32, dy: i32, found: &mut (Option<(MapPoint, f64)>, f64)| {
+            let (gx, gy) = (gap(dx, fx), gap(dy, fy));
+            if gx * gx + gy * gy < found.1 {
+                scan(dx, dy, found);
+            }
+        };
+        // Nearest cells first, so that the bound prunes the rest: the query's own cell, its
+        // eight neighbours by their squared gaps, then the farther rings.
+        scan(0, 0, &mut found);
+        let (gx, gy) = ([fx * fx, 0.0, (size - fx) * (size - fx)], [fy * fy, 0.0, (size - fy) * (size - fy)]);
+        for (dx, gx2) in (-1..=1).zip(gx) {
+            for (dy, gy2) in (-1..=1).zip(gy) {
+                if (dx, dy) != (0, 0) && gx2 + gy2 < found.1 {
+                    scan(dx, dy, &mut found);
                 }
             }
         }
-        best
+        for ring in 2..=reach {
+            let closest = f64::from(ring - 1) * size + border;
+            if closest * closest >= found.1 {
+                break;
+            }
+            // The ring's rows, then its columns without the corners.
+            for d in -ring..=ring {
+                visit(d, -ring, &mut found);
+                visit(d, ring, &mut found);
+            }
+            for d in 1 - ring..ring {
+                visit(-ring, d, &mut found);
+                visit(ring, d, &mut found);
+            }
+        }
+        found.0
     }
 
     /// Every point held (any order).
@@ -357,15 +336,6 @@ mod tests {
     fn downsample_keeps_one_point_per_cell() {
         let points = [[0.01, 0.01], [0.02, 0.03], [0.11, 0.0], [-0.01, 0.0]];
         assert_eq!(downsample(&points, 0.1), vec![0, 2, 3]);
-    }
-
-    #[test]
-    fn mean_downsampling_averages_each_cell_in_first_seen_order() {
-        let points = [[0.11, 0.0], [0.01, 0.01], [0.03, 0.03], [0.13, 0.02]];
-        let means = downsample_mean(&points, 0.1);
-        assert_eq!(means.len(), 2);
-        assert!((means[0][0] - 0.12).abs() < 1e-12 && (means[0][1] - 0.01).abs() < 1e-12);
-        assert!((means[1][0] - 0.02).abs() < 1e-12 && (means[1][1] - 0.02).abs() < 1e-12);
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use serde::Serialize;
 use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
-use swarm_agent::lidar::cloud::{transform, Cloud};
+use swarm_agent::lidar::cloud::{transformer, Cloud};
 use swarm_agent::localizer::{LocalizeError, Localizer, LocalizerConfig};
 use swarm_agent::task_loop::{TaskLoop, TaskLoopConfig};
 use swarm_protocols::bus::zenoh::ZenohBus;
@@ -136,10 +136,11 @@ impl Agent {
                     None => {}
                 }
                 if let (Some(part), Some(estimate)) = (self.task.as_mut(), self.localizer.estimate_at(scan.stamp_ns)) {
+                    let base_from_laser = transformer(&part.base_from_laser);
                     let points: Vec<[f64; 2]> = Cloud::from_scan(&scan, 0.05, part.range_max_m)
                         .points
                         .iter()
-                        .map(|p| transform(&part.base_from_laser, p.xy))
+                        .map(|p| base_from_laser(p.xy))
                         .collect();
                     part.task.on_scan(&points, &estimate.pose, scan.stamp_ns.as_nanos() / 1_000_000);
                 }

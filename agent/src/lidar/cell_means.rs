@@ -1,0 +1,160 @@
+//! Cell means of a cloud: the mean of the points in each square cell, in the order the cells are
+//! first met (a scan in bearing order stays in bearing order). Averaging the dense returns of a
+//! cell divides their range noise by the square root of their number.
+//!
+//! [`CellMeans`] keeps a dense grid from call to call: over the box of a scan's cells each point
+//! finds its cell by one index, where a hash map costs a probe and an insertion for every new
+//! cell. The grid is left clean after every call (only the cells used are reset), so a call costs
+//! nothing for the cells it does not touch. Clouds too wide for the grid are hashed.
+
+use crate::lidar::voxel::{VoxelHashMap, VoxelKey};
+
+/// Cells the dense grid may span (16 MB of indices); wider clouds are hashed.
+const MAX_GRID_CELLS: i64 = 1 << 22;
+
+/// An unused cell of the grid.
+const EMPTY: u32 = u32::MAX;
+
+/// Scratch space for cell means, reused from call to call.
+#[derive(Debug, Clone, Default)]
+pub struct CellMeans {
+    /// The index in the output of each grid cell's mean, `EMPTY` for none.
+    grid: Vec<u32>,
+    /// The cell of each point of the cloud at hand.
+    keys: Vec<VoxelKey>,
+}
+
+impl CellMeans {
+    /// The mean of the points in each cell of `size` metres, with the number of points behind
+    /// it, in the order the cells are first met.
+    pub fn counted(&mut self, points: &[[f64; 2]], size: f64) -> Vec<([f64; 2], usize)> {
+        let inverse = 1.0 / size;
+        let sums = self.dense(points, inverse).unwrap_or_else(|| hashed(points, inverse));
+        sums.into_iter().map(|(sum, n)| ([sum[0] / n, sum[1] / n], n as usize)).collect()
+    }
+
+    /// The mean of the points in each cell of `size` metres, in the order the cells are first met.
+    pub fn means(&mut self, points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
+        self.counted(points, size).into_iter().map(|(mean, _)| mean).collect()
+    }
+
+    /// Sums and counts per cell over the dense grid (left clean), unless the points' cells span
+    /// too wide a box.
+    fn dense(&mut self, points: &[[f64; 2]], inverse: f64) -> Option<Vec<([f64; 2], f64)>> {
+        // The points' cells and the box around them.
+        self.keys.clear();
+        let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
+        for p in points {
+            let key = VoxelKey::of_inverse(*p, inverse);
+            lo = (lo.0.min(key.0), lo.1.min(key.1));
+            hi = (hi.0.max(key.0), hi.1.max(key.1));
+            self.keys.push(key);
+        }
+        let (width, height) = (i64::from(hi.0) - i64::from(lo.0) + 1, i64::from(hi.1) - i64::from(lo.1) + 1);
+        if points.is_empty() || width * height > MAX_GRID_CELLS || u32::try_from(points.len()).is_err() {
+            return None;
+        }
+        let cells = usize::try_from(width * height).ok()?;
+        if self.grid.len() < cells {
+            self.grid.resize(cells, EMPTY);
+        }
+        let mut sums: Vec<([f64; 2], f64)> = Vec::new();
+        let mut used: Vec<usize> = Vec::new();
+        for (key, p) in self.keys.iter().zip(points) {
+            // Inside the grid: the box holds every key.
+            let slot = (i64::from(key.1) - i64::from(lo.1)) * width + (i64::from(key.0) - i64::from(lo.0));
+            let Some(cell) = usize::try_from(slot).ok().and_then(|slot| self.grid.get_mut(slot)) else { continue };
+            if *cell == EMPTY {
+                *cell = sums.len() as u32;
+                sums.push(([0.0, 0.0], 0.0));
+                used.push(slot as usize);
+            }
+            if let Some((sum, n)) = sums.get_mut(*cell as usize) {
+                sum[0] += p[0];
+                sum[1] += p[1];
+                *n += 1.0;
+            }
+        }
+        for slot in used {
+            self.grid[slot] = EMPTY;
+        }
+        Some(sums)
+    }
+}
+
+/// Sums and counts per cell through a hash map, for clouds too wide for the grid.
+fn hashed(points: &[[f64; 2]], inverse: f64) -> Vec<([f64; 2], f64)> {
+    let mut cells: VoxelHashMap<usize> = VoxelHashMap::default();
+    let mut sums: Vec<([f64; 2], f64)> = Vec::new();
+    for p in points {
+        let index = *cells.entry(VoxelKey::of_inverse(*p, inverse)).or_insert_with(|| {
+            sums.push(([0.0, 0.0], 0.0));
+            sums.len() - 1
+        });
+        let (sum, n) = &mut sums[index];
+        sum[0] += p[0];
+        sum[1] += p[1];
+        *n += 1.0;
+    }
+    sums
+}
+
+/// [`CellMeans::means`] with scratch space of its own.
+pub fn downsample_mean(points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
+    CellMeans::default().means(points, size)
+}
+
+/// [`CellMeans::counted`] with scratch space of its own.
+pub fn downsample_mean_counted(points: &[[f64; 2]], size: f64) -> Vec<([f64; 2], usize)> {
+    CellMeans::default().counted(points, size)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn means_average_each_cell_in_first_seen_order() {
+        let points = [[0.11, 0.0], [0.01, 0.01], [0.03, 0.03], [0.13, 0.02]];
+        let means = downsample_mean(&points, 0.1);
+        assert_eq!(means.len(), 2);
+        assert!((means[0][0] - 0.12).abs() < 1e-12 && (means[0][1] - 0.01).abs() < 1e-12);
+        assert!((means[1][0] - 0.02).abs() < 1e-12 && (means[1][1] - 0.02).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_grid_and_the_hash_give_the_same_means_and_the_grid_stays_clean() {
+        let mut x = 0.377_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        let mut scratch = CellMeans::default();
+        for round in 0..20 {
+            // Clouds of different extents and offsets, negative coordinates included.
+            let scale = 0.5 + f64::from(round) * 0.3;
+            let points: Vec<[f64; 2]> = (0..500).map(|_| [(next() - 0.6) * scale, (next() - 0.3) * scale]).collect();
+            for size in [0.02, 0.03, 0.1] {
+                let dense = scratch.counted(&points, size);
+                let hash: Vec<([f64; 2], usize)> =
+                    hashed(&points, 1.0 / size).into_iter().map(|(s, n)| ([s[0] / n, s[1] / n], n as usize)).collect();
+                assert_eq!(dense, hash, "round {round}, cells of {size} m");
+                assert!(scratch.grid.iter().all(|&g| g == EMPTY), "every cell reset");
+            }
+        }
+    }
+
+    #[test]
+    fn clouds_too_wide_are_hashed_and_a_nan_falls_in_cell_zero() {
+        let mut scratch = CellMeans::default();
+        let wide = [[0.0, 0.0], [1.0e5, 1.0e5], [0.01, 0.0]];
+        let means = scratch.counted(&wide, 0.05);
+        assert_eq!(means.len(), 2);
+        assert_eq!(means[0], ([0.005, 0.0], 2));
+        assert!(scratch.grid.is_empty(), "no grid of 4e12 cells");
+        // A NaN coordinate falls in cell 0 (as the cast makes it), whichever way it is binned.
+        let with_nan = [[0.0, 0.0], [f64::NAN, 1.0], [0.01, 0.0]];
+        assert_eq!(scratch.counted(&with_nan, 0.05).len(), 2);
+        assert!(scratch.counted(&[], 0.05).is_empty());
+    }
+}
