@@ -125,8 +125,15 @@ impl Swarm {
     /// `swarm-sim serve` on the default arena at real time for `duration_s` sim seconds, with
     /// `extra` flags; waits for it to be ready.
     pub fn start_serve(&mut self, duration_s: f64, extra: &[&str]) -> Result<(), String> {
+        self.start_serve_at(1.0, duration_s, extra)
+    }
+
+    /// [`Self::start_serve`] with the sim clock at `rate` times real time (below 1 gives every
+    /// process more wall time per sim second on a loaded machine).
+    pub fn start_serve_at(&mut self, rate: f64, duration_s: f64, extra: &[&str]) -> Result<(), String> {
         let mut command = Command::new(self.bin_dir.join("swarm-sim"));
-        command.args(["serve", "--swarm", &self.name, "--rate", "1", "--duration-s", &duration_s.to_string()]);
+        let (rate, duration) = (rate.to_string(), duration_s.to_string());
+        command.args(["serve", "--swarm", &self.name, "--rate", &rate, "--duration-s", &duration]);
         command.args(extra);
         self.start("serve", command)?;
         self.wait_line("serve", Duration::from_secs(30), |l| l.contains("\"ready\"")).map(|_| ())

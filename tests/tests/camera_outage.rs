@@ -21,6 +21,11 @@ const KILL_AT_S: f64 = 12.0;
 const OUTAGE_S: f64 = 10.0;
 /// Judged recovered over this last stretch of the run, sim seconds.
 const RECOVERED_FROM_S: f64 = 34.0;
+/// The sim clock's rate: seven processes (serve, the camera rendering 1280×720 frames, three
+/// agents, the test) share two cores, and at full rate a slow machine leaves the camera at 18
+/// frames/s instead of 30 and the agents behind the clock (measured: 5.5 mm after the camera
+/// came back, where 1.5–2.7 mm is usual). At half rate each has twice the wall time it needs.
+const RATE: f64 = 0.5;
 
 #[derive(Default)]
 struct Errors {
@@ -48,7 +53,7 @@ async fn the_agents_keep_localizing_without_the_camera_and_recover_when_it_retur
         swarm.start_agent_with(id, true, &config).expect("the agent starts");
     }
     let drive = ["--drive", "figure-eight", "--max-speed-m-s", "0.3", "--drive-after-s", "3"];
-    swarm.start_serve(DURATION_S, &drive).expect("serve starts");
+    swarm.start_serve_at(RATE, DURATION_S, &drive).expect("serve starts");
 
     let mut history: BTreeMap<u32, Vec<(f64, Pose2)>> = BTreeMap::new();
     let mut errors: BTreeMap<u32, Errors> = BTreeMap::new();
@@ -56,7 +61,7 @@ async fn the_agents_keep_localizing_without_the_camera_and_recover_when_it_retur
     let mut back: BTreeMap<u32, u64> = BTreeMap::new();
     let (mut sim_t, mut killed_at, mut restarted_at) = (0.0f64, None::<f64>, None::<f64>);
     let mut pending: Vec<swarm_protocols::Probe> = Vec::new();
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(DURATION_S * 2.0 + 40.0);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(DURATION_S / RATE * 2.0 + 40.0);
     while sim_t < DURATION_S - 0.3 {
         let sample = tokio::select! {
             s = truth.recv() => s.expect("open"),
