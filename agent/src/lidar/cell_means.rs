@@ -63,16 +63,15 @@ impl CellMeans {
         for (key, p) in self.keys.iter().zip(points) {
             // Inside the grid: the box holds every key.
             let slot = (i64::from(key.1) - i64::from(lo.1)) * width + (i64::from(key.0) - i64::from(lo.0));
-            let Some(cell) = usize::try_from(slot).ok().and_then(|slot| self.grid.get_mut(slot)) else { continue };
+            let Ok(slot) = usize::try_from(slot) else { continue };
+            let Some(cell) = self.grid.get_mut(slot) else { continue };
             if *cell == EMPTY {
                 *cell = sums.len() as u32;
                 sums.push(([0.0, 0.0], 0.0));
-                used.push(slot as usize);
+                used.push(slot);
             }
-            if let Some((sum, n)) = sums.get_mut(*cell as usize) {
-                sum[0] += p[0];
-                sum[1] += p[1];
-                *n += 1.0;
+            if let Some(sum) = sums.get_mut(*cell as usize) {
+                add(sum, p);
             }
         }
         for slot in used {
@@ -91,12 +90,16 @@ fn hashed(points: &[[f64; 2]], inverse: f64) -> Vec<([f64; 2], f64)> {
             sums.push(([0.0, 0.0], 0.0));
             sums.len() - 1
         });
-        let (sum, n) = &mut sums[index];
-        sum[0] += p[0];
-        sum[1] += p[1];
-        *n += 1.0;
+        add(&mut sums[index], p);
     }
     sums
+}
+
+/// Adds `p` to a cell's sum and count.
+fn add((sum, n): &mut ([f64; 2], f64), p: &[f64; 2]) {
+    sum[0] += p[0];
+    sum[1] += p[1];
+    *n += 1.0;
 }
 
 /// [`CellMeans::means`] with scratch space of its own.
