@@ -181,7 +181,8 @@ pub struct FormationPlan {
     pub slot_of: Vec<usize>,
     /// Each robot's timed path (by the robots' order).
     pub paths: Vec<crate::paths::TimedPath>,
-    /// The travel matrix the assignment minimised: path length of robot i to slot j, metres.
+    /// The travel matrix the assignment minimised: length of the shortest grid way of robot i
+    /// to slot j (8-connected, before the line-of-sight shortening), metres.
     pub travel_m: Vec<Vec<f64>>,
 }
 
@@ -203,7 +204,8 @@ impl Default for FormationConfig {
 }
 
 /// Plans the formation of the robots at `starts` around the object: for each rotation of the
-/// ring, the assignment of least total travel (path lengths through the arena); the rotation of
+/// ring, the assignment of least total travel (lengths of the shortest ways through the arena's
+/// grid, one flood per robot); the rotation of
 /// least travel whose paths can be timed collision-free wins. The object is an obstacle.
 pub fn plan(
     map: &crate::paths::ArenaMap,
@@ -213,7 +215,7 @@ pub fn plan(
     config: &FormationConfig,
     planner: &crate::paths::PlannerConfig,
 ) -> Result<FormationPlan, crate::paths::PlanError> {
-    use crate::paths::{plan_formation, FreeGrid, Obstacle, PlanError};
+    use crate::paths::{plan_formation_in, FreeGrid, Obstacle, PlanError};
     let n = starts.len();
     let mut map = map.clone();
     map.obstacles.push(Obstacle::Circle { centre: object, radius_m: object_radius_m });
@@ -221,6 +223,8 @@ pub fn plan(
     let ring = object_radius_m + config.standoff_m + r;
     // One grid for every robot-to-slot path of every rotation.
     let grid = FreeGrid::new(&map, r, &[], planner);
+    // One flood per robot prices its way to every slot of every rotation.
+    let floods: Vec<_> = starts.iter().map(|s| grid.costs_from(*s)).collect();
     // (total travel, slots, assignment, travel matrix) per feasible ring rotation.
     type Candidate = (f64, Vec<Slot>, Vec<usize>, Vec<Vec<f64>>);
     let mut candidates: Vec<Candidate> = Vec::new();
@@ -231,11 +235,9 @@ pub fn plan(
             continue;
         }
         let mut travel = vec![vec![f64::INFINITY; n]; n];
-        for (i, start) in starts.iter().enumerate() {
+        for (i, flood) in floods.iter().enumerate() {
             for (j, slot) in candidate.iter().enumerate() {
-                if let Some(path) = grid.path(*start, [slot.x, slot.y]) {
-                    travel[i][j] = path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
-                }
+                travel[i][j] = flood.to([slot.x, slot.y]);
             }
         }
         // Unreachable pairs get a cost that no reachable assignment can beat.
@@ -256,7 +258,7 @@ pub fn plan(
     let mut last_error = PlanError::NoPath(0);
     for (_, slots, slot_of, travel_m) in candidates {
         let goals: Vec<[f64; 2]> = slot_of.iter().map(|&j| [slots[j].x, slots[j].y]).collect();
-        match plan_formation(&map, r, starts, &goals, planner) {
+        match plan_formation_in(&grid, starts, &goals) {
             Ok(paths) => return Ok(FormationPlan { slots, slot_of, paths, travel_m }),
             Err(e) => last_error = e,
         }
