@@ -47,6 +47,12 @@ pub struct FusionConfig {
     /// Under [`WheelModel::Velocity`], variances added to the wheels' twist for slip
     /// ((m/s)², (m/s)², (rad/s)²).
     pub wheel_slip_variance: [f64; 3],
+    /// Ground truths refused by the gate in a row, with none accepted between, after which the
+    /// filter is founded again on the latest (0: never). The estimate has then left what the
+    /// camera sees while its own covariance claims otherwise (motion lost while the agent was
+    /// held up, a robot carried away), and the gate alone would refuse the camera for good.
+    /// 15 is half a second of the camera's 30 Hz.
+    pub refound_after_gated_fixes: u32,
 }
 
 impl Default for FusionConfig {
@@ -60,6 +66,7 @@ impl Default for FusionConfig {
             lidar_covariance_floor: [1e-6, 1e-6, 1e-6],
             wheel_model: WheelModel::Input,
             wheel_slip_variance: [4e-4, 4e-4, 2e-2],
+            refound_after_gated_fixes: 15,
         }
     }
 }
@@ -73,6 +80,8 @@ pub struct Accepted {
     pub lidar: u64,
     /// Ground-truth updates.
     pub ground_truth: u64,
+    /// Times the filter was founded again on a ground truth after a run of gated ones.
+    pub refounded: u64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -104,6 +113,8 @@ pub struct Fusion {
     states: VecDeque<Ekf>,
     rejections: Rejections,
     accepted: Accepted,
+    /// Ground truths gated in a row.
+    gated_fixes: u32,
 }
 
 impl Fusion {
@@ -118,6 +129,7 @@ impl Fusion {
             states: VecDeque::new(),
             rejections: Rejections::default(),
             accepted: Accepted::default(),
+            gated_fixes: 0,
         }
     }
 
@@ -208,7 +220,28 @@ impl Fusion {
             return Ok(());
         }
         self.initialise_at(stamp)?;
-        self.insert(Event::Truth { stamp, z: *pose, covariance })
+        match self.insert(Event::Truth { stamp, z: *pose, covariance }) {
+            Err(Rejection::Gated) => {
+                self.gated_fixes += 1;
+                let limit = self.config.refound_after_gated_fixes;
+                if limit == 0 || self.gated_fixes < limit {
+                    return Err(Rejection::Gated);
+                }
+                // The camera has disagreed for long enough: start again from it. The LiDAR
+                // anchors anew at its next scan; inputs older than the fix are refused as too old.
+                self.base = Some(Ekf::new(stamp, pose, &covariance));
+                self.events.clear();
+                self.states.clear();
+                self.gated_fixes = 0;
+                self.accepted.refounded += 1;
+                Ok(())
+            }
+            Err(other) => Err(other),
+            Ok(()) => {
+                self.gated_fixes = 0;
+                Ok(())
+            }
+        }
     }
 
     fn initialise_at(&mut self, stamp: Stamp) -> Result<(), Rejection> {
@@ -421,6 +454,38 @@ mod tests {
         assert_eq!(f.estimate(), before);
         let counts = f.rejections();
         assert_eq!((counts.too_old, counts.gated, counts.not_symmetric, counts.out_of_order), (1, 1, 1, 1));
+    }
+
+    #[test]
+    fn a_camera_that_disagrees_for_long_enough_founds_the_filter_again() {
+        let mut f = started();
+        for k in 0..50 {
+            f.wheel(&step(k, 0.0)).expect("step");
+        }
+        let r = Matrix3::from_diagonal(&Vector3::new(4e-6, 4e-6, 1e-5));
+        let elsewhere = Pose2::new(0.2, -0.05, 0.3);
+        let limit = FusionConfig::default().refound_after_gated_fixes;
+        let before = f.estimate();
+        for k in 1..limit {
+            let stamp = Stamp(1_000_000_000 - 20_000_000 * u64::from(limit - k));
+            assert_eq!(f.ground_truth(stamp, &elsewhere, &r), Err(Rejection::Gated), "fix {k}");
+        }
+        assert_eq!(f.estimate(), before, "fewer gated fixes than the limit change nothing");
+        // One accepted fix in between starts the count again.
+        f.ground_truth(Stamp(990_000_000), &Pose2::default(), &r).expect("agrees");
+        for k in 0..limit - 1 {
+            assert_eq!(f.ground_truth(Stamp(992_000_000 + u64::from(k)), &elsewhere, &r), Err(Rejection::Gated));
+        }
+        f.ground_truth(Stamp(1_000_000_000), &elsewhere, &r).expect("the limit's fix founds the filter again");
+        let e = f.estimate().expect("estimate");
+        assert!(
+            (e.pose.x - 0.2).abs() < 1e-12 && (e.pose.y + 0.05).abs() < 1e-12 && (e.pose.theta - 0.3).abs() < 1e-12
+        );
+        assert_eq!(e.covariance[(0, 0)], r[(0, 0)]);
+        assert_eq!(f.accepted().refounded, 1);
+        // From there it fuses as before: the wheels carry it on.
+        f.wheel(&step(50, 0.3)).expect("a step after the new start");
+        assert!(f.estimate().expect("estimate").pose.x > 0.2);
     }
 
     #[test]

@@ -123,6 +123,9 @@ pub struct FusionSection {
     pub gate_probability: Option<f64>,
     /// Factor on LiDAR covariances.
     pub lidar_covariance_scale: Option<f64>,
+    /// Gated ground truths in a row after which the filter starts again from the camera (0:
+    /// never).
+    pub refound_after_gated_fixes: Option<u32>,
 }
 
 /// `[task]`: the collaborative-transport task.
@@ -224,6 +227,9 @@ impl AgentFile {
             self.fusion.lidar_covariance_scale,
             fusion.lidar_covariance_scale,
         )?;
+        if let Some(n) = self.fusion.refound_after_gated_fixes {
+            fusion.refound_after_gated_fixes = n;
+        }
         Ok(config)
     }
 

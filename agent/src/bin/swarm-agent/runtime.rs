@@ -20,6 +20,9 @@ use crate::Args;
 
 const REPORT_EVERY: Duration = Duration::from_secs(5);
 
+/// Handling one input longer than this, milliseconds, is logged: the loop held everything else.
+const SLOW_INPUT_MS: f64 = 100.0;
+
 /// What the agent saw and did; printed in its periodic log and final summary.
 #[derive(Debug, Default, Serialize)]
 struct Counters {
@@ -124,6 +127,18 @@ impl Agent {
     /// A decoded message, from Zenoh or from this robot's own devices (`key` names its origin
     /// in the logs).
     fn on_message(&mut self, topic: Topic, received: Received, key: &str) {
+        let started = Instant::now();
+        self.handle(topic, received, key);
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        if ms > SLOW_INPUT_MS {
+            // Everything queues behind one input: readings older than the filter's history
+            // are then refused, and the swarm's leases may run out.
+            tracing::warn!(key, ms = ms.round(), "one input held the agent's loop");
+        }
+    }
+
+    /// What one decoded message does.
+    fn handle(&mut self, topic: Topic, received: Received, key: &str) {
         match received {
             Received::Sim(SimMessage::Scan(scan)) => {
                 if !self.admit(topic, scan.robot_id, scan.incarnation, scan.message_id) {
@@ -165,8 +180,18 @@ impl Agent {
                     return;
                 }
                 self.counters.ground_truth += 1;
+                let refounded = self.localizer.fusion().accepted().refounded;
                 if refusal("ground truth", self.localizer.on_ground_truth(&truth)).is_some() {
                     self.counters.ground_truth_not_fused += 1;
+                }
+                if self.localizer.fusion().accepted().refounded > refounded {
+                    let p = truth.pose;
+                    tracing::warn!(
+                        x = p.x,
+                        y = p.y,
+                        theta = p.theta,
+                        "the estimate disagreed with the camera for too many fixes in a row: started again from the camera"
+                    );
                 }
             }
             Received::Swarm(SwarmMessage::Estop(estop)) => {
