@@ -28,6 +28,10 @@ fn config_file() -> PathBuf {
 }
 
 const DURATION_S: f64 = 16.0;
+/// The sim clock runs at half real time: the camera renders and detects 30 frames per second of
+/// sim time, 1280×720 each, which a slow two-core machine does not keep up with in real time
+/// (16–20 frames/s measured here on 2026-12-16; the count below then fell short).
+const RATE: f64 = 0.5;
 
 #[test]
 fn ground_truth_over_zenoh_matches_the_true_poses() {
@@ -58,7 +62,7 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
         "--key",
         &format!("sim/{swarm_name}/truth"),
         "--duration-s",
-        &(DURATION_S + 20.0).to_string(),
+        &(DURATION_S / RATE + 20.0).to_string(),
         "--connect",
         &cam_endpoint,
         "--listen",
@@ -78,6 +82,8 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
         "0.3",
         "--duration-s",
         &DURATION_S.to_string(),
+        "--rate",
+        &RATE.to_string(),
         "--connect",
         &sim_endpoint,
         "--connect",
