@@ -73,8 +73,22 @@ impl Wire for Stamp {
 }
 
 /// `angle` wrapped to (−π, π].
+#[inline]
 pub fn wrap_angle(angle: f64) -> f64 {
-    let wrapped = angle.rem_euclid(std::f64::consts::TAU);
+    use std::f64::consts::TAU;
+    // `rem_euclid` computes `angle % TAU` (a software fmod) and adds TAU to a negative remainder.
+    // Within (−TAU, 2·TAU) the remainder is known without it, to the bit: `angle` itself below
+    // TAU, and `angle − TAU` above, a subtraction that is exact there (Sterbenz). Angles almost
+    // always lie there: the same answers, several times faster.
+    let wrapped = if (0.0..TAU).contains(&angle) {
+        angle
+    } else if (TAU..2.0 * TAU).contains(&angle) {
+        angle - TAU
+    } else if angle < 0.0 && angle > -TAU {
+        angle + TAU
+    } else {
+        angle.rem_euclid(TAU)
+    };
     if wrapped > std::f64::consts::PI {
         wrapped - std::f64::consts::TAU
     } else {
@@ -329,6 +343,38 @@ impl<const N: usize> Wire for Covariance<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reference: `rem_euclid` throughout.
+    fn wrap_by_rem_euclid(angle: f64) -> f64 {
+        let wrapped = angle.rem_euclid(std::f64::consts::TAU);
+        if wrapped > std::f64::consts::PI {
+            wrapped - std::f64::consts::TAU
+        } else {
+            wrapped
+        }
+    }
+
+    #[test]
+    fn wrap_angle_gives_rem_euclids_answer_to_the_bit() {
+        use std::f64::consts::{PI, TAU};
+        let mut angles = vec![0.0, -0.0, PI, -PI, TAU, -TAU, 2.0 * TAU, -2.0 * TAU, 3.0 * TAU, 1e-300, -1e-300];
+        for edge in [0.0, PI, -PI, TAU, -TAU, 2.0 * TAU, -2.0 * TAU] {
+            let (below, above) = (f64::from_bits(edge.to_bits().wrapping_sub(1)), f64::from_bits(edge.to_bits() + 1));
+            angles.extend([below, above]);
+        }
+        // A deterministic spread over ±40 rad.
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            angles.push((x >> 11) as f64 / (1u64 << 53) as f64 * 80.0 - 40.0);
+        }
+        for a in angles {
+            assert_eq!(wrap_angle(a).to_bits(), wrap_by_rem_euclid(a).to_bits(), "{a:e}");
+        }
+        assert!(wrap_angle(f64::NAN).is_nan() && wrap_angle(f64::INFINITY).is_nan());
+    }
 
     #[test]
     fn diagonal_covariance_is_accepted() {

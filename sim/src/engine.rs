@@ -385,7 +385,8 @@ fn interpolate(poses: &[Pose2], index: f64) -> Pose2 {
     if index.is_nan() || index < 0.0 {
         return poses[0];
     }
-    let i = index.floor() as usize;
+    // Not negative and not NaN here: the cast truncates as `floor` would, without its call.
+    let i = index as usize;
     if i + 1 >= poses.len() {
         return last;
     }

@@ -47,9 +47,17 @@ impl Ray {
             return None;
         }
         let (wx, wy) = (segment.a.x - self.origin.x, segment.a.y - self.origin.y);
-        let t = (wx * ey - wy * ex) / denominator;
+        let t_numerator = wx * ey - wy * ex;
+        if t_numerator != 0.0 && (t_numerator < 0.0) != (denominator < 0.0) {
+            // Behind the origin, told by the signs: no division needed.
+            return None;
+        }
+        let t = t_numerator / denominator;
+        if t.is_nan() || t < 0.0 {
+            return None;
+        }
         let s = (wx * dy - wy * dx) / denominator;
-        (t >= 0.0 && (0.0..=1.0).contains(&s)).then_some(t)
+        (0.0..=1.0).contains(&s).then_some(t)
     }
 
     /// The distance along the ray to the outside of `circle`, if it hits (a ray starting inside
@@ -95,9 +103,14 @@ impl Scene {
     /// The true distance along a ray to the nearest thing here or in `others`, if any.
     pub fn cast(&self, origin: Point2, angle_rad: f64, others: &[Circle]) -> Option<f64> {
         let ray = Ray::new(origin, angle_rad);
-        let walls = self.segments.iter().filter_map(|s| ray.hit_segment(s));
-        let circles = self.circles.iter().chain(others).filter_map(|c| ray.hit_circle(c));
-        walls.chain(circles).fold(None, |best: Option<f64>, d| Some(best.map_or(d, |b| b.min(d))))
+        let mut nearest = f64::INFINITY;
+        for d in self.segments.iter().filter_map(|s| ray.hit_segment(s)) {
+            nearest = nearest.min(d);
+        }
+        for d in self.circles.iter().chain(others).filter_map(|c| ray.hit_circle(c)) {
+            nearest = nearest.min(d);
+        }
+        nearest.is_finite().then_some(nearest)
     }
 
     /// The smallest gap between a disc and anything here or in `others` (negative: overlap).

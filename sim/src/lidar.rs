@@ -72,12 +72,48 @@ pub struct ScanHeader {
 pub struct Lidar {
     config: LidarConfig,
     rng: SimRng,
+    /// Per return of a revolution: bearing (rad), offset (s) and offset (ns).
+    returns: Vec<(f64, f64, u32)>,
+}
+
+/// `x.round()` (half away from zero) to the bit, without the library call that `round` is on a
+/// CPU baseline without SSE4.1: below 2⁵² the truncation through an integer is exact, and so is
+/// the fraction left.
+fn round(x: f64) -> f64 {
+    if x.abs() >= 4_503_599_627_370_496.0 || x.is_nan() {
+        return x.round();
+    }
+    let whole = ((x as i64) as f64).copysign(x);
+    let fraction = x - whole;
+    if fraction >= 0.5 {
+        whole + 1.0
+    } else if fraction <= -0.5 {
+        whole - 1.0
+    } else {
+        whole
+    }
+}
+
+/// The bearing and time offset of each return of a revolution.
+fn returns(config: &LidarConfig) -> Vec<(f64, f64, u32)> {
+    let n = config.samples_per_rev.max(1);
+    let period_s = 1.0 / config.scan_rate_hz;
+    let step_rad = std::f64::consts::TAU / f64::from(n);
+    (0..n)
+        .map(|k| {
+            let offset_s = period_s * f64::from(k) / f64::from(n);
+            // The device turns clockwise: in REP-103 the bearing decreases.
+            let bearing = wrap_angle(-(f64::from(k) * step_rad));
+            (bearing, offset_s, (offset_s * 1e9).round() as u32)
+        })
+        .collect()
 }
 
 impl Lidar {
     /// A LiDAR with its own random stream.
     pub fn new(config: LidarConfig, rng: SimRng) -> Self {
-        Self { config, rng }
+        let returns = returns(&config);
+        Self { config, rng, returns }
     }
 
     /// One revolution starting at `header.stamp` in `scene`, with `others` (the other robots)
@@ -91,20 +127,23 @@ impl Lidar {
         world_from_base_at: impl Fn(f64) -> Pose2,
     ) -> Scan {
         let n = self.config.samples_per_rev.max(1);
-        let period_s = 1.0 / self.config.scan_rate_hz;
-        let step_rad = std::f64::consts::TAU / f64::from(n);
+        // A laser at the robot's centre, facing forward: its pose is the robot's (the one
+        // computation the composition would make with zeros, its sine and cosine skipped).
+        let centred = self.config.base_from_laser == Pose2::default();
         let mut points = Vec::with_capacity(n as usize);
-        for k in 0..n {
-            let offset_s = period_s * f64::from(k) / f64::from(n);
-            // The device turns clockwise: in REP-103 the bearing decreases.
-            let bearing = wrap_angle(-(f64::from(k) * step_rad));
-            let world_from_laser = compose(&world_from_base_at(offset_s), &self.config.base_from_laser);
+        for &(bearing, offset_s, offset_ns) in &self.returns {
+            let world_from_base = world_from_base_at(offset_s);
+            let world_from_laser = if centred {
+                Pose2::new(world_from_base.x, world_from_base.y, wrap_angle(world_from_base.theta + 0.0))
+            } else {
+                compose(&world_from_base, &self.config.base_from_laser)
+            };
             let origin = Point2::new(world_from_laser.x, world_from_laser.y);
             let truth = scene.cast(origin, world_from_laser.theta + bearing, others);
             let range_m = match truth {
                 Some(d) if !self.rng.chance(self.config.dropout_probability) => {
                     let noisy = d + self.config.range_sigma_m * self.rng.gaussian();
-                    let quantised = (noisy / RANGE_RESOLUTION_M).round() * RANGE_RESOLUTION_M;
+                    let quantised = round(noisy / RANGE_RESOLUTION_M) * RANGE_RESOLUTION_M;
                     if quantised >= self.config.range_min_m && quantised <= self.config.range_max_m {
                         quantised
                     } else {
@@ -116,7 +155,7 @@ impl Lidar {
             points.push(ScanPoint {
                 angle_rad: bearing as f32,
                 range_m: range_m as f32,
-                offset_ns: (offset_s * 1e9).round() as u32,
+                offset_ns,
                 intensity: if range_m > 0.0 { 47 } else { 0 },
             });
         }
@@ -135,6 +174,18 @@ impl Lidar {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn round_is_the_standard_round_to_the_bit() {
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994];
+        values.extend([4_503_599_627_370_495.5, 4_503_599_627_370_496.0, 1e300, -1e300, f64::INFINITY]);
+        let mut rng = SimRng::new(5);
+        values.extend((0..200_000).map(|_| rng.uniform() * 24_000.0 - 2_000.0));
+        for v in values {
+            assert_eq!(round(v).to_bits(), v.round().to_bits(), "{v:e}");
+        }
+        assert!(round(f64::NAN).is_nan());
+    }
     use crate::world::World;
 
     fn arena_scene() -> Scene {
