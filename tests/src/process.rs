@@ -60,6 +60,11 @@ impl TestChild {
         self.lines.try_iter().last()
     }
 
+    /// Forgets the lines printed so far; returns the last of them that satisfies `wanted`.
+    pub fn drain_last(&self, wanted: impl Fn(&str) -> bool) -> Option<String> {
+        self.lines.try_iter().filter(|l| wanted(l)).last()
+    }
+
     /// Waits for the process to exit within `timeout`; kills it if it does not.
     pub fn wait_exit(&mut self, timeout: Duration) -> Result<ExitStatus, String> {
         let deadline = Instant::now() + timeout;

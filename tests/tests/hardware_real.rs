@@ -162,9 +162,13 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
         );
     }
     collect(&mut seen, 1.0).await;
-    let words_before = devices.drain_lines();
+    let speeds = |l: &str| l.contains("\"speeds\"");
+    let words_before = devices.drain_last(speeds);
     let summary = swarm.stop("agent 3").expect("a clean stop on SIGTERM");
-    let words_after = devices.wait_line(Duration::from_millis(500), |l| l.contains("\"speeds\"")).ok().or(words_before);
+    // The last command the wheels got, once the agent is gone (it may still have nudged them in
+    // its slot between the drain and the signal: only the last one counts).
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let words_after = devices.drain_last(speeds).or(words_before);
     assert!(words_after.as_deref().is_some_and(stopped), "the wheels stand after SIGTERM: {words_after:?}");
     devices.signal(libc::SIGTERM).expect("signalled");
     let end = devices.wait_line(Duration::from_secs(10), |l| l.contains("\"stopped\"")).expect("the devices stop");
