@@ -1,9 +1,9 @@
 //! How long the master's formation plan takes in the cluttered world (sim/worlds/cluttered.toml,
 //! 5 × 3.5 m, three boxes, the L-shaped wall as six edges, two posts): three robots from their
-//! start poses to a ring around the target, every ring rotation tried. The agent plans on its
-//! own task thread; a plan long against the election's leases (hundreds of milliseconds) once
-//! stalled the agents' sensor loops (see docs/PERFORMANCE.md). Also one search path across the
-//! floor, as a searching robot plans it.
+//! start poses to a ring around the target, every ring rotation tried. The master plans inside
+//! its agent's loop, so every input waits for the plan: a plan long against the election's
+//! leases (hundreds of milliseconds) once stalled the agents (see docs/PERFORMANCE.md). Also one
+//! search path across the floor, as a searching robot plans it.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use swarm_consensus::formation::{plan, FormationConfig};
