@@ -22,12 +22,24 @@ pub struct WheelOdometryConfig {
     /// fusion's LiDAR scale and anchor walk, makes the fused covariance cover the error of the
     /// simulated 2 % slip (NEES of 30 s camera gaps near 3, docs/ACCURACY.md).
     pub slip_variance_rad2_per_s: f64,
+    /// While a wheel is left out (parked in its blind zone since the odometry started), the
+    /// standard deviation added to each wheel's speed, as a fraction of the fastest wheel's: the
+    /// wheels left just determine the motion, so nothing averages their slip and no residual
+    /// shows it. It grows with the speed, as slip does, and adds nothing at rest. Measured in
+    /// the demo: robot 3 started turning at up to 1.45 rad/s on three wheels, its heading ran
+    /// 2.5° off within 0.3 s, and the filter, sure of the wheels, gated the scans and the camera.
+    pub reduced_drive_slip_fraction: f64,
 }
 
 impl WheelOdometryConfig {
     /// Every wheel mounted the positive way.
     pub fn new(wheels: usize) -> Self {
-        Self { encoder: Ax12Config::default(), directions: vec![1.0; wheels], slip_variance_rad2_per_s: 0.002 }
+        Self {
+            encoder: Ax12Config::default(),
+            directions: vec![1.0; wheels],
+            slip_variance_rad2_per_s: 0.002,
+            reduced_drive_slip_fraction: 0.15,
+        }
     }
 }
 
@@ -186,6 +198,12 @@ impl WheelOdometry {
                     + self.config.slip_variance_rad2_per_s / dt
             })
             .fold(0.0, f64::max);
+        let wheel_variance = if pairs.len() < expected {
+            let fastest = speeds.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            wheel_variance + (self.config.reduced_drive_slip_fraction * fastest).powi(2)
+        } else {
+            wheel_variance
+        };
         let twist_covariance = drive.twist_covariance(wheel_variance.sqrt());
         let step = se2::integrate(&self.pose, &solution.twist, dt);
         self.covariance = se2::propagate_covariance(&self.covariance, &step, &twist_covariance);
@@ -268,31 +286,38 @@ mod tests {
         assert!(last.covariance[(0, 0)] > 0.0 && last.covariance[(2, 2)] > 0.0);
     }
 
+    /// Wheel 0 rests deep in the zone (330°) and reads garbage; the robot stands for 10 readings,
+    /// then drives along x at 0.15 m/s: 100 readings 20 ms apart, and whether it drives.
+    fn parked_wheel_stream(drive: &Drive) -> Vec<(WheelReadings, bool)> {
+        let speeds = drive.inverse(&BodyTwist { vx_m_s: 0.15, vy_m_s: 0.0, omega_rad_s: 0.0 });
+        let mut angles = vec![330f64.to_radians(), 1.0, 2.0, 3.0];
+        let mut garbage = 12345u64;
+        (0..100u64)
+            .map(|k| {
+                let driving = k >= 10;
+                if driving {
+                    angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * 0.02);
+                }
+                let stamp = Stamp(1_000_000_000 + k * 20_000_000);
+                let now_speeds: Vec<f64> = if driving { speeds.clone() } else { vec![0.0; 4] };
+                let mut r = readings(stamp, &angles, &now_speeds);
+                if angles[0].rem_euclid(std::f64::consts::TAU) > RANGE_DEG.to_radians() {
+                    garbage = garbage.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    r.wheels[0].position_raw = ((garbage >> 33) % 1024) as u16;
+                }
+                (r, driving)
+            })
+            .collect()
+    }
+
     #[test]
     fn a_wheel_parked_in_the_blind_zone_is_left_out_until_it_is_tracked() {
         let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
-        let twist = BodyTwist { vx_m_s: 0.15, vy_m_s: 0.0, omega_rad_s: 0.0 };
-        let speeds = drive.inverse(&twist);
-        let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
-        // Wheel 0 rests deep in the zone (330°) and reads garbage; the robot stands, then drives.
-        let mut angles = vec![330f64.to_radians(), 1.0, 2.0, 3.0];
-        let mut garbage = 12345u64;
+        let mut odometry = WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(4));
         let mut first_step = None;
         let mut last = None;
-        for k in 0..100u64 {
-            let driving = k >= 10;
-            if driving {
-                angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * 0.02);
-            }
-            let stamp = Stamp(1_000_000_000 + k * 20_000_000);
-            let now_speeds: Vec<f64> = if driving { speeds.clone() } else { vec![0.0; 4] };
-            let mut r = readings(stamp, &angles, &now_speeds);
-            let wrapped = angles[0].rem_euclid(std::f64::consts::TAU);
-            if wrapped > RANGE_DEG.to_radians() {
-                garbage = garbage.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                r.wheels[0].position_raw = ((garbage >> 33) % 1024) as u16;
-            }
-            if let Some(step) = odometry.update(&r).expect("valid readings") {
+        for (k, (r, _)) in parked_wheel_stream(&drive).iter().enumerate() {
+            if let Some(step) = odometry.update(r).expect("valid readings") {
                 first_step.get_or_insert(k);
                 last = Some(step);
             }
@@ -303,6 +328,40 @@ mod tests {
         // 90 steps of 20 ms at 0.15 m/s along x.
         assert!((last.pose.x - 0.15 * 1.8).abs() < 0.005 && last.pose.y.abs() < 0.005, "{:?}", last.pose);
         assert!(odometry.unwrappers()[0].state().is_some(), "wheel 0 tracked once it left the zone");
+    }
+
+    #[test]
+    fn on_three_wheels_the_twist_is_less_sure_while_driving_and_as_sure_at_rest() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let stream = parked_wheel_stream(&drive);
+        // The turn rate's variance at each step, with and without the three-wheel rule, and
+        // whether the step was driven on three wheels (wheel 0 not yet tracked).
+        let run = |fraction: f64| {
+            let config = WheelOdometryConfig { reduced_drive_slip_fraction: fraction, ..WheelOdometryConfig::new(4) };
+            let mut odometry = WheelOdometry::new(drive.clone(), config);
+            let mut out = Vec::new();
+            for (r, driving) in &stream {
+                if let Some(step) = odometry.update(r).expect("valid readings") {
+                    let on_three = odometry.unwrappers()[0].state().is_none();
+                    out.push((step.twist_covariance[(2, 2)], *driving, on_three));
+                }
+            }
+            out
+        };
+        let (with, without) = (run(WheelOdometryConfig::new(4).reduced_drive_slip_fraction), run(0.0));
+        assert_eq!(with.len(), without.len());
+        let mut driven_on_three = 0;
+        for ((a, driving, on_three), (b, ..)) in with.iter().zip(&without) {
+            match (driving, on_three) {
+                (true, true) => {
+                    driven_on_three += 1;
+                    assert!(*a > 2.0 * b, "driving on three wheels: {a} vs {b} without the rule");
+                }
+                (false, _) => assert_eq!(a, b, "at rest the rule adds nothing"),
+                _ => {}
+            }
+        }
+        assert!(driven_on_three > 3, "{driven_on_three} steps driven on three wheels");
     }
 
     #[test]
