@@ -57,7 +57,7 @@ impl TestChild {
     /// Forgets the lines printed so far (so that the next wait sees only what comes after);
     /// returns the last of them.
     pub fn drain_lines(&self) -> Option<String> {
-        self.lines.try_iter().last()
+        self.drain_last(|_| true)
     }
 
     /// Forgets the lines printed so far; returns the last of them that satisfies `wanted`.

@@ -215,7 +215,7 @@ impl Fusion {
         let covariance = check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
         if self.base.is_none() && self.config.initial_pose.is_none() {
             // The first fix founds the filter.
-            self.base = Some(Ekf::new(stamp, pose, &covariance));
+            self.found(stamp, pose, &covariance);
             self.accepted.ground_truth += 1;
             return Ok(());
         }
@@ -229,10 +229,7 @@ impl Fusion {
                 }
                 // The camera has disagreed for long enough: start again from it. The LiDAR
                 // anchors anew at its next scan; inputs older than the fix are refused as too old.
-                self.base = Some(Ekf::new(stamp, pose, &covariance));
-                self.events.clear();
-                self.states.clear();
-                self.gated_fixes = 0;
+                self.found(stamp, pose, &covariance);
                 self.accepted.refounded += 1;
                 Ok(())
             }
@@ -242,6 +239,14 @@ impl Fusion {
                 Ok(())
             }
         }
+    }
+
+    /// Starts the filter at `pose` captured at `stamp`, with no history behind it.
+    fn found(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) {
+        self.base = Some(Ekf::new(stamp, pose, covariance));
+        self.events.clear();
+        self.states.clear();
+        self.gated_fixes = 0;
     }
 
     fn initialise_at(&mut self, stamp: Stamp) -> Result<(), Rejection> {
