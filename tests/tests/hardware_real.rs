@@ -198,10 +198,13 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     assert!(devices_stats["stream"]["skipped_bytes"].as_u64().unwrap_or(0) > 0, "{devices_stats}");
     assert!(devices_stats["sweep_hz"].as_f64().unwrap_or(0.0) >= 49.0, "{devices_stats}");
     assert_eq!(devices_stats["wheels"]["incomplete_sweeps"], 0, "{devices_stats}");
+    // A corrupted capsule that carried a turn's start flag must not merge two turns into one.
+    assert!(devices_stats["scan_hz"].as_f64().unwrap_or(0.0) >= 9.0, "{devices_stats}");
     assert!(end.contains("capsules_corrupted"), "{end}");
     println!(
-        "hardware_real: {} probes, error RMSE {:.2} mm, largest {:.2} mm; estop→wheels 0 in {estop_ms:.0} ms; SIGTERM→wheels 0 in {term_ms:.0} ms; SIGKILL→wheels 0 in {guard_ms:.0} ms; sweep {:.1} Hz; final {:?}; after SIGTERM {:?}; devices {end}",
-        errors.len(), rmse * 1e3, worst * 1e3, devices_stats["sweep_hz"].as_f64().unwrap_or(0.0), last, words_after
+        "hardware_real: {} probes, error RMSE {:.2} mm, largest {:.2} mm; estop→wheels 0 in {estop_ms:.0} ms; SIGTERM→wheels 0 in {term_ms:.0} ms; SIGKILL→wheels 0 in {guard_ms:.0} ms; sweep {:.1} Hz; final {:?}; after SIGTERM {:?}; devices {end}; last agent: scans at {:.1} Hz, fused {}, refused {}",
+        errors.len(), rmse * 1e3, worst * 1e3, devices_stats["sweep_hz"].as_f64().unwrap_or(0.0), last, words_after,
+        devices_stats["scan_hz"].as_f64().unwrap_or(0.0), summary["fusion_accepted"], summary["fusion_rejections"]
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,5 +1,7 @@
 //! Measurements grouped into revolutions: each turn becomes one scan in REP-103 with a time
-//! per point, stamped from when its bytes arrived, the link's latency taken off.
+//! per point, stamped from when its bytes arrived, the link's latency taken off. A turn ends at
+//! the next start flag, or, when the capsule that carried the flag was lost, once its bearings
+//! have swept a whole revolution (two turns merged into one would be stamped as one).
 
 use swarm_protocols::{MessageCounter, RobotId, Scan, ScanPoint, ScanPoints, Stamp};
 
@@ -69,6 +71,17 @@ pub struct TurnStats {
     pub short_turns: u64,
     /// Points before the first start flag (a turn joined midway).
     pub leading_points: u64,
+    /// Turns begun without a start flag, after a whole revolution (the flag's capsule was lost).
+    pub unflagged_starts: u64,
+}
+
+/// Bearings a turn sweeps, degrees (less a rounding margin): the next measurement begins a turn.
+const FULL_TURN_DEG: f64 = 360.0 - 1e-6;
+
+/// The bearing's change from `from_deg` to `to_deg`, degrees in [−180, 180): the device turns
+/// clockwise, and the compensated angles of express capsules may step back a little.
+fn bearing_step_deg(from_deg: f64, to_deg: f64) -> f64 {
+    (to_deg - from_deg + 180.0).rem_euclid(360.0) - 180.0
 }
 
 /// Groups measurements into turns.
@@ -78,6 +91,10 @@ pub struct TurnAssembler {
     current: Vec<Measurement>,
     /// Arrival of the current turn's first measurement.
     started_at: Option<u64>,
+    /// Bearings swept since the current turn's first measurement, degrees.
+    swept_deg: f64,
+    /// The last measurement's bearing, degrees.
+    last_angle_deg: Option<f64>,
     period_ns: f64,
     stats: TurnStats,
 }
@@ -90,6 +107,8 @@ impl TurnAssembler {
             config,
             current: Vec::new(),
             started_at: None,
+            swept_deg: 0.0,
+            last_angle_deg: None,
             stats: TurnStats::default(),
         }
     }
@@ -109,7 +128,15 @@ impl TurnAssembler {
     pub fn push(&mut self, measurements: &[Measurement], arrival_ns: u64) -> Vec<Turn> {
         let mut out = Vec::new();
         for m in measurements {
-            if m.start {
+            let step = self.last_angle_deg.map_or(0.0, |last| bearing_step_deg(last, m.angle_deg));
+            self.last_angle_deg = Some(m.angle_deg);
+            self.swept_deg += step;
+            let unflagged = !m.start && self.started_at.is_some() && self.swept_deg >= FULL_TURN_DEG;
+            if unflagged {
+                self.stats.unflagged_starts += 1;
+            }
+            if m.start || unflagged {
+                self.swept_deg = 0.0;
                 if let Some(turn) = self.close() {
                     out.push(turn);
                 }
@@ -200,6 +227,27 @@ mod tests {
         assert!(a.push(&turn(5, 0.0), 300_000_000).len() == 1);
         assert!(a.push(&turn(5, 0.0), 400_000_000).is_empty());
         assert_eq!(a.stats().short_turns, 1);
+    }
+
+    #[test]
+    fn a_turn_whose_start_flag_was_lost_ends_after_a_whole_revolution() {
+        let mut a = TurnAssembler::new(TurnConfig { min_points: 10, ..TurnConfig::default() });
+        assert!(a.push(&turn(800, 0.0), 0).is_empty());
+        // The next turn's first capsule, which carries the start flag, is lost.
+        let unflagged: Vec<Measurement> = turn(800, 0.0).into_iter().skip(40).collect();
+        let out = a.push(&unflagged, 100_000_000);
+        assert_eq!(out.iter().map(|t| t.points.len()).collect::<Vec<_>>(), vec![800]);
+        // Compensated angles that step back a little, as express capsules' do, end no turn.
+        let jittered: Vec<Measurement> = turn(800, 0.0)
+            .into_iter()
+            .enumerate()
+            .map(|(i, m)| Measurement { angle_deg: (m.angle_deg - 0.2 * (i % 2) as f64).rem_euclid(360.0), ..m })
+            .collect();
+        let out = a.push(&jittered, 200_000_000);
+        assert_eq!(out.iter().map(|t| t.points.len()).collect::<Vec<_>>(), vec![760]);
+        let out = a.push(&turn(800, 0.0), 300_000_000);
+        assert_eq!(out.iter().map(|t| t.points.len()).collect::<Vec<_>>(), vec![800]);
+        assert_eq!(a.stats().unflagged_starts, 1);
     }
 
     #[test]
