@@ -60,19 +60,37 @@ impl CellMeans {
         }
         let mut sums: Vec<([f64; 2], f64)> = Vec::new();
         let mut used: Vec<usize> = Vec::new();
+        // Returns in bearing order come in runs within one cell: the run's cell sum is carried
+        // along and stored when the run ends (the same additions in the same order), so only
+        // the first point of a run looks its cell up.
+        let mut run: Option<(VoxelKey, usize)> = None;
+        let mut carried = ([0.0, 0.0], 0.0);
         for (key, p) in self.keys.iter().zip(points) {
-            // Inside the grid: the box holds every key.
-            let slot = (i64::from(key.1) - i64::from(lo.1)) * width + (i64::from(key.0) - i64::from(lo.0));
-            let Ok(slot) = usize::try_from(slot) else { continue };
-            let Some(cell) = self.grid.get_mut(slot) else { continue };
-            if *cell == EMPTY {
-                *cell = sums.len() as u32;
-                sums.push(([0.0, 0.0], 0.0));
-                used.push(slot);
+            if run.is_none_or(|(k, _)| k != *key) {
+                if let Some(sum) = run.and_then(|(_, at)| sums.get_mut(at)) {
+                    *sum = carried;
+                }
+                // Inside the grid: the box holds every key.
+                let slot = (i64::from(key.1) - i64::from(lo.1)) * width + (i64::from(key.0) - i64::from(lo.0));
+                let Some(cell) = usize::try_from(slot).ok().and_then(|slot| self.grid.get_mut(slot).map(|c| (slot, c)))
+                else {
+                    run = None;
+                    continue;
+                };
+                let (slot, cell) = cell;
+                if *cell == EMPTY {
+                    *cell = sums.len() as u32;
+                    sums.push(([0.0, 0.0], 0.0));
+                    used.push(slot);
+                }
+                let at = *cell as usize;
+                carried = sums.get(at).copied().unwrap_or_default();
+                run = Some((*key, at));
             }
-            if let Some(sum) = sums.get_mut(*cell as usize) {
-                add(sum, p);
-            }
+            add(&mut carried, p);
+        }
+        if let Some(sum) = run.and_then(|(_, at)| sums.get_mut(at)) {
+            *sum = carried;
         }
         for slot in used {
             self.grid[slot] = EMPTY;
@@ -144,6 +162,26 @@ mod tests {
                 assert_eq!(dense, hash, "round {round}, cells of {size} m");
                 assert!(scratch.grid.iter().all(|&g| g == EMPTY), "every cell reset");
             }
+        }
+    }
+
+    #[test]
+    fn runs_of_points_in_one_cell_sum_as_the_hash_does_to_the_bit() {
+        // A scan-like polyline: long runs within a cell, cells left and met again later.
+        let points: Vec<[f64; 2]> = (0..2000)
+            .map(|k| {
+                let a = f64::from(k) * 0.0057;
+                let r = 0.8 + 0.3 * (3.0 * a).sin();
+                [r * a.cos(), r * a.sin()]
+            })
+            .collect();
+        let mut scratch = CellMeans::default();
+        for size in [0.02, 0.03, 0.5] {
+            let dense = scratch.counted(&points, size);
+            let hash: Vec<([f64; 2], usize)> =
+                hashed(&points, 1.0 / size).into_iter().map(|(s, n)| ([s[0] / n, s[1] / n], n as usize)).collect();
+            assert_eq!(dense, hash, "cells of {size} m");
+            assert!(dense.iter().any(|(_, n)| *n > 3), "runs of several points per cell");
         }
     }
 

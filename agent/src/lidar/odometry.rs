@@ -12,7 +12,7 @@ use crate::lidar::cloud::{transformer, Cloud};
 use crate::lidar::icp::{register, IcpConfig, IcpError};
 use crate::lidar::normals::{normal_at, NormalConfig};
 use crate::lidar::threshold::AdaptiveThreshold;
-use crate::lidar::voxel::{MapPoint, VoxelMap};
+use crate::lidar::voxel::VoxelMap;
 use crate::se2;
 
 /// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
@@ -338,16 +338,10 @@ fn insert(
     let odom_from_base = transformer(odom_from_base);
     let counted = means.counted(deskewed, config.map_spacing_m);
     let means: Vec<[f64; 2]> = counted.iter().map(|(m, _)| *m).collect();
-    let points: Vec<(MapPoint, f64)> = (0..means.len())
-        .map(|i| {
-            let point = MapPoint {
-                xy: odom_from_base(means[i]),
-                normal: normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
-            };
-            (point, counted[i].1 as f64)
-        })
-        .collect();
-    map.add_weighted(points);
+    map.add_weighted_with(
+        counted.iter().enumerate().map(|(i, (mean, returns))| (odom_from_base(*mean), *returns as f64, i)),
+        |i| normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
+    );
 }
 
 /// The motion scaled by `f` (same twist held `f` times as long, to first order).

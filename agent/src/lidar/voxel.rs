@@ -214,15 +214,26 @@ impl VoxelMap {
     /// seen from afar, as a few noisy returns per mean, is thus redrawn from near, where a mean
     /// averages many; measured in the default arena, this halves the heading RPE.
     pub fn add_weighted(&mut self, points: impl IntoIterator<Item = (MapPoint, f64)>) {
-        for (point, weight) in points {
-            let key = VoxelKey::of_inverse(point.xy, self.inverse_voxel);
+        self.add_weighted_with(points.into_iter().map(|(p, weight)| (p.xy, weight, p.normal)), |normal| normal);
+    }
+
+    /// [`Self::add_weighted`] for points whose normals cost more than the rest: each comes as
+    /// its position, weight and whatever `normal` needs to make its normal, which is asked only
+    /// of the points the map takes (most of a keyframe's fall into full cells and are dropped).
+    pub fn add_weighted_with<T>(
+        &mut self,
+        points: impl IntoIterator<Item = ([f64; 2], f64, T)>,
+        mut normal: impl FnMut(T) -> Option<[f64; 2]>,
+    ) {
+        for (xy, weight, source) in points {
+            let key = VoxelKey::of_inverse(xy, self.inverse_voxel);
             let cell = self.cells.entry(key).or_default();
             if cell.points.len() < self.max_points_per_voxel {
-                cell.points.push(point);
+                cell.points.push(MapPoint { xy, normal: normal(source) });
                 cell.weights.push(weight);
             } else if let Some((i, w)) = cell.weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)) {
                 if weight >= REPLACE_RATIO * w {
-                    cell.points[i] = point;
+                    cell.points[i] = MapPoint { xy, normal: normal(source) };
                     cell.weights[i] = weight;
                 }
             }
@@ -401,6 +412,21 @@ mod tests {
         assert_eq!(map.nearest([0.011, 0.0], 0.05).map(|(p, _)| p.xy), Some([0.02, 0.0]), "the index follows");
         map.trim([5.0, 0.0], 1.0);
         assert!(map.is_empty());
+    }
+
+    #[test]
+    fn a_normal_is_made_only_for_the_points_the_map_takes() {
+        let mut map = VoxelMap::new(0.1, 2);
+        let mut asked = Vec::new();
+        let points = [([0.01, 0.0], 2.0, 0), ([0.02, 0.0], 2.0, 1), ([0.03, 0.0], 2.0, 2), ([0.04, 0.0], 9.0, 3)];
+        map.add_weighted_with(points, |i| {
+            asked.push(i);
+            Some([0.0, 1.0])
+        });
+        // The third finds its cell full and not much lighter; the fourth replaces a point.
+        assert_eq!(asked, vec![0, 1, 3]);
+        assert_eq!(map.len(), 2);
+        assert!(map.points().all(|p| p.normal == Some([0.0, 1.0])));
     }
 
     #[test]
