@@ -252,7 +252,7 @@ impl LidarOdometry {
             (3.0 * sigma).max(self.config.min_correspondence_m).min(self.config.max_correspondence_m);
         let kernel_m = (sigma / 3.0).max(self.config.min_kernel_m);
         let mut registration = register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp)?;
-        let farthest = source.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
+        let farthest = farthest_range(&source);
         let mut deskewed = deskewed;
         // The points last registered: the first pass's, or the second deskew's.
         let mut refined = None;
@@ -344,7 +344,42 @@ fn insert(
     );
 }
 
+/// The largest `hypot` of the points' coordinates, asked of only the points whose squared range
+/// comes within rounding of the largest: the same value as taking it of every point, for a
+/// fraction of the library calls.
+fn farthest_range(points: &[[f64; 2]]) -> f64 {
+    let square = |p: &[f64; 2]| p[0] * p[0] + p[1] * p[1];
+    let largest = points.iter().map(square).fold(0.0, f64::max);
+    let bound = largest * (1.0 - 1e-9);
+    points.iter().filter(|p| square(p) >= bound).map(|p| p[0].hypot(p[1])).fold(0.0, f64::max)
+}
+
 /// The motion scaled by `f` (same twist held `f` times as long, to first order).
 fn scale_motion(motion: &Pose2, f: f64) -> Pose2 {
     Pose2::new(motion.x * f, motion.y * f, se2::wrap_angle(motion.theta * f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_farthest_range_is_the_largest_hypot_to_the_bit() {
+        let mut x = 0.123_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        for round in 0..200 {
+            let scale = 0.1 + f64::from(round) * 0.37;
+            let mut points: Vec<[f64; 2]> =
+                (0..400).map(|_| [(next() - 0.5) * scale, (next() - 0.5) * scale]).collect();
+            // Near-ties: the same range in different directions.
+            points.push([points[0][1], points[0][0]]);
+            points.push([-points[1][0], points[1][1]]);
+            let every = points.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
+            assert_eq!(farthest_range(&points).to_bits(), every.to_bits(), "round {round}");
+        }
+        assert_eq!(farthest_range(&[]), 0.0);
+    }
 }

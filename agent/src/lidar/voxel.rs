@@ -33,6 +33,17 @@ fn floor_i32(v: f64) -> i32 {
     }
 }
 
+/// `v.ceil() as i32`, by the same cast as [`floor_i32`]: NaN gives 0, values beyond the range
+/// saturate.
+fn ceil_i32(v: f64) -> i32 {
+    let truncated = v as i32;
+    if f64::from(truncated) < v {
+        truncated.saturating_add(1)
+    } else {
+        truncated
+    }
+}
+
 /// A multiplicative hasher for cell keys (std's SipHash costs more than the search it serves).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct KeyHasher(u64);
@@ -267,7 +278,7 @@ impl VoxelMap {
         cell: impl Fn(VoxelKey) -> &'a [MapPoint],
     ) -> Option<(MapPoint, f64)> {
         let size = self.voxel_m;
-        let reach = (max_distance_m / size).ceil().max(1.0) as i32;
+        let reach = ceil_i32(max_distance_m / size).max(1);
         let home = VoxelKey::of_inverse(query, self.inverse_voxel);
         // Offsets of the query inside its cell, for the distance to each neighbouring cell.
         let fx = query[0] - f64::from(home.0) * size;
@@ -430,9 +441,10 @@ mod tests {
     }
 
     #[test]
-    fn fast_floor_matches_floor() {
+    fn fast_floor_and_ceil_match_the_library() {
         for v in [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, -1.5, 2.999, -2.999, 1e12, -1e12, f64::NAN, f64::INFINITY] {
             assert_eq!(floor_i32(v), v.floor() as i32, "{v}");
+            assert_eq!(ceil_i32(v), v.ceil() as i32, "{v}");
         }
     }
 
