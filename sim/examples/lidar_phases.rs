@@ -2,7 +2,8 @@
 //! (`benches/lidar_odometry.rs`: default arena, robot 1's figure eight at 0.3 m/s, map built from
 //! the first second, true wheel prior and deskew twist), each phase of the pipeline timed alone
 //! over every scan, repeated, and the whole path (the cloud from the scan message, then `process`)
-//! for comparison. Also prints what drives the
+//! for comparison, both on a copy of the odometry made before each scan and on one odometry that
+//! lives through the scans in order (as the agent's does). Also prints what drives the
 //! cost: points registered, ICP steps, correspondences and the share of scans that are keyframes.
 //!
 //! ```sh
@@ -81,6 +82,25 @@ fn main() -> Result<()> {
         }
         total.as_secs_f64() * 1e6 / (n * args.repeat as f64)
     };
+    // The same path on one odometry that lives from scan to scan, as the agent's does (no copy
+    // of its state before each scan): its map, scratch grids and allocations stay warm.
+    let sequential = {
+        let mut total = Duration::ZERO;
+        for _ in 0..args.repeat {
+            let mut live = LidarOdometry::new(config.clone());
+            for (k, (scan, _)) in scans.iter().enumerate().take(scans.len() - 1) {
+                let prior = true_motion_prior(&scans, k).context("scan k exists")?;
+                let start = Instant::now();
+                let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
+                sink += live.process(scan.stamp_ns, &cloud, &prior)?.iterations;
+                drop(cloud);
+                if k >= 10 {
+                    total += start.elapsed();
+                }
+            }
+        }
+        total.as_secs_f64() * 1e6 / (n * args.repeat as f64)
+    };
     let cloud = timed(&mut || {
         for (k, _, _, _) in &cases {
             sink += Cloud::from_scan(&scans[*k].0, config.range_min_m, config.range_max_m).len();
@@ -141,6 +161,7 @@ fn main() -> Result<()> {
             "scans": cases.len(),
             "us_per_scan": {
                 "cloud_and_process": whole,
+                "cloud_and_process_live_state": sequential,
                 "cloud": cloud,
                 "deskew": deskew,
                 "source_means": source_means,
