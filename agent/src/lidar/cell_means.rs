@@ -22,6 +22,8 @@ pub struct CellMeans {
     grid: Vec<u32>,
     /// The cell of each point of the cloud at hand.
     keys: Vec<VoxelKey>,
+    /// The grid cells the call at hand used, to reset.
+    used: Vec<usize>,
 }
 
 impl CellMeans {
@@ -58,8 +60,9 @@ impl CellMeans {
         if self.grid.len() < cells {
             self.grid.resize(cells, EMPTY);
         }
-        let mut sums: Vec<([f64; 2], f64)> = Vec::new();
-        let mut used: Vec<usize> = Vec::new();
+        let mut sums: Vec<([f64; 2], f64)> = Vec::with_capacity(points.len() / 2);
+        let mut used = std::mem::take(&mut self.used);
+        used.clear();
         // Returns in bearing order come in runs within one cell: the run's cell sum is carried
         // along and stored when the run ends (the same additions in the same order), so only
         // the first point of a run looks its cell up.
@@ -92,9 +95,10 @@ impl CellMeans {
         if let Some(sum) = run.and_then(|(_, at)| sums.get_mut(at)) {
             *sum = carried;
         }
-        for slot in used {
+        for &slot in &used {
             self.grid[slot] = EMPTY;
         }
+        self.used = used;
         Some(sums)
     }
 }

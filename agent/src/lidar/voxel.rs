@@ -131,8 +131,9 @@ struct GridIndex {
 }
 
 impl GridIndex {
-    /// The index of `cells`, or `None` when there are none or their bounding box is too large.
-    fn build(cells: &VoxelHashMap<Cell>) -> Option<Self> {
+    /// The index of `cells`, or `None` when there are none or their bounding box is too large;
+    /// the buffers of `old`, the index it replaces, are reused.
+    fn build(cells: &VoxelHashMap<Cell>, old: Option<Self>) -> Option<Self> {
         let mut keys = cells.keys();
         let first = keys.next()?;
         let (mut lo, mut hi) = ((i64::from(first.0), i64::from(first.1)), (i64::from(first.0), i64::from(first.1)));
@@ -148,7 +149,9 @@ impl GridIndex {
         let mut index = Self { min: lo, width, height, starts: Vec::new(), points: Vec::new() };
         let slots = usize::try_from(width * height).ok()?;
         // Counting sort: sizes, prefix sums, then each cell copied to its range.
-        let mut starts = vec![0u32; slots + 1];
+        let (mut starts, mut flat) = old.map(|o| (o.starts, o.points)).unwrap_or_default();
+        starts.clear();
+        starts.resize(slots + 1, 0);
         for (key, cell) in cells {
             let slot = index.slot(*key)?;
             starts[slot + 1] = cell.points.len() as u32;
@@ -156,7 +159,8 @@ impl GridIndex {
         for i in 0..slots {
             starts[i + 1] += starts[i];
         }
-        let mut flat = vec![MapPoint { xy: [0.0; 2], normal: None }; total];
+        flat.clear();
+        flat.resize(total, MapPoint { xy: [0.0; 2], normal: None });
         for (key, cell) in cells {
             let from = starts[index.slot(*key)?] as usize;
             flat[from..from + cell.points.len()].copy_from_slice(&cell.points);
@@ -238,7 +242,11 @@ impl VoxelMap {
     ) {
         for (xy, weight, source) in points {
             let key = VoxelKey::of_inverse(xy, self.inverse_voxel);
-            let cell = self.cells.entry(key).or_default();
+            let capacity = self.max_points_per_voxel;
+            let cell = self.cells.entry(key).or_insert_with(|| Cell {
+                points: Vec::with_capacity(capacity),
+                weights: Vec::with_capacity(capacity),
+            });
             if cell.points.len() < self.max_points_per_voxel {
                 cell.points.push(MapPoint { xy, normal: normal(source) });
                 cell.weights.push(weight);
@@ -249,7 +257,7 @@ impl VoxelMap {
                 }
             }
         }
-        self.index = GridIndex::build(&self.cells);
+        self.index = GridIndex::build(&self.cells, self.index.take());
     }
 
     /// Drops the cells whose first point is farther than `radius_m` from `center`.
@@ -258,7 +266,7 @@ impl VoxelMap {
         let before = self.cells.len();
         self.cells.retain(|_, cell| cell.points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
         if self.cells.len() != before {
-            self.index = GridIndex::build(&self.cells);
+            self.index = GridIndex::build(&self.cells, self.index.take());
         }
     }
 
