@@ -198,8 +198,14 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     assert!(devices_stats["stream"]["skipped_bytes"].as_u64().unwrap_or(0) > 0, "{devices_stats}");
     assert!(devices_stats["sweep_hz"].as_f64().unwrap_or(0.0) >= 49.0, "{devices_stats}");
     assert_eq!(devices_stats["wheels"]["incomplete_sweeps"], 0, "{devices_stats}");
-    // A corrupted capsule that carried a turn's start flag must not merge two turns into one.
-    assert!(devices_stats["scan_hz"].as_f64().unwrap_or(0.0) >= 9.0, "{devices_stats}");
+    // A corrupted capsule that carried a turn's start flag must not merge two turns into one: a
+    // turn is 80 capsules (3,200 points), and the capsules before the first flag and of the turn
+    // still open at the end make up at most one more (a merged turn would count 160).
+    let count = |v: &Value| v.as_f64().unwrap_or(0.0);
+    let leading_capsules = count(&devices_stats["turns"]["leading_points"]) / 40.0;
+    let capsules_per_turn = (count(&devices_stats["stream"]["capsules"]) - leading_capsules)
+        / count(&devices_stats["turns"]["turns"]).max(1.0);
+    assert!(capsules_per_turn <= 84.0, "{capsules_per_turn:.1} capsules per turn: {devices_stats}");
     assert!(end.contains("capsules_corrupted"), "{end}");
     println!(
         "hardware_real: {} probes, error RMSE {:.2} mm, largest {:.2} mm; estop→wheels 0 in {estop_ms:.0} ms; SIGTERM→wheels 0 in {term_ms:.0} ms; SIGKILL→wheels 0 in {guard_ms:.0} ms; sweep {:.1} Hz; final {:?}; after SIGTERM {:?}; devices {end}; last agent: scans at {:.1} Hz, fused {}, refused {}",
