@@ -17,9 +17,10 @@ use clap::Parser;
 use swarm_agent::lidar::cell_means::CellMeans;
 use swarm_agent::lidar::icp::register;
 use swarm_agent::lidar::normals::normal_at;
+use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
 use swarm_agent::se2;
-use swarm_protocols::{RobotId, Stamp};
+use swarm_protocols::{RobotId, Scan, Stamp};
 use swarm_sim::engine::SimConfig;
 use swarm_sim::script::{scans_with_truth, true_motion_prior, ScriptConfig, Trajectory};
 use swarm_sim::world::World;
@@ -67,40 +68,35 @@ fn main() -> Result<()> {
     };
 
     let mut sink = 0usize;
-    let whole = {
-        let mut total = Duration::ZERO;
-        for _ in 0..args.repeat {
-            for (k, before, prior, _) in &cases {
-                let mut state = before.clone();
-                let scan = &scans[*k].0;
-                let start = Instant::now();
-                let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
-                sink += state.process(scan.stamp_ns, &cloud, prior)?.iterations;
-                drop(cloud);
-                total += start.elapsed();
-            }
-        }
-        total.as_secs_f64() * 1e6 / (n * args.repeat as f64)
+    // The whole path of one scan (the cloud from the message, then `process`), timed.
+    let mut path = |state: &mut LidarOdometry, scan: &Scan, prior: &MotionPrior| -> Result<Duration> {
+        let start = Instant::now();
+        let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
+        sink += state.process(scan.stamp_ns, &cloud, prior)?.iterations;
+        drop(cloud);
+        Ok(start.elapsed())
     };
+    let per_scan = |total: Duration| total.as_secs_f64() * 1e6 / (n * args.repeat as f64);
+    let mut whole = Duration::ZERO;
+    for _ in 0..args.repeat {
+        for (k, before, prior, _) in &cases {
+            whole += path(&mut before.clone(), &scans[*k].0, prior)?;
+        }
+    }
     // The same path on one odometry that lives from scan to scan, as the agent's does (no copy
     // of its state before each scan): its map, scratch grids and allocations stay warm.
-    let sequential = {
-        let mut total = Duration::ZERO;
-        for _ in 0..args.repeat {
-            let mut live = LidarOdometry::new(config.clone());
-            for (k, (scan, _)) in scans.iter().enumerate().take(scans.len() - 1) {
-                let prior = true_motion_prior(&scans, k).context("scan k exists")?;
-                let start = Instant::now();
-                let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
-                sink += live.process(scan.stamp_ns, &cloud, &prior)?.iterations;
-                drop(cloud);
-                if k >= 10 {
-                    total += start.elapsed();
-                }
+    let mut sequential = Duration::ZERO;
+    for _ in 0..args.repeat {
+        let mut live = LidarOdometry::new(config.clone());
+        for (k, (scan, _)) in scans.iter().enumerate().take(scans.len() - 1) {
+            let prior = true_motion_prior(&scans, k).context("scan k exists")?;
+            let took = path(&mut live, scan, &prior)?;
+            if k >= 10 {
+                sequential += took;
             }
         }
-        total.as_secs_f64() * 1e6 / (n * args.repeat as f64)
-    };
+    }
+    let (whole, sequential) = (per_scan(whole), per_scan(sequential));
     let cloud = timed(&mut || {
         for (k, _, _, _) in &cases {
             sink += Cloud::from_scan(&scans[*k].0, config.range_min_m, config.range_max_m).len();

@@ -25,6 +25,8 @@ const BUS_PEER: &str = env!("CARGO_BIN_EXE_bus-peer");
 /// The default arena's target and the formation's ring (robot radius 0.1 m, standoff 0.05 m).
 const TARGET: [f64; 2] = [0.45, 0.2];
 const RING_M: f64 = 0.055 + 0.05 + 0.1;
+/// Distances in one dense capsule of the RPLidar S3 (the fake LiDAR's).
+const DENSE_CABINS: f64 = 40.0;
 
 /// The robot's true poses from `swarm-sim devices --truth-out`: (wall seconds, pose).
 fn read_truth(path: &Path) -> Vec<(f64, Pose2)> {
@@ -202,7 +204,7 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     // turn is 80 capsules (3,200 points), and the capsules before the first flag and of the turn
     // still open at the end make up at most one more (a merged turn would count 160).
     let count = |v: &Value| v.as_f64().unwrap_or(0.0);
-    let leading_capsules = count(&devices_stats["turns"]["leading_points"]) / 40.0;
+    let leading_capsules = count(&devices_stats["turns"]["leading_points"]) / DENSE_CABINS;
     let capsules_per_turn = (count(&devices_stats["stream"]["capsules"]) - leading_capsules)
         / count(&devices_stats["turns"]["turns"]).max(1.0);
     assert!(capsules_per_turn <= 84.0, "{capsules_per_turn:.1} capsules per turn: {devices_stats}");

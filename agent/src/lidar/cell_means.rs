@@ -75,12 +75,12 @@ impl CellMeans {
                 }
                 // Inside the grid: the box holds every key.
                 let slot = (i64::from(key.1) - i64::from(lo.1)) * width + (i64::from(key.0) - i64::from(lo.0));
-                let Some(cell) = usize::try_from(slot).ok().and_then(|slot| self.grid.get_mut(slot).map(|c| (slot, c)))
+                let Some((slot, cell)) =
+                    usize::try_from(slot).ok().and_then(|slot| self.grid.get_mut(slot).map(|c| (slot, c)))
                 else {
                     run = None;
                     continue;
                 };
-                let (slot, cell) = cell;
                 if *cell == EMPTY {
                     *cell = sums.len() as u32;
                     sums.push(([0.0, 0.0], 0.0));
