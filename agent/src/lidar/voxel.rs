@@ -105,11 +105,29 @@ pub struct VoxelMap {
     index: Option<GridIndex>,
 }
 
-/// One cell: its points, each with its weight.
+/// One cell: its points' positions, their normals and their weights, side by side (the search
+/// reads only the positions).
 #[derive(Debug, Clone, Default)]
 struct Cell {
-    points: Vec<MapPoint>,
+    xy: Vec<[f64; 2]>,
+    normals: Vec<Option<[f64; 2]>>,
     weights: Vec<f64>,
+}
+
+impl Cell {
+    /// Empty, with room for `capacity` points.
+    fn with_capacity(capacity: usize) -> Self {
+        Self {
+            xy: Vec::with_capacity(capacity),
+            normals: Vec::with_capacity(capacity),
+            weights: Vec::with_capacity(capacity),
+        }
+    }
+
+    /// Points held.
+    fn len(&self) -> usize {
+        self.xy.len()
+    }
 }
 
 /// How much heavier a point must be to take a full cell's lightest point's place.
@@ -119,15 +137,17 @@ const REPLACE_RATIO: f64 = 1.15;
 /// trimmed to 12 m at 5 cm cells spans 230,000).
 const MAX_GRID_CELLS: i64 = 1 << 24;
 
-/// The map's points in cell order over a dense grid: cell `c` holds `points[starts[c]..starts[c
-/// + 1]]`.
-#[derive(Debug, Clone, Default)]
+/// The map's points in cell order over a dense grid: cell `c` holds the positions
+/// `xy[starts[c]..starts[c + 1]]` and the normals at the same places (positions and normals
+/// apart, so that the search reads 16 bytes a point).
+#[derive(Debug, Clone, Default, PartialEq)]
 struct GridIndex {
     min: (i64, i64),
     width: i64,
     height: i64,
     starts: Vec<u32>,
-    points: Vec<MapPoint>,
+    xy: Vec<[f64; 2]>,
+    normals: Vec<Option<[f64; 2]>>,
 }
 
 impl GridIndex {
@@ -142,31 +162,33 @@ impl GridIndex {
             hi = (hi.0.max(i64::from(k.0)), hi.1.max(i64::from(k.1)));
         }
         let (width, height) = (hi.0 - lo.0 + 1, hi.1 - lo.1 + 1);
-        let total: usize = cells.values().map(|c| c.points.len()).sum();
+        let total: usize = cells.values().map(Cell::len).sum();
         if width.saturating_mul(height) > MAX_GRID_CELLS || u32::try_from(total).is_err() {
             return None;
         }
-        let mut index = Self { min: lo, width, height, starts: Vec::new(), points: Vec::new() };
         let slots = usize::try_from(width * height).ok()?;
+        let old = old.unwrap_or_default();
+        let mut index = Self {
+            min: lo,
+            width,
+            height,
+            starts: reused(old.starts, slots + 1, 0),
+            xy: reused(old.xy, total, [0.0; 2]),
+            normals: reused(old.normals, total, None),
+        };
         // Counting sort: sizes, prefix sums, then each cell copied to its range.
-        let (mut starts, mut flat) = old.map(|o| (o.starts, o.points)).unwrap_or_default();
-        starts.clear();
-        starts.resize(slots + 1, 0);
         for (key, cell) in cells {
             let slot = index.slot(*key)?;
-            starts[slot + 1] = cell.points.len() as u32;
+            index.starts[slot + 1] = cell.len() as u32;
         }
         for i in 0..slots {
-            starts[i + 1] += starts[i];
+            index.starts[i + 1] += index.starts[i];
         }
-        flat.clear();
-        flat.resize(total, MapPoint { xy: [0.0; 2], normal: None });
         for (key, cell) in cells {
-            let from = starts[index.slot(*key)?] as usize;
-            flat[from..from + cell.points.len()].copy_from_slice(&cell.points);
+            let from = index.starts[index.slot(*key)?] as usize;
+            index.xy[from..from + cell.len()].copy_from_slice(&cell.xy);
+            index.normals[from..from + cell.len()].copy_from_slice(&cell.normals);
         }
-        index.starts = starts;
-        index.points = flat;
         Some(index)
     }
 
@@ -179,16 +201,47 @@ impl GridIndex {
         usize::try_from(cy * self.width + cx).ok()
     }
 
-    /// The points of cell `key` (none outside the grid).
-    fn cell(&self, key: VoxelKey) -> &[MapPoint] {
+    /// The range of cell `key`'s points in the flat arrays (empty outside the grid).
+    #[inline]
+    fn range(&self, key: VoxelKey) -> std::ops::Range<usize> {
         match self.slot(key) {
-            Some(slot) => {
-                let (from, to) = (self.starts[slot] as usize, self.starts[slot + 1] as usize);
-                &self.points[from..to]
-            }
-            None => &[],
+            Some(slot) => self.starts[slot] as usize..self.starts[slot + 1] as usize,
+            None => 0..0,
         }
     }
+
+    /// Where cell `key`'s points start in the flat arrays, and their positions (none outside
+    /// the grid).
+    #[inline]
+    fn positions(&self, key: VoxelKey) -> (usize, &[[f64; 2]]) {
+        let range = self.range(key);
+        (range.start, self.xy.get(range).unwrap_or_default())
+    }
+
+    /// Point `at` of the flat arrays.
+    fn point(&self, at: usize) -> Option<MapPoint> {
+        Some(MapPoint { xy: *self.xy.get(at)?, normal: *self.normals.get(at)? })
+    }
+
+    /// Writes point `i` of cell `key` in place, as a rebuild would lay it out.
+    fn replace(&mut self, key: VoxelKey, i: usize, xy: [f64; 2], normal: Option<[f64; 2]>) {
+        let range = self.range(key);
+        if let (Some(at), true) = (range.start.checked_add(i), i < range.len()) {
+            self.xy[at] = xy;
+            self.normals[at] = normal;
+        }
+    }
+}
+
+/// `buffer` emptied and filled with `len` copies of `value`, keeping its allocation when it is
+/// large enough; else a new one with a quarter to spare, without copying the old contents.
+fn reused<T: Clone>(mut buffer: Vec<T>, len: usize, value: T) -> Vec<T> {
+    buffer.clear();
+    if buffer.capacity() < len {
+        buffer = Vec::with_capacity(len + len / 4);
+    }
+    buffer.resize(len, value);
+    buffer
 }
 
 impl VoxelMap {
@@ -215,7 +268,7 @@ impl VoxelMap {
 
     /// Number of points held.
     pub fn len(&self) -> usize {
-        self.cells.values().map(|c| c.points.len()).sum()
+        self.cells.values().map(Cell::len).sum()
     }
 
     /// Adds points of weight 1, each to its cell unless the cell is full (the first points seen
@@ -240,31 +293,40 @@ impl VoxelMap {
         points: impl IntoIterator<Item = ([f64; 2], f64, T)>,
         mut normal: impl FnMut(T) -> Option<[f64; 2]>,
     ) {
+        // The index follows in place while points only replace others; a point added to a
+        // cell (or a new cell) moves the layout, and the index is then built again at the end.
+        let mut relayout = false;
         for (xy, weight, source) in points {
             let key = VoxelKey::of_inverse(xy, self.inverse_voxel);
             let capacity = self.max_points_per_voxel;
-            let cell = self.cells.entry(key).or_insert_with(|| Cell {
-                points: Vec::with_capacity(capacity),
-                weights: Vec::with_capacity(capacity),
-            });
-            if cell.points.len() < self.max_points_per_voxel {
-                cell.points.push(MapPoint { xy, normal: normal(source) });
+            let cell = self.cells.entry(key).or_insert_with(|| Cell::with_capacity(capacity));
+            if cell.len() < self.max_points_per_voxel {
+                cell.xy.push(xy);
+                cell.normals.push(normal(source));
                 cell.weights.push(weight);
+                relayout = true;
             } else if let Some((i, w)) = cell.weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)) {
                 if weight >= REPLACE_RATIO * w {
-                    cell.points[i] = MapPoint { xy, normal: normal(source) };
+                    let n = normal(source);
+                    cell.xy[i] = xy;
+                    cell.normals[i] = n;
                     cell.weights[i] = weight;
+                    if let (false, Some(index)) = (relayout, self.index.as_mut()) {
+                        index.replace(key, i, xy, n);
+                    }
                 }
             }
         }
-        self.index = GridIndex::build(&self.cells, self.index.take());
+        if relayout {
+            self.index = GridIndex::build(&self.cells, self.index.take());
+        }
     }
 
     /// Drops the cells whose first point is farther than `radius_m` from `center`.
     pub fn trim(&mut self, center: [f64; 2], radius_m: f64) {
         let r2 = radius_m * radius_m;
         let before = self.cells.len();
-        self.cells.retain(|_, cell| cell.points.first().is_some_and(|p| distance2(p.xy, center) <= r2));
+        self.cells.retain(|_, cell| cell.xy.first().is_some_and(|p| distance2(*p, center) <= r2));
         if self.cells.len() != before {
             self.index = GridIndex::build(&self.cells, self.index.take());
         }
@@ -274,17 +336,27 @@ impl VoxelMap {
     /// hold one), with its squared distance.
     pub fn nearest(&self, query: [f64; 2], max_distance_m: f64) -> Option<(MapPoint, f64)> {
         match &self.index {
-            Some(index) => self.search(query, max_distance_m, |key| index.cell(key)),
-            None => self.search(query, max_distance_m, |key| self.cells.get(&key).map_or(&[][..], |c| &c.points)),
+            Some(index) => {
+                let (d2, (start, i)) = self.search(query, max_distance_m, |key| index.positions(key))?;
+                Some((index.point(start + i)?, d2))
+            }
+            None => {
+                let (d2, (key, i)) = self
+                    .search(query, max_distance_m, |key| (key, self.cells.get(&key).map_or(&[][..], |c| &c.xy[..])))?;
+                let cell = self.cells.get(&key)?;
+                Some((MapPoint { xy: *cell.xy.get(i)?, normal: *cell.normals.get(i)? }, d2))
+            }
         }
     }
 
-    fn search<'a>(
+    /// The squared distance to the map point nearest `query` within `max_distance_m`, and
+    /// where it is: the handle `cell` gave its cell's positions with, and its place among them.
+    fn search<'a, H: Copy>(
         &'a self,
         query: [f64; 2],
         max_distance_m: f64,
-        cell: impl Fn(VoxelKey) -> &'a [MapPoint],
-    ) -> Option<(MapPoint, f64)> {
+        cell: impl Fn(VoxelKey) -> (H, &'a [[f64; 2]]),
+    ) -> Option<(f64, (H, usize))> {
         let size = self.voxel_m;
         let reach = ceil_i32(max_distance_m / size).max(1);
         let home = VoxelKey::of_inverse(query, self.inverse_voxel);
@@ -297,19 +369,21 @@ impl VoxelMap {
         // nearest border of its own cell away: once that exceeds the best distance found, the
         // rings left cannot hold a nearer point.
         let border = fx.min(size - fx).min(fy).min(size - fy).max(0.0);
-        let mut found: (Option<(MapPoint, f64)>, f64) = (None, max_distance_m * max_distance_m);
-        let scan = |dx: i32, dy: i32, found: &mut (Option<(MapPoint, f64)>, f64)| {
-            for p in cell(VoxelKey(home.0.saturating_add(dx), home.1.saturating_add(dy))) {
-                let d2 = distance2(p.xy, query);
-                if d2 < found.1 {
-                    *found = (Some((*p, d2)), d2);
+        // The best so far: its squared distance, and its cell's handle and its place there.
+        let mut found: (f64, Option<(H, usize)>) = (max_distance_m * max_distance_m, None);
+        let scan = |dx: i32, dy: i32, found: &mut (f64, Option<(H, usize)>)| {
+            let (handle, positions) = cell(VoxelKey(home.0.saturating_add(dx), home.1.saturating_add(dy)));
+            for (i, p) in positions.iter().enumerate() {
+                let d2 = distance2(*p, query);
+                if d2 < found.0 {
+                    *found = (d2, Some((handle, i)));
                 }
             }
         };
         // A cell of a farther ring, unless its gap alone exceeds the best distance.
-        let visit = |dx: i32, dy: i32, found: &mut (Option<(MapPoint, f64)>, f64)| {
+        let visit = |dx: i32, dy: i32, found: &mut (f64, Option<(H, usize)>)| {
             let (gx, gy) = (gap(dx, fx), gap(dy, fy));
-            if gx * gx + gy * gy < found.1 {
+            if gx * gx + gy * gy < found.0 {
                 scan(dx, dy, found);
             }
         };
@@ -319,14 +393,14 @@ impl VoxelMap {
         let (gx, gy) = ([fx * fx, 0.0, (size - fx) * (size - fx)], [fy * fy, 0.0, (size - fy) * (size - fy)]);
         for (dx, gx2) in (-1..=1).zip(gx) {
             for (dy, gy2) in (-1..=1).zip(gy) {
-                if (dx, dy) != (0, 0) && gx2 + gy2 < found.1 {
+                if (dx, dy) != (0, 0) && gx2 + gy2 < found.0 {
                     scan(dx, dy, &mut found);
                 }
             }
         }
         for ring in 2..=reach {
             let closest = f64::from(ring - 1) * size + border;
-            if closest * closest >= found.1 {
+            if closest * closest >= found.0 {
                 break;
             }
             // The ring's rows, then its columns without the corners.
@@ -339,12 +413,12 @@ impl VoxelMap {
                 visit(ring, d, &mut found);
             }
         }
-        found.0
+        Some((found.0, found.1?))
     }
 
     /// Every point held (any order).
-    pub fn points(&self) -> impl Iterator<Item = &MapPoint> {
-        self.cells.values().flat_map(|c| c.points.iter())
+    pub fn points(&self) -> impl Iterator<Item = MapPoint> + '_ {
+        self.cells.values().flat_map(|c| c.xy.iter().zip(&c.normals).map(|(&xy, &normal)| MapPoint { xy, normal }))
     }
 }
 
@@ -400,7 +474,7 @@ mod tests {
             })
             .collect();
         map.add(points);
-        let held: Vec<MapPoint> = map.points().copied().collect();
+        let held: Vec<MapPoint> = map.points().collect();
         for i in 0..200 {
             let q = [(i as f64 * 0.0137).sin() * 0.35, (i as f64 * 0.0291).cos() * 0.35];
             for limit in [0.03, 0.05, 0.12] {
@@ -431,6 +505,26 @@ mod tests {
         assert_eq!(map.nearest([0.011, 0.0], 0.05).map(|(p, _)| p.xy), Some([0.02, 0.0]), "the index follows");
         map.trim([5.0, 0.0], 1.0);
         assert!(map.is_empty());
+    }
+
+    #[test]
+    fn the_index_updated_in_place_equals_one_built_afresh() {
+        let mut map = VoxelMap::new(0.05, 3);
+        let mut x = 0.321_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        for round in 0..300 {
+            // Mostly heavier points into a saturated patch (replacements only), now and then
+            // a point into a new or unfilled cell (a new layout).
+            let spread = if round % 7 == 0 { 0.6 } else { 0.2 };
+            let batch: Vec<([f64; 2], f64, usize)> =
+                (0..12).map(|i| ([next() * spread, next() * spread], 1.0 + next() * f64::from(round), i)).collect();
+            map.add_weighted_with(batch, |i| (i % 3 != 0).then_some([0.0, 1.0]));
+            let afresh = GridIndex::build(&map.cells, None);
+            assert_eq!(map.index, afresh, "round {round}");
+        }
     }
 
     #[test]
