@@ -103,6 +103,9 @@ pub struct VoxelMap {
     inverse_voxel: f64,
     cells: VoxelHashMap<Cell>,
     index: Option<GridIndex>,
+    /// Whether a point with a non-finite coordinate was ever added (trim then visits every
+    /// cell: such a point is in no box).
+    non_finite: bool,
 }
 
 /// One cell: its points' positions, their normals and their weights, side by side (the search
@@ -148,6 +151,7 @@ struct GridIndex {
     starts: Vec<u32>,
     xy: Vec<[f64; 2]>,
     normals: Vec<Option<[f64; 2]>>,
+    weights: Vec<f64>,
 }
 
 impl GridIndex {
@@ -175,6 +179,7 @@ impl GridIndex {
             starts: reused(old.starts, slots + 1, 0),
             xy: reused(old.xy, total, [0.0; 2]),
             normals: reused(old.normals, total, None),
+            weights: reused(old.weights, total, 0.0),
         };
         // Counting sort: sizes, prefix sums, then each cell copied to its range.
         for (key, cell) in cells {
@@ -188,6 +193,7 @@ impl GridIndex {
             let from = index.starts[index.slot(*key)?] as usize;
             index.xy[from..from + cell.len()].copy_from_slice(&cell.xy);
             index.normals[from..from + cell.len()].copy_from_slice(&cell.normals);
+            index.weights[from..from + cell.len()].copy_from_slice(&cell.weights);
         }
         Some(index)
     }
@@ -224,12 +230,29 @@ impl GridIndex {
     }
 
     /// Writes point `i` of cell `key` in place, as a rebuild would lay it out.
-    fn replace(&mut self, key: VoxelKey, i: usize, xy: [f64; 2], normal: Option<[f64; 2]>) {
+    fn replace(&mut self, key: VoxelKey, i: usize, point: (&[f64; 2], &Option<[f64; 2]>, &f64)) {
         let range = self.range(key);
         if let (Some(at), true) = (range.start.checked_add(i), i < range.len()) {
-            self.xy[at] = xy;
-            self.normals[at] = normal;
+            self.xy[at] = *point.0;
+            self.normals[at] = *point.1;
+            self.weights[at] = *point.2;
         }
+    }
+
+    /// Whether every point lies within `radius_m` of `center`, judged from the grid's box
+    /// widened by a cell on each side (a point lies in its cell up to rounding); `false` when
+    /// the box reaches the ends of the key range, where keys saturate.
+    fn within(&self, center: [f64; 2], radius_m: f64, size: f64) -> bool {
+        let ends = [self.min.0, self.min.1, self.min.0 + self.width - 1, self.min.1 + self.height - 1];
+        if ends.iter().any(|&k| k <= i64::from(i32::MIN) || k >= i64::from(i32::MAX)) {
+            return false;
+        }
+        let far = |lo: i64, hi: i64, c: f64| {
+            let (lo, hi) = ((lo - 1) as f64 * size, (hi + 2) as f64 * size);
+            (c - lo).abs().max((hi - c).abs())
+        };
+        let (dx, dy) = (far(ends[0], ends[2], center[0]), far(ends[1], ends[3], center[1]));
+        dx * dx + dy * dy <= radius_m * radius_m
     }
 }
 
@@ -253,6 +276,7 @@ impl VoxelMap {
             inverse_voxel: 1.0 / voxel_m,
             cells: VoxelHashMap::default(),
             index: None,
+            non_finite: false,
         }
     }
 
@@ -293,11 +317,31 @@ impl VoxelMap {
         points: impl IntoIterator<Item = ([f64; 2], f64, T)>,
         mut normal: impl FnMut(T) -> Option<[f64; 2]>,
     ) {
-        // The index follows in place while points only replace others; a point added to a
-        // cell (or a new cell) moves the layout, and the index is then built again at the end.
+        // A full cell is judged on the index's copy of its weights (compact, where the cells
+        // are spread over the heap), and the index and the cell both take a point that replaces
+        // one. A full cell takes no more points, so its place in the index stays right while
+        // other cells grow. A point added to a cell (or a new cell) moves the layout: the index
+        // is then built again at the end.
         let mut relayout = false;
         for (xy, weight, source) in points {
             let key = VoxelKey::of_inverse(xy, self.inverse_voxel);
+            self.non_finite |= !(xy[0].is_finite() && xy[1].is_finite());
+            if let Some(index) = self.index.as_mut() {
+                let range = index.range(key);
+                if range.len() >= self.max_points_per_voxel {
+                    let lighter = index.weights.get(range).and_then(lightest);
+                    if let Some((i, _)) = lighter.filter(|&(_, w)| weight >= REPLACE_RATIO * w) {
+                        let n = normal(source);
+                        index.replace(key, i, (&xy, &n, &weight));
+                        if let Some(cell) = self.cells.get_mut(&key) {
+                            cell.xy[i] = xy;
+                            cell.normals[i] = n;
+                            cell.weights[i] = weight;
+                        }
+                    }
+                    continue;
+                }
+            }
             let capacity = self.max_points_per_voxel;
             let cell = self.cells.entry(key).or_insert_with(|| Cell::with_capacity(capacity));
             if cell.len() < self.max_points_per_voxel {
@@ -305,15 +349,13 @@ impl VoxelMap {
                 cell.normals.push(normal(source));
                 cell.weights.push(weight);
                 relayout = true;
-            } else if let Some((i, w)) = cell.weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1)) {
+            } else if let Some((i, w)) = lightest(&cell.weights) {
+                // A cell filled by this call (the index is built again) or a map without an
+                // index.
                 if weight >= REPLACE_RATIO * w {
-                    let n = normal(source);
                     cell.xy[i] = xy;
-                    cell.normals[i] = n;
+                    cell.normals[i] = normal(source);
                     cell.weights[i] = weight;
-                    if let (false, Some(index)) = (relayout, self.index.as_mut()) {
-                        index.replace(key, i, xy, n);
-                    }
                 }
             }
         }
@@ -324,6 +366,10 @@ impl VoxelMap {
 
     /// Drops the cells whose first point is farther than `radius_m` from `center`.
     pub fn trim(&mut self, center: [f64; 2], radius_m: f64) {
+        // A map whose grid lies within the radius keeps every cell, without visiting them.
+        if !self.non_finite && self.index.as_ref().is_some_and(|index| index.within(center, radius_m, self.voxel_m)) {
+            return;
+        }
         let r2 = radius_m * radius_m;
         let before = self.cells.len();
         self.cells.retain(|_, cell| cell.xy.first().is_some_and(|p| distance2(*p, center) <= r2));
@@ -420,6 +466,11 @@ impl VoxelMap {
     pub fn points(&self) -> impl Iterator<Item = MapPoint> + '_ {
         self.cells.values().flat_map(|c| c.xy.iter().zip(&c.normals).map(|(&xy, &normal)| MapPoint { xy, normal }))
     }
+}
+
+/// The place and weight of the lightest of `weights` (the first of equals).
+fn lightest(weights: &[f64]) -> Option<(usize, f64)> {
+    weights.iter().copied().enumerate().min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// Squared Euclidean distance.
@@ -561,6 +612,42 @@ mod tests {
         assert!(map.index.is_some(), "once trimmed the grid is back");
         assert_eq!(map.nearest([0.019, 0.001], 0.05).map(|(p, _)| p.xy), Some([0.02, 0.0]));
         assert!(map.nearest([1.0e6, 1.0e6], 0.05).is_none());
+    }
+
+    #[test]
+    fn trim_skips_only_maps_it_would_keep_whole() {
+        let mut x = 0.611_f64;
+        let mut next = || {
+            x = (x * 9301.0 + 0.49297).fract();
+            x
+        };
+        let sorted = |map: &VoxelMap| {
+            let mut xy: Vec<[f64; 2]> = map.points().map(|p| p.xy).collect();
+            xy.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+            xy
+        };
+        let mut skipped = 0;
+        for round in 0..200 {
+            let mut map = VoxelMap::new(0.05, 3);
+            let extent = 0.5 + f64::from(round % 10);
+            map.add((0..80).map(|_| point((next() - 0.5) * extent, (next() - 0.5) * extent)));
+            let center = [(next() - 0.5) * extent, (next() - 0.5) * extent];
+            let radius = next() * extent * 1.2;
+            // The same map trimmed by visiting every cell.
+            let mut visited = map.clone();
+            visited.non_finite = true;
+            skipped += usize::from(map.index.as_ref().is_some_and(|i| i.within(center, radius, 0.05)));
+            map.trim(center, radius);
+            visited.trim(center, radius);
+            assert_eq!(sorted(&map), sorted(&visited), "round {round}");
+            assert_eq!(map.index, GridIndex::build(&map.cells, None), "round {round}");
+        }
+        assert!(skipped > 20 && skipped < 180, "both paths taken: {skipped} of 200 skipped");
+        // A point with a non-finite coordinate lies in no box: trim visits the cells and drops it.
+        let mut map = VoxelMap::new(0.05, 3);
+        map.add([point(0.0, 0.0), point(f64::NAN, 0.5)]);
+        map.trim([0.0, 0.0], 1.0);
+        assert_eq!(map.len(), 1);
     }
 
     #[test]
