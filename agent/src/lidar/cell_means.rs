@@ -56,7 +56,8 @@ impl CellMeans {
         if points.is_empty() || width * height > MAX_GRID_CELLS || u32::try_from(points.len()).is_err() {
             return None;
         }
-        let cells = usize::try_from(width * height).ok()?;
+        let tiles = Tiles::new(width, height);
+        let cells = usize::try_from(tiles.cells()).ok()?;
         if self.grid.len() < cells {
             self.grid.resize(cells, EMPTY);
         }
@@ -74,7 +75,7 @@ impl CellMeans {
                     *sum = carried;
                 }
                 // Inside the grid: the box holds every key.
-                let slot = (i64::from(key.1) - i64::from(lo.1)) * width + (i64::from(key.0) - i64::from(lo.0));
+                let slot = tiles.slot(i64::from(key.0) - i64::from(lo.0), i64::from(key.1) - i64::from(lo.1));
                 let Some((slot, cell)) =
                     usize::try_from(slot).ok().and_then(|slot| self.grid.get_mut(slot).map(|c| (slot, c)))
                 else {
@@ -100,6 +101,38 @@ impl CellMeans {
         }
         self.used = used;
         Some(sums)
+    }
+}
+
+/// The grid's layout: square tiles of `TILE` × `TILE` cells, each tile one run of the grid, so that
+/// the cells around a point (a wall seen along either axis) share cache lines.
+#[derive(Debug, Clone, Copy)]
+struct Tiles {
+    /// Tiles per row.
+    across: i64,
+    /// Rows of tiles.
+    down: i64,
+}
+
+/// Cells on a side of a tile (16 cells of 4 bytes: one cache line).
+const TILE: i64 = 4;
+
+impl Tiles {
+    /// The tiles covering `width` × `height` cells.
+    fn new(width: i64, height: i64) -> Self {
+        Self { across: (width + TILE - 1) / TILE, down: (height + TILE - 1) / TILE }
+    }
+
+    /// Cells in all the tiles.
+    fn cells(self) -> i64 {
+        self.across * self.down * TILE * TILE
+    }
+
+    /// The grid position of the cell `(x, y)` cells from the box's corner.
+    fn slot(self, x: i64, y: i64) -> i64 {
+        (y.div_euclid(TILE) * self.across + x.div_euclid(TILE)) * (TILE * TILE)
+            + y.rem_euclid(TILE) * TILE
+            + x.rem_euclid(TILE)
     }
 }
 
