@@ -16,7 +16,7 @@ const MAX_GRID_CELLS: i64 = 1 << 22;
 const EMPTY: u32 = u32::MAX;
 
 /// Scratch space for cell means, reused from call to call.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 pub struct CellMeans {
     /// The index in the output of each grid cell's mean, `EMPTY` for none.
     grid: Vec<u32>,
@@ -24,6 +24,19 @@ pub struct CellMeans {
     keys: Vec<VoxelKey>,
     /// The grid cells the call at hand used, to reset.
     used: Vec<usize>,
+}
+
+/// A copy keeps the room of the original's buffers (a copy of an odometry registers its next
+/// scan as the original would, without growing them again); the scratch contents are not
+/// copied, as no call reads them (the grid is always clean).
+impl Clone for CellMeans {
+    fn clone(&self) -> Self {
+        Self {
+            grid: self.grid.clone(),
+            keys: Vec::with_capacity(self.keys.capacity()),
+            used: Vec::with_capacity(self.used.capacity()),
+        }
+    }
 }
 
 impl CellMeans {

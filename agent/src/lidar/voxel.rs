@@ -143,7 +143,7 @@ const MAX_GRID_CELLS: i64 = 1 << 24;
 /// The map's points in cell order over a dense grid: cell `c` holds the positions
 /// `xy[starts[c]..starts[c + 1]]` and the normals at the same places (positions and normals
 /// apart, so that the search reads 16 bytes a point).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Default, PartialEq)]
 struct GridIndex {
     min: (i64, i64),
     width: i64,
@@ -152,6 +152,29 @@ struct GridIndex {
     xy: Vec<[f64; 2]>,
     normals: Vec<Option<[f64; 2]>>,
     weights: Vec<f64>,
+}
+
+/// A copy keeps the room of the original's buffers, so that building the next index from it
+/// grows them no sooner than the original would.
+impl Clone for GridIndex {
+    fn clone(&self) -> Self {
+        Self {
+            min: self.min,
+            width: self.width,
+            height: self.height,
+            starts: with_room_of(&self.starts),
+            xy: with_room_of(&self.xy),
+            normals: with_room_of(&self.normals),
+            weights: with_room_of(&self.weights),
+        }
+    }
+}
+
+/// A copy of `v` with the same capacity.
+fn with_room_of<T: Clone>(v: &Vec<T>) -> Vec<T> {
+    let mut copy = Vec::with_capacity(v.capacity());
+    copy.extend_from_slice(v);
+    copy
 }
 
 impl GridIndex {
