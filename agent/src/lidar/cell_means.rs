@@ -24,6 +24,8 @@ pub struct CellMeans {
     keys: Vec<VoxelKey>,
     /// The grid cells the call at hand used, to reset.
     used: Vec<usize>,
+    /// The sum and count of each cell met, in the order met, of the call at hand.
+    sums: Vec<([f64; 2], f64)>,
 }
 
 /// A copy keeps the room of the original's buffers (a copy of an odometry registers its next
@@ -35,6 +37,7 @@ impl Clone for CellMeans {
             grid: self.grid.clone(),
             keys: Vec::with_capacity(self.keys.capacity()),
             used: Vec::with_capacity(self.used.capacity()),
+            sums: Vec::with_capacity(self.sums.capacity()),
         }
     }
 }
@@ -44,8 +47,12 @@ impl CellMeans {
     /// it, in the order the cells are first met.
     pub fn counted(&mut self, points: &[[f64; 2]], size: f64) -> Vec<([f64; 2], usize)> {
         let inverse = 1.0 / size;
-        let sums = self.dense(points, inverse).unwrap_or_else(|| hashed(points, inverse));
-        sums.into_iter().map(|(sum, n)| ([sum[0] / n, sum[1] / n], n as usize)).collect()
+        let mean = |&(sum, n): &([f64; 2], f64)| ([sum[0] / n, sum[1] / n], n as usize);
+        if self.dense(points, inverse) {
+            self.sums.iter().map(mean).collect()
+        } else {
+            hashed(points, inverse).iter().map(mean).collect()
+        }
     }
 
     /// The mean of the points in each cell of `size` metres, in the order the cells are first met.
@@ -53,9 +60,9 @@ impl CellMeans {
         self.counted(points, size).into_iter().map(|(mean, _)| mean).collect()
     }
 
-    /// Sums and counts per cell over the dense grid (left clean), unless the points' cells span
-    /// too wide a box.
-    fn dense(&mut self, points: &[[f64; 2]], inverse: f64) -> Option<Vec<([f64; 2], f64)>> {
+    /// Sums and counts per cell over the dense grid (left clean), into `sums`; `false` when the
+    /// points' cells span too wide a box.
+    fn dense(&mut self, points: &[[f64; 2]], inverse: f64) -> bool {
         // The points' cells and the box around them.
         self.keys.clear();
         let (mut lo, mut hi) = ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN));
@@ -67,14 +74,17 @@ impl CellMeans {
         }
         let (width, height) = (i64::from(hi.0) - i64::from(lo.0) + 1, i64::from(hi.1) - i64::from(lo.1) + 1);
         if points.is_empty() || width * height > MAX_GRID_CELLS || u32::try_from(points.len()).is_err() {
-            return None;
+            return false;
         }
         let tiles = Tiles::new(width, height);
-        let cells = usize::try_from(tiles.cells()).ok()?;
+        let Ok(cells) = usize::try_from(tiles.cells()) else {
+            return false;
+        };
         if self.grid.len() < cells {
             self.grid.resize(cells, EMPTY);
         }
-        let mut sums: Vec<([f64; 2], f64)> = Vec::with_capacity(points.len() / 2);
+        let mut sums = std::mem::take(&mut self.sums);
+        sums.clear();
         let mut used = std::mem::take(&mut self.used);
         used.clear();
         // Returns in bearing order come in runs within one cell: the run's cell sum is carried
@@ -113,7 +123,8 @@ impl CellMeans {
             self.grid[slot] = EMPTY;
         }
         self.used = used;
-        Some(sums)
+        self.sums = sums;
+        true
     }
 }
 
