@@ -128,8 +128,8 @@ impl CellMeans {
     }
 }
 
-/// The grid's layout: square tiles of `TILE` × `TILE` cells, each tile one run of the grid, so that
-/// the cells around a point (a wall seen along either axis) share cache lines.
+/// The grid's layout: square tiles of `TILE` × `TILE` cells, each tile one run of the grid, so
+/// that the cells around a point (a wall seen along either axis) share cache lines.
 #[derive(Debug, Clone, Copy)]
 struct Tiles {
     /// Tiles per row.

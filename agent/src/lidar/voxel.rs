@@ -253,12 +253,12 @@ impl GridIndex {
     }
 
     /// Writes point `i` of cell `key` in place, as a rebuild would lay it out.
-    fn replace(&mut self, key: VoxelKey, i: usize, point: (&[f64; 2], &Option<[f64; 2]>, &f64)) {
+    fn replace(&mut self, key: VoxelKey, i: usize, xy: [f64; 2], normal: Option<[f64; 2]>, weight: f64) {
         let range = self.range(key);
         if let (Some(at), true) = (range.start.checked_add(i), i < range.len()) {
-            self.xy[at] = *point.0;
-            self.normals[at] = *point.1;
-            self.weights[at] = *point.2;
+            self.xy[at] = xy;
+            self.normals[at] = normal;
+            self.weights[at] = weight;
         }
     }
 
@@ -355,7 +355,7 @@ impl VoxelMap {
                     let lighter = index.weights.get(range).and_then(lightest);
                     if let Some((i, _)) = lighter.filter(|&(_, w)| weight >= REPLACE_RATIO * w) {
                         let n = normal(source);
-                        index.replace(key, i, (&xy, &n, &weight));
+                        index.replace(key, i, xy, n, weight);
                         if let Some(cell) = self.cells.get_mut(&key) {
                             cell.xy[i] = xy;
                             cell.normals[i] = n;
