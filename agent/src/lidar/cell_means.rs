@@ -46,18 +46,23 @@ impl CellMeans {
     /// The mean of the points in each cell of `size` metres, with the number of points behind
     /// it, in the order the cells are first met.
     pub fn counted(&mut self, points: &[[f64; 2]], size: f64) -> Vec<([f64; 2], usize)> {
+        self.each_mean(points, size, |mean, n| (mean, n))
+    }
+
+    /// The mean of the points in each cell of `size` metres, in the order the cells are first met.
+    pub fn means(&mut self, points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
+        self.each_mean(points, size, |mean, _| mean)
+    }
+
+    /// `out` of each cell's mean and number of points, in the order the cells are first met.
+    fn each_mean<T>(&mut self, points: &[[f64; 2]], size: f64, out: impl Fn([f64; 2], usize) -> T) -> Vec<T> {
         let inverse = 1.0 / size;
-        let mean = |&(sum, n): &([f64; 2], f64)| ([sum[0] / n, sum[1] / n], n as usize);
+        let mean = |&(sum, n): &([f64; 2], f64)| out([sum[0] / n, sum[1] / n], n as usize);
         if self.dense(points, inverse) {
             self.sums.iter().map(mean).collect()
         } else {
             hashed(points, inverse).iter().map(mean).collect()
         }
-    }
-
-    /// The mean of the points in each cell of `size` metres, in the order the cells are first met.
-    pub fn means(&mut self, points: &[[f64; 2]], size: f64) -> Vec<[f64; 2]> {
-        self.counted(points, size).into_iter().map(|(mean, _)| mean).collect()
     }
 
     /// Sums and counts per cell over the dense grid (left clean), into `sums`; `false` when the

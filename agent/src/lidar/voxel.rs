@@ -131,6 +131,20 @@ impl Cell {
     fn len(&self) -> usize {
         self.xy.len()
     }
+
+    /// Point `i`.
+    fn point(&self, i: usize) -> Option<MapPoint> {
+        Some(MapPoint { xy: *self.xy.get(i)?, normal: *self.normals.get(i)? })
+    }
+
+    /// Puts a point in place of point `i`.
+    fn set(&mut self, i: usize, xy: [f64; 2], normal: Option<[f64; 2]>, weight: f64) {
+        if i < self.len() {
+            self.xy[i] = xy;
+            self.normals[i] = normal;
+            self.weights[i] = weight;
+        }
+    }
 }
 
 /// How much heavier a point must be to take a full cell's lightest point's place.
@@ -357,9 +371,7 @@ impl VoxelMap {
                         let n = normal(source);
                         index.replace(key, i, xy, n, weight);
                         if let Some(cell) = self.cells.get_mut(&key) {
-                            cell.xy[i] = xy;
-                            cell.normals[i] = n;
-                            cell.weights[i] = weight;
+                            cell.set(i, xy, n, weight);
                         }
                     }
                     continue;
@@ -376,9 +388,7 @@ impl VoxelMap {
                 // A cell filled by this call (the index is built again) or a map without an
                 // index.
                 if weight >= REPLACE_RATIO * w {
-                    cell.xy[i] = xy;
-                    cell.normals[i] = normal(source);
-                    cell.weights[i] = weight;
+                    cell.set(i, xy, normal(source), weight);
                 }
             }
         }
@@ -412,8 +422,7 @@ impl VoxelMap {
             None => {
                 let (d2, (key, i)) = self
                     .search(query, max_distance_m, |key| (key, self.cells.get(&key).map_or(&[][..], |c| &c.xy[..])))?;
-                let cell = self.cells.get(&key)?;
-                Some((MapPoint { xy: *cell.xy.get(i)?, normal: *cell.normals.get(i)? }, d2))
+                Some((self.cells.get(&key)?.point(i)?, d2))
             }
         }
     }
