@@ -6,10 +6,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 scripts/install-deps.sh
-cargo build --locked -p swarm-tests --bins
-cargo build --locked -p swarm-sim --bin swarm-sim --bin swarm-eval
-cargo build --locked -p swarm-agent --bin swarm-agent
-cargo build --locked -p overhead-cam --bin overhead-cam
+# One cargo invocation for every binary: features are unified across the workspace, so each
+# dependency is built once, and ./scripts/test.sh reuses the build.
+cargo build --locked --workspace --bins
 
 echo
 echo "== The swarm demo (step 1d) and around it the pieces measured on their own: the simulator, the"

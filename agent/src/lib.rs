@@ -1,23 +1,20 @@
-//! The per-robot agent: omni-wheel kinematics, encoder handling, LiDAR odometry, EKF fusion,
-//! the RPLidar and Dynamixel drivers and the agent runtime.
+//! The per-robot agent, the estimator: its decision core as a sans-IO state machine ([`node`]:
+//! admission, spoof checks, the emergency stop, task routing), LiDAR odometry ([`lidar`]: scan
+//! to local map, the cylinder detector), the EKF that fuses wheels, LiDAR and the overhead
+//! camera ([`fusion`]), one robot's pipeline ([`localizer`]), its part in the swarm's task
+//! ([`task_loop`]), the drivers of the real robot's devices over serial ports ([`rplidar`],
+//! [`dynamixel`], [`serial`]) and the `swarm-agent` binary.
 //!
-//! Here so far: [`kinematics`], [`se2`], [`encoders`], [`control`] (the wheel speed loop),
-//! [`odometry`] (wheel odometry), [`lidar`] (LiDAR odometry and the cylinder detector),
-//! [`fusion`] (the EKF), [`localizer`] (one robot's pipeline), [`task_loop`] (its part in the
-//! swarm's task), the drivers of the real robot's devices ([`rplidar`], [`dynamixel`], over
-//! [`serial`] ports) and the `swarm-agent` binary.
+//! What a robot is (SE(2), kinematics, the servos' registers and wheel loop, the devices' wire
+//! codecs) comes from `swarm-robot`. The library must not import the simulator, the evaluation,
+//! zenoh or tokio; those belong to the binary.
 #![warn(missing_docs)]
 
-pub mod ax12w;
-pub mod control;
 pub mod dynamixel;
-pub mod encoders;
 pub mod fusion;
-pub mod kinematics;
 pub mod lidar;
 pub mod localizer;
-pub mod odometry;
+pub mod node;
 pub mod rplidar;
-pub mod se2;
 pub mod serial;
 pub mod task_loop;

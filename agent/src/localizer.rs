@@ -9,11 +9,11 @@ use nalgebra::Matrix3;
 use swarm_protocols::{GroundTruth, Pose2, Scan, Stamp, WheelReadings};
 
 use crate::fusion::{Estimate, Fusion, FusionConfig, Rejection};
-use crate::kinematics::{BodyTwist, Drive};
 use crate::lidar::odometry::MotionPrior;
 use crate::lidar::{Cloud, LidarError, LidarOdometry, LidarOdometryConfig, LidarStep};
-use crate::odometry::{OdometryStep, WheelOdometry, WheelOdometryConfig, WheelOdometryError};
-use crate::se2;
+use swarm_robot::kinematics::{BodyTwist, Drive};
+use swarm_robot::odometry::{OdometryStep, WheelOdometry, WheelOdometryConfig, WheelOdometryError};
+use swarm_robot::se2;
 
 /// Everything a localizer is tuned by.
 #[derive(Debug, Clone)]

@@ -17,8 +17,8 @@ use swarm_protocols::{
     Covariance2, MessageCounter, Pose2, Probe, RobotId, RobotPath, Stamp, SwarmMessage, WheelCommands, WheelReadings,
 };
 
-use crate::control::TwistDrive;
-use crate::kinematics::BodyTwist;
+use swarm_robot::control::TwistDrive;
+use swarm_robot::kinematics::BodyTwist;
 
 use crate::lidar::cylinders::{classify, detect, fit_circle, fuse, CylinderConfig, Identity};
 

@@ -14,9 +14,9 @@ use overhead_cam::effects::{Effects, SplitMix};
 use overhead_cam::eval::FIRST_ANCHOR_ID;
 use overhead_cam::image::GrayImage;
 use overhead_cam::pipeline::{FramePipeline, PipelineConfig, RobotMarker};
-use overhead_cam::planar::PlanarPose;
 use overhead_cam::render::Renderer;
 use overhead_cam::rig::{ArenaSpec, MarkerPrinter, RigSpec};
+use swarm_protocols::Pose2;
 
 const FRAMES: usize = 8;
 
@@ -35,8 +35,7 @@ fn frames(family: &FamilySpec) -> Vec<GrayImage> {
     let mut rng = SplitMix::new(7);
     (0..FRAMES)
         .map(|_| {
-            let placed: Vec<(RobotMarker, PlanarPose)> =
-                robots().into_iter().zip(arena.random_poses(4, &mut rng)).collect();
+            let placed: Vec<(RobotMarker, Pose2)> = robots().into_iter().zip(arena.random_poses(4, &mut rng)).collect();
             let scene = arena.scene(&detector, &mut printer, &placed).expect("scene");
             let mut image = renderer.render(&scene);
             Effects::OVERHEAD.apply(&mut image, rng.next_u64());

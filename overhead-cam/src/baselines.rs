@@ -6,10 +6,10 @@ use nalgebra::{Isometry3, Matrix3, Vector2, Vector3};
 use opencv::calib3d;
 use opencv::core::{Mat, Point2d, Point3d, Vector};
 use opencv::prelude::*;
+use swarm_protocols::Pose2;
 
 use crate::camera::CameraModel;
 use crate::cv::{camera_matrix, distortion, CvError};
-use crate::planar::PlanarPose;
 
 /// An affine map from pixels to floor metres fitted to the anchors' centres (no lens model, no
 /// height), as the seed team's overhead camera did.
@@ -47,12 +47,12 @@ impl LinearMap {
 
     /// A marker's pose from its canonical corners: the centre through the map, the heading
     /// along the marker's up (bottom edge to top edge).
-    pub fn marker_pose(&self, corners: &[Vector2<f64>; 4]) -> PlanarPose {
+    pub fn marker_pose(&self, corners: &[Vector2<f64>; 4]) -> Pose2 {
         let centre = self.apply(corners.iter().sum::<Vector2<f64>>() / 4.0);
         let top = self.apply((corners[0] + corners[1]) / 2.0);
         let bottom = self.apply((corners[2] + corners[3]) / 2.0);
         let up = top - bottom;
-        PlanarPose::new(centre.x, centre.y, up.y.atan2(up.x))
+        Pose2::new(centre.x, centre.y, up.y.atan2(up.x))
     }
 }
 
@@ -63,7 +63,7 @@ pub fn pnp_marker_pose(
     world_from_camera: &Isometry3<f64>,
     corners: &[Vector2<f64>; 4],
     size_m: f64,
-) -> Result<PlanarPose, CvError> {
+) -> Result<Pose2, CvError> {
     let h = size_m / 2.0;
     // OpenCV's IPPE_SQUARE order: top-left, top-right, bottom-right, bottom-left, with the
     // marker's x to the print's right and y to its top.
@@ -88,7 +88,7 @@ pub fn pnp_marker_pose(
     let centre_in_camera = Vector3::new(*tvec.at::<f64>(0)?, *tvec.at::<f64>(1)?, *tvec.at::<f64>(2)?);
     let centre = world_from_camera * nalgebra::Point3::from(centre_in_camera);
     let up = world_from_camera.rotation * up_in_camera;
-    Ok(PlanarPose::new(centre.x, centre.y, up.y.atan2(up.x)))
+    Ok(Pose2::new(centre.x, centre.y, up.y.atan2(up.x)))
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use serde::Serialize;
+use swarm_protocols::Pose2;
 
 use crate::baselines::{pnp_marker_pose, LinearMap};
 use crate::calibration::{calibrate_charuco, CalibrationError, CharucoBoard};
@@ -14,7 +15,7 @@ use crate::effects::{Effects, SplitMix};
 use crate::gate::GateConfig;
 use crate::image::GrayImage;
 use crate::pipeline::{FramePipeline, PipelineConfig, RobotMarker};
-use crate::planar::{wrap_angle, PlanarPose};
+use crate::planar::wrap_angle;
 use crate::registration::{register, RegistrationError};
 use crate::render::{Renderer, Scene};
 use crate::rig::{board_in_view, ArenaSpec, MarkerPrinter, RigSpec};
@@ -296,7 +297,7 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
     let known: Vec<u32> = robots.iter().map(|r| r.marker_id).chain(arena.anchors.iter().map(|a| a.id)).collect();
     for index in 0..config.frames {
         let poses = arena.random_poses(config.robots, &mut rng);
-        let placed: Vec<(RobotMarker, PlanarPose)> = robots.iter().copied().zip(poses.iter().copied()).collect();
+        let placed: Vec<(RobotMarker, Pose2)> = robots.iter().copied().zip(poses.iter().copied()).collect();
         expected += placed.len();
         let scene = arena.scene(&detector, &mut printer, &placed)?;
         let started = Instant::now();
@@ -304,7 +305,7 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
         render_times.push(started.elapsed().as_secs_f64() * 1e3);
         let started = Instant::now();
         let detections = pipeline.detector_mut().detect(&image)?;
-        let found: Vec<(u32, PlanarPose, Option<f64>)> = match config.method {
+        let found: Vec<(u32, Pose2, Option<f64>)> = match config.method {
             EvalMethod::Plane => pipeline
                 .observe(&detections, index as i64 * 33_000_000)
                 .iter()
@@ -394,16 +395,12 @@ pub struct TrackingReport {
 
 /// The robots' smooth drive for the tracking run: robot `i` circles its own quarter of the arena
 /// at `speed` m/s, turning as it goes.
-pub fn circling_pose(i: usize, t: f64, speed: f64) -> PlanarPose {
+pub fn circling_pose(i: usize, t: f64, speed: f64) -> Pose2 {
     let centres = [(-0.5, -0.3), (0.5, -0.3), (0.5, 0.3), (-0.5, 0.3)];
     let (cx, cy) = centres[i % 4];
     let radius = 0.18;
     let phase = speed / radius * t + i as f64;
-    PlanarPose::new(
-        cx + radius * phase.cos(),
-        cy + radius * phase.sin(),
-        wrap_angle(phase + std::f64::consts::FRAC_PI_2),
-    )
+    Pose2::new(cx + radius * phase.cos(), cy + radius * phase.sin(), wrap_angle(phase + std::f64::consts::FRAC_PI_2))
 }
 
 /// Runs the service core on a 30 frames/s sequence of robots driving smoothly, timing only the
@@ -433,7 +430,7 @@ pub fn evaluate_tracking(
     let mut expected = 0;
     for index in 0..config.frames {
         let t = index as f64 / 30.0;
-        let placed: Vec<(RobotMarker, PlanarPose)> =
+        let placed: Vec<(RobotMarker, Pose2)> =
             robots.iter().enumerate().map(|(i, r)| (*r, circling_pose(i, t, speed_m_s))).collect();
         expected += placed.len();
         let scene = arena.scene(&detector, &mut printer, &placed)?;

@@ -2,7 +2,9 @@
 //! than its top speed, or a turn faster than its top rate) is dropped and counted. A robot that
 //! was really carried elsewhere is accepted again once the new place has held steady.
 
-use crate::planar::{wrap_angle, PlanarPose};
+use swarm_protocols::Pose2;
+
+use crate::planar::wrap_angle;
 
 /// Limits of one robot's motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,9 +42,9 @@ pub enum Verdict {
 #[derive(Debug, Clone)]
 pub struct Gate {
     config: GateConfig,
-    last: Option<(i64, PlanarPose)>,
+    last: Option<(i64, Pose2)>,
     /// First and latest refused pose of a run of refusals that agree with each other.
-    refused_run: Option<(i64, i64, PlanarPose)>,
+    refused_run: Option<(i64, i64, Pose2)>,
 }
 
 impl Gate {
@@ -52,7 +54,7 @@ impl Gate {
     }
 
     /// Judges a pose measured at `stamp_ns`.
-    pub fn check(&mut self, stamp_ns: i64, pose: &PlanarPose) -> Verdict {
+    pub fn check(&mut self, stamp_ns: i64, pose: &Pose2) -> Verdict {
         let Some((last_stamp, last_pose)) = self.last else {
             self.last = Some((stamp_ns, *pose));
             return Verdict::Reacquire;
@@ -79,7 +81,7 @@ impl Gate {
         Verdict::Jump
     }
 
-    fn plausible(&self, from: &PlanarPose, to: &PlanarPose, dt: f64) -> bool {
+    fn plausible(&self, from: &Pose2, to: &Pose2, dt: f64) -> bool {
         let distance = ((to.x - from.x).powi(2) + (to.y - from.y).powi(2)).sqrt();
         let turn = wrap_angle(to.theta - from.theta).abs();
         // An infinite limit allows anything, even over no time (∞ · 0 would be NaN).
@@ -98,18 +100,18 @@ mod tests {
     #[test]
     fn steady_motion_passes_and_a_jump_is_dropped() {
         let mut gate = Gate::new(GateConfig::default());
-        assert_eq!(gate.check(0, &PlanarPose::new(0.0, 0.0, 0.0)), Verdict::Reacquire);
-        assert_eq!(gate.check(33 * MS, &PlanarPose::new(0.02, 0.0, 0.05)), Verdict::Accept);
-        assert_eq!(gate.check(66 * MS, &PlanarPose::new(0.5, 0.0, 0.05)), Verdict::Jump);
-        assert_eq!(gate.check(66 * MS, &PlanarPose::new(0.04, 0.0, 2.0)), Verdict::Jump, "a half-turn in 33 ms");
-        assert_eq!(gate.check(100 * MS, &PlanarPose::new(0.06, 0.0, 0.1)), Verdict::Accept);
+        assert_eq!(gate.check(0, &Pose2::new(0.0, 0.0, 0.0)), Verdict::Reacquire);
+        assert_eq!(gate.check(33 * MS, &Pose2::new(0.02, 0.0, 0.05)), Verdict::Accept);
+        assert_eq!(gate.check(66 * MS, &Pose2::new(0.5, 0.0, 0.05)), Verdict::Jump);
+        assert_eq!(gate.check(66 * MS, &Pose2::new(0.04, 0.0, 2.0)), Verdict::Jump, "a half-turn in 33 ms");
+        assert_eq!(gate.check(100 * MS, &Pose2::new(0.06, 0.0, 0.1)), Verdict::Accept);
     }
 
     #[test]
     fn a_carried_robot_is_reacquired_once_its_new_place_holds() {
         let mut gate = Gate::new(GateConfig::default());
-        gate.check(0, &PlanarPose::new(0.0, 0.0, 0.0));
-        let moved = PlanarPose::new(1.5, 0.5, 1.0);
+        gate.check(0, &Pose2::new(0.0, 0.0, 0.0));
+        let moved = Pose2::new(1.5, 0.5, 1.0);
         let mut verdicts = Vec::new();
         for i in 1..=40 {
             verdicts.push(gate.check(i * 33 * MS, &moved));
@@ -128,19 +130,19 @@ mod tests {
             max_turn_rad_s: f64::INFINITY,
             ..GateConfig::default()
         });
-        gate.check(5, &PlanarPose::new(0.0, 0.0, 0.0));
-        assert_eq!(gate.check(5, &PlanarPose::new(3.0, 1.0, 3.0)), Verdict::Accept, "same stamp, far away");
+        gate.check(5, &Pose2::new(0.0, 0.0, 0.0));
+        assert_eq!(gate.check(5, &Pose2::new(3.0, 1.0, 3.0)), Verdict::Accept, "same stamp, far away");
     }
 
     #[test]
     fn flickering_outliers_never_reacquire() {
         let mut gate = Gate::new(GateConfig::default());
-        gate.check(0, &PlanarPose::new(0.0, 0.0, 0.0));
+        gate.check(0, &Pose2::new(0.0, 0.0, 0.0));
         // The robot stands still and is seen every frame; between its frames, a reflection
         // shows up at alternating far places.
         for i in 1..=90 {
-            assert_eq!(gate.check(i * 33 * MS, &PlanarPose::new(0.0, 0.0, 0.0)), Verdict::Accept);
-            let outlier = PlanarPose::new(if i % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0);
+            assert_eq!(gate.check(i * 33 * MS, &Pose2::new(0.0, 0.0, 0.0)), Verdict::Accept);
+            let outlier = Pose2::new(if i % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0);
             assert_eq!(gate.check(i * 33 * MS + MS, &outlier), Verdict::Jump);
         }
     }

@@ -6,12 +6,13 @@ use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Matrix3};
 use serde::{Deserialize, Serialize};
+use swarm_protocols::Pose2;
 
 use crate::camera::CameraModel;
 use crate::detect::{DetectError, Detection, MarkerDetector};
 use crate::gate::{Gate, GateConfig, Verdict};
 use crate::image::{GrayImage, Window};
-use crate::planar::{fit_marker, robot_pose, MarkerGeometry, PlanarFit, PlanarPose};
+use crate::planar::{fit_marker, robot_pose, MarkerGeometry, PlanarFit};
 
 /// Which marker a robot carries and where (the `[[robots]]` tables of the config).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -39,7 +40,7 @@ pub struct Observation {
     /// Its marker.
     pub marker_id: u32,
     /// Its pose in the world.
-    pub pose: PlanarPose,
+    pub pose: Pose2,
     /// Covariance of (x, y, θ).
     pub covariance: Matrix3<f64>,
     /// The marker's fit.
@@ -191,7 +192,7 @@ impl FramePipeline {
                 continue;
             };
             let [x, y, theta] = robot.robot_from_marker;
-            let (pose, covariance) = robot_pose(&fit, &PlanarPose::new(x, y, theta));
+            let (pose, covariance) = robot_pose(&fit, &Pose2::new(x, y, theta));
             let verdict = self.gates.get_mut(&robot.robot_id).map_or(Verdict::Accept, |g| g.check(stamp_ns, &pose));
             if verdict == Verdict::Jump {
                 self.drops.gated += 1;

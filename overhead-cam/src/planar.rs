@@ -5,41 +5,10 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 
+use swarm_protocols::Pose2;
+use swarm_robot::se2;
+
 use crate::camera::{CameraModel, UndistortError};
-
-/// A planar pose in the world frame: x, y in metres, θ in radians.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlanarPose {
-    /// x, metres.
-    pub x: f64,
-    /// y, metres.
-    pub y: f64,
-    /// Heading, radians in (-π, π].
-    pub theta: f64,
-}
-
-impl PlanarPose {
-    /// The pose (x, y, θ).
-    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
-        PlanarPose { x, y, theta }
-    }
-
-    /// `self ∘ other`: `other` expressed in this pose's frame, brought to the parent frame.
-    pub fn compose(&self, other: &PlanarPose) -> PlanarPose {
-        let (s, c) = self.theta.sin_cos();
-        PlanarPose {
-            x: self.x + c * other.x - s * other.y,
-            y: self.y + s * other.x + c * other.y,
-            theta: wrap_angle(self.theta + other.theta),
-        }
-    }
-
-    /// The inverse transform.
-    pub fn inverse(&self) -> PlanarPose {
-        let (s, c) = self.theta.sin_cos();
-        PlanarPose { x: -(c * self.x + s * self.y), y: s * self.x - c * self.y, theta: wrap_angle(-self.theta) }
-    }
-}
 
 /// An angle brought into (-π, π] (the protocol crate's).
 pub use swarm_protocols::wrap_angle;
@@ -57,7 +26,7 @@ pub struct MarkerGeometry {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanarFit {
     /// The marker's pose in the world frame (x forward = the printed marker's up).
-    pub world_from_marker: PlanarPose,
+    pub world_from_marker: Pose2,
     /// Covariance of (x, y, θ).
     pub covariance: Matrix3<f64>,
     /// Root mean square distance of the four corners from the fitted square, metres.
@@ -155,7 +124,7 @@ pub fn fit_marker(
     let spread: f64 = model.iter().map(|m| m.norm_squared()).sum();
     let covariance = Matrix3::from_diagonal(&Vector3::new(var / 4.0, var / 4.0, var / spread));
     Ok(PlanarFit {
-        world_from_marker: PlanarPose::new(centroid.x, centroid.y, theta),
+        world_from_marker: Pose2::new(centroid.x, centroid.y, theta),
         covariance,
         rms_residual_m: (residual_sq / 4.0).sqrt(),
         corners_in_world: on_plane,
@@ -163,11 +132,11 @@ pub fn fit_marker(
 }
 
 /// The robot's pose and covariance from its marker's fit and where the marker sits on it.
-pub fn robot_pose(fit: &PlanarFit, robot_from_marker: &PlanarPose) -> (PlanarPose, Matrix3<f64>) {
-    let world_from_robot = fit.world_from_marker.compose(&robot_from_marker.inverse());
+pub fn robot_pose(fit: &PlanarFit, robot_from_marker: &Pose2) -> (Pose2, Matrix3<f64>) {
+    let world_from_robot = se2::compose(&fit.world_from_marker, &se2::inverse(robot_from_marker));
     // world_from_robot = world_from_marker ∘ marker_from_robot; its Jacobian with respect to
     // the marker pose moves the covariance through the lever arm.
-    let marker_from_robot = robot_from_marker.inverse();
+    let marker_from_robot = se2::inverse(robot_from_marker);
     let (s, c) = fit.world_from_marker.theta.sin_cos();
     let dx = -s * marker_from_robot.x - c * marker_from_robot.y;
     let dy = c * marker_from_robot.x - s * marker_from_robot.y;
@@ -194,11 +163,11 @@ mod tests {
     fn corners_of(
         camera: &CameraModel,
         world_from_camera: &Isometry3<f64>,
-        pose: &PlanarPose,
+        pose: &Pose2,
         marker: &MarkerGeometry,
     ) -> [Vector2<f64>; 4] {
         canonical_corners(marker.size_m).map(|m| {
-            let p = pose.compose(&PlanarPose::new(m.x, m.y, 0.0));
+            let p = se2::compose(pose, &Pose2::new(m.x, m.y, 0.0));
             camera
                 .project(&world_from_camera.inverse_transform_point(&Point3::new(p.x, p.y, marker.height_m)))
                 .expect("visible")
@@ -209,8 +178,7 @@ mod tests {
     fn exact_corners_give_the_exact_pose() {
         let (camera, world_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
-        for pose in [PlanarPose::new(0.8, 0.5, 2.0), PlanarPose::new(-0.9, -0.6, -3.0), PlanarPose::new(0.0, 0.0, 0.0)]
-        {
+        for pose in [Pose2::new(0.8, 0.5, 2.0), Pose2::new(-0.9, -0.6, -3.0), Pose2::new(0.0, 0.0, 0.0)] {
             let corners = corners_of(&camera, &world_from_camera, &pose, &marker);
             let fit = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
             let got = fit.world_from_marker;
@@ -226,7 +194,7 @@ mod tests {
     fn ignoring_the_height_costs_centimetres_off_axis() {
         let (camera, world_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
-        let pose = PlanarPose::new(0.9, 0.55, 0.3);
+        let pose = Pose2::new(0.9, 0.55, 0.3);
         let corners = corners_of(&camera, &world_from_camera, &pose, &marker);
         let flat = fit_marker(&camera, &world_from_camera, &corners, &MarkerGeometry { height_m: 0.0, ..marker }, 0.1)
             .expect("fits");
@@ -238,7 +206,7 @@ mod tests {
     fn noisy_corners_raise_the_covariance() {
         let (camera, world_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
-        let pose = PlanarPose::new(0.2, 0.1, 1.0);
+        let pose = Pose2::new(0.2, 0.1, 1.0);
         let mut corners = corners_of(&camera, &world_from_camera, &pose, &marker);
         let clean = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
         corners[0].x += 3.0;
@@ -252,9 +220,10 @@ mod tests {
     fn a_marker_off_the_robot_centre_moves_the_robot_pose() {
         let (camera, world_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
-        let world_from_robot = PlanarPose::new(0.3, -0.2, 0.7);
-        let robot_from_marker = PlanarPose::new(0.02, -0.01, std::f64::consts::FRAC_PI_2);
-        let corners = corners_of(&camera, &world_from_camera, &world_from_robot.compose(&robot_from_marker), &marker);
+        let world_from_robot = Pose2::new(0.3, -0.2, 0.7);
+        let robot_from_marker = Pose2::new(0.02, -0.01, std::f64::consts::FRAC_PI_2);
+        let corners =
+            corners_of(&camera, &world_from_camera, &se2::compose(&world_from_robot, &robot_from_marker), &marker);
         let fit = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
         let (got, covariance) = robot_pose(&fit, &robot_from_marker);
         assert!((got.x - world_from_robot.x).abs() < 1e-9 && (got.y - world_from_robot.y).abs() < 1e-9);

@@ -7,10 +7,12 @@ use opencv::calib3d;
 use opencv::core::{Mat, Point2d, Point3d, TermCriteria, Vector};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
+use swarm_protocols::Pose2;
+use swarm_robot::se2;
 
 use crate::camera::CameraModel;
 use crate::cv::{camera_matrix, distortion, CvError};
-use crate::planar::{canonical_corners, PlanarPose};
+use crate::planar::canonical_corners;
 
 /// An anchor marker at a surveyed place (the `[[anchors]]` tables of the config).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -30,9 +32,9 @@ pub struct Anchor {
 impl Anchor {
     /// Its four corners in the world, canonical order.
     pub fn corners_in_world(&self) -> [Point3<f64>; 4] {
-        let pose = PlanarPose::new(self.pose[0], self.pose[1], self.pose[2]);
+        let pose = Pose2::new(self.pose[0], self.pose[1], self.pose[2]);
         canonical_corners(self.size_m).map(|m| {
-            let p = pose.compose(&PlanarPose::new(m.x, m.y, 0.0));
+            let p = se2::compose(&pose, &Pose2::new(m.x, m.y, 0.0));
             Point3::new(p.x, p.y, self.height_m)
         })
     }

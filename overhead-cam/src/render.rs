@@ -6,10 +6,11 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use swarm_protocols::Pose2;
+use swarm_robot::se2;
 
 use crate::camera::CameraModel;
 use crate::image::{GrayImage, Window};
-use crate::planar::PlanarPose;
 
 /// A grey texture mapped onto a rectangle, sampled nearest-neighbour (markers and boards have
 /// sharp cell edges; the renderer's supersampling smooths them).
@@ -63,13 +64,13 @@ pub struct MarkerPrint {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotBody {
     /// World pose of the robot's centre.
-    pub pose: PlanarPose,
+    pub pose: Pose2,
     /// Body radius, metres.
     pub radius_m: f64,
     /// Height of the top plate (the marker's height), metres.
     pub height_m: f64,
     /// The marker, its pose on the top plate (x = the printed marker's up).
-    pub marker: Option<(MarkerPrint, PlanarPose)>,
+    pub marker: Option<(MarkerPrint, Pose2)>,
 }
 
 /// A textured rectangle anywhere in space: texture column u runs along the plane's x from 0 to
@@ -96,7 +97,7 @@ pub struct Scene {
     /// Upright cylinders without markers (x, y, radius, height).
     pub cylinders: Vec<[f64; 4]>,
     /// Markers on the floor (z = 0): print and world pose.
-    pub floor_markers: Vec<(MarkerPrint, PlanarPose)>,
+    pub floor_markers: Vec<(MarkerPrint, Pose2)>,
     /// Free textured planes (calibration boards).
     pub planes: Vec<TexturedPlane>,
 }
@@ -287,7 +288,7 @@ fn shade_ray(scene: &Scene, origin: &Point3<f64>, direction: &Vector3<f64>) -> f
                     .marker
                     .as_ref()
                     .and_then(|(print, robot_from_marker)| {
-                        let world_from_marker = robot.pose.compose(robot_from_marker);
+                        let world_from_marker = se2::compose(&robot.pose, robot_from_marker);
                         sample_print(print, &world_from_marker, p.x, p.y)
                     })
                     .unwrap_or(ROBOT_TOP)
@@ -343,13 +344,13 @@ fn floor_shade(scene: &Scene, x: f64, y: f64) -> f64 {
 
 /// The print's grey level at world (x, y) when the point falls on it. Texture columns run along
 /// the marker's −y (the printed image's right), rows along its −x (downwards in the print).
-fn sample_print(print: &MarkerPrint, world_from_marker: &PlanarPose, x: f64, y: f64) -> Option<f64> {
+fn sample_print(print: &MarkerPrint, world_from_marker: &Pose2, x: f64, y: f64) -> Option<f64> {
     // Far from the print's centre (beyond its half-diagonal): no trigonometry needed.
     let reach = print.printed_size_m * std::f64::consts::FRAC_1_SQRT_2;
     if (x - world_from_marker.x).powi(2) + (y - world_from_marker.y).powi(2) > reach * reach {
         return None;
     }
-    let local = world_from_marker.inverse().compose(&PlanarPose::new(x, y, 0.0));
+    let local = se2::compose(&se2::inverse(world_from_marker), &Pose2::new(x, y, 0.0));
     let half = print.printed_size_m / 2.0;
     let u = (half - local.y) / print.printed_size_m;
     let v = (half - local.x) / print.printed_size_m;
@@ -406,7 +407,7 @@ mod tests {
     #[test]
     fn a_robot_top_appears_where_the_camera_projects_it() {
         let renderer = down_camera();
-        let robot = RobotBody { pose: PlanarPose::new(0.4, 0.0, 0.0), radius_m: 0.1, height_m: 0.2, marker: None };
+        let robot = RobotBody { pose: Pose2::new(0.4, 0.0, 0.0), radius_m: 0.1, height_m: 0.2, marker: None };
         let image = renderer.render(&Scene { robots: vec![robot], ..Scene::default() });
         // The top's centre at (0.4, 0, 0.2) is 1.8 m from the camera: 250 · 0.4 / 1.8 px right.
         let u = (159.5f64 + 250.0 * 0.4 / 1.8).round() as usize;
@@ -417,7 +418,7 @@ mod tests {
     #[test]
     fn edges_are_antialiased() {
         let renderer = down_camera();
-        let robot = RobotBody { pose: PlanarPose::new(0.0, 0.0, 0.0), radius_m: 0.3, height_m: 0.0001, marker: None };
+        let robot = RobotBody { pose: Pose2::new(0.0, 0.0, 0.0), radius_m: 0.3, height_m: 0.0001, marker: None };
         let image = renderer.render(&Scene { robots: vec![robot], ..Scene::default() });
         let row: Vec<u8> = (0..320).map(|u| image.get(u, 120)).collect();
         let between = row.iter().filter(|&&g| f64::from(g) > ROBOT_TOP + 2.0 && f64::from(g) < FLOOR - 2.0).count();
@@ -430,7 +431,7 @@ mod tests {
         // from above, its top-left is the marker frame's (+x, +y) quadrant.
         let cells = [true, false, false, false];
         let print = MarkerPrint { texture: Arc::new(Texture::from_cells(&cells, 2, 0)), printed_size_m: 0.2 };
-        let pose = PlanarPose::new(0.0, 0.0, 0.0);
+        let pose = Pose2::new(0.0, 0.0, 0.0);
         assert_eq!(sample_print(&print, &pose, 0.05, 0.05), Some(255.0));
         assert_eq!(sample_print(&print, &pose, 0.05, -0.05), Some(0.0));
         assert_eq!(sample_print(&print, &pose, -0.05, 0.05), Some(0.0));

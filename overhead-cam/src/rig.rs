@@ -6,12 +6,12 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use swarm_protocols::Pose2;
 
 use crate::camera::CameraModel;
 use crate::detect::{DetectError, MarkerDetector};
 use crate::effects::SplitMix;
 use crate::pipeline::RobotMarker;
-use crate::planar::PlanarPose;
 use crate::registration::Anchor;
 use crate::render::{MarkerPrint, RobotBody, Scene, Texture, TexturedPlane};
 
@@ -139,12 +139,12 @@ impl ArenaSpec {
         &self,
         detector: &MarkerDetector,
         printer: &mut MarkerPrinter,
-        robots: &[(RobotMarker, PlanarPose)],
+        robots: &[(RobotMarker, Pose2)],
     ) -> Result<Scene, DetectError> {
         let mut scene = Scene { arena: Some(self.bounds), ..Scene::default() };
         for anchor in &self.anchors {
             let print = printer.print(detector, anchor.id, anchor.size_m)?;
-            scene.floor_markers.push((print, PlanarPose::new(anchor.pose[0], anchor.pose[1], anchor.pose[2])));
+            scene.floor_markers.push((print, Pose2::new(anchor.pose[0], anchor.pose[1], anchor.pose[2])));
         }
         for (marker, pose) in robots {
             let print = printer.print(detector, marker.marker_id, marker.size_m)?;
@@ -153,21 +153,21 @@ impl ArenaSpec {
                 pose: *pose,
                 radius_m: self.robot_radius_m,
                 height_m: marker.height_m,
-                marker: Some((print, PlanarPose::new(x, y, theta))),
+                marker: Some((print, Pose2::new(x, y, theta))),
             });
         }
         Ok(scene)
     }
 
     /// Random robot poses: inside the arena, clear of the walls, the anchors and each other.
-    pub fn random_poses(&self, count: usize, rng: &mut SplitMix) -> Vec<PlanarPose> {
+    pub fn random_poses(&self, count: usize, rng: &mut SplitMix) -> Vec<Pose2> {
         let r = self.robot_radius_m;
         let [x0, y0, x1, y1] = self.bounds;
-        let mut poses: Vec<PlanarPose> = Vec::with_capacity(count);
+        let mut poses: Vec<Pose2> = Vec::with_capacity(count);
         let mut attempts = 0;
         while poses.len() < count && attempts < 10_000 {
             attempts += 1;
-            let pose = PlanarPose::new(
+            let pose = Pose2::new(
                 rng.range(x0 + r + 0.01, x1 - r - 0.01),
                 rng.range(y0 + r + 0.01, y1 - r - 0.01),
                 rng.range(-std::f64::consts::PI, std::f64::consts::PI),

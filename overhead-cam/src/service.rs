@@ -4,7 +4,7 @@
 //! it returns.
 
 use serde::Serialize;
-use swarm_protocols::{Covariance3, GroundTruth, Pose2, RobotId, Stamp};
+use swarm_protocols::{Covariance3, GroundTruth, RobotId, Stamp};
 
 use crate::detect::DetectError;
 use crate::image::GrayImage;
@@ -98,7 +98,7 @@ impl GroundTruthService {
                 incarnation: self.incarnation,
                 message_id: self.next_message_id,
                 stamp_ns: stamp,
-                pose: Pose2::new(o.pose.x, o.pose.y, o.pose.theta),
+                pose: o.pose,
                 covariance,
             });
             self.next_message_id += 1;

@@ -100,9 +100,9 @@ impl SimCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planar::PlanarPose;
     use crate::render::RobotBody;
     use crate::rig::RigSpec;
+    use swarm_protocols::Pose2;
 
     #[test]
     fn incremental_frames_match_a_full_render() {
@@ -111,14 +111,9 @@ mod tests {
         let static_scene = Scene { arena: Some([-1.05, -0.7, 1.05, 0.7]), ..Scene::default() };
         let mut camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, effects, 1);
         let mut scene = static_scene.clone();
+        scene.robots.push(RobotBody { pose: Pose2::new(0.3, 0.2, 0.5), radius_m: 0.1, height_m: 0.16, marker: None });
         scene.robots.push(RobotBody {
-            pose: PlanarPose::new(0.3, 0.2, 0.5),
-            radius_m: 0.1,
-            height_m: 0.16,
-            marker: None,
-        });
-        scene.robots.push(RobotBody {
-            pose: PlanarPose::new(-1.0, -0.65, 0.0),
+            pose: Pose2::new(-1.0, -0.65, 0.0),
             radius_m: 0.1,
             height_m: 0.16,
             marker: None,

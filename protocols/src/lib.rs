@@ -24,6 +24,7 @@
 //! ```
 #![warn(missing_docs)]
 
+#[cfg(feature = "bus")]
 pub mod bus;
 mod codec;
 pub mod error;
@@ -37,6 +38,7 @@ pub mod sequence;
 pub mod types;
 mod wire;
 
+#[cfg(feature = "bus")]
 pub use bus::{Bus, BusError, Liveliness, LivelinessWatcher, Sample, Subscriber};
 pub use codec::{PROTOCOL_VERSION, SIM_PAYLOAD_LIMIT_BYTES, SWARM_PAYLOAD_LIMIT_BYTES};
 pub use error::{DecodeError, DecodeErrorKind, EncodeError, KeyError};

@@ -2,8 +2,8 @@
 //! 0..=1023 over 0..300° with read noise, nothing valid in the 300–360° blind zone, and a
 //! present-speed register in 0.111 rpm units that saturates at 1023.
 
-use swarm_agent::ax12w::{position_ticks, signed_word, AX12_POSITION_MAX, RANGE_DEG, SPEED_UNIT_RAD_S};
 use swarm_protocols::{Stamp, WheelReading};
+use swarm_robot::ax12w::{position_ticks, signed_word, AX12_POSITION_MAX, RANGE_DEG, SPEED_UNIT_RAD_S};
 
 use crate::rng::SimRng;
 

@@ -67,7 +67,7 @@ pub enum SimError {
     },
     /// The robot geometry is not a drive.
     #[error("robot geometry: {0}")]
-    Geometry(#[from] swarm_agent::kinematics::KinematicsError),
+    Geometry(#[from] swarm_robot::kinematics::KinematicsError),
     /// A command for a robot the world does not have.
     #[error("no robot {0} in this world")]
     UnknownRobot(RobotId),
@@ -390,7 +390,7 @@ fn interpolate(poses: &[Pose2], index: f64) -> Pose2 {
     if i + 1 >= poses.len() {
         return last;
     }
-    swarm_agent::se2::interpolate(&poses[i], &poses[i + 1], index - i as f64)
+    swarm_robot::se2::interpolate(&poses[i], &poses[i + 1], index - i as f64)
 }
 
 #[cfg(test)]
@@ -401,7 +401,7 @@ mod tests {
         let world = World::default_arena().expect("valid");
         let config = SimConfig { seed, command_timeout_ns: None, ..SimConfig::default() };
         let mut sim = Sim::new(world, config).expect("valid config");
-        let word = swarm_agent::control::wheel_speed::moving_speed_word(0.2);
+        let word = swarm_robot::control::wheel_speed::moving_speed_word(0.2);
         sim.command(&WheelCommands {
             robot_id: RobotId(1),
             incarnation: 1,
@@ -453,7 +453,7 @@ mod tests {
     #[test]
     fn the_watchdog_stops_a_robot_whose_commands_stop() {
         let mut sim = Sim::new(World::default_arena().expect("valid"), SimConfig::default()).expect("valid");
-        let word = swarm_agent::control::wheel_speed::moving_speed_word(0.2);
+        let word = swarm_robot::control::wheel_speed::moving_speed_word(0.2);
         let command = |at_ms: u64| WheelCommands {
             robot_id: RobotId(1),
             incarnation: 1,

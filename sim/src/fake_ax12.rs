@@ -6,8 +6,9 @@
 //! (Action without a RegWrite is one by the manual). The serial tests put it behind a pseudo-terminal; the simulator's motor model
 //! writes its present position, speed and load.
 
-use swarm_agent::dynamixel::ax12::address;
-use swarm_agent::dynamixel::packet::{checksum, instruction_of, ErrorBits, Frame, Instruction, BROADCAST_ID};
+use swarm_robot::ax12w::address;
+
+use crate::dynamixel_wire::{error_bit, instruction, status_packet, InstructionPacket, BROADCAST_ID};
 
 /// The AX-12W's model number.
 pub const MODEL_NUMBER: u16 = 0x012C;
@@ -87,17 +88,14 @@ impl FakeAx12 {
     }
 
     fn status(&mut self, error: u8, params: &[u8]) -> Vec<u8> {
-        let mut packet = vec![0xFF, 0xFF, self.id, params.len() as u8 + 2, error | self.forced_error];
-        packet.extend_from_slice(params);
-        packet.push(checksum(&packet[2..]));
         self.answered += 1;
-        packet
+        status_packet(self.id, error | self.forced_error, params)
     }
 
-    /// Its answer to a frame off the bus, if it gives one.
-    pub fn answer(&mut self, frame: &Frame) -> Option<Vec<u8>> {
+    /// Its answer to a packet off the bus, if it gives one.
+    pub fn answer(&mut self, frame: &InstructionPacket) -> Option<Vec<u8>> {
         let broadcast = frame.id == BROADCAST_ID;
-        if broadcast && frame.checksum_ok && instruction_of(frame.code) == Some(Instruction::SyncWrite) {
+        if broadcast && frame.checksum_ok && frame.instruction == instruction::SYNC_WRITE {
             self.sync_write(&frame.params);
             return None;
         }
@@ -105,26 +103,26 @@ impl FakeAx12 {
             return None;
         }
         if !frame.checksum_ok {
-            return (!broadcast).then(|| self.status(ErrorBits::CHECKSUM, &[]));
+            return (!broadcast).then(|| self.status(error_bit::CHECKSUM, &[]));
         }
         let len = self.table.len();
-        let (error, data): (u8, Vec<u8>) = match instruction_of(frame.code) {
-            Some(Instruction::Ping) => (0, Vec::new()),
-            Some(Instruction::Read) => match frame.params[..] {
+        let (error, data): (u8, Vec<u8>) = match frame.instruction {
+            instruction::PING => (0, Vec::new()),
+            instruction::READ => match frame.params[..] {
                 [at, count] if usize::from(at) + usize::from(count) <= len => {
                     (0, self.table[usize::from(at)..usize::from(at) + usize::from(count)].to_vec())
                 }
-                _ => (ErrorBits::RANGE, Vec::new()),
+                _ => (error_bit::RANGE, Vec::new()),
             },
-            Some(Instruction::Write) => match frame.params.split_first() {
+            instruction::WRITE => match frame.params.split_first() {
                 // The id, model and firmware bytes and the present values are read-only here.
                 Some((&at, data)) if usize::from(at) >= 4 && usize::from(at) + data.len() <= 0x24 => {
                     self.table[usize::from(at)..usize::from(at) + data.len()].copy_from_slice(data);
                     (0, Vec::new())
                 }
-                _ => (ErrorBits::RANGE, Vec::new()),
+                _ => (error_bit::RANGE, Vec::new()),
             },
-            _ => (ErrorBits::INSTRUCTION, Vec::new()),
+            _ => (error_bit::INSTRUCTION, Vec::new()),
         };
         // A broadcast is obeyed but never answered.
         (!broadcast).then(|| self.status(error, &data))
@@ -134,12 +132,14 @@ impl FakeAx12 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_agent::dynamixel::ax12::{decode_present, moving_speed, ping, read_present, wheel_mode};
-    use swarm_agent::dynamixel::packet::{instruction, FrameDecoder, StatusDecoder};
+    use swarm_robot::dynamixel::ax12::{decode_present, moving_speed, ping, read_present, wheel_mode};
+    use swarm_robot::dynamixel::packet::{instruction, ErrorBits, Instruction, StatusDecoder};
 
-    /// The servo's answer to `request`, decoded.
-    fn exchange(servo: &mut FakeAx12, request: &[u8]) -> Vec<swarm_agent::dynamixel::packet::Status> {
-        let frames = FrameDecoder::new().push(request);
+    use crate::dynamixel_wire::PacketSplitter;
+
+    /// The servo's answer to `request` (the driver's encoding of it), decoded by the driver.
+    fn exchange(servo: &mut FakeAx12, request: &[u8]) -> Vec<swarm_robot::dynamixel::packet::Status> {
+        let frames = PacketSplitter::new().push(request);
         let answers: Vec<u8> = frames.iter().filter_map(|f| servo.answer(f)).flatten().collect();
         StatusDecoder::new().push(&answers)
     }
@@ -148,7 +148,7 @@ mod tests {
     fn it_answers_as_the_manual_says() {
         let mut servo = FakeAx12::new(1);
         // The manual's ping answer: FF FF 01 02 00 FC.
-        let frames = FrameDecoder::new().push(&ping(1).expect("valid"));
+        let frames = PacketSplitter::new().push(&ping(1).expect("valid"));
         assert_eq!(servo.answer(&frames[0]), Some(vec![0xFF, 0xFF, 0x01, 0x02, 0x00, 0xFC]));
         assert!(exchange(&mut servo, &ping(2).expect("valid")).is_empty(), "another id: silence");
         assert!(!servo.wheel_mode());

@@ -3,8 +3,97 @@
 //! motor speed, starts streaming dense capsules on EXPRESS_SCAN and stops on STOP (a request with a bad checksum is ignored, as the device does), and turns a
 //! synthesised turn of measurements into the capsules the device sends. The serial tests put it
 //! behind a pseudo-terminal and corrupt or drop bytes on the way.
+//!
+//! Its bytes come from the S3's protocol tables (SLAMTEC's "RPLIDAR S-series interface protocol"
+//! and the A-series protocol for the legacy express capsule) written out here, not from the
+//! agent's driver: the golden byte strings of the tests are checked by the driver's tests too.
 
-use swarm_agent::rplidar::protocol::{answer, Command, DenseCapsule, ExpressCapsule, DENSE_CABINS, EXPRESS_SAMPLES};
+/// Request bytes (after the 0xA5 start byte).
+pub mod command {
+    /// STOP: leave the scan state.
+    pub const STOP: u8 = 0x25;
+    /// RESET: restart the core.
+    pub const RESET: u8 = 0x40;
+    /// GET_INFO: model, firmware, hardware, serial number.
+    pub const GET_INFO: u8 = 0x50;
+    /// GET_HEALTH: status and error code.
+    pub const GET_HEALTH: u8 = 0x52;
+    /// GET_SAMPLERATE: microseconds per sample, standard and express.
+    pub const GET_SAMPLERATE: u8 = 0x59;
+    /// EXPRESS_SCAN: payload mode and four reserved bytes.
+    pub const EXPRESS_SCAN: u8 = 0x82;
+    /// GET_LIDAR_CONF: payload entry (u32) and its argument.
+    pub const GET_LIDAR_CONF: u8 = 0x84;
+    /// MOTOR_SPEED_CTRL: payload rpm (u16).
+    pub const MOTOR_SPEED: u8 = 0xA8;
+}
+
+/// Answer types (a descriptor's last byte).
+pub mod answer {
+    /// GET_INFO's.
+    pub const DEVICE_INFO: u8 = 0x04;
+    /// GET_HEALTH's.
+    pub const DEVICE_HEALTH: u8 = 0x06;
+    /// GET_SAMPLERATE's.
+    pub const SAMPLE_RATE: u8 = 0x15;
+    /// GET_LIDAR_CONF's.
+    pub const LIDAR_CONF: u8 = 0x20;
+    /// Standard scan nodes.
+    pub const MEASUREMENT: u8 = 0x81;
+    /// Legacy express capsules.
+    pub const CAPSULED: u8 = 0x82;
+    /// Dense capsules.
+    pub const DENSE_CAPSULED: u8 = 0x85;
+}
+
+/// Bytes of a capsule, dense or express.
+pub const CAPSULE_BYTES: usize = 84;
+/// Distances of a dense capsule.
+pub const DENSE_DISTANCES: usize = 40;
+/// Samples of a legacy express capsule (16 cabins of two).
+pub const EXPRESS_SAMPLES: usize = 32;
+
+/// A capsule's start angle word: the angle in 1/64 degree (`q6`, 15 bits) with the new-scan
+/// flag in bit 15.
+fn start_word(start_deg: f64, new_scan: bool) -> [u8; 2] {
+    let q6 = (start_deg.rem_euclid(360.0) * 64.0).round() as u32 % (360 * 64);
+    (q6 as u16 | (u16::from(new_scan) << 15)).to_le_bytes()
+}
+
+/// Writes the two sync nibbles (0xA, 0x5) and the checksum (XOR of bytes 2..84, low nibble in
+/// byte 0, high nibble in byte 1).
+fn seal_capsule(capsule: &mut [u8; CAPSULE_BYTES]) {
+    let xor = capsule[2..].iter().fold(0u8, |acc, b| acc ^ b);
+    capsule[0] = 0xA0 | (xor & 0x0F);
+    capsule[1] = 0x50 | (xor >> 4);
+}
+
+/// A dense capsule: the start angle, then 40 distances in millimetres (u16).
+pub fn dense_capsule(start_deg: f64, new_scan: bool, distances_mm: &[u16; DENSE_DISTANCES]) -> [u8; CAPSULE_BYTES] {
+    let mut capsule = [0u8; CAPSULE_BYTES];
+    capsule[2..4].copy_from_slice(&start_word(start_deg, new_scan));
+    for (slot, d) in capsule[4..].chunks_exact_mut(2).zip(distances_mm) {
+        slot.copy_from_slice(&d.to_le_bytes());
+    }
+    seal_capsule(&mut capsule);
+    capsule
+}
+
+/// A legacy express capsule with no angle compensation: the start angle, then 16 cabins of two
+/// distance words (millimetres × 4, whose two low bits hold dθ's high bits: zero here) and a
+/// byte of both dθ's low nibbles (zero).
+pub fn express_capsule(start_deg: f64, new_scan: bool, distances_mm: &[u16; EXPRESS_SAMPLES]) -> [u8; CAPSULE_BYTES] {
+    let mut capsule = [0u8; CAPSULE_BYTES];
+    capsule[2..4].copy_from_slice(&start_word(start_deg, new_scan));
+    for (cabin, pair) in capsule[4..].chunks_exact_mut(5).zip(distances_mm.chunks_exact(2)) {
+        let quarter_mm = |d: u16| (u32::from(d.min(16_383)) * 4) as u16;
+        cabin[0..2].copy_from_slice(&quarter_mm(pair[0]).to_le_bytes());
+        cabin[2..4].copy_from_slice(&quarter_mm(pair[1]).to_le_bytes());
+        cabin[4] = 0;
+    }
+    seal_capsule(&mut capsule);
+    capsule
+}
 
 /// The fake's identity and state.
 #[derive(Debug, Clone)]
@@ -120,21 +209,21 @@ impl FakeRplidar {
             }
             self.handled += 1;
             match cmd {
-                c if c == Command::GetInfo as u8 => {
+                command::GET_INFO => {
                     out.extend(descriptor(20, false, answer::DEVICE_INFO));
                     out.extend_from_slice(&self.info);
                 }
-                c if c == Command::GetHealth as u8 => {
+                command::GET_HEALTH => {
                     out.extend(descriptor(3, false, answer::DEVICE_HEALTH));
                     out.push(self.health.0);
                     out.extend_from_slice(&self.health.1.to_le_bytes());
                 }
-                c if c == Command::GetSampleRate as u8 => {
+                command::GET_SAMPLERATE => {
                     out.extend(descriptor(4, false, answer::SAMPLE_RATE));
                     out.extend_from_slice(&self.sample_rate_us.0.to_le_bytes());
                     out.extend_from_slice(&self.sample_rate_us.1.to_le_bytes());
                 }
-                c if c == Command::GetLidarConf as u8 => {
+                command::GET_LIDAR_CONF => {
                     let Some(data) = self.conf_answer(&request) else {
                         self.handled -= 1;
                         continue;
@@ -142,18 +231,18 @@ impl FakeRplidar {
                     out.extend(descriptor(data.len() as u32, false, answer::LIDAR_CONF));
                     out.extend(data);
                 }
-                c if c == Command::MotorSpeed as u8 => {
+                command::MOTOR_SPEED => {
                     if let Some(b) = request.get(3..5) {
                         self.motor_rpm = u16::from_le_bytes([b[0], b[1]]);
                     }
                 }
-                c if c == Command::ExpressScan as u8 => {
+                command::EXPRESS_SCAN => {
                     self.scan_mode = request.get(3).copied();
                     let kind = if self.legacy_express { answer::CAPSULED } else { answer::DENSE_CAPSULED };
                     out.extend(descriptor(84, true, kind));
                     self.scanning = true;
                 }
-                c if c == Command::Stop as u8 || c == Command::Reset as u8 => self.scanning = false,
+                command::STOP | command::RESET => self.scanning = false,
                 _ => self.handled -= 1,
             }
         }
@@ -165,32 +254,18 @@ impl FakeRplidar {
     /// them; the first capsule carries the new-scan flag).
     pub fn turn(&self, start_deg: f64, distances_mm: &[u16]) -> Vec<u8> {
         let n = distances_mm.len();
-        if self.legacy_express {
-            let mut out = Vec::with_capacity(n / EXPRESS_SAMPLES * 84);
-            for (k, chunk) in distances_mm.chunks_exact(EXPRESS_SAMPLES).enumerate() {
-                let mut samples = [(0.0, 0.0); EXPRESS_SAMPLES];
-                for (s, &d) in samples.iter_mut().zip(chunk) {
-                    *s = (f64::from(d), 0.0);
-                }
-                let capsule = ExpressCapsule {
-                    start_angle_deg: (start_deg + 360.0 * (k * EXPRESS_SAMPLES) as f64 / n as f64).rem_euclid(360.0),
-                    start: k == 0,
-                    samples,
-                };
-                out.extend_from_slice(&capsule.encode());
-            }
-            return out;
-        }
-        let mut out = Vec::with_capacity(n / DENSE_CABINS * 84);
-        for (k, chunk) in distances_mm.chunks_exact(DENSE_CABINS).enumerate() {
-            let mut distances = [0u16; DENSE_CABINS];
-            distances.copy_from_slice(chunk);
-            let capsule = DenseCapsule {
-                start_angle_deg: (start_deg + 360.0 * (k * DENSE_CABINS) as f64 / n as f64).rem_euclid(360.0),
-                start: k == 0,
-                distances_mm: distances,
+        let per_capsule = if self.legacy_express { EXPRESS_SAMPLES } else { DENSE_DISTANCES };
+        let mut out = Vec::with_capacity(n / per_capsule * CAPSULE_BYTES);
+        for (k, chunk) in distances_mm.chunks_exact(per_capsule).enumerate() {
+            let at_deg = (start_deg + 360.0 * (k * per_capsule) as f64 / n as f64).rem_euclid(360.0);
+            let capsule = if self.legacy_express {
+                chunk.try_into().map(|c| express_capsule(at_deg, k == 0, c))
+            } else {
+                chunk.try_into().map(|c| dense_capsule(at_deg, k == 0, c))
             };
-            out.extend_from_slice(&capsule.encode());
+            if let Ok(capsule) = capsule {
+                out.extend_from_slice(&capsule);
+            }
         }
         out
     }
@@ -199,7 +274,22 @@ impl FakeRplidar {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_agent::rplidar::protocol::{request, CapsuleStream, Descriptor, DeviceInfo, Health, SampleRate};
+    use swarm_robot::rplidar::{request, CapsuleStream, Command, Descriptor, DeviceInfo, Health, SampleRate};
+
+    include!("../../robot/golden/rplidar.rs");
+
+    #[test]
+    fn capsules_and_answers_match_the_golden_bytes() {
+        let dense: [u16; DENSE_DISTANCES] = std::array::from_fn(|i| 250 + 100 * i as u16);
+        assert_eq!(dense_capsule(90.0, true, &dense).to_vec(), hex(DENSE_90));
+        let express: [u16; EXPRESS_SAMPLES] = std::array::from_fn(|i| 1000 + 37 * i as u16);
+        assert_eq!(express_capsule(123.5, false, &express).to_vec(), hex(EXPRESS_123_5));
+        let mut lidar = FakeRplidar::default();
+        assert_eq!(lidar.on_bytes(&[0xA5, command::GET_HEALTH]), HEALTH_GOOD);
+        let streaming = lidar.on_bytes(&EXPRESS_SCAN_MODE_0);
+        assert_eq!(streaming, [0xA5, 0x5A, 0x54, 0x00, 0x00, 0x40, answer::DENSE_CAPSULED]);
+        assert!(lidar.scanning());
+    }
 
     #[test]
     fn it_answers_the_queries_with_their_descriptors() {
@@ -233,9 +323,9 @@ mod tests {
         let mut stream = CapsuleStream::new();
         let first = stream.push(&lidar.turn(0.0, &distances));
         // The last capsule waits for the next turn's first.
-        assert_eq!(first.len(), 3200 - DENSE_CABINS);
+        assert_eq!(first.len(), 3200 - DENSE_DISTANCES);
         let next = stream.push(&lidar.turn(0.0, &distances));
-        assert_eq!(next.len(), 3200 - DENSE_CABINS + DENSE_CABINS);
+        assert_eq!(next.len(), 3200 - DENSE_DISTANCES + DENSE_DISTANCES);
         for (i, m) in first.iter().enumerate() {
             assert!((m.angle_deg - 360.0 * i as f64 / 3200.0).abs() < 0.02, "{i}: {m:?}");
             assert_eq!(m.distance_mm, f64::from(distances[i]));

@@ -9,14 +9,15 @@
 //! [`fake_rplidar`]) and the pseudo-terminals they answer on ([`pty_devices`]).
 #![warn(missing_docs)]
 
+pub mod dynamixel_wire;
 pub mod encoder;
 pub mod engine;
-pub mod eval;
 pub mod fake_ax12;
 pub mod fake_rplidar;
 pub mod geometry;
 pub mod lidar;
 pub mod logs;
+pub mod metrics;
 pub mod motor;
 pub mod pty_devices;
 pub mod record;

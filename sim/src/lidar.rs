@@ -6,7 +6,7 @@
 
 use swarm_protocols::{Point2, Pose2, RobotId, Scan, ScanPoint, ScanPoints, Stamp};
 
-use swarm_agent::se2::{compose, wrap_angle};
+use swarm_robot::se2::{compose, wrap_angle};
 
 use crate::geometry::{Circle, Scene};
 use crate::rng::SimRng;

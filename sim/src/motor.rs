@@ -2,8 +2,8 @@
 //! so the wheel's speed follows the ratio scaled by battery voltage and reduced by load, through
 //! a first-order lag, with a dead band where static friction holds the wheel.
 
-use swarm_agent::ax12w::NO_LOAD_SPEED_RAD_S;
-use swarm_agent::control::wheel_speed::output_ratio;
+use swarm_robot::ax12w::NO_LOAD_SPEED_RAD_S;
+use swarm_robot::control::wheel_speed::output_ratio;
 
 /// How one simulated servo behaves.
 #[derive(Debug, Clone, PartialEq)]
@@ -95,7 +95,7 @@ impl Motor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use swarm_agent::control::wheel_speed::moving_speed_word;
+    use swarm_robot::control::wheel_speed::moving_speed_word;
 
     #[test]
     fn the_same_word_is_slower_on_a_flat_battery() {

@@ -10,8 +10,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use serialport::{SerialPort, TTYPort};
-use swarm_agent::dynamixel::packet::FrameDecoder;
 
+use crate::dynamixel_wire::PacketSplitter;
 use crate::fake_ax12::FakeAx12;
 use crate::fake_rplidar::FakeRplidar;
 use crate::rng::SimRng;
@@ -70,7 +70,7 @@ fn read_quietly(port: &mut TTYPort, buffer: &mut [u8]) -> usize {
 pub fn spawn_servos(servos: Arc<Mutex<Vec<FakeAx12>>>, echo: bool) -> std::io::Result<PtyDevice> {
     PtyDevice::spawn("fake-servos", move |mut port, stop| {
         let _ = port.set_timeout(Duration::from_millis(5));
-        let mut decoder = FrameDecoder::new();
+        let mut decoder = PacketSplitter::new();
         let mut buffer = [0u8; 512];
         while !stop.load(Ordering::Relaxed) {
             let n = read_quietly(&mut port, &mut buffer);
@@ -122,7 +122,7 @@ pub struct LidarFeed {
 impl LidarFeed {
     /// Queues the capsules of `bytes` (whole capsules) spread evenly from `first` by `step`.
     pub fn queue_capsules(&mut self, bytes: &[u8], first: Instant, step: Duration) {
-        for (k, capsule) in bytes.chunks_exact(swarm_agent::rplidar::protocol::CAPSULE_LEN).enumerate() {
+        for (k, capsule) in bytes.chunks_exact(swarm_robot::rplidar::CAPSULE_LEN).enumerate() {
             self.queue.push_back((first + step * k as u32, capsule.to_vec()));
         }
     }

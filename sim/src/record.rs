@@ -20,8 +20,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use swarm_agent::se2;
 use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
+use swarm_robot::se2;
 
 use crate::engine::{Output, Sim, SimConfig, SimError};
 use crate::logs::carmen::LaserRecord;

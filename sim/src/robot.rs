@@ -2,9 +2,9 @@
 //! exact SE(2) motion, and the contact rule (a robot that would move into a wall, an obstacle,
 //! a cylinder or another robot stops, its wheels stalled).
 
-use swarm_agent::kinematics::{BodyTwist, Drive, KinematicsError};
-use swarm_agent::se2;
 use swarm_protocols::{Point2, Pose2, RobotId, Stamp, WheelReading};
+use swarm_robot::kinematics::{BodyTwist, Drive, KinematicsError};
+use swarm_robot::se2;
 
 use crate::encoder::{Encoder, EncoderConfig};
 use crate::geometry::{Circle, Scene};
@@ -47,8 +47,8 @@ pub struct RobotConfig {
 impl Default for RobotConfig {
     fn default() -> Self {
         Self {
-            wheel_radius_m: swarm_agent::kinematics::SEED_003_WHEEL_RADIUS_M,
-            centre_to_wheel_m: swarm_agent::kinematics::SEED_003_CENTRE_TO_WHEEL_M,
+            wheel_radius_m: swarm_robot::kinematics::SEED_003_WHEEL_RADIUS_M,
+            centre_to_wheel_m: swarm_robot::kinematics::SEED_003_CENTRE_TO_WHEEL_M,
             slip: SlipConfig::default(),
             motor: MotorConfig::default(),
             encoder: EncoderConfig::default(),
@@ -246,7 +246,7 @@ impl SimRobot {
 mod tests {
     use super::*;
     use crate::world::World;
-    use swarm_agent::control::wheel_speed::moving_speed_word;
+    use swarm_robot::control::wheel_speed::moving_speed_word;
 
     fn arena() -> Scene {
         Scene { segments: World::default_arena().expect("valid").segments(), circles: vec![] }

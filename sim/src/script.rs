@@ -8,12 +8,11 @@ use std::fmt;
 use std::str::FromStr;
 use std::sync::Arc;
 
-use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
-use swarm_agent::kinematics::BodyTwist;
-use swarm_agent::lidar::odometry::MotionPrior;
-use swarm_agent::odometry::OdometryStep;
-use swarm_agent::se2::{compose, inverse, wrap_angle};
 use swarm_protocols::{Point2, Pose2, RobotId, Stamp, WheelCommands, WheelReadings};
+use swarm_robot::control::{TwistDrive, WheelSpeedConfig};
+use swarm_robot::kinematics::BodyTwist;
+use swarm_robot::odometry::OdometryStep;
+use swarm_robot::se2::wrap_angle;
 
 use crate::engine::{Output, Sim, SimConfig, SimError};
 use crate::geometry::{Circle, Scene};
@@ -412,17 +411,4 @@ pub fn scans_with_truth(
             _ => None,
         })
         .collect())
-}
-
-/// The prior perfect wheels would give scan `k` of [`scans_with_truth`]'s output: the true motion
-/// since scan `k − 1` (none for the first) and the true mean twist over scan `k`'s revolution,
-/// up to the next scan (none for the last). `None` when there is no scan `k`.
-pub fn true_motion_prior(scans: &[(swarm_protocols::Scan, Pose2)], k: usize) -> Option<MotionPrior> {
-    let (scan, pose) = scans.get(k)?;
-    let twist = scans.get(k + 1).map(|(next, next_pose)| {
-        let dt_s = next.stamp_ns.seconds_since(scan.stamp_ns);
-        BodyTwist::covering(&compose(&inverse(pose), next_pose), dt_s)
-    });
-    let motion = k.checked_sub(1).and_then(|j| scans.get(j)).map(|(_, before)| compose(&inverse(before), pose));
-    Some(MotionPrior { motion, twist })
 }

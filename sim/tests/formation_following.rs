@@ -7,12 +7,12 @@
 //! under test, not the localizer (the agent's own estimate is within a centimetre, see
 //! docs/ACCURACY.md).
 
-use swarm_agent::control::{TwistDrive, WheelSpeedConfig};
-use swarm_agent::kinematics::BodyTwist;
 use swarm_consensus::follow::{FollowStatus, FollowerConfig, PathFollower};
 use swarm_consensus::formation::{plan, FormationConfig};
 use swarm_consensus::paths::{ArenaMap, PlannerConfig};
 use swarm_protocols::Stamp;
+use swarm_robot::control::{TwistDrive, WheelSpeedConfig};
+use swarm_robot::kinematics::BodyTwist;
 use swarm_sim::engine::{Output, Sim, SimConfig};
 use swarm_sim::world::World;
 

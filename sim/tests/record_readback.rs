@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use swarm_agent::se2;
 use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
+use swarm_robot::se2;
 use swarm_sim::engine::SimConfig;
 use swarm_sim::logs::carmen::parse_log;
 use swarm_sim::logs::relations::parse_relations;

@@ -6,11 +6,11 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use swarm_agent::control::wheel_speed::moving_speed_word;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{
     decode_on_key, Bus, Received, RobotId, SimMessage, Stamp, Subscriber, SwarmName, Topic, WheelCommands,
 };
+use swarm_robot::control::wheel_speed::moving_speed_word;
 use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
@@ -96,7 +96,7 @@ async fn serve_publishes_obeys_and_refuses_over_real_zenoh() {
     seen.headings.clear();
     collect(&mut sub, &swarm, &mut seen, Duration::from_secs(2)).await;
     let after = *seen.headings.last().expect("truth");
-    let turned = |i: usize| swarm_agent::se2::wrap_angle(after.1[i] - before.1[i]).abs();
+    let turned = |i: usize| swarm_robot::se2::wrap_angle(after.1[i] - before.1[i]).abs();
     assert!(turned(0) > 0.3, "robot 1 turned {:.3} rad", turned(0));
     assert_eq!(turned(1), 0.0, "robot 2 ignored the garbage");
     assert_eq!(turned(2), 0.0, "robot 3 ignored a command spoofed onto its key");

@@ -2,10 +2,10 @@
 //! gives depends on load and battery; closed on the encoder estimate, the wheel reaches the
 //! target whatever they are.
 
-use swarm_agent::control::wheel_speed::moving_speed_word;
-use swarm_agent::control::{WheelSpeedConfig, WheelSpeedController};
-use swarm_agent::encoders::{Ax12Config, Ax12Unwrapper, ReadingOutcome};
 use swarm_protocols::Stamp;
+use swarm_robot::control::wheel_speed::moving_speed_word;
+use swarm_robot::control::{WheelSpeedConfig, WheelSpeedController};
+use swarm_robot::encoders::{Ax12Config, Ax12Unwrapper, ReadingOutcome};
 use swarm_sim::encoder::{Encoder, EncoderConfig};
 use swarm_sim::motor::{Motor, MotorConfig};
 use swarm_sim::rng::SimRng;

@@ -4,9 +4,12 @@
 use std::io;
 use std::time::{Duration, Instant};
 
-use super::ax12::{self, address, AnswerError, Present};
-use super::packet::{instruction, EncodeError, ErrorBits, Instruction, Status, StatusDecoder, BROADCAST_ID};
 use crate::serial::{read_some, Port};
+use swarm_robot::ax12w::address;
+use swarm_robot::dynamixel::ax12::{self, AnswerError, Present};
+use swarm_robot::dynamixel::packet::{
+    instruction, EncodeError, ErrorBits, Instruction, Status, StatusDecoder, BROADCAST_ID,
+};
 
 /// Timeouts and retries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

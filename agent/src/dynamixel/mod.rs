@@ -1,8 +1,6 @@
-//! Dynamixel protocol 1.0 for the AX-12W servos: the packet codec (`packet`) and the AX-12W's
-//! control table, commands and answers (`ax12`), both sans-IO; the bus over a serial port with
-//! timeouts and retries (`bus`); a robot's wheel servos with their watchdog (`wheels`).
+//! The AX-12W servos over a serial port: the Dynamixel 1.0 bus with timeouts and retries
+//! (`bus`) and a robot's wheel servos with their watchdog (`wheels`). The packet codec and the
+//! servo's instructions are `swarm_robot::dynamixel`.
 
-pub mod ax12;
 pub mod bus;
-pub mod packet;
 pub mod wheels;

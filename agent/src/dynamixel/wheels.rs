@@ -6,10 +6,10 @@ use std::time::{Duration, Instant};
 
 use swarm_protocols::{Stamp, WheelReading};
 
-use super::ax12::Present;
 use super::bus::{Bus, BusError};
-use crate::ax12w::{signed_word, word_value};
 use crate::serial::Port;
+use swarm_robot::ax12w::{signed_word, word_value};
+use swarm_robot::dynamixel::ax12::Present;
 
 /// Which servos turn which wheels.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,7 +53,7 @@ impl WheelServosConfig {
         let mut sorted = self.ids.clone();
         sorted.sort_unstable();
         sorted.dedup();
-        if sorted.len() != self.ids.len() || sorted.iter().any(|&id| id > super::packet::MAX_ID) {
+        if sorted.len() != self.ids.len() || sorted.iter().any(|&id| id > swarm_robot::dynamixel::packet::MAX_ID) {
             return Err(ConfigError::Ids(self.ids.clone()));
         }
         Ok(())

@@ -12,8 +12,8 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use swarm_protocols::{Pose2, Stamp};
 
 use crate::fusion::gate::{check_measurement, Rejection};
-use crate::kinematics::BodyTwist;
-use crate::se2;
+use swarm_robot::kinematics::BodyTwist;
+use swarm_robot::se2;
 
 /// State dimension.
 pub const N: usize = 9;

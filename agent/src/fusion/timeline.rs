@@ -10,9 +10,9 @@ use swarm_protocols::{Pose2, Stamp};
 
 use crate::fusion::ekf::{Ekf, Estimate, ProcessNoise};
 use crate::fusion::gate::{check_measurement, chi_square_quantile, Rejection, Rejections};
-use crate::kinematics::BodyTwist;
 use crate::lidar::LidarStep;
-use crate::odometry::OdometryStep;
+use swarm_robot::kinematics::BodyTwist;
+use swarm_robot::odometry::OdometryStep;
 
 /// How wheel odometry enters the filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -203,7 +203,7 @@ impl Fusion {
     pub fn lidar(&mut self, step: &LidarStep) -> Result<(), Rejection> {
         let floor = Matrix3::from_diagonal(&Vector3::from(self.config.lidar_covariance_floor));
         let covariance = step.covariance * self.config.lidar_covariance_scale + floor;
-        let z = crate::se2::to_vector(&step.pose);
+        let z = swarm_robot::se2::to_vector(&step.pose);
         let covariance = check_measurement(&z, &covariance).inspect_err(|r| self.rejections.count(*r))?;
         self.initialise_at(step.stamp)?;
         self.insert(Event::Lidar { stamp: step.stamp, z: step.pose, covariance })
@@ -211,7 +211,7 @@ impl Fusion {
 
     /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`.
     pub fn ground_truth(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
-        let z = crate::se2::to_vector(pose);
+        let z = swarm_robot::se2::to_vector(pose);
         let covariance = check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
         if self.base.is_none() && self.config.initial_pose.is_none() {
             // The first fix founds the filter.

@@ -3,7 +3,7 @@
 
 use swarm_protocols::{Pose2, Scan};
 
-use crate::kinematics::BodyTwist;
+use swarm_robot::kinematics::BodyTwist;
 
 /// One return in Cartesian form.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -265,7 +265,7 @@ mod tests {
             points: (0..50).map(|i| TimedPoint { xy: [1.0 + 0.01 * i as f64, -0.5], t_s: 0.002 * i as f64 }).collect(),
         };
         for (p, got) in cloud.points.iter().zip(cloud.deskewed(&mount, &twist)) {
-            let stamp_from_laser = crate::se2::compose(&crate::se2::twist_motion(&twist, p.t_s), &mount);
+            let stamp_from_laser = swarm_robot::se2::compose(&swarm_robot::se2::twist_motion(&twist, p.t_s), &mount);
             let want = transform(&stamp_from_laser, p.xy);
             assert!((got[0] - want[0]).abs() < 1e-12 && (got[1] - want[1]).abs() < 1e-12, "{got:?} {want:?}");
         }

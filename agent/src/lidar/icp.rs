@@ -6,7 +6,7 @@ use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use swarm_protocols::Pose2;
 
 use crate::lidar::voxel::{MapPoint, VoxelMap};
-use crate::se2::wrap_angle;
+use swarm_robot::se2::wrap_angle;
 
 /// Iteration limits of ICP.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -281,7 +281,7 @@ mod tests {
 
     /// The world points seen from `odom_from_base`, in the base frame.
     fn seen_from(points: &[[f64; 2]], odom_from_base: &Pose2) -> Vec<[f64; 2]> {
-        let base_from_odom = crate::se2::inverse(odom_from_base);
+        let base_from_odom = swarm_robot::se2::inverse(odom_from_base);
         points.iter().map(|p| crate::lidar::cloud::transform(&base_from_odom, *p)).collect()
     }
 

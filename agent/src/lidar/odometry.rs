@@ -6,14 +6,14 @@
 use nalgebra::Matrix3;
 use swarm_protocols::{Pose2, Stamp};
 
-use crate::kinematics::BodyTwist;
 use crate::lidar::cell_means::CellMeans;
 use crate::lidar::cloud::{transformer, Cloud};
 use crate::lidar::icp::{register, IcpConfig, IcpError};
 use crate::lidar::normals::{normal_at, NormalConfig};
 use crate::lidar::threshold::AdaptiveThreshold;
 use crate::lidar::voxel::VoxelMap;
-use crate::se2;
+use swarm_robot::kinematics::BodyTwist;
+use swarm_robot::se2;
 
 /// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
 #[derive(Debug, Clone, PartialEq)]

@@ -4,7 +4,7 @@
 
 use swarm_protocols::Pose2;
 
-use crate::se2;
+use swarm_robot::se2;
 
 /// Running estimate of the prediction's error.
 #[derive(Debug, Clone, PartialEq)]

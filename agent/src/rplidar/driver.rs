@@ -4,12 +4,12 @@
 use std::io;
 use std::time::{Duration, Instant};
 
-use super::protocol::{
+use super::turns::{Turn, TurnAssembler, TurnConfig, TurnStats};
+use crate::serial::{read_some, Port};
+use swarm_robot::rplidar::{
     answer, conf, conf_data, conf_name, conf_payload, conf_u32, request, CapsuleKind, CapsuleStream, Command,
     Descriptor, DeviceInfo, Health, ProtocolError, ScanMode, StreamStats, DESCRIPTOR_LEN,
 };
-use super::turns::{Turn, TurnAssembler, TurnConfig, TurnStats};
-use crate::serial::{read_some, Port};
 
 /// Why the device was refused.
 #[derive(Debug, thiserror::Error)]

@@ -1,7 +1,6 @@
-//! The RPLidar S3: the serial protocol, sans-IO (`protocol`), revolutions assembled into scans
-//! with a time per point in REP-103 (`turns`, sans-IO), and the driver over a serial port
-//! (`driver`).
+//! The RPLidar S3: revolutions assembled into scans with a time per point in REP-103 (`turns`,
+//! sans-IO) and the driver over a serial port (`driver`). The wire codec is
+//! `swarm_robot::rplidar`.
 
 pub mod driver;
-pub mod protocol;
 pub mod turns;

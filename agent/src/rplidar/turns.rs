@@ -5,7 +5,7 @@
 
 use swarm_protocols::{MessageCounter, RobotId, Scan, ScanPoint, ScanPoints, Stamp};
 
-use super::protocol::{rep103_angle_rad, Measurement};
+use swarm_robot::rplidar::{rep103_angle_rad, Measurement};
 
 /// How arrival times become measurement times.
 #[derive(Debug, Clone, Copy, PartialEq)]

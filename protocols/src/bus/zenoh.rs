@@ -106,6 +106,12 @@ impl ZenohBus {
             key: format!("listen {:?} connect {:?}", config.listen, config.connect),
             detail: err.to_string(),
         })?;
+        // Zenoh waits a moment at open for the peers it is told to connect to and warns when they
+        // are not up yet; that is normal when processes start in any order (the logging set-up
+        // hides the warning), so say it plainly instead. Zenoh keeps trying in the background.
+        if !config.connect.is_empty() && session.info().peers_zid().await.next().is_none() {
+            tracing::info!(connect = ?config.connect, "no peer reachable yet; Zenoh keeps connecting in the background");
+        }
         Ok(Self { session })
     }
 

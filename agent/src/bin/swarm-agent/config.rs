@@ -5,9 +5,9 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use nalgebra::{Matrix3, Vector3};
 use serde::Deserialize;
-use swarm_agent::kinematics::{Drive, SEED_003_CENTRE_TO_WHEEL_M, SEED_003_WHEEL_RADIUS_M};
 use swarm_agent::localizer::LocalizerConfig;
 use swarm_protocols::Pose2;
+use swarm_robot::kinematics::{Drive, SEED_003_CENTRE_TO_WHEEL_M, SEED_003_WHEEL_RADIUS_M};
 
 /// The file's contents.
 #[derive(Debug, Clone, Default, Deserialize)]

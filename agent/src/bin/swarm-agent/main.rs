@@ -8,6 +8,7 @@ mod device_tools;
 mod estop;
 mod hardware;
 mod runtime;
+mod sources;
 
 use std::path::PathBuf;
 

@@ -12,7 +12,6 @@ use anyhow::{bail, Context, Result};
 use overhead_cam::calibration::read_calibration;
 use overhead_cam::detect::{FamilySpec, MarkerDetector};
 use overhead_cam::pipeline::{FramePipeline, PipelineConfig};
-use overhead_cam::planar::PlanarPose;
 use overhead_cam::registration::register;
 use overhead_cam::render::Scene;
 use overhead_cam::rig::{ArenaSpec, MarkerPrinter};
@@ -20,6 +19,7 @@ use overhead_cam::service::GroundTruthService;
 use overhead_cam::sim_camera::SimCamera;
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::bus::zenoh_args::ZenohArgs;
+use swarm_protocols::Pose2;
 use swarm_protocols::{
     decode_on_key, incarnation_at, Bus, GroundTruth, Received, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName,
     Topic,
@@ -158,7 +158,7 @@ async fn serve(
                                 robots
                                     .iter()
                                     .find(|m| m.robot_id == r.robot_id.0)
-                                    .map(|m| (*m, PlanarPose::new(r.pose.x, r.pose.y, r.pose.theta)))
+                                    .map(|m| (*m, Pose2::new(r.pose.x, r.pose.y, r.pose.theta)))
                             })
                             .collect();
                         arena.scene(&printer_detector, &mut printer, &placed).unwrap_or_else(|_| static_scene.clone())

@@ -17,7 +17,7 @@ use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{
     decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic,
 };
-use swarm_sim::eval::metrics::{absolute_error, Trajectory};
+use swarm_sim::metrics::{absolute_error, Trajectory};
 
 use tokio::signal::unix::{signal, SignalKind};
 

@@ -10,8 +10,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use swarm_agent::dynamixel::ax12::address;
 use swarm_protocols::{MessageCounter, RobotId, Stamp, WheelCommands};
+use swarm_robot::ax12w::address;
 use swarm_sim::engine::{Output, Sim, SimConfig};
 use swarm_sim::fake_ax12::FakeAx12;
 use swarm_sim::pty_devices::{lock, spawn_lidar, spawn_servos, LidarFeed};
@@ -150,7 +150,7 @@ async fn serve(args: DevicesArgs) -> Result<()> {
                         .iter()
                         .map(|p| (f64::from(p.range_m) * 1000.0).round().clamp(0.0, 65535.0) as u16)
                         .collect();
-                    let capsules = distances.len() / swarm_agent::rplidar::protocol::DENSE_CABINS;
+                    let capsules = distances.len() / swarm_robot::rplidar::DENSE_CABINS;
                     if capsules == 0 {
                         continue;
                     }

@@ -6,9 +6,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use swarm_agent::rplidar::driver::{Lidar, LidarError, Scanner};
-use swarm_agent::rplidar::protocol::CapsuleKind;
 use swarm_agent::serial;
 use swarm_protocols::{MessageCounter, Stamp};
+use swarm_robot::rplidar::CapsuleKind;
 
 use super::{lock, Event, LidarSettings, Rate, ThreadContext};
 

@@ -17,9 +17,9 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use swarm_agent::dynamixel::bus::{BusConfig, BusStats};
 use swarm_agent::dynamixel::wheels::{WheelServosConfig, WheelStats};
-use swarm_agent::rplidar::protocol::StreamStats;
 use swarm_agent::rplidar::turns::{TurnConfig, TurnStats};
 use swarm_protocols::{RobotId, Scan, WheelReadings};
+use swarm_robot::rplidar::StreamStats;
 use tokio::sync::mpsc;
 
 pub use lidar_thread::start_lidar;

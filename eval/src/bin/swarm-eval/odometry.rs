@@ -1,0 +1,145 @@
+//! `swarm-eval odometry`: a recorded run through the agent's localizer.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use serde_json::json;
+use swarm_eval::median;
+use swarm_eval::replay::{mean_chi_square_bounds, nees, replay, CameraModel};
+use swarm_protocols::RobotId;
+use swarm_sim::metrics::{absolute_error, relative_error, Trajectory};
+
+/// Options of `odometry`.
+#[derive(Debug, clap::Args)]
+pub struct OdometryArgs {
+    /// A `swarm-sim record` folder.
+    #[arg(long)]
+    run: PathBuf,
+    /// Fuse overhead fixes simulated from the recorded truth (σ 2 mm and 0.2°, 30 Hz, 80 ms
+    /// latency, 2 % dropped).
+    #[arg(long)]
+    ground_truth: bool,
+    /// With --ground-truth: deliver no fix from START seconds for DURATION seconds
+    /// (`START:DURATION`).
+    #[arg(long, value_name = "START:DURATION")]
+    withhold: Option<String>,
+    /// The robot to evaluate (default: the one the run drove).
+    #[arg(long)]
+    robot: Option<u32>,
+    /// Seed of the simulated camera's noise and drops.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn parse_withhold(text: &str) -> Result<(f64, f64)> {
+    let (a, b) = text.split_once(':').with_context(|| format!("--withhold takes START:DURATION, got {text:?}"))?;
+    let (start, duration): (f64, f64) = (a.trim().parse()?, b.trim().parse()?);
+    if !(start >= 0.0 && duration > 0.0 && start.is_finite() && duration.is_finite()) {
+        bail!("--withhold needs START ≥ 0 and DURATION > 0 seconds, got {text:?}");
+    }
+    Ok((start, duration))
+}
+
+fn run_robot(args: &OdometryArgs) -> Result<RobotId> {
+    if let Some(id) = args.robot {
+        return Ok(RobotId(id));
+    }
+    let path = args.run.join("run.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let id = meta["robot"].as_u64().with_context(|| format!("{} names no robot; pass --robot", path.display()))?;
+    Ok(RobotId(u32::try_from(id).context("robot id out of range")?))
+}
+
+pub fn run(args: OdometryArgs) -> Result<()> {
+    let robot = run_robot(&args)?;
+    let withheld = args.withhold.as_deref().map(parse_withhold).transpose()?;
+    if withheld.is_some() && !args.ground_truth {
+        bail!("--withhold only makes sense with --ground-truth");
+    }
+    let camera = args.ground_truth.then_some(CameraModel { withheld, ..CameraModel::default() });
+    let result = replay(&args.run, robot, camera.as_ref(), args.seed)?;
+    let out = args.run.join("estimate.traj");
+    std::fs::write(&out, result.fixed_lag.to_text()).with_context(|| format!("cannot write {}", out.display()))?;
+
+    for (name, trajectory) in [("lidar-only.traj", &result.lidar_only), ("wheel-only.traj", &result.wheel_only)] {
+        let path = args.run.join(name);
+        std::fs::write(&path, trajectory.to_text()).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let absolute = absolute_error(&result.fixed_lag, &result.truth);
+    let relative = relative_error(&result.fixed_lag, &result.truth, 10.0, 0.05);
+    let online_absolute = absolute_error(&result.estimate, &result.truth);
+    let online_relative = relative_error(&result.estimate, &result.truth, 10.0, 0.05);
+    let mut report = json!({
+        "run": args.run.display().to_string(),
+        "robot": robot.0,
+        "ground_truth": args.ground_truth,
+        "rpe_10s_pct": relative.map(|r| r.mean_pct),
+        "rpe_deg_per_10m": relative.map(|r| r.mean_deg_per_10m),
+        "rpe_10s_max_pct": relative.map(|r| r.max_pct),
+        "rpe_max_deg_per_10m": relative.map(|r| r.max_deg_per_10m),
+        "rpe_windows": relative.map(|r| r.windows),
+        "ate_rmse_m": absolute.map(|a| a.ate_rmse_m),
+        "max_error_m": absolute.map(|a| a.max_error_m),
+        "final_error_m": absolute.map(|a| a.final_error_m),
+        "final_heading_error_deg": absolute.map(|a| a.final_heading_error_deg),
+        "ms_per_scan_median": median(&result.ms_per_scan),
+        "online": {
+            "rpe_10s_pct": online_relative.map(|r| r.mean_pct),
+            "rpe_deg_per_10m": online_relative.map(|r| r.mean_deg_per_10m),
+            "ate_rmse_m": online_absolute.map(|a| a.ate_rmse_m),
+            "max_error_m": online_absolute.map(|a| a.max_error_m),
+        },
+        "scans": result.ms_per_scan.len(),
+        "lidar_failures": result.lidar_failures,
+        "wheel_failures": result.wheel_failures,
+        "fixes_delivered": result.fixes_delivered,
+        "accepted": result.accepted,
+        "rejections": result.rejections,
+        "estimate": out.display().to_string(),
+        "diagnostic": {
+            "wheel_only": relative_error(&result.wheel_only, &result.truth, 10.0, 0.05),
+            "lidar_only": relative_error(&result.lidar_only, &result.truth, 10.0, 0.05),
+            "fused_at_scans": relative_error(&result.fused_at_scans, &result.truth, 10.0, 0.05),
+            "wheel_only_final_error_m": absolute_error(&result.wheel_only, &result.truth).map(|a| a.final_error_m),
+            "lidar_only_final_error_m": absolute_error(&result.lidar_only, &result.truth).map(|a| a.final_error_m),
+        },
+    });
+    if let Some((start, duration)) = withheld {
+        let in_gap = |t: f64| t >= start && t < start + duration;
+        let mut gap = Trajectory::new();
+        for (t, p) in result.fixed_lag.samples().iter().filter(|(t, _)| in_gap(*t)) {
+            gap.push(*t, *p);
+        }
+        let gap_error = absolute_error(&gap, &result.truth);
+        // NEES once per second of the gap (neighbouring samples are not independent).
+        let per_second: Vec<f64> = nees(&result)
+            .into_iter()
+            .filter(|(t, _)| in_gap(*t))
+            .scan(f64::NEG_INFINITY, |last, (t, n)| {
+                if t - *last >= 1.0 {
+                    *last = t;
+                    Some(Some(n))
+                } else {
+                    Some(None)
+                }
+            })
+            .flatten()
+            .collect();
+        let mean = per_second.iter().sum::<f64>() / per_second.len().max(1) as f64;
+        let (low, high) = mean_chi_square_bounds(3, per_second.len().max(1));
+        report["withheld"] = json!({
+            "start_s": start,
+            "duration_s": duration,
+            "max_error_m": gap_error.map(|a| a.max_error_m),
+            "final_error_m": gap_error.map(|a| a.final_error_m),
+            "nees_mean": mean,
+            "nees_samples": per_second.len(),
+            "nees_95_bounds": [low, high],
+            "nees_within_bounds": mean >= low && mean <= high,
+        });
+    }
+    println!("{report}");
+    Ok(())
+}

@@ -1,0 +1,336 @@
+//! A recorded run replayed through the agent's localizer in the order the messages would
+//! arrive (wheel readings at their stamp, a scan when its revolution ends, overhead fixes a
+//! latency after their capture), with the overhead camera simulated from the recorded truth
+//! (noise, rate, latency, drops; never the truth itself).
+
+use std::path::Path;
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector3};
+use swarm_agent::fusion::{Accepted, Rejections};
+use swarm_agent::localizer::{LocalizeError, Localizer, LocalizerConfig};
+use swarm_protocols::{Covariance3, GroundTruth, Pose2, RobotId, Scan, SimMessage, Stamp, WheelReadings};
+use swarm_robot::se2;
+
+use swarm_sim::metrics::Trajectory;
+use swarm_sim::rng::SimRng;
+use swarm_sim::robot::RobotConfig;
+
+/// The overhead camera as the replay simulates it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraModel {
+    /// Position noise σ, metres.
+    pub sigma_xy_m: f64,
+    /// Heading noise σ, radians.
+    pub sigma_theta_rad: f64,
+    /// Frames per second.
+    pub rate_hz: f64,
+    /// From capture to arrival, seconds.
+    pub latency_s: f64,
+    /// Fraction of fixes lost.
+    pub drop_probability: f64,
+    /// No fix is delivered from `start` for `duration` seconds of run time, if set.
+    pub withheld: Option<(f64, f64)>,
+}
+
+impl Default for CameraModel {
+    fn default() -> Self {
+        Self {
+            sigma_xy_m: 0.002,
+            sigma_theta_rad: 0.2f64.to_radians(),
+            rate_hz: 30.0,
+            latency_s: 0.08,
+            drop_probability: 0.02,
+            withheld: None,
+        }
+    }
+}
+
+/// Why a run could not be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// A file is missing or unreadable.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A line is not a valid message.
+    #[error("{path} line {line}: {reason}")]
+    BadLine {
+        /// The file.
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// Why.
+        reason: String,
+    },
+    /// The robot's geometry makes no drive.
+    #[error("robot geometry: {0}")]
+    Geometry(String),
+    /// Nothing to replay for the robot.
+    #[error("the run holds no {what} for robot {robot}")]
+    Empty {
+        /// What is missing.
+        what: &'static str,
+        /// The robot.
+        robot: u32,
+    },
+}
+
+/// What a replay produced.
+#[derive(Debug, Clone)]
+pub struct Replay {
+    /// The fused estimate after each wheel step, as the agent has it then (what it publishes).
+    pub estimate: Trajectory,
+    /// The fused estimate at each wheel step a fixed lag later (every scan of that moment
+    /// received): the filter's trajectory.
+    pub fixed_lag: Trajectory,
+    /// Its covariance at each sample.
+    pub fixed_lag_covariances: Vec<Matrix3<f64>>,
+    /// Its covariance at each estimate sample.
+    pub covariances: Vec<Matrix3<f64>>,
+    /// The robot's true poses.
+    pub truth: Trajectory,
+    /// Wheel odometry alone, started at the true pose (diagnostic).
+    pub wheel_only: Trajectory,
+    /// LiDAR odometry alone at each scan, started at the true pose (diagnostic).
+    pub lidar_only: Trajectory,
+    /// The fused estimate at each scan's stamp, as the filter saw it when the scan arrived.
+    pub fused_at_scans: Trajectory,
+    /// Milliseconds of LiDAR odometry and fusion per scan.
+    pub ms_per_scan: Vec<f64>,
+    /// Scans LiDAR odometry refused, wheel readings wheel odometry refused.
+    pub lidar_failures: usize,
+    /// Wheel readings refused.
+    pub wheel_failures: usize,
+    /// Overhead fixes delivered.
+    pub fixes_delivered: usize,
+    /// The filter's refusals.
+    pub rejections: Rejections,
+    /// The filter's accepted inputs.
+    pub accepted: Accepted,
+}
+
+fn read_messages(dir: &Path, name: &str) -> Result<Vec<SimMessage>, ReplayError> {
+    let path = dir.join(name);
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(&path).map_err(|source| ReplayError::Io { path: shown.clone(), source })?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            SimMessage::decode(l.as_bytes()).map_err(|e| ReplayError::BadLine {
+                path: shown.clone(),
+                line: i + 1,
+                reason: e.to_string(),
+            })
+        })
+        .collect()
+}
+
+/// The localizer configuration for a simulated robot.
+pub fn localizer_config(initial_pose: Option<Pose2>) -> Result<LocalizerConfig, ReplayError> {
+    let robot = RobotConfig::default();
+    let mut config = LocalizerConfig::new(robot.drive().map_err(|e| ReplayError::Geometry(e.to_string()))?);
+    config.fusion.initial_pose = initial_pose.map(|p| (p, Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8))));
+    Ok(config)
+}
+
+/// The lag of the fixed-lag trajectory: two scan periods, so that the scan covering a moment
+/// has arrived and been fused.
+pub const FIXED_LAG_NS: u64 = 250_000_000;
+
+enum Input {
+    Wheels(WheelReadings),
+    Scan(Scan),
+    Fix(GroundTruth),
+}
+
+/// Replays robot `robot` of the run in `dir`; `camera` adds simulated overhead fixes.
+pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u64) -> Result<Replay, ReplayError> {
+    let mut inputs: Vec<(u64, u8, Input)> = Vec::new();
+    for message in read_messages(dir, "wheels.jsonl")? {
+        if let SimMessage::WheelReadings(w) = message {
+            if w.robot_id == robot {
+                inputs.push((w.stamp_ns.as_nanos(), 0, Input::Wheels(w)));
+            }
+        }
+    }
+    for message in read_messages(dir, "scans.jsonl")? {
+        if let SimMessage::Scan(s) = message {
+            if s.robot_id == robot {
+                let end = s.stamp_ns.as_nanos() + s.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
+                inputs.push((end, 1, Input::Scan(s)));
+            }
+        }
+    }
+    let mut truth = Trajectory::new();
+    for message in read_messages(dir, "truth.jsonl")? {
+        if let SimMessage::TruePoses(t) = message {
+            if let Some(r) = t.robots.iter().find(|r| r.robot_id == robot) {
+                truth.push(t.stamp_ns.as_secs_f64(), r.pose);
+            }
+        }
+    }
+    if truth.is_empty() {
+        return Err(ReplayError::Empty { what: "true poses", robot: robot.0 });
+    }
+    if !inputs.iter().any(|(_, _, i)| matches!(i, Input::Scan(_))) {
+        return Err(ReplayError::Empty { what: "scans", robot: robot.0 });
+    }
+    if let Some(camera) = camera {
+        let mut rng = SimRng::new(seed);
+        let (start, end) = (truth.samples()[0].0, truth.samples()[truth.len() - 1].0);
+        let mut k = 0u64;
+        loop {
+            let t = start + k as f64 / camera.rate_hz;
+            if t > end {
+                break;
+            }
+            k += 1;
+            let withheld = camera.withheld.is_some_and(|(from, length)| t >= from && t < from + length);
+            // Noise is drawn for every frame so that the sequence does not depend on drops.
+            let noise = (rng.gaussian(), rng.gaussian(), rng.gaussian());
+            if withheld || rng.chance(camera.drop_probability) {
+                continue;
+            }
+            let Some(p) = truth.pose_at(t) else { continue };
+            let measured = Pose2::new(
+                p.x + camera.sigma_xy_m * noise.0,
+                p.y + camera.sigma_xy_m * noise.1,
+                se2::wrap_angle(p.theta + camera.sigma_theta_rad * noise.2),
+            );
+            let (vxy, vt) = (camera.sigma_xy_m.powi(2), camera.sigma_theta_rad.powi(2));
+            let Ok(covariance) = Covariance3::from_diagonal([vxy, vxy, vt]) else { continue };
+            let stamp = Stamp::from_nanos((t * 1e9).round() as u64);
+            let fix = GroundTruth {
+                robot_id: robot,
+                marker_id: robot.0,
+                camera_id: 0,
+                incarnation: 1,
+                message_id: k,
+                stamp_ns: stamp,
+                pose: measured,
+                covariance,
+            };
+            inputs.push((stamp.as_nanos() + (camera.latency_s * 1e9).round() as u64, 2, Input::Fix(fix)));
+        }
+    }
+    inputs.sort_by_key(|(arrival, order, _)| (*arrival, *order));
+
+    let initial = if camera.is_some() { None } else { truth.pose_at(0.0).or(Some(truth.samples()[0].1)) };
+    let mut localizer = Localizer::new(localizer_config(initial)?);
+    let mut out = Replay {
+        estimate: Trajectory::new(),
+        covariances: Vec::new(),
+        fixed_lag: Trajectory::new(),
+        fixed_lag_covariances: Vec::new(),
+        truth,
+        wheel_only: Trajectory::new(),
+        lidar_only: Trajectory::new(),
+        fused_at_scans: Trajectory::new(),
+        ms_per_scan: Vec::new(),
+        lidar_failures: 0,
+        wheel_failures: 0,
+        fixes_delivered: 0,
+        rejections: Rejections::default(),
+        accepted: Accepted::default(),
+    };
+    let (mut wheel_start, mut lidar_start) = (None, None);
+    let mut lagged = std::collections::VecDeque::new();
+    for (_, _, input) in &inputs {
+        match input {
+            Input::Wheels(w) => {
+                match localizer.on_wheels(w) {
+                    Ok(Some(step)) => {
+                        let start =
+                            *wheel_start.get_or_insert_with(|| out.truth.pose_at(step.previous_stamp.as_secs_f64()));
+                        if let Some(start) = start {
+                            out.wheel_only.push(step.stamp.as_secs_f64(), se2::compose(&start, &step.pose));
+                        }
+                    }
+                    Ok(None) => {}
+                    Err(_) => out.wheel_failures += 1,
+                }
+                if let Some(e) = localizer.estimate() {
+                    if out.estimate.push(e.stamp.as_secs_f64(), e.pose) {
+                        out.covariances.push(e.covariance);
+                    }
+                }
+                lagged.push_back(w.stamp_ns);
+                while lagged.front().is_some_and(|t| t.as_nanos() + FIXED_LAG_NS <= w.stamp_ns.as_nanos()) {
+                    let Some(t) = lagged.pop_front() else { break };
+                    if let Some(e) = localizer.fusion().estimate_after_input(t) {
+                        if out.fixed_lag.push(t.as_secs_f64(), e.pose) {
+                            out.fixed_lag_covariances.push(e.covariance);
+                        }
+                    }
+                }
+            }
+            Input::Scan(s) => {
+                let started = Instant::now();
+                let result = localizer.on_scan(s);
+                out.ms_per_scan.push(started.elapsed().as_secs_f64() * 1e3);
+                if let Err(LocalizeError::Lidar(_)) = &result {
+                    out.lidar_failures += 1;
+                }
+                if let Some(e) = localizer.fusion().estimate_after_input(s.stamp_ns) {
+                    out.fused_at_scans.push(s.stamp_ns.as_secs_f64(), e.pose);
+                }
+                if let Some(pose) = localizer.lidar_odometry().pose() {
+                    let start = *lidar_start.get_or_insert_with(|| out.truth.pose_at(s.stamp_ns.as_secs_f64()));
+                    if let Some(start) = start {
+                        out.lidar_only.push(s.stamp_ns.as_secs_f64(), se2::compose(&start, &pose));
+                    }
+                }
+            }
+            Input::Fix(f) => {
+                out.fixes_delivered += 1;
+                let _ = localizer.on_ground_truth(f);
+            }
+        }
+    }
+    out.rejections = *localizer.fusion().rejections();
+    out.accepted = *localizer.fusion().accepted();
+    Ok(out)
+}
+
+/// Normalised estimation error squared of each estimate sample against the truth, with its
+/// time: (x, y, θ), 3 degrees of freedom.
+pub fn nees(replay: &Replay) -> Vec<(f64, f64)> {
+    replay
+        .fixed_lag
+        .samples()
+        .iter()
+        .zip(&replay.fixed_lag_covariances)
+        .filter_map(|((t, p), c)| {
+            let q = replay.truth.pose_at(*t)?;
+            let e = Vector3::new(p.x - q.x, p.y - q.y, se2::wrap_angle(p.theta - q.theta));
+            let inverse = c.try_inverse()?;
+            Some((*t, (e.transpose() * inverse * e)[(0, 0)]))
+        })
+        .collect()
+}
+
+/// Two-sided 95 % bounds of the mean of `samples` independent chi-square variables with `dof`
+/// degrees of freedom each (Wilson–Hilferty approximation of the quantiles).
+pub fn mean_chi_square_bounds(dof: usize, samples: usize) -> (f64, f64) {
+    let k = (dof * samples) as f64;
+    let quantile = |z: f64| k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3);
+    (quantile(-1.959_964) / samples as f64, quantile(1.959_964) / samples as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi_square_bounds_match_the_tables() {
+        // χ²(90): 2.5 % = 65.65, 97.5 % = 118.14.
+        let (low, high) = mean_chi_square_bounds(3, 30);
+        assert!((low * 30.0 - 65.65).abs() < 0.2 && (high * 30.0 - 118.14).abs() < 0.2, "{low} {high}");
+    }
+}
