@@ -117,7 +117,7 @@ def main():
     robot = args.robot or meta["robot"]
     truth = Truth(
         [
-            (m["stamp_ns"] * 1e-9, (r["pose"]["x"], r["pose"]["y"], r["pose"]["theta"]))
+            (m["stamp"] * 1e-9, (r["pose"]["x"], r["pose"]["y"], r["pose"]["theta"]))
             for m in read_jsonl(f"{args.run}/truth.jsonl")
             for r in m["robots"]
             if r["robot_id"] == robot
@@ -149,7 +149,7 @@ def main():
         times.append((time.perf_counter() - began) * 1e3)
         pose = odometry.last_pose
         # KISS-ICP deskews to the middle of the revolution: its pose is that moment's.
-        t = message["stamp_ns"] * 1e-9 + 0.5 * period * 1e-9
+        t = message["stamp"] * 1e-9 + 0.5 * period * 1e-9
         local = (pose[0, 3], pose[1, 3], math.atan2(pose[1, 0], pose[0, 0]))
         if start is None:
             start = truth.at(t) or truth.p[0]

@@ -145,7 +145,7 @@ impl Localizer {
         let config = self.lidar.config();
         let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
         let duration_ns = scan.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
-        let stamp = scan.stamp_ns;
+        let stamp = scan.stamp;
         let wheel_now = self.wheel_pose_at(stamp);
         let motion =
             self.wheel_at_last_scan.zip(wheel_now).map(|(before, now)| se2::compose(&se2::inverse(&before), &now));
@@ -170,8 +170,8 @@ impl Localizer {
 
     /// One overhead ground truth.
     pub fn on_ground_truth(&mut self, truth: &GroundTruth) -> Result<(), LocalizeError> {
-        let covariance = Matrix3::from_fn(|i, j| truth.covariance.get(i, j));
-        self.fusion.ground_truth(truth.stamp_ns, &truth.pose, &covariance)?;
+        let covariance = Matrix3::from(&truth.covariance);
+        self.fusion.ground_truth(truth.stamp, &truth.pose, &covariance)?;
         Ok(())
     }
 }

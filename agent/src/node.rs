@@ -15,6 +15,7 @@
 use std::collections::BTreeMap;
 use std::fmt;
 
+use nalgebra::Matrix3;
 use serde::Serialize;
 use swarm_protocols::{
     decode_on_key, Covariance3, DecodeErrorKind, Estop, GroundTruth, MessageCounter, Pose2, PoseSource, Probe,
@@ -165,8 +166,8 @@ pub enum Event {
     },
     /// The filter's covariance cannot be sent: no probe this time.
     InvalidCovariance {
-        /// The rows.
-        rows: [[f64; 3]; 3],
+        /// The filter's covariance.
+        covariance: Matrix3<f64>,
     },
     /// A device failed.
     DeviceFault {
@@ -207,7 +208,9 @@ impl fmt::Display for Event {
                 write!(f, "EMERGENCY STOP from {sender}: wheels to zero, task paused")
             }
             Event::EstopReleased { sender } => write!(f, "emergency stop released by {sender}: task resumes"),
-            Event::InvalidCovariance { rows } => write!(f, "the filter's covariance is not valid: {rows:?}"),
+            Event::InvalidCovariance { covariance } => {
+                write!(f, "the filter's covariance is not valid: {covariance:?}")
+            }
             Event::DeviceFault { why } => write!(f, "a device failed: {why}"),
         }
     }
@@ -310,7 +313,7 @@ impl AgentNode {
         let NodeConfig { id, swarm, incarnation, localizer, probe_rate_hz, task, drive } = config;
         let task = task.map(|task_config| {
             let members = task_config.swarm.clone();
-            let task = TaskLoop::new(id, task_config, Default::default(), incarnation, 0);
+            let task = TaskLoop::new(id, task_config, Default::default(), incarnation, Stamp(0));
             let task = if drive {
                 task.with_drive(TwistDrive::new(id, localizer.drive.clone(), incarnation, &WheelSpeedConfig::default()))
             } else {
@@ -391,7 +394,7 @@ impl AgentNode {
         let input = match received {
             Received::Sim(SimMessage::Scan(scan)) => Input::Scan(scan),
             Received::Sim(SimMessage::WheelReadings(readings)) => Input::Wheels(readings),
-            Received::Sim(SimMessage::SimClock(clock)) => Input::Tick(clock.stamp_ns),
+            Received::Sim(SimMessage::SimClock(clock)) => Input::Tick(clock.stamp),
             Received::Swarm(SwarmMessage::GroundTruth(truth)) => Input::GroundTruth(truth),
             Received::Swarm(SwarmMessage::Estop(estop)) => Input::Estop(estop),
             Received::Swarm(SwarmMessage::Probe(probe)) => Input::Probe(probe),
@@ -480,11 +483,11 @@ impl AgentNode {
             Some(Refused::ByOdometry) => self.counters.scans_refused += 1,
             None => {}
         }
-        if let (Some(part), Some(estimate)) = (self.task.as_mut(), self.localizer.estimate_at(scan.stamp_ns)) {
+        if let (Some(part), Some(estimate)) = (self.task.as_mut(), self.localizer.estimate_at(scan.stamp)) {
             let base_from_laser = transformer(&part.base_from_laser);
             let points: Vec<[f64; 2]> =
                 Cloud::from_scan(&scan, 0.05, part.range_max_m).points.iter().map(|p| base_from_laser(p.xy)).collect();
-            part.task.on_scan(&points, &estimate.pose, scan.stamp_ns.as_nanos() / 1_000_000);
+            part.task.on_scan(&points, &estimate.pose, scan.stamp);
         }
     }
 
@@ -573,9 +576,9 @@ impl AgentNode {
             return;
         }
         self.counters.peer_probes += 1;
-        let now_ms = self.now_ms();
+        let now = self.now();
         if let Some(part) = self.task.as_mut() {
-            part.task.on_probe(&probe, now_ms);
+            part.task.on_probe(&probe, now);
         }
     }
 
@@ -606,9 +609,9 @@ impl AgentNode {
             return;
         }
         self.counters.task_messages_in += 1;
-        let now_ms = self.now_ms();
+        let now = self.now();
         if let Some(part) = self.task.as_mut() {
-            part.task.on_task_message(&message, now_ms);
+            part.task.on_task_message(&message, now);
         }
     }
 
@@ -620,24 +623,26 @@ impl AgentNode {
 
     fn on_liveliness(&mut self, key: &str, alive: bool) {
         let Ok(Topic::Alive(id)) = Topic::parse(&self.swarm, key) else { return };
-        let now_ms = self.now_ms();
+        let now = self.now();
         if let Some(part) = self.task.as_mut() {
-            part.task.on_liveliness(id, alive, now_ms);
+            part.task.on_liveliness(id, alive, now);
         }
     }
 
-    fn now_ms(&self) -> u64 {
-        self.clock.map_or(0, |c| c.as_nanos() / 1_000_000)
+    /// The robot's clock now (zero before the first tick).
+    fn now(&self) -> Stamp {
+        self.clock.unwrap_or_default()
     }
 
     /// At each wheel reading (the robot's control rate): the task loop's step, its messages, and
     /// the wheel command for its twist.
     fn step_task(&mut self, readings: &WheelReadings) {
         let Some(part) = self.task.as_mut() else { return };
-        let estimate = self.localizer.estimate_at(readings.stamp_ns).map(|e| {
-            let covariance: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| e.covariance[(i, j)]));
-            (e.pose, covariance)
-        });
+        // The task takes the estimate's covariance row-major, as the wire has it.
+        let estimate = self
+            .localizer
+            .estimate_at(readings.stamp)
+            .and_then(|e| Covariance3::try_from(&e.covariance).ok().map(|c| (e.pose, *c.rows())));
         let command = part.task.on_wheels(readings, estimate);
         for message in part.task.take_outgoing() {
             self.counters.task_messages_out += 1;
@@ -665,16 +670,15 @@ impl AgentNode {
             self.counters.probes_skipped_uninitialised += 1;
             return None;
         };
-        let rows: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| estimate.covariance[(i, j)]));
-        let Ok(covariance) = Covariance3::symmetrized(rows) else {
-            self.event(Event::InvalidCovariance { rows });
+        let Ok(covariance) = Covariance3::try_from(&estimate.covariance) else {
+            self.event(Event::InvalidCovariance { covariance: estimate.covariance });
             return None;
         };
         Some(Probe {
             robot_id: self.id,
             incarnation: self.probe_counter.incarnation(),
             message_id: self.probe_counter.next_id(),
-            stamp_ns: now,
+            stamp: now,
             pose: estimate.pose,
             covariance,
             source: PoseSource::Fused,

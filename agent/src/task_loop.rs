@@ -82,7 +82,7 @@ pub struct TaskLoop {
     paths: BTreeMap<u64, RobotPath>,
     follower: Option<(u64, PathFollower)>,
     driving: Option<u64>,
-    last_step_ms: Option<u64>,
+    last_step: Option<Stamp>,
     status: Option<FollowStatus>,
     outgoing: Vec<SwarmMessage>,
     own_pose: Option<Pose2>,
@@ -91,9 +91,9 @@ pub struct TaskLoop {
     /// The emergency stop is engaged.
     paused: bool,
     /// The first step's time: robots not seen at all by `MISSING_AFTER_MS` later are out.
-    first_step_ms: Option<u64>,
+    first_step: Option<Stamp>,
     /// After a failed formation plan: not again before this time.
-    plan_retry_at_ms: Option<u64>,
+    plan_retry_at: Option<Stamp>,
     plan_failures: u64,
     search: Option<Search>,
 }
@@ -131,8 +131,8 @@ fn rotate(covariance: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
 impl TaskLoop {
     /// A loop for robot `me`, its node restored from `persistent`, its messages of process
     /// `incarnation`.
-    pub fn new(me: RobotId, config: TaskLoopConfig, persistent: Persistent, incarnation: u64, now_ms: u64) -> Self {
-        let node = TaskNode::new(me.0, &config.swarm, config.task, persistent, now_ms);
+    pub fn new(me: RobotId, config: TaskLoopConfig, persistent: Persistent, incarnation: u64, now: Stamp) -> Self {
+        let node = TaskNode::new(me.0, &config.swarm, config.task, persistent, now);
         let peers = PeerTable::new(me, config.peers);
         let object_estimate = (Covariance2::ZERO, config.target_radius_m, 0.0);
         TaskLoop {
@@ -147,14 +147,14 @@ impl TaskLoop {
             paths: BTreeMap::new(),
             follower: None,
             driving: None,
-            last_step_ms: None,
+            last_step: None,
             status: None,
             outgoing: Vec::new(),
             own_pose: None,
             drive: None,
             paused: false,
-            first_step_ms: None,
-            plan_retry_at_ms: None,
+            first_step: None,
+            plan_retry_at: None,
             plan_failures: 0,
             search: None,
         }
@@ -195,9 +195,9 @@ impl TaskLoop {
         if self.paused {
             return self.drive.as_mut().map(|d| d.hold(readings));
         }
-        let stamp = readings.stamp_ns;
+        let stamp = readings.stamp;
         let twist = match estimate {
-            Some((pose, covariance)) => self.step(&pose, &covariance, stamp.as_nanos() / 1_000_000, stamp),
+            Some((pose, covariance)) => self.step(&pose, &covariance, stamp),
             None => Twist::default(),
         };
         let body = BodyTwist { vx_m_s: twist.vx_m_s, vy_m_s: twist.vy_m_s, omega_rad_s: twist.omega_rad_s };
@@ -220,15 +220,15 @@ impl TaskLoop {
     }
 
     /// One scan's points in the base frame, with the robot's pose when it was taken.
-    pub fn on_scan(&mut self, points_in_base: &[[f64; 2]], world_from_base: &Pose2, now_ms: u64) {
+    pub fn on_scan(&mut self, points_in_base: &[[f64; 2]], map_from_base: &Pose2, now: Stamp) {
         if self.node.persistent().object.is_some() {
             return;
         }
-        let (s, c) = world_from_base.theta.sin_cos();
-        let to_world = |p: [f64; 2]| [world_from_base.x + c * p[0] - s * p[1], world_from_base.y + s * p[0] + c * p[1]];
+        let (s, c) = map_from_base.theta.sin_cos();
+        let to_world = |p: [f64; 2]| [map_from_base.x + c * p[0] - s * p[1], map_from_base.y + s * p[0] + c * p[1]];
         let peers: Vec<(u32, [f64; 2])> = self
             .peers
-            .present(now_ms)
+            .present(now)
             .iter()
             .filter_map(|(id, _)| last_seen(&self.peers, *id).map(|c| (id.0, c)))
             .collect();
@@ -251,8 +251,7 @@ impl TaskLoop {
                 .copied()
                 .collect();
             if let Some(refined) = fit_circle(&run, Some(self.config.target_radius_m), d.range_sigma_m) {
-                self.sightings
-                    .push((to_world(refined.centre), rotate(refined.centre_covariance, world_from_base.theta)));
+                self.sightings.push((to_world(refined.centre), rotate(refined.centre_covariance, map_from_base.theta)));
             }
         }
         if self.sightings.len() >= self.config.sightings.max(1) {
@@ -260,42 +259,42 @@ impl TaskLoop {
                 if let Ok(cov) = Covariance2::symmetrized(covariance) {
                     self.object_estimate = (cov, self.config.target_radius_m, 0.0);
                 }
-                self.node.on_object_detected(centre, now_ms);
+                self.node.on_object_detected(centre, now);
             }
         }
     }
 
     /// A peer's probe.
-    pub fn on_probe(&mut self, probe: &Probe, now_ms: u64) {
-        self.peers.on_probe(probe, now_ms);
+    pub fn on_probe(&mut self, probe: &Probe, now: Stamp) {
+        self.peers.on_probe(probe, now);
     }
 
     /// A peer's liveliness token appeared or vanished.
-    pub fn on_liveliness(&mut self, id: RobotId, alive: bool, now_ms: u64) {
-        self.peers.on_liveliness(id, alive, now_ms);
+    pub fn on_liveliness(&mut self, id: RobotId, alive: bool, now: Stamp) {
+        self.peers.on_liveliness(id, alive, now);
     }
 
     /// A message from a task key.
-    pub fn on_task_message(&mut self, message: &SwarmMessage, now_ms: u64) {
+    pub fn on_task_message(&mut self, message: &SwarmMessage, now: Stamp) {
         if let SwarmMessage::PathFollowing(m) = message {
             if let Some(path) = m.paths.iter().find(|p| p.robot_id == self.me && !p.waypoints.is_empty()) {
                 self.paths.entry(m.term).or_insert_with(|| path.clone());
             }
         }
         if let Some(decoded) = from_wire(message) {
-            self.node.on_message(&decoded, now_ms);
+            self.node.on_message(&decoded, now);
         }
     }
 
     /// Plans the formation as the master of the current term, once the poses of the whole swarm
     /// are known.
-    fn plan_as_master(&mut self, now_ms: u64, stamp: Stamp) {
+    fn plan_as_master(&mut self, stamp: Stamp) {
         let term = self.node.term();
-        if !self.node.commanding(now_ms) || self.plans.contains_key(&term) {
+        if !self.node.commanding(stamp) || self.plans.contains_key(&term) {
             return;
         }
         // A plan that failed is tried again after a while, not at every step.
-        if self.plan_retry_at_ms.is_some_and(|at| now_ms < at) {
+        if self.plan_retry_at.is_some_and(|at| stamp < at) {
             return;
         }
         let Some(object) = self.node.persistent().object else { return };
@@ -319,7 +318,7 @@ impl TaskLoop {
         let Ok(formation) =
             plan(&arena, object, self.config.target_radius_m, &starts, &self.config.formation, &self.config.planner)
         else {
-            self.plan_retry_at_ms = Some(now_ms + PLAN_RETRY_MS);
+            self.plan_retry_at = Some(stamp.after_millis(PLAN_RETRY_MS));
             self.plan_failures += 1;
             return;
         };
@@ -342,22 +341,22 @@ impl TaskLoop {
         self.plans.insert(term, paths);
     }
 
-    /// Time passes: the robot at `pose` (covariance row-major) at `now_ms`, `stamp` on the
-    /// swarm's clock. Returns the twist to drive.
-    pub fn step(&mut self, pose: &Pose2, covariance: &[[f64; 3]; 3], now_ms: u64, stamp: Stamp) -> Twist {
+    /// Time passes: the robot at `pose` (covariance row-major) at `stamp` on the swarm's
+    /// clock. Returns the twist to drive.
+    pub fn step(&mut self, pose: &Pose2, covariance: &[[f64; 3]; 3], stamp: Stamp) -> Twist {
         self.own_pose = Some(*pose);
-        self.peers.on_tick(now_ms);
-        self.track_departures(now_ms);
-        self.node.on_tick(now_ms);
-        self.plan_as_master(now_ms, stamp);
+        self.peers.on_tick(stamp);
+        self.track_departures(stamp);
+        self.node.on_tick(stamp);
+        self.plan_as_master(stamp);
         for command in self.node.take_commands() {
             match command {
                 Command::Drive { term, .. } => self.driving = Some(term),
                 Command::Stop => self.driving = None,
             }
         }
-        let dt_s = self.last_step_ms.map_or(0.0, |last| now_ms.saturating_sub(last) as f64 * 1e-3);
-        self.last_step_ms = Some(now_ms);
+        let dt_s = self.last_step.map_or(0.0, |last| stamp.millis_since(last) as f64 * 1e-3);
+        self.last_step = Some(stamp);
         let mut twist = Twist::default();
         if let Some(term) = self.driving {
             if self.follower.as_ref().is_none_or(|(t, _)| *t != term) {
@@ -373,11 +372,11 @@ impl TaskLoop {
                 let (t, status) = follower.step([pose.x, pose.y, pose.theta], covariance, stamp.as_secs_f64(), dt_s);
                 twist = t;
                 self.status = Some(status);
-                self.node.on_arrived(status == FollowStatus::Arrived, now_ms);
+                self.node.on_arrived(status == FollowStatus::Arrived, stamp);
             }
         }
         if self.driving.is_none() {
-            if let Some(t) = self.search_step(pose, covariance, now_ms, stamp, dt_s) {
+            if let Some(t) = self.search_step(pose, covariance, stamp, dt_s) {
                 twist = t;
             }
         }
@@ -392,7 +391,7 @@ impl TaskLoop {
 
     /// Tells the task node which robots left (token gone, or never seen since start-up) and
     /// which came back; a robot only silent for a while stays in.
-    fn track_departures(&mut self, now_ms: u64) {
+    fn track_departures(&mut self, now: Stamp) {
         for event in self.peers.take_events() {
             match event {
                 PeerEvent::Joined(id) => self.node.on_peer_departed(id.0, false),
@@ -400,9 +399,9 @@ impl TaskLoop {
                 PeerEvent::Gone(_, GoneReason::Silent) => {}
             }
         }
-        let first = *self.first_step_ms.get_or_insert(now_ms);
+        let first = *self.first_step.get_or_insert(now);
         // Marking a never-seen robot again is a no-op, so no flag keeps this to once.
-        if now_ms >= first + MISSING_AFTER_MS {
+        if now >= first.after_millis(MISSING_AFTER_MS) {
             for &id in &self.config.swarm {
                 if id != self.me.0 && self.peers.get(RobotId(id)).is_none() {
                     self.node.on_peer_departed(id, true);
@@ -415,20 +414,13 @@ impl TaskLoop {
     /// waypoint of the arena's floor to the nearest next, planned around the walls, obstacles
     /// and the peers where they were last seen. Returns the twist, or `None` when not
     /// searching (the search ends for good once a target is known).
-    fn search_step(
-        &mut self,
-        pose: &Pose2,
-        covariance: &[[f64; 3]; 3],
-        now_ms: u64,
-        stamp: Stamp,
-        dt_s: f64,
-    ) -> Option<Twist> {
+    fn search_step(&mut self, pose: &Pose2, covariance: &[[f64; 3]; 3], stamp: Stamp, dt_s: f64) -> Option<Twist> {
         let after = self.config.search_after_ms?;
         if self.node.persistent().object.is_some() || self.node.state() != State::Idle {
             self.search = None;
             return None;
         }
-        if now_ms < self.first_step_ms? + after {
+        if stamp < self.first_step?.after_millis(after) {
             return None;
         }
         let r = self.config.formation.robot_radius_m;
@@ -464,7 +456,7 @@ impl TaskLoop {
             search.leg = None;
             let peers: Vec<Obstacle> = self
                 .peers
-                .present(now_ms)
+                .present(stamp)
                 .iter()
                 .filter_map(|(id, _)| last_seen(&self.peers, *id))
                 .map(|c| disc(c, r))

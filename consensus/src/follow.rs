@@ -1,4 +1,4 @@
-//! Path following for a holonomic robot (seed 002): a velocity in the world frame towards the
+//! Path following for a holonomic robot (seed 002): a velocity in the `map` frame towards the
 //! path's next waypoint, shaped by speed and acceleration limits and by the distance left to
 //! stop, turned into the body frame; the heading is steered to the final waypoint's. The output
 //! is a body twist; the agent turns it into wheel commands. The follower stops when the pose's

@@ -6,6 +6,8 @@
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap};
 
+use swarm_protocols::Stamp;
+
 use crate::task::{Command, Id, Message, Persistent, TaskConfig, TaskNode};
 
 /// What a run looks like.
@@ -121,7 +123,7 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
     let ids: Vec<Id> = (1..=n as Id).collect();
     let mut disks: Vec<Persistent> = vec![Persistent::default(); n];
     let mut nodes: Vec<Option<TaskNode>> =
-        ids.iter().map(|&id| Some(TaskNode::new(id, &ids, *task, Persistent::default(), 0))).collect();
+        ids.iter().map(|&id| Some(TaskNode::new(id, &ids, *task, Persistent::default(), Stamp(0)))).collect();
     let mut bodies: Vec<Body> = (0..n).map(|_| Body { driven_ms: 0, driving: None, since_ms: 0 }).collect();
     let mut queue: BinaryHeap<Reverse<(u64, u64, Event)>> = BinaryHeap::new();
     let mut in_flight: Vec<Option<Message>> = Vec::new();
@@ -178,7 +180,7 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
         while detectors.first().is_some_and(|(at, _)| now >= *at) {
             let (_, who) = detectors.remove(0);
             if let Some(node) = nodes[who].as_mut() {
-                node.on_object_detected([0.45, 0.2], now);
+                node.on_object_detected([0.45, 0.2], Stamp::from_millis(now));
             }
         }
         let mut touched: Option<usize> = None;
@@ -191,15 +193,15 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                         body.driven_ms += now.saturating_sub(body.since_ms);
                     }
                     body.since_ms = now;
-                    node.on_arrived(body.driven_ms >= config.travel_ms, now);
-                    node.on_tick(now);
+                    node.on_arrived(body.driven_ms >= config.travel_ms, Stamp::from_millis(now));
+                    node.on_tick(Stamp::from_millis(now));
                     touched = Some(i);
                 }
                 push(&mut queue, now + 10, Event::Tick(i));
             }
             Event::Deliver(to, slot) => {
                 if let (Some(node), Some(message)) = (nodes[to].as_mut(), in_flight[slot].as_ref()) {
-                    node.on_message(message, now);
+                    node.on_message(message, Stamp::from_millis(now));
                     touched = Some(to);
                 }
             }
@@ -211,7 +213,7 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
             }
             Event::Restart(i) => {
                 if nodes[i].is_none() && !departed[i] {
-                    let mut node = TaskNode::new(ids[i], &ids, *task, disks[i].clone(), now);
+                    let mut node = TaskNode::new(ids[i], &ids, *task, disks[i].clone(), Stamp::from_millis(now));
                     // Its peer table never sees the dead robots' tokens: they are out.
                     for (&id, _) in ids.iter().zip(&departed).filter(|(_, &gone)| gone) {
                         node.on_peer_departed(id, true);
@@ -232,7 +234,7 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
             Event::KillMaster => {
                 let master = nodes
                     .iter()
-                    .position(|node| node.as_ref().is_some_and(|n| n.commanding(now)))
+                    .position(|node| node.as_ref().is_some_and(|n| n.commanding(Stamp::from_millis(now))))
                     .or_else(|| nodes.iter().position(|node| node.as_ref().is_some_and(TaskNode::is_master)));
                 last_fault_end = last_fault_end.max(now);
                 if master.is_none() && report.killed.is_none() {
@@ -272,7 +274,7 @@ pub fn run(config: &RunConfig, task: &TaskConfig) -> RunReport {
                 Command::Stop => bodies[i].driving = None,
             }
         }
-        let commanding = node.commanding(now);
+        let commanding = node.commanding(Stamp::from_millis(now));
         let term = node.term();
         let messages = node.take_messages();
         for message in messages {

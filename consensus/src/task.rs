@@ -13,6 +13,8 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use swarm_protocols::Stamp;
+
 /// A robot's number.
 pub type Id = u32;
 
@@ -38,7 +40,7 @@ pub enum State {
 pub enum Body {
     /// A robot saw the object.
     ObjectDetected {
-        /// Where, world frame.
+        /// Where, in the `map` frame.
         object: [f64; 2],
     },
     /// The sender stands as master for the message's term (a vote request).
@@ -180,21 +182,21 @@ pub struct TaskNode {
     state: State,
     depth: u32,
     /// Master of the current term, once known, and when it was last heard.
-    master: Option<(Id, u64)>,
+    master: Option<(Id, Stamp)>,
     /// Candidacy: started at, votes received.
-    candidacy: Option<(u64, BTreeSet<Id>)>,
-    last_request_ms: u64,
+    candidacy: Option<(Stamp, BTreeSet<Id>)>,
+    last_request: Stamp,
     /// When the robot started waiting for a master.
-    waiting_since_ms: u64,
+    waiting_since: Stamp,
     /// As master: when each robot last answered, and whether it arrived.
-    answers: BTreeMap<Id, (u64, bool)>,
-    last_heartbeat_ms: u64,
+    answers: BTreeMap<Id, (Stamp, bool)>,
+    last_heartbeat: Stamp,
     /// As master: no command before this time (see `TaskConfig::takeover_wait_ms`).
-    command_from_ms: u64,
+    command_from: Stamp,
     /// Our own detector saw the object: stand at this time unless someone else stands first.
-    stand_at_ms: Option<u64>,
+    stand_at: Option<Stamp>,
     /// Driving for the master of this term, since the command at this time.
-    driving: Option<(Id, u64, u64)>,
+    driving: Option<(Id, u64, Stamp)>,
     arrived: bool,
     done: bool,
     /// Robots whose liveliness token vanished (a process that died or left): out of every
@@ -210,7 +212,7 @@ pub struct TaskNode {
 impl TaskNode {
     /// A node for robot `me` of the configured `swarm`, starting idle (or from what a previous
     /// run left on disk).
-    pub fn new(me: Id, swarm: &[Id], config: TaskConfig, persistent: Persistent, now_ms: u64) -> Self {
+    pub fn new(me: Id, swarm: &[Id], config: TaskConfig, persistent: Persistent, now: Stamp) -> Self {
         let mut swarm = swarm.to_vec();
         swarm.sort_unstable();
         swarm.dedup();
@@ -224,12 +226,12 @@ impl TaskNode {
             depth: 0,
             master: None,
             candidacy: None,
-            last_request_ms: 0,
-            waiting_since_ms: now_ms,
+            last_request: Stamp(0),
+            waiting_since: now,
             answers: BTreeMap::new(),
-            last_heartbeat_ms: 0,
-            command_from_ms: 0,
-            stand_at_ms: None,
+            last_heartbeat: Stamp(0),
+            command_from: Stamp(0),
+            stand_at: None,
             driving: None,
             arrived: false,
             done: false,
@@ -262,8 +264,8 @@ impl TaskNode {
     }
 
     /// Whether this robot is master of its term and may command (holds a majority lease).
-    pub fn commanding(&self, now_ms: u64) -> bool {
-        self.is_master() && self.has_majority_lease(now_ms)
+    pub fn commanding(&self, now: Stamp) -> bool {
+        self.is_master() && self.has_majority_lease(now)
     }
 
     /// Master of the current term, by its own count.
@@ -346,7 +348,7 @@ impl TaskNode {
     }
 
     /// A later term: adopt it, give up candidacy or mastership.
-    fn adopt_term(&mut self, term: u64, now_ms: u64) {
+    fn adopt_term(&mut self, term: u64, now: Stamp) {
         if term > self.persistent.term {
             self.persistent.term = term;
             self.persistent.voted_for = None;
@@ -356,7 +358,7 @@ impl TaskNode {
             }
             self.master = None;
             self.stop_driving();
-            self.waiting_since_ms = now_ms;
+            self.waiting_since = now;
             if matches!(self.state, State::PathFinding | State::PathFollowing | State::Task) {
                 self.set_state(State::Reassign);
             }
@@ -366,7 +368,7 @@ impl TaskNode {
     /// The robot's own detector saw the object: announce it (the first time) and stand after
     /// its rank's delay (at once for the lowest rank), unless a candidate or a master of the
     /// current term is heard first.
-    pub fn on_object_detected(&mut self, object: [f64; 2], now_ms: u64) {
+    pub fn on_object_detected(&mut self, object: [f64; 2], now: Stamp) {
         if self.persistent.object.is_none() {
             self.persistent.object = Some(object);
             self.send(Body::ObjectDetected { object });
@@ -374,79 +376,80 @@ impl TaskNode {
         }
         if self.master.is_some()
             || self.candidacy.is_some()
-            || self.stand_at_ms.is_some()
+            || self.stand_at.is_some()
             || self.persistent.voted_for.is_some()
         {
             return;
         }
-        let at = now_ms + self.rank() * self.config.detect_rank_step_ms;
-        if at <= now_ms {
-            self.stand(now_ms);
+        let at = now.after_millis(self.rank() * self.config.detect_rank_step_ms);
+        if at <= now {
+            self.stand(now);
         } else {
-            self.stand_at_ms = Some(at);
+            self.stand_at = Some(at);
         }
     }
 
     /// The robot reached (or left) its slot.
-    pub fn on_arrived(&mut self, arrived: bool, _now_ms: u64) {
+    pub fn on_arrived(&mut self, arrived: bool, _now: Stamp) {
         self.arrived = arrived;
         if arrived && self.state == State::PathFollowing {
             self.set_state(State::Task);
         }
     }
 
-    fn stand(&mut self, now_ms: u64) {
-        self.stand_at_ms = None;
+    fn stand(&mut self, now: Stamp) {
+        self.stand_at = None;
         let Some(object) = self.persistent.object else { return };
         self.persistent.term += 1;
         self.persistent.voted_for = Some(self.me);
         self.master = None;
         self.stop_driving();
         self.answers.clear();
-        self.candidacy = Some((now_ms, BTreeSet::from([self.me])));
-        self.last_request_ms = now_ms;
-        self.waiting_since_ms = now_ms;
+        self.candidacy = Some((now, BTreeSet::from([self.me])));
+        self.last_request = now;
+        self.waiting_since = now;
         self.send(Body::Task { object });
-        self.check_majority(now_ms);
+        self.check_majority(now);
     }
 
-    fn check_majority(&mut self, now_ms: u64) {
+    fn check_majority(&mut self, now: Stamp) {
         let won = self.candidacy.as_ref().is_some_and(|(_, votes)| votes.len() >= self.majority());
         if !won {
             return;
         }
         let votes = self.candidacy.take().map(|(_, v)| v).unwrap_or_default();
         self.set_state(State::PathFinding);
-        self.master = Some((self.me, now_ms));
+        self.master = Some((self.me, now));
         // The voters answered just now: they start the lease.
-        self.answers = votes.iter().map(|&id| (id, (now_ms, false))).collect();
+        self.answers = votes.iter().map(|&id| (id, (now, false))).collect();
         self.formation = self.swarm.iter().copied().filter(|id| !self.departed.contains(id)).collect();
         // The first term had no master before it; later ones may have had one still driving.
-        self.command_from_ms = if self.persistent.term > 1 { now_ms + self.config.takeover_wait_ms() } else { now_ms };
+        self.command_from =
+            if self.persistent.term > 1 { now.after_millis(self.config.takeover_wait_ms()) } else { now };
         self.send(Body::TaskSuccessful { object: self.persistent.object });
         // Planning is instantaneous here (the formation planner runs in the agent): command.
-        self.heartbeat(now_ms);
+        self.heartbeat(now);
         self.set_state(if self.arrived { State::Task } else { State::PathFollowing });
     }
 
-    fn has_majority_lease(&self, now_ms: u64) -> bool {
+    fn has_majority_lease(&self, now: Stamp) -> bool {
         let fresh = self
             .answers
             .iter()
-            .filter(|(&id, (at, _))| id == self.me || now_ms.saturating_sub(*at) <= self.config.master_lease_ms)
+            .filter(|(&id, (at, _))| id == self.me || now.millis_since(*at) <= self.config.master_lease_ms)
             .count();
         let me_counted = usize::from(!self.answers.contains_key(&self.me));
         fresh + me_counted >= self.majority()
     }
 
-    fn heartbeat(&mut self, now_ms: u64) {
-        self.last_heartbeat_ms = now_ms;
-        if !self.has_majority_lease(now_ms) {
+    fn heartbeat(&mut self, now: Stamp) {
+        self.last_heartbeat = now;
+        if !self.has_majority_lease(now) {
             // Cut off from the majority: command nobody, drive nowhere.
             self.stop_driving();
             return;
         }
-        if now_ms < self.command_from_ms {
+        if now < self.command_from {
             // Taking over: announce, gather answers, command nobody yet.
             self.send(Body::TaskSuccessful { object: self.persistent.object });
             return;
@@ -456,8 +459,8 @@ impl TaskNode {
         if self.driving.is_none() {
             self.commands.push(Command::Drive { master: self.me, term: self.persistent.term });
         }
-        self.driving = Some((self.me, self.persistent.term, now_ms));
-        self.answers.insert(self.me, (now_ms, self.arrived));
+        self.driving = Some((self.me, self.persistent.term, now));
+        self.answers.insert(self.me, (now, self.arrived));
         // Everyone of the formation still here has arrived (a robot that departed during the
         // term leaves its slot empty).
         let everyone = self
@@ -474,7 +477,7 @@ impl TaskNode {
     }
 
     /// A message from another robot.
-    pub fn on_message(&mut self, message: &Message, now_ms: u64) {
+    pub fn on_message(&mut self, message: &Message, now: Stamp) {
         if message.from == self.me || !self.swarm.contains(&message.from) {
             return;
         }
@@ -487,13 +490,13 @@ impl TaskNode {
         if let Some(object) = learned {
             if self.persistent.object.is_none() {
                 self.persistent.object = Some(object);
-                self.waiting_since_ms = now_ms;
+                self.waiting_since = now;
                 if self.state == State::Idle {
                     self.set_state(State::Consensus);
                 }
             }
         }
-        self.adopt_term(message.term, now_ms);
+        self.adopt_term(message.term, now);
         let term = self.persistent.term;
         match &message.body {
             Body::ObjectDetected { .. } | Body::TaskConflict { .. } => {}
@@ -512,8 +515,8 @@ impl TaskNode {
                 };
                 if granted {
                     // A live candidate: no need to stand ourselves yet.
-                    self.waiting_since_ms = now_ms;
-                    self.stand_at_ms = None;
+                    self.waiting_since = now;
+                    self.stand_at = None;
                 } else if let Some(v) = self.persistent.voted_for {
                     self.send(Body::TaskConflict { priority_queue: vec![v, message.from] });
                 }
@@ -524,7 +527,7 @@ impl TaskNode {
                     if let Some((_, votes)) = self.candidacy.as_mut() {
                         votes.insert(message.from);
                     }
-                    self.check_majority(now_ms);
+                    self.check_majority(now);
                 }
             }
             Body::TaskSuccessful { .. } | Body::PathFollowing { .. } => {
@@ -532,9 +535,9 @@ impl TaskNode {
                     return;
                 }
                 self.candidacy = None;
-                self.stand_at_ms = None;
-                self.master = Some((message.from, now_ms));
-                self.waiting_since_ms = now_ms;
+                self.stand_at = None;
+                self.master = Some((message.from, now));
+                self.waiting_since = now;
                 if let Body::TaskSuccessful { .. } = message.body {
                     self.send(Body::Progress { master: message.from, arrived: self.arrived });
                 }
@@ -542,7 +545,7 @@ impl TaskNode {
                     if self.driving.map(|(m, t, _)| (m, t)) != Some((message.from, term)) {
                         self.commands.push(Command::Drive { master: message.from, term });
                     }
-                    self.driving = Some((message.from, term, now_ms));
+                    self.driving = Some((message.from, term, now));
                     if matches!(self.state, State::Consensus | State::Reassign | State::Idle) {
                         self.set_state(if self.arrived { State::Task } else { State::PathFollowing });
                     }
@@ -551,7 +554,7 @@ impl TaskNode {
             }
             Body::Progress { master, arrived } => {
                 if message.term == term && *master == self.me && self.is_master() {
-                    self.answers.insert(message.from, (now_ms, *arrived));
+                    self.answers.insert(message.from, (now, *arrived));
                 }
             }
             Body::TaskDone => {
@@ -563,10 +566,10 @@ impl TaskNode {
     }
 
     /// Time passes.
-    pub fn on_tick(&mut self, now_ms: u64) {
+    pub fn on_tick(&mut self, now: Stamp) {
         // A driving robot whose master went quiet stops.
         if let Some((master, _, since)) = self.driving {
-            if master != self.me && now_ms.saturating_sub(since) > self.config.follower_lease_ms {
+            if master != self.me && now.millis_since(since) > self.config.follower_lease_ms {
                 self.stop_driving();
             }
         }
@@ -574,35 +577,40 @@ impl TaskNode {
             return;
         }
         if self.is_master() && self.master.map(|(m, _)| m) == Some(self.me) {
-            if now_ms.saturating_sub(self.last_heartbeat_ms) >= self.config.heartbeat_ms {
-                self.heartbeat(now_ms);
+            if now.millis_since(self.last_heartbeat) >= self.config.heartbeat_ms {
+                self.heartbeat(now);
             }
             // A master that lost its majority for a whole election timeout steps down.
-            if !self.has_majority_lease(now_ms) {
-                let oldest =
-                    self.answers.iter().filter(|(&id, _)| id != self.me).map(|(_, (at, _))| *at).max().unwrap_or(0);
-                if now_ms.saturating_sub(oldest) > self.config.election_timeout_ms {
+            if !self.has_majority_lease(now) {
+                let oldest = self
+                    .answers
+                    .iter()
+                    .filter(|(&id, _)| id != self.me)
+                    .map(|(_, (at, _))| *at)
+                    .max()
+                    .unwrap_or(Stamp(0));
+                if now.millis_since(oldest) > self.config.election_timeout_ms {
                     self.master = None;
                     self.answers.clear();
-                    self.waiting_since_ms = now_ms;
+                    self.waiting_since = now;
                     self.set_state(State::Reassign);
                 }
             }
             return;
         }
-        if let Some(at) = self.stand_at_ms {
-            if now_ms >= at {
-                self.stand(now_ms);
+        if let Some(at) = self.stand_at {
+            if now >= at {
+                self.stand(now);
             }
             return;
         }
         if let Some((started, _)) = &self.candidacy {
-            if now_ms.saturating_sub(*started) > self.config.candidacy_ms {
+            if now.millis_since(*started) > self.config.candidacy_ms {
                 // No majority: give the term up, wait our rank's turn again.
                 self.candidacy = None;
-                self.waiting_since_ms = now_ms;
-            } else if now_ms.saturating_sub(self.last_request_ms) >= self.config.retry_ms {
-                self.last_request_ms = now_ms;
+                self.waiting_since = now;
+            } else if now.millis_since(self.last_request) >= self.config.retry_ms {
+                self.last_request = now;
                 if let Some(object) = self.persistent.object {
                     self.send(Body::Task { object });
                 }
@@ -610,16 +618,16 @@ impl TaskNode {
             return;
         }
         // The master went quiet, or there never was one: our rank's turn to stand.
-        let heard = self.master.map(|(_, at)| at).unwrap_or(0).max(self.waiting_since_ms);
+        let heard = self.master.map(|(_, at)| at).unwrap_or(Stamp(0)).max(self.waiting_since);
         let timeout = self.config.election_timeout_ms + self.rank() * self.config.rank_step_ms;
-        if now_ms.saturating_sub(heard) > timeout {
+        if now.millis_since(heard) > timeout {
             if self.master.is_some() || matches!(self.state, State::PathFollowing | State::Task) {
                 self.set_state(State::Reassign);
             }
-            self.stand(now_ms);
+            self.stand(now);
         } else if let Some((m, at)) = self.master {
             if m != self.me
-                && now_ms.saturating_sub(at) > self.config.election_timeout_ms
+                && now.millis_since(at) > self.config.election_timeout_ms
                 && matches!(self.state, State::PathFollowing | State::Task)
             {
                 self.set_state(State::Reassign);

@@ -29,7 +29,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
     let robot_id = RobotId(message.from);
     let incarnation = counter.incarnation();
     let message_id = counter.next_id();
-    let (term, stamp_ns) = (message.term, outgoing.stamp);
+    let (term, stamp) = (message.term, outgoing.stamp);
     match &message.body {
         Body::ObjectDetected { object } => {
             let (position_covariance, radius_m, radius_variance_m2) = outgoing.object_estimate;
@@ -38,7 +38,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
                 incarnation,
                 message_id,
                 term,
-                stamp_ns,
+                stamp,
                 position: point(*object),
                 position_covariance,
                 radius_m,
@@ -46,15 +46,13 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
             }
             .into()
         }
-        Body::Task { object } => {
-            Task { robot_id, incarnation, message_id, term, stamp_ns, object: point(*object) }.into()
-        }
+        Body::Task { object } => Task { robot_id, incarnation, message_id, term, stamp, object: point(*object) }.into(),
         Body::Vote { candidate, granted } => TaskVote {
             robot_id,
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             candidate: RobotId(*candidate),
             granted: *granted,
         }
@@ -64,12 +62,12 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             priority_queue: priority_queue.iter().map(|&id| RobotId(id)).collect(),
         }
         .into(),
         Body::TaskSuccessful { .. } => {
-            TaskSuccessful { robot_id, incarnation, message_id, term, stamp_ns, task_master: robot_id }.into()
+            TaskSuccessful { robot_id, incarnation, message_id, term, stamp, task_master: robot_id }.into()
         }
         Body::PathFollowing { slots } => {
             let paths = slots
@@ -82,19 +80,19 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
                     })
                 })
                 .collect();
-            PathFollowing { robot_id, incarnation, message_id, term, stamp_ns, paths }.into()
+            PathFollowing { robot_id, incarnation, message_id, term, stamp, paths }.into()
         }
         Body::Progress { master, arrived } => TaskProgress {
             robot_id,
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             task_master: RobotId(*master),
             arrived: *arrived,
         }
         .into(),
-        Body::TaskDone => TaskDone { robot_id, incarnation, message_id, term, stamp_ns }.into(),
+        Body::TaskDone => TaskDone { robot_id, incarnation, message_id, term, stamp }.into(),
     }
 }
 
@@ -177,7 +175,7 @@ mod tests {
             incarnation: 1,
             message_id: 1,
             term: 3,
-            stamp_ns: Stamp(0),
+            stamp: Stamp(0),
             task_master: RobotId(1),
         };
         assert_eq!(from_wire(&forged.into()), None);

@@ -39,7 +39,7 @@ fn per_scan(c: &mut Criterion) {
         if k >= 10 && k + 1 < scans.len() {
             primed.push((odometry.clone(), k));
         }
-        odometry.process(scan.stamp_ns, &cloud(scan, &config), &prior(k)).expect("registers");
+        odometry.process(scan.stamp, &cloud(scan, &config), &prior(k)).expect("registers");
     }
     let mut next = 0;
     c.bench_function("lidar odometry: one 3,200-point scan, default arena, 0.3 m/s", |b| {
@@ -52,7 +52,7 @@ fn per_scan(c: &mut Criterion) {
             |(mut state, k, prior)| {
                 let scan = &scans[k].0;
                 let iterations =
-                    state.process(scan.stamp_ns, &cloud(scan, &config), &prior).expect("registers").iterations;
+                    state.process(scan.stamp, &cloud(scan, &config), &prior).expect("registers").iterations;
                 (state, iterations)
             },
             BatchSize::SmallInput,

@@ -62,9 +62,9 @@ fn main() -> Result<()> {
         let (scan, pose) = &scans[k];
         let prior = true_motion_prior(&scans, k).context("scan k exists")?;
         let cloud = Cloud::from_scan(scan, lidar.range_min_m, lidar.range_max_m);
-        let step = odometry.process(scan.stamp_ns, &cloud, &prior)?;
+        let step = odometry.process(scan.stamp, &cloud, &prior)?;
         let error = se2::compose(&se2::inverse(&se2::compose(&se2::inverse(&start), pose)), &step.pose);
-        if scan.stamp_ns >= Stamp(2_000_000_000) {
+        if scan.stamp >= Stamp(2_000_000_000) {
             heading.push(error.theta.to_degrees());
             position.push(error.x.hypot(error.y) * 1e3);
             claimed_heading += (step.covariance[(2, 2)] * scale).sqrt().to_degrees();

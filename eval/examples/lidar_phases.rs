@@ -54,7 +54,7 @@ fn main() -> Result<()> {
     for (k, (scan, _)) in scans.iter().enumerate().take(scans.len() - 1) {
         let prior = true_motion_prior(&scans, k).context("scan k exists")?;
         let before = (k >= 10).then(|| odometry.clone());
-        let step = odometry.process(scan.stamp_ns, &clouds[k], &prior)?;
+        let step = odometry.process(scan.stamp, &clouds[k], &prior)?;
         if let Some(before) = before {
             cases.push((k, before, prior, step));
         }
@@ -73,7 +73,7 @@ fn main() -> Result<()> {
     let mut path = |state: &mut LidarOdometry, scan: &Scan, prior: &MotionPrior| -> Result<Duration> {
         let start = Instant::now();
         let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
-        sink += state.process(scan.stamp_ns, &cloud, prior)?.iterations;
+        sink += state.process(scan.stamp, &cloud, prior)?.iterations;
         drop(cloud);
         Ok(start.elapsed())
     };

@@ -141,7 +141,7 @@ pub fn split(entries: &[LogEntry]) -> LogStreams {
 /// The estimate over a log.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LogRun {
-    /// `odom_from_base` at each scan (the first scan is the origin); a scan that failed to
+    /// `lidar_odom_from_base` at each scan (the first scan is the origin); a scan that failed to
     /// register gets the wheel prior's pose.
     pub estimate: Vec<Pose2>,
     /// Milliseconds spent on each scan.
@@ -154,11 +154,21 @@ pub struct LogRun {
 
 /// Runs LiDAR odometry over the scans with the wheel prior.
 pub fn run(streams: &LogStreams, config: &LidarOdometryConfig) -> LogRun {
+    run_with_progress(streams, config, &mut |_, _| {})
+}
+
+/// [`run`], telling `progress` the scans registered so far and their number.
+pub fn run_with_progress(
+    streams: &LogStreams,
+    config: &LidarOdometryConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> LogRun {
     let mut odometry = LidarOdometry::new(config.clone());
     let mut out = LogRun::default();
     let mut last_stamp: Option<Stamp> = None;
     let mut last_pose = Pose2::default();
     for (k, scan) in streams.scans.iter().enumerate() {
+        progress(k, streams.scans.len());
         // Stamps must increase for the estimator: a backwards one moves 1 µs past the last.
         let mut stamp = Stamp::from_nanos((scan.timestamp_s.max(0.0) * 1e9).round() as u64);
         if let Some(previous) = last_stamp {

@@ -30,7 +30,7 @@ pub fn median(values: &[f64]) -> Option<f64> {
 pub fn true_motion_prior(scans: &[(Scan, Pose2)], k: usize) -> Option<MotionPrior> {
     let (scan, pose) = scans.get(k)?;
     let twist = scans.get(k + 1).map(|(next, next_pose)| {
-        let dt_s = next.stamp_ns.seconds_since(scan.stamp_ns);
+        let dt_s = next.stamp.seconds_since(scan.stamp);
         BodyTwist::covering(&compose(&inverse(pose), next_pose), dt_s)
     });
     let motion = k.checked_sub(1).and_then(|j| scans.get(j)).map(|(_, before)| compose(&inverse(before), pose));

@@ -151,18 +151,29 @@ enum Input {
 
 /// Replays robot `robot` of the run in `dir`; `camera` adds simulated overhead fixes.
 pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u64) -> Result<Replay, ReplayError> {
+    replay_with_progress(dir, robot, camera, seed, &mut |_, _| {})
+}
+
+/// [`replay`], telling `progress` the inputs replayed so far and their number.
+pub fn replay_with_progress(
+    dir: &Path,
+    robot: RobotId,
+    camera: Option<&CameraModel>,
+    seed: u64,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Replay, ReplayError> {
     let mut inputs: Vec<(u64, u8, Input)> = Vec::new();
     for message in read_messages(dir, "wheels.jsonl")? {
         if let SimMessage::WheelReadings(w) = message {
             if w.robot_id == robot {
-                inputs.push((w.stamp_ns.as_nanos(), 0, Input::Wheels(w)));
+                inputs.push((w.stamp.as_nanos(), 0, Input::Wheels(w)));
             }
         }
     }
     for message in read_messages(dir, "scans.jsonl")? {
         if let SimMessage::Scan(s) = message {
             if s.robot_id == robot {
-                let end = s.stamp_ns.as_nanos() + s.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
+                let end = s.stamp.as_nanos() + s.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
                 inputs.push((end, 1, Input::Scan(s)));
             }
         }
@@ -171,7 +182,7 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
     for message in read_messages(dir, "truth.jsonl")? {
         if let SimMessage::TruePoses(t) = message {
             if let Some(r) = t.robots.iter().find(|r| r.robot_id == robot) {
-                truth.push(t.stamp_ns.as_secs_f64(), r.pose);
+                truth.push(t.stamp.as_secs_f64(), r.pose);
             }
         }
     }
@@ -212,7 +223,7 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
                 camera_id: 0,
                 incarnation: 1,
                 message_id: k,
-                stamp_ns: stamp,
+                stamp,
                 pose: measured,
                 covariance,
             };
@@ -241,7 +252,8 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
     };
     let (mut wheel_start, mut lidar_start) = (None, None);
     let mut lagged = std::collections::VecDeque::new();
-    for (_, _, input) in &inputs {
+    for (k, (_, _, input)) in inputs.iter().enumerate() {
+        progress(k, inputs.len());
         match input {
             Input::Wheels(w) => {
                 match localizer.on_wheels(w) {
@@ -260,8 +272,8 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
                         out.covariances.push(e.covariance);
                     }
                 }
-                lagged.push_back(w.stamp_ns);
-                while lagged.front().is_some_and(|t| t.as_nanos() + FIXED_LAG_NS <= w.stamp_ns.as_nanos()) {
+                lagged.push_back(w.stamp);
+                while lagged.front().is_some_and(|t| t.as_nanos() + FIXED_LAG_NS <= w.stamp.as_nanos()) {
                     let Some(t) = lagged.pop_front() else { break };
                     if let Some(e) = localizer.fusion().estimate_after_input(t) {
                         if out.fixed_lag.push(t.as_secs_f64(), e.pose) {
@@ -277,13 +289,13 @@ pub fn replay(dir: &Path, robot: RobotId, camera: Option<&CameraModel>, seed: u6
                 if let Err(LocalizeError::Lidar(_)) = &result {
                     out.lidar_failures += 1;
                 }
-                if let Some(e) = localizer.fusion().estimate_after_input(s.stamp_ns) {
-                    out.fused_at_scans.push(s.stamp_ns.as_secs_f64(), e.pose);
+                if let Some(e) = localizer.fusion().estimate_after_input(s.stamp) {
+                    out.fused_at_scans.push(s.stamp.as_secs_f64(), e.pose);
                 }
                 if let Some(pose) = localizer.lidar_odometry().pose() {
-                    let start = *lidar_start.get_or_insert_with(|| out.truth.pose_at(s.stamp_ns.as_secs_f64()));
+                    let start = *lidar_start.get_or_insert_with(|| out.truth.pose_at(s.stamp.as_secs_f64()));
                     if let Some(start) = start {
-                        out.lidar_only.push(s.stamp_ns.as_secs_f64(), se2::compose(&start, &pose));
+                        out.lidar_only.push(s.stamp.as_secs_f64(), se2::compose(&start, &pose));
                     }
                 }
             }

@@ -34,10 +34,10 @@ fn a_robot_turning_from_its_first_scan_keeps_an_unbiased_heading() {
     for (k, (scan, pose)) in scans.iter().enumerate().take(scans.len() - 1) {
         let prior = if k == 0 { MotionPrior::default() } else { true_motion_prior(&scans, k).expect("scan k exists") };
         let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
-        let step = odometry.process(scan.stamp_ns, &cloud, &prior).expect("registers");
+        let step = odometry.process(scan.stamp, &cloud, &prior).expect("registers");
         let truth = se2::compose(&se2::inverse(&start), pose);
         let error = se2::compose(&se2::inverse(&truth), &step.pose);
-        if scan.stamp_ns >= Stamp(2_000_000_000) {
+        if scan.stamp >= Stamp(2_000_000_000) {
             errors.push(error.theta.to_degrees());
         }
     }

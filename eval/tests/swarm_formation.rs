@@ -50,7 +50,7 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
         })
         .collect();
     let mut loops: Vec<TaskLoop> =
-        ids.iter().map(|&id| TaskLoop::new(id, loop_config.clone(), Persistent::default(), 1, 0)).collect();
+        ids.iter().map(|&id| TaskLoop::new(id, loop_config.clone(), Persistent::default(), 1, Stamp(0))).collect();
     let mut counters: Vec<MessageCounter> = ids.iter().map(|_| MessageCounter::new(1)).collect();
     let mut twists = vec![BodyTwist::default(); ids.len()];
     let mut in_flight: Vec<(u64, usize, Vec<u8>)> = Vec::new();
@@ -59,26 +59,26 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
     let sure = [[1e-6, 0.0, 0.0], [0.0, 1e-6, 0.0], [0.0, 0.0, 1e-6]];
     let (mut next_step_ms, mut next_probe_ms) = (0, 0);
     let mut out = Vec::new();
-    let broadcast = |in_flight: &mut Vec<(u64, usize, Vec<u8>)>, from: usize, now_ms: u64, message: SwarmMessage| {
+    let broadcast = |in_flight: &mut Vec<(u64, usize, Vec<u8>)>, from: usize, clock_ms: u64, message: SwarmMessage| {
         let bytes = message.encode().expect("valid on the wire");
         for to in 0..ids.len() {
             if to != from {
-                in_flight.push((now_ms + 5, to, bytes.clone()));
+                in_flight.push((clock_ms + 5, to, bytes.clone()));
             }
         }
     };
     while sim.now().as_secs_f64() < 60.0 {
         out.clear();
         sim.advance(Stamp(sim.now().0 + step_ns), &mut out);
-        let now_ms = sim.now().0 / 1_000_000;
-        let poses: Vec<_> = ids.iter().map(|&id| sim.robot(id).expect("robot").world_from_base()).collect();
+        let clock_ms = sim.now().0 / 1_000_000;
+        let poses: Vec<_> = ids.iter().map(|&id| sim.robot(id).expect("robot").map_from_base()).collect();
         for output in &out {
             match output {
                 Output::Scan(scan) => {
                     let i = ids.iter().position(|&id| id == scan.robot_id).expect("robot");
                     let points: Vec<[f64; 2]> =
                         Cloud::from_scan(scan, 0.05, 12.0).points.iter().map(|p| p.xy).collect();
-                    loops[i].on_scan(&points, &poses[i], now_ms);
+                    loops[i].on_scan(&points, &poses[i], sim.now());
                 }
                 Output::Wheels(readings) => {
                     let i = ids.iter().position(|&id| id == readings.robot_id).expect("robot");
@@ -89,35 +89,35 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
             }
         }
         in_flight.sort_by_key(|(at, _, _)| *at);
-        while in_flight.first().is_some_and(|(at, _, _)| *at <= now_ms) {
+        while in_flight.first().is_some_and(|(at, _, _)| *at <= clock_ms) {
             let (_, to, bytes) = in_flight.remove(0);
             match SwarmMessage::decode(&bytes).expect("decodes") {
-                SwarmMessage::Probe(p) => loops[to].on_probe(&p, now_ms),
-                message => loops[to].on_task_message(&message, now_ms),
+                SwarmMessage::Probe(p) => loops[to].on_probe(&p, sim.now()),
+                message => loops[to].on_task_message(&message, sim.now()),
             }
         }
-        if now_ms >= next_probe_ms {
-            next_probe_ms = now_ms + 50;
+        if clock_ms >= next_probe_ms {
+            next_probe_ms = clock_ms + 50;
             for (i, pose) in poses.iter().enumerate() {
                 let probe = Probe {
                     robot_id: ids[i],
                     incarnation: 1,
                     message_id: counters[i].next_id(),
-                    stamp_ns: sim.now(),
+                    stamp: sim.now(),
                     pose: *pose,
                     covariance: Covariance3::from_diagonal([1e-6, 1e-6, 1e-6]).expect("valid"),
                     source: PoseSource::SimTruth,
                 };
-                broadcast(&mut in_flight, i, now_ms, probe.into());
+                broadcast(&mut in_flight, i, clock_ms, probe.into());
             }
         }
-        if now_ms >= next_step_ms {
-            next_step_ms = now_ms + 10;
+        if clock_ms >= next_step_ms {
+            next_step_ms = clock_ms + 10;
             for i in 0..loops.len() {
-                let t = loops[i].step(&poses[i], &sure, now_ms, sim.now());
+                let t = loops[i].step(&poses[i], &sure, sim.now());
                 twists[i] = BodyTwist { vx_m_s: t.vx_m_s, vy_m_s: t.vy_m_s, omega_rad_s: t.omega_rad_s };
                 for message in loops[i].take_outgoing() {
-                    broadcast(&mut in_flight, i, now_ms, message);
+                    broadcast(&mut in_flight, i, clock_ms, message);
                 }
             }
         }
@@ -137,7 +137,7 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
     // The slots: a triangle around the target, 5 cm clear of it, each robot facing it.
     let ring = target.radius_m + FormationConfig::default().standoff_m + FormationConfig::default().robot_radius_m;
     for &id in &ids {
-        let pose = sim.robot(id).expect("robot").world_from_base();
+        let pose = sim.robot(id).expect("robot").map_from_base();
         let (dx, dy) = (target.center.x - pose.x, target.center.y - pose.y);
         let off_ring = (dx.hypot(dy) - ring).abs();
         let facing = swarm_protocols::wrap_angle(dy.atan2(dx) - pose.theta);
@@ -159,8 +159,8 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
     let spacing: Vec<f64> = (0..3)
         .map(|k| {
             let (a, b) = (
-                sim.robot(ids[k]).expect("robot").world_from_base(),
-                sim.robot(ids[(k + 1) % 3]).expect("robot").world_from_base(),
+                sim.robot(ids[k]).expect("robot").map_from_base(),
+                sim.robot(ids[(k + 1) % 3]).expect("robot").map_from_base(),
             );
             (a.x - b.x).hypot(a.y - b.y)
         })

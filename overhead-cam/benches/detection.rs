@@ -16,7 +16,7 @@ use overhead_cam::image::GrayImage;
 use overhead_cam::pipeline::{FramePipeline, PipelineConfig, RobotMarker};
 use overhead_cam::render::Renderer;
 use overhead_cam::rig::{ArenaSpec, MarkerPrinter, RigSpec};
-use swarm_protocols::Pose2;
+use swarm_protocols::{Pose2, Stamp};
 
 const FRAMES: usize = 8;
 
@@ -28,7 +28,7 @@ fn robots() -> Vec<RobotMarker> {
 
 fn frames(family: &FamilySpec) -> Vec<GrayImage> {
     let rig = RigSpec::OVERHEAD;
-    let renderer = Renderer::new(rig.camera(), rig.world_from_camera());
+    let renderer = Renderer::new(rig.camera(), rig.map_from_camera());
     let detector = MarkerDetector::new(family, &DetectorConfig::default()).expect("detector");
     let arena = ArenaSpec::default_arena(FIRST_ANCHOR_ID);
     let mut printer = MarkerPrinter::default();
@@ -54,7 +54,7 @@ fn pipeline(family: &FamilySpec) -> FramePipeline {
     FramePipeline::new(
         MarkerDetector::new(family, &DetectorConfig::default()).expect("detector"),
         rig.camera(),
-        rig.world_from_camera(),
+        rig.map_from_camera(),
         &robots(),
         PipelineConfig { gate, ..PipelineConfig::default() },
     )
@@ -72,7 +72,7 @@ fn bench_pipeline(
     group.bench_function("detect_and_pose", |b| {
         b.iter(|| {
             j = (j + 1) % FRAMES;
-            let poses = pipeline.process(&images[j], j as i64, &[]).expect("detects");
+            let poses = pipeline.process(&images[j], Stamp(j as u64), &[]).expect("detects");
             assert_eq!(poses.len(), 4);
             poses.len()
         })

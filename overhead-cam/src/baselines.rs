@@ -60,7 +60,7 @@ impl LinearMap {
 /// into the world by the registration.
 pub fn pnp_marker_pose(
     camera: &CameraModel,
-    world_from_camera: &Isometry3<f64>,
+    map_from_camera: &Isometry3<f64>,
     corners: &[Vector2<f64>; 4],
     size_m: f64,
 ) -> Result<Pose2, CvError> {
@@ -86,8 +86,8 @@ pub fn pnp_marker_pose(
     let at = |row: i32, col: i32| r.at_2d::<f64>(row, col).copied();
     let up_in_camera = Vector3::new(at(0, 1)?, at(1, 1)?, at(2, 1)?);
     let centre_in_camera = Vector3::new(*tvec.at::<f64>(0)?, *tvec.at::<f64>(1)?, *tvec.at::<f64>(2)?);
-    let centre = world_from_camera * nalgebra::Point3::from(centre_in_camera);
-    let up = world_from_camera.rotation * up_in_camera;
+    let centre = map_from_camera * nalgebra::Point3::from(centre_in_camera);
+    let up = map_from_camera.rotation * up_in_camera;
     Ok(Pose2::new(centre.x, centre.y, up.y.atan2(up.x)))
 }
 

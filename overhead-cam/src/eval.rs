@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use serde::Serialize;
-use swarm_protocols::Pose2;
+use swarm_protocols::{Pose2, Stamp};
 
 use crate::baselines::{pnp_marker_pose, LinearMap};
 use crate::calibration::{calibrate_charuco, CalibrationError, CharucoBoard};
@@ -192,7 +192,7 @@ pub fn calibration_views(
         let nx = gx * half_x + rng.range(-0.05, 0.05);
         let ny = gy * half_y + rng.range(-0.05, 0.05);
         let plane = board_in_view(
-            renderer.world_from_camera(),
+            renderer.map_from_camera(),
             texture.clone(),
             w,
             h,
@@ -232,7 +232,7 @@ struct SetUp {
 }
 
 fn set_up(config: &EvalConfig, rng: &mut SplitMix) -> Result<SetUp, EvalError> {
-    let renderer = Renderer::new(config.rig.camera(), config.rig.world_from_camera());
+    let renderer = Renderer::new(config.rig.camera(), config.rig.map_from_camera());
     let board = calibration_board();
     let views = calibration_views(&renderer, &board, config.calibration_views, &config.effects, rng)?;
     let calibration = calibrate_charuco(&views, &board)?;
@@ -264,6 +264,14 @@ fn set_up(config: &EvalConfig, rng: &mut SplitMix) -> Result<SetUp, EvalError> {
 
 /// Runs the evaluation.
 pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
+    evaluate_with_progress(config, &mut |_, _| {})
+}
+
+/// [`evaluate`], telling `progress` the frames evaluated so far and their number.
+pub fn evaluate_with_progress(
+    config: &EvalConfig,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<EvalReport, EvalError> {
     let mut rng = SplitMix::new(config.seed);
     let true_camera = config.rig.camera();
     let SetUp { renderer, calibration, registration, observations, detector, arena, mut printer, robots } =
@@ -277,8 +285,8 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
             observations.iter().map(|(a, _)| nalgebra::Vector2::new(a.pose[0], a.pose[1])).collect();
         LinearMap::fit(&centres, &world)
     };
-    let true_position = config.rig.world_from_camera().translation.vector;
-    let registration_position_err_mm = (registration.world_from_camera.translation.vector - true_position).norm() * 1e3;
+    let true_position = config.rig.map_from_camera().translation.vector;
+    let registration_position_err_mm = (registration.map_from_camera.translation.vector - true_position).norm() * 1e3;
 
     // Robots at random poses, the whole pipeline per frame.
     let pipeline_config = PipelineConfig {
@@ -289,13 +297,14 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
     };
     let eval_detector = MarkerDetector::new(&config.family, &config.detector)?;
     let mut pipeline =
-        FramePipeline::new(eval_detector, camera, registration.world_from_camera, &robots, pipeline_config);
+        FramePipeline::new(eval_detector, camera, registration.map_from_camera, &robots, pipeline_config);
     let (mut position_errors, mut heading_errors, mut times, mut render_times, mut nees) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut expected = 0;
     let mut misread = 0;
     let known: Vec<u32> = robots.iter().map(|r| r.marker_id).chain(arena.anchors.iter().map(|a| a.id)).collect();
     for index in 0..config.frames {
+        progress(index, config.frames);
         let poses = arena.random_poses(config.robots, &mut rng);
         let placed: Vec<(RobotMarker, Pose2)> = robots.iter().copied().zip(poses.iter().copied()).collect();
         expected += placed.len();
@@ -307,7 +316,7 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
         let detections = pipeline.detector_mut().detect(&image)?;
         let found: Vec<(u32, Pose2, Option<f64>)> = match config.method {
             EvalMethod::Plane => pipeline
-                .observe(&detections, index as i64 * 33_000_000)
+                .observe(&detections, Stamp(index as u64 * 33_000_000))
                 .iter()
                 .map(|o| (o.robot_id, o.pose, Some(((o.covariance[(0, 0)] + o.covariance[(1, 1)]) / 2.0).sqrt())))
                 .collect(),
@@ -318,8 +327,9 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport, EvalError> {
                     let corners = detector.canonical_corners(d);
                     let pose = match config.method {
                         EvalMethod::Linear => linear.as_ref().map(|map| map.marker_pose(&corners)),
-                        _ => pnp_marker_pose(&camera, &registration.world_from_camera, &corners, config.marker_size_m)
-                            .ok(),
+                        _ => {
+                            pnp_marker_pose(&camera, &registration.map_from_camera, &corners, config.marker_size_m).ok()
+                        }
                     };
                     pose.map(|p| (d.id, p, None))
                 })
@@ -420,7 +430,7 @@ pub fn evaluate_tracking(
     let pipeline = FramePipeline::new(
         MarkerDetector::new(&config.family, &config.detector)?,
         camera,
-        registration.world_from_camera,
+        registration.map_from_camera,
         &robots,
         PipelineConfig { ignore_height: config.ignore_height, ..PipelineConfig::default() },
     )

@@ -2,7 +2,7 @@
 //! than its top speed, or a turn faster than its top rate) is dropped and counted. A robot that
 //! was really carried elsewhere is accepted again once the new place has held steady.
 
-use swarm_protocols::Pose2;
+use swarm_protocols::{Pose2, Stamp};
 
 use crate::planar::wrap_angle;
 
@@ -42,9 +42,9 @@ pub enum Verdict {
 #[derive(Debug, Clone)]
 pub struct Gate {
     config: GateConfig,
-    last: Option<(i64, Pose2)>,
+    last: Option<(Stamp, Pose2)>,
     /// First and latest refused pose of a run of refusals that agree with each other.
-    refused_run: Option<(i64, i64, Pose2)>,
+    refused_run: Option<(Stamp, Stamp, Pose2)>,
 }
 
 impl Gate {
@@ -53,27 +53,27 @@ impl Gate {
         Gate { config, last: None, refused_run: None }
     }
 
-    /// Judges a pose measured at `stamp_ns`.
-    pub fn check(&mut self, stamp_ns: i64, pose: &Pose2) -> Verdict {
+    /// Judges a pose measured at `stamp`.
+    pub fn check(&mut self, stamp: Stamp, pose: &Pose2) -> Verdict {
         let Some((last_stamp, last_pose)) = self.last else {
-            self.last = Some((stamp_ns, *pose));
+            self.last = Some((stamp, *pose));
             return Verdict::Reacquire;
         };
-        let dt = ((stamp_ns - last_stamp) as f64 * 1e-9).abs();
+        let dt = stamp.seconds_since(last_stamp).abs();
         if self.plausible(&last_pose, pose, dt) {
-            self.last = Some((stamp_ns.max(last_stamp), *pose));
+            self.last = Some((stamp.max(last_stamp), *pose));
             self.refused_run = None;
             return Verdict::Accept;
         }
         // Refused: does it continue a steady run of refusals?
         let run = match self.refused_run {
-            Some((first, latest, place)) if self.plausible(&place, pose, ((stamp_ns - latest) as f64 * 1e-9).abs()) => {
-                (first, stamp_ns, *pose)
+            Some((first, latest, place)) if self.plausible(&place, pose, stamp.seconds_since(latest).abs()) => {
+                (first, stamp, *pose)
             }
-            _ => (stamp_ns, stamp_ns, *pose),
+            _ => (stamp, stamp, *pose),
         };
-        if (run.1 - run.0) as f64 * 1e-9 >= self.config.reacquire_after_s {
-            self.last = Some((stamp_ns, *pose));
+        if run.1.seconds_since(run.0) >= self.config.reacquire_after_s {
+            self.last = Some((stamp, *pose));
             self.refused_run = None;
             return Verdict::Reacquire;
         }
@@ -95,26 +95,26 @@ impl Gate {
 mod tests {
     use super::*;
 
-    const MS: i64 = 1_000_000;
+    const MS: u64 = 1_000_000;
 
     #[test]
     fn steady_motion_passes_and_a_jump_is_dropped() {
         let mut gate = Gate::new(GateConfig::default());
-        assert_eq!(gate.check(0, &Pose2::new(0.0, 0.0, 0.0)), Verdict::Reacquire);
-        assert_eq!(gate.check(33 * MS, &Pose2::new(0.02, 0.0, 0.05)), Verdict::Accept);
-        assert_eq!(gate.check(66 * MS, &Pose2::new(0.5, 0.0, 0.05)), Verdict::Jump);
-        assert_eq!(gate.check(66 * MS, &Pose2::new(0.04, 0.0, 2.0)), Verdict::Jump, "a half-turn in 33 ms");
-        assert_eq!(gate.check(100 * MS, &Pose2::new(0.06, 0.0, 0.1)), Verdict::Accept);
+        assert_eq!(gate.check(Stamp(0), &Pose2::new(0.0, 0.0, 0.0)), Verdict::Reacquire);
+        assert_eq!(gate.check(Stamp(33 * MS), &Pose2::new(0.02, 0.0, 0.05)), Verdict::Accept);
+        assert_eq!(gate.check(Stamp(66 * MS), &Pose2::new(0.5, 0.0, 0.05)), Verdict::Jump);
+        assert_eq!(gate.check(Stamp(66 * MS), &Pose2::new(0.04, 0.0, 2.0)), Verdict::Jump, "a half-turn in 33 ms");
+        assert_eq!(gate.check(Stamp(100 * MS), &Pose2::new(0.06, 0.0, 0.1)), Verdict::Accept);
     }
 
     #[test]
     fn a_carried_robot_is_reacquired_once_its_new_place_holds() {
         let mut gate = Gate::new(GateConfig::default());
-        gate.check(0, &Pose2::new(0.0, 0.0, 0.0));
+        gate.check(Stamp(0), &Pose2::new(0.0, 0.0, 0.0));
         let moved = Pose2::new(1.5, 0.5, 1.0);
         let mut verdicts = Vec::new();
         for i in 1..=40 {
-            verdicts.push(gate.check(i * 33 * MS, &moved));
+            verdicts.push(gate.check(Stamp(i * 33 * MS), &moved));
         }
         let first_accept = verdicts.iter().position(|v| *v == Verdict::Reacquire).expect("reacquired");
         assert!(verdicts[..first_accept].iter().all(|v| *v == Verdict::Jump));
@@ -130,20 +130,20 @@ mod tests {
             max_turn_rad_s: f64::INFINITY,
             ..GateConfig::default()
         });
-        gate.check(5, &Pose2::new(0.0, 0.0, 0.0));
-        assert_eq!(gate.check(5, &Pose2::new(3.0, 1.0, 3.0)), Verdict::Accept, "same stamp, far away");
+        gate.check(Stamp(5), &Pose2::new(0.0, 0.0, 0.0));
+        assert_eq!(gate.check(Stamp(5), &Pose2::new(3.0, 1.0, 3.0)), Verdict::Accept, "same stamp, far away");
     }
 
     #[test]
     fn flickering_outliers_never_reacquire() {
         let mut gate = Gate::new(GateConfig::default());
-        gate.check(0, &Pose2::new(0.0, 0.0, 0.0));
+        gate.check(Stamp(0), &Pose2::new(0.0, 0.0, 0.0));
         // The robot stands still and is seen every frame; between its frames, a reflection
         // shows up at alternating far places.
         for i in 1..=90 {
-            assert_eq!(gate.check(i * 33 * MS, &Pose2::new(0.0, 0.0, 0.0)), Verdict::Accept);
+            assert_eq!(gate.check(Stamp(i * 33 * MS), &Pose2::new(0.0, 0.0, 0.0)), Verdict::Accept);
             let outlier = Pose2::new(if i % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0);
-            assert_eq!(gate.check(i * 33 * MS + MS, &outlier), Verdict::Jump);
+            assert_eq!(gate.check(Stamp(i * 33 * MS + MS), &outlier), Verdict::Jump);
         }
     }
 }

@@ -1,6 +1,9 @@
 //! Overhead camera ground truth: ArUco/AprilTag detection, camera calibration, arena
 //! registration, parallax-corrected planar marker poses, the renderer that stands in for the
 //! camera in the simulator and the tests, and the ground-truth service.
+//!
+//! It takes the wire's types from swarm-protocols and SE(2) from swarm-robot; it must not import
+//! the agent or the simulator.
 #![warn(missing_docs)]
 
 pub mod baselines;

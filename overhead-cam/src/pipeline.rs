@@ -6,7 +6,7 @@ use std::collections::HashMap;
 
 use nalgebra::{Isometry3, Matrix3};
 use serde::{Deserialize, Serialize};
-use swarm_protocols::Pose2;
+use swarm_protocols::{Pose2, Stamp};
 
 use crate::camera::CameraModel;
 use crate::detect::{DetectError, Detection, MarkerDetector};
@@ -39,7 +39,7 @@ pub struct Observation {
     pub robot_id: u32,
     /// Its marker.
     pub marker_id: u32,
-    /// Its pose in the world.
+    /// Its pose in the `map` frame.
     pub pose: Pose2,
     /// Covariance of (x, y, θ).
     pub covariance: Matrix3<f64>,
@@ -85,7 +85,7 @@ impl Default for PipelineConfig {
 pub struct FramePipeline {
     detector: MarkerDetector,
     camera: CameraModel,
-    world_from_camera: Isometry3<f64>,
+    map_from_camera: Isometry3<f64>,
     robots: HashMap<u32, RobotMarker>,
     gates: HashMap<u32, Gate>,
     config: PipelineConfig,
@@ -99,14 +99,14 @@ impl FramePipeline {
     pub fn new(
         detector: MarkerDetector,
         camera: CameraModel,
-        world_from_camera: Isometry3<f64>,
+        map_from_camera: Isometry3<f64>,
         robots: &[RobotMarker],
         config: PipelineConfig,
     ) -> Self {
         FramePipeline {
             detector,
             camera,
-            world_from_camera,
+            map_from_camera,
             robots: robots.iter().map(|r| (r.marker_id, *r)).collect(),
             gates: robots.iter().map(|r| (r.robot_id, Gate::new(config.gate))).collect(),
             config,
@@ -137,8 +137,8 @@ impl FramePipeline {
     }
 
     /// The camera's world pose.
-    pub fn world_from_camera(&self) -> &Isometry3<f64> {
-        &self.world_from_camera
+    pub fn map_from_camera(&self) -> &Isometry3<f64> {
+        &self.map_from_camera
     }
 
     /// The robots' markers.
@@ -151,7 +151,7 @@ impl FramePipeline {
     pub fn process(
         &mut self,
         image: &GrayImage,
-        stamp_ns: i64,
+        stamp: Stamp,
         windows: &[Window],
     ) -> Result<Vec<Observation>, DetectError> {
         let detections = if windows.is_empty() {
@@ -163,11 +163,11 @@ impl FramePipeline {
             }
             all
         };
-        Ok(self.observe(&detections, stamp_ns))
+        Ok(self.observe(&detections, stamp))
     }
 
     /// Turns detections into gated robot poses.
-    pub fn observe(&mut self, detections: &[Detection], stamp_ns: i64) -> Vec<Observation> {
+    pub fn observe(&mut self, detections: &[Detection], stamp: Stamp) -> Vec<Observation> {
         let mut out: Vec<Observation> = Vec::new();
         for detection in detections {
             let Some(robot) = self.robots.get(&detection.id).copied() else {
@@ -186,14 +186,14 @@ impl FramePipeline {
                 height_m: if self.config.ignore_height { 0.0 } else { robot.height_m },
             };
             let Ok(fit) =
-                fit_marker(&self.camera, &self.world_from_camera, &corners, &geometry, self.config.corner_sigma_px)
+                fit_marker(&self.camera, &self.map_from_camera, &corners, &geometry, self.config.corner_sigma_px)
             else {
                 self.drops.bad_fit += 1;
                 continue;
             };
             let [x, y, theta] = robot.robot_from_marker;
             let (pose, covariance) = robot_pose(&fit, &Pose2::new(x, y, theta));
-            let verdict = self.gates.get_mut(&robot.robot_id).map_or(Verdict::Accept, |g| g.check(stamp_ns, &pose));
+            let verdict = self.gates.get_mut(&robot.robot_id).map_or(Verdict::Accept, |g| g.check(stamp, &pose));
             if verdict == Verdict::Jump {
                 self.drops.gated += 1;
                 continue;

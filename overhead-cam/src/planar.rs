@@ -25,14 +25,14 @@ pub struct MarkerGeometry {
 /// The result of one marker's fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanarFit {
-    /// The marker's pose in the world frame (x forward = the printed marker's up).
-    pub world_from_marker: Pose2,
+    /// The marker's pose in the `map` frame (x forward = the printed marker's up).
+    pub map_from_marker: Pose2,
     /// Covariance of (x, y, θ).
     pub covariance: Matrix3<f64>,
     /// Root mean square distance of the four corners from the fitted square, metres.
     pub rms_residual_m: f64,
-    /// The corners on the marker's plane, world frame, in canonical order.
-    pub corners_in_world: [Vector2<f64>; 4],
+    /// The corners on the marker's plane, `map` frame, in canonical order.
+    pub corners_in_map: [Vector2<f64>; 4],
 }
 
 /// Why a fit failed.
@@ -56,15 +56,15 @@ pub fn canonical_corners(size_m: f64) -> [Vector2<f64>; 4] {
     [Vector2::new(h, h), Vector2::new(h, -h), Vector2::new(-h, -h), Vector2::new(-h, h)]
 }
 
-/// Where the ray through `pixel` meets the plane z = `height_m` (world frame).
+/// Where the ray through `pixel` meets the plane z = `height_m` (`map` frame).
 pub fn pixel_on_plane(
     camera: &CameraModel,
-    world_from_camera: &Isometry3<f64>,
+    map_from_camera: &Isometry3<f64>,
     pixel: Vector2<f64>,
     height_m: f64,
 ) -> Result<Option<Point3<f64>>, UndistortError> {
-    let ray = world_from_camera.rotation * camera.ray_in_camera(pixel)?;
-    Ok(intersect_plane(&Point3::from(world_from_camera.translation.vector), &ray, height_m))
+    let ray = map_from_camera.rotation * camera.ray_in_camera(pixel)?;
+    Ok(intersect_plane(&Point3::from(map_from_camera.translation.vector), &ray, height_m))
 }
 
 /// Where the ray `origin + t·direction`, t > 0, meets the plane z = `height_m`.
@@ -82,16 +82,16 @@ pub fn intersect_plane(origin: &Point3<f64>, direction: &Vector3<f64>, height_m:
 /// noise projected onto the plane, even when the four residuals happen to be tiny.
 pub fn fit_marker(
     camera: &CameraModel,
-    world_from_camera: &Isometry3<f64>,
+    map_from_camera: &Isometry3<f64>,
     corners_px: &[Vector2<f64>; 4],
     marker: &MarkerGeometry,
     corner_sigma_px: f64,
 ) -> Result<PlanarFit, PlanarError> {
-    let origin = Point3::from(world_from_camera.translation.vector);
+    let origin = Point3::from(map_from_camera.translation.vector);
     let mut on_plane = [Vector2::zeros(); 4];
     let mut range_sum = 0.0;
     for (i, corner) in corners_px.iter().enumerate() {
-        let ray = world_from_camera.rotation * camera.ray_in_camera(*corner)?;
+        let ray = map_from_camera.rotation * camera.ray_in_camera(*corner)?;
         let point =
             intersect_plane(&origin, &ray, marker.height_m).ok_or(PlanarError::MissesPlane(i, marker.height_m))?;
         range_sum += (point - origin).norm();
@@ -124,24 +124,24 @@ pub fn fit_marker(
     let spread: f64 = model.iter().map(|m| m.norm_squared()).sum();
     let covariance = Matrix3::from_diagonal(&Vector3::new(var / 4.0, var / 4.0, var / spread));
     Ok(PlanarFit {
-        world_from_marker: Pose2::new(centroid.x, centroid.y, theta),
+        map_from_marker: Pose2::new(centroid.x, centroid.y, theta),
         covariance,
         rms_residual_m: (residual_sq / 4.0).sqrt(),
-        corners_in_world: on_plane,
+        corners_in_map: on_plane,
     })
 }
 
 /// The robot's pose and covariance from its marker's fit and where the marker sits on it.
 pub fn robot_pose(fit: &PlanarFit, robot_from_marker: &Pose2) -> (Pose2, Matrix3<f64>) {
-    let world_from_robot = se2::compose(&fit.world_from_marker, &se2::inverse(robot_from_marker));
-    // world_from_robot = world_from_marker ∘ marker_from_robot; its Jacobian with respect to
+    let map_from_robot = se2::compose(&fit.map_from_marker, &se2::inverse(robot_from_marker));
+    // map_from_robot = map_from_marker ∘ marker_from_robot; its Jacobian with respect to
     // the marker pose moves the covariance through the lever arm.
     let marker_from_robot = se2::inverse(robot_from_marker);
-    let (s, c) = fit.world_from_marker.theta.sin_cos();
+    let (s, c) = fit.map_from_marker.theta.sin_cos();
     let dx = -s * marker_from_robot.x - c * marker_from_robot.y;
     let dy = c * marker_from_robot.x - s * marker_from_robot.y;
     let jacobian = Matrix3::new(1.0, 0.0, dx, 0.0, 1.0, dy, 0.0, 0.0, 1.0);
-    (world_from_robot, jacobian * fit.covariance * jacobian.transpose())
+    (map_from_robot, jacobian * fit.covariance * jacobian.transpose())
 }
 
 #[cfg(test)]
@@ -162,26 +162,26 @@ mod tests {
 
     fn corners_of(
         camera: &CameraModel,
-        world_from_camera: &Isometry3<f64>,
+        map_from_camera: &Isometry3<f64>,
         pose: &Pose2,
         marker: &MarkerGeometry,
     ) -> [Vector2<f64>; 4] {
         canonical_corners(marker.size_m).map(|m| {
             let p = se2::compose(pose, &Pose2::new(m.x, m.y, 0.0));
             camera
-                .project(&world_from_camera.inverse_transform_point(&Point3::new(p.x, p.y, marker.height_m)))
+                .project(&map_from_camera.inverse_transform_point(&Point3::new(p.x, p.y, marker.height_m)))
                 .expect("visible")
         })
     }
 
     #[test]
     fn exact_corners_give_the_exact_pose() {
-        let (camera, world_from_camera) = overhead();
+        let (camera, map_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
         for pose in [Pose2::new(0.8, 0.5, 2.0), Pose2::new(-0.9, -0.6, -3.0), Pose2::new(0.0, 0.0, 0.0)] {
-            let corners = corners_of(&camera, &world_from_camera, &pose, &marker);
-            let fit = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
-            let got = fit.world_from_marker;
+            let corners = corners_of(&camera, &map_from_camera, &pose, &marker);
+            let fit = fit_marker(&camera, &map_from_camera, &corners, &marker, 0.1).expect("fits");
+            let got = fit.map_from_marker;
             assert!((got.x - pose.x).abs() < 1e-9 && (got.y - pose.y).abs() < 1e-9, "{got:?} vs {pose:?}");
             assert!(wrap_angle(got.theta - pose.theta).abs() < 1e-9);
             assert!(fit.rms_residual_m < 1e-9);
@@ -192,42 +192,42 @@ mod tests {
 
     #[test]
     fn ignoring_the_height_costs_centimetres_off_axis() {
-        let (camera, world_from_camera) = overhead();
+        let (camera, map_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
         let pose = Pose2::new(0.9, 0.55, 0.3);
-        let corners = corners_of(&camera, &world_from_camera, &pose, &marker);
-        let flat = fit_marker(&camera, &world_from_camera, &corners, &MarkerGeometry { height_m: 0.0, ..marker }, 0.1)
+        let corners = corners_of(&camera, &map_from_camera, &pose, &marker);
+        let flat = fit_marker(&camera, &map_from_camera, &corners, &MarkerGeometry { height_m: 0.0, ..marker }, 0.1)
             .expect("fits");
-        let error = ((flat.world_from_marker.x - pose.x).powi(2) + (flat.world_from_marker.y - pose.y).powi(2)).sqrt();
+        let error = ((flat.map_from_marker.x - pose.x).powi(2) + (flat.map_from_marker.y - pose.y).powi(2)).sqrt();
         assert!(error > 0.03, "parallax only {error} m");
     }
 
     #[test]
     fn noisy_corners_raise_the_covariance() {
-        let (camera, world_from_camera) = overhead();
+        let (camera, map_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
         let pose = Pose2::new(0.2, 0.1, 1.0);
-        let mut corners = corners_of(&camera, &world_from_camera, &pose, &marker);
-        let clean = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
+        let mut corners = corners_of(&camera, &map_from_camera, &pose, &marker);
+        let clean = fit_marker(&camera, &map_from_camera, &corners, &marker, 0.1).expect("fits");
         corners[0].x += 3.0;
         corners[2].y -= 3.0;
-        let noisy = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
+        let noisy = fit_marker(&camera, &map_from_camera, &corners, &marker, 0.1).expect("fits");
         assert!(noisy.rms_residual_m > 1e-3);
         assert!(noisy.covariance[(2, 2)] > 10.0 * clean.covariance[(2, 2)]);
     }
 
     #[test]
     fn a_marker_off_the_robot_centre_moves_the_robot_pose() {
-        let (camera, world_from_camera) = overhead();
+        let (camera, map_from_camera) = overhead();
         let marker = MarkerGeometry { size_m: 0.08, height_m: 0.1 };
-        let world_from_robot = Pose2::new(0.3, -0.2, 0.7);
+        let map_from_robot = Pose2::new(0.3, -0.2, 0.7);
         let robot_from_marker = Pose2::new(0.02, -0.01, std::f64::consts::FRAC_PI_2);
         let corners =
-            corners_of(&camera, &world_from_camera, &se2::compose(&world_from_robot, &robot_from_marker), &marker);
-        let fit = fit_marker(&camera, &world_from_camera, &corners, &marker, 0.1).expect("fits");
+            corners_of(&camera, &map_from_camera, &se2::compose(&map_from_robot, &robot_from_marker), &marker);
+        let fit = fit_marker(&camera, &map_from_camera, &corners, &marker, 0.1).expect("fits");
         let (got, covariance) = robot_pose(&fit, &robot_from_marker);
-        assert!((got.x - world_from_robot.x).abs() < 1e-9 && (got.y - world_from_robot.y).abs() < 1e-9);
-        assert!(wrap_angle(got.theta - world_from_robot.theta).abs() < 1e-9);
+        assert!((got.x - map_from_robot.x).abs() < 1e-9 && (got.y - map_from_robot.y).abs() < 1e-9);
+        assert!(wrap_angle(got.theta - map_from_robot.theta).abs() < 1e-9);
         assert!(covariance[(0, 2)].abs() > 0.0, "the lever arm couples x and θ");
     }
 

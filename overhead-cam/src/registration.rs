@@ -1,4 +1,4 @@
-//! Arena registration: the camera's pose in the world from anchor markers lying at surveyed
+//! Arena registration: the camera's pose in the `map` frame from anchor markers lying at surveyed
 //! positions, by OpenCV's solvePnP (IPPE for anchors on one plane) refined with
 //! Levenberg–Marquardt over every anchor corner of every frame given.
 
@@ -30,8 +30,8 @@ pub struct Anchor {
 }
 
 impl Anchor {
-    /// Its four corners in the world, canonical order.
-    pub fn corners_in_world(&self) -> [Point3<f64>; 4] {
+    /// Its four corners in the `map` frame, canonical order.
+    pub fn corners_in_map(&self) -> [Point3<f64>; 4] {
         let pose = Pose2::new(self.pose[0], self.pose[1], self.pose[2]);
         canonical_corners(self.size_m).map(|m| {
             let p = se2::compose(&pose, &Pose2::new(m.x, m.y, 0.0));
@@ -43,8 +43,8 @@ impl Anchor {
 /// The camera's pose and how well it explains the anchors.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Registration {
-    /// The camera's pose in the world.
-    pub world_from_camera: Isometry3<f64>,
+    /// The camera's pose in the `map` frame.
+    pub map_from_camera: Isometry3<f64>,
     /// RMS reprojection error of the anchor corners, pixels.
     pub rms_px: f64,
     /// Distinct anchors seen.
@@ -94,7 +94,7 @@ pub fn register(
     let mut object: Vector<Point3d> = Vector::new();
     let mut image: Vector<Point2d> = Vector::new();
     for (anchor, corners) in observations {
-        for (world, pixel) in anchor.corners_in_world().iter().zip(corners) {
+        for (world, pixel) in anchor.corners_in_map().iter().zip(corners) {
             object.push(Point3d::new(world.x, world.y, world.z));
             image.push(Point2d::new(pixel.x, pixel.y));
         }
@@ -111,7 +111,7 @@ pub fn register(
     let criteria = TermCriteria::new(opencv::core::TermCriteria_COUNT + opencv::core::TermCriteria_EPS, 100, 1e-12)?;
     calib3d::solve_pnp_refine_lm(&object, &image, &k, &d, &mut rvec, &mut tvec, criteria)?;
     let camera_from_world = isometry_from_rt(&rvec, &tvec)?;
-    let world_from_camera = camera_from_world.inverse();
+    let map_from_camera = camera_from_world.inverse();
     let mut sum = 0.0;
     for (world, pixel) in object.iter().zip(image.iter()) {
         let p = camera_from_world * Point3::new(world.x, world.y, world.z);
@@ -122,7 +122,7 @@ pub fn register(
     if !rms_px.is_finite() || rms_px > MAX_RMS_PX {
         return Err(RegistrationError::PoorFit(rms_px));
     }
-    Ok(Registration { world_from_camera, rms_px, anchors: ids.len(), corners: object.len() })
+    Ok(Registration { map_from_camera, rms_px, anchors: ids.len(), corners: object.len() })
 }
 
 /// The isometry of an OpenCV rotation vector and translation.

@@ -78,7 +78,7 @@ pub struct RobotBody {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TexturedPlane {
     /// The rectangle's frame.
-    pub world_from_plane: Isometry3<f64>,
+    pub map_from_plane: Isometry3<f64>,
     /// Extent along x, metres.
     pub width_m: f64,
     /// Extent along y, metres.
@@ -115,7 +115,7 @@ const WALL_WIDTH_M: f64 = 0.02;
 /// A camera with its precomputed ray per pixel.
 pub struct Renderer {
     camera: CameraModel,
-    world_from_camera: Isometry3<f64>,
+    map_from_camera: Isometry3<f64>,
     /// Normalized (x/z, y/z) of the ray through each pixel centre.
     rays: Vec<[f64; 2]>,
 }
@@ -124,7 +124,7 @@ impl std::fmt::Debug for Renderer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Renderer")
             .field("camera", &self.camera)
-            .field("world_from_camera", &self.world_from_camera)
+            .field("map_from_camera", &self.map_from_camera)
             .finish()
     }
 }
@@ -132,7 +132,7 @@ impl std::fmt::Debug for Renderer {
 impl Renderer {
     /// A renderer for a camera at a world pose. Pixels whose undistortion fails (far outside a
     /// strongly distorted field) see nothing but background.
-    pub fn new(camera: CameraModel, world_from_camera: Isometry3<f64>) -> Self {
+    pub fn new(camera: CameraModel, map_from_camera: Isometry3<f64>) -> Self {
         let (w, h) = (camera.width as usize, camera.height as usize);
         let mut rays = Vec::with_capacity(w * h);
         for v in 0..h {
@@ -141,7 +141,7 @@ impl Renderer {
                 rays.push(n.map(|n| [n.x, n.y]).unwrap_or([f64::NAN, f64::NAN]));
             }
         }
-        Renderer { camera, world_from_camera, rays }
+        Renderer { camera, map_from_camera, rays }
     }
 
     /// The camera.
@@ -150,8 +150,8 @@ impl Renderer {
     }
 
     /// The camera's world pose.
-    pub fn world_from_camera(&self) -> &Isometry3<f64> {
-        &self.world_from_camera
+    pub fn map_from_camera(&self) -> &Isometry3<f64> {
+        &self.map_from_camera
     }
 
     /// The normalized ray at fractional pixel (`u`, `v`), bilinear between pixel centres.
@@ -182,8 +182,8 @@ impl Renderer {
         let (x0, y0) = (window.x.min(w), window.y.min(h));
         let (x1, y1) = ((window.x + window.width).min(w), (window.y + window.height).min(h));
         let (ww, wh) = (x1 - x0, y1 - y0);
-        let origin = Point3::from(self.world_from_camera.translation.vector);
-        let rotation = self.world_from_camera.rotation.to_rotation_matrix();
+        let origin = Point3::from(self.map_from_camera.translation.vector);
+        let rotation = self.map_from_camera.rotation.to_rotation_matrix();
         let shade = |n: [f64; 2]| -> f64 {
             if !n[0].is_finite() {
                 return BACKGROUND;
@@ -244,7 +244,7 @@ impl Renderer {
                 // The polygon through these points circumscribes the circle.
                 let r = radius / (std::f64::consts::PI / 16.0).cos();
                 let p = Point3::new(x + r * a.cos(), y + r * a.sin(), z);
-                let pixel = self.camera.project(&self.world_from_camera.inverse_transform_point(&p))?;
+                let pixel = self.camera.project(&self.map_from_camera.inverse_transform_point(&p))?;
                 lo_u = lo_u.min(pixel.x);
                 hi_u = hi_u.max(pixel.x);
                 lo_v = lo_v.min(pixel.y);
@@ -288,8 +288,8 @@ fn shade_ray(scene: &Scene, origin: &Point3<f64>, direction: &Vector3<f64>) -> f
                     .marker
                     .as_ref()
                     .and_then(|(print, robot_from_marker)| {
-                        let world_from_marker = se2::compose(&robot.pose, robot_from_marker);
-                        sample_print(print, &world_from_marker, p.x, p.y)
+                        let map_from_marker = se2::compose(&robot.pose, robot_from_marker);
+                        sample_print(print, &map_from_marker, p.x, p.y)
                     })
                     .unwrap_or(ROBOT_TOP)
             })
@@ -304,8 +304,8 @@ fn shade_ray(scene: &Scene, origin: &Point3<f64>, direction: &Vector3<f64>) -> f
         }
     }
     for plane in &scene.planes {
-        let o = plane.world_from_plane.inverse_transform_point(origin);
-        let d = plane.world_from_plane.inverse_transform_vector(direction);
+        let o = plane.map_from_plane.inverse_transform_point(origin);
+        let d = plane.map_from_plane.inverse_transform_vector(direction);
         if d.z.abs() > 1e-12 {
             let t = -o.z / d.z;
             let p = o + d * t;
@@ -344,13 +344,13 @@ fn floor_shade(scene: &Scene, x: f64, y: f64) -> f64 {
 
 /// The print's grey level at world (x, y) when the point falls on it. Texture columns run along
 /// the marker's −y (the printed image's right), rows along its −x (downwards in the print).
-fn sample_print(print: &MarkerPrint, world_from_marker: &Pose2, x: f64, y: f64) -> Option<f64> {
+fn sample_print(print: &MarkerPrint, map_from_marker: &Pose2, x: f64, y: f64) -> Option<f64> {
     // Far from the print's centre (beyond its half-diagonal): no trigonometry needed.
     let reach = print.printed_size_m * std::f64::consts::FRAC_1_SQRT_2;
-    if (x - world_from_marker.x).powi(2) + (y - world_from_marker.y).powi(2) > reach * reach {
+    if (x - map_from_marker.x).powi(2) + (y - map_from_marker.y).powi(2) > reach * reach {
         return None;
     }
-    let local = se2::compose(&se2::inverse(world_from_marker), &Pose2::new(x, y, 0.0));
+    let local = se2::compose(&se2::inverse(map_from_marker), &Pose2::new(x, y, 0.0));
     let half = print.printed_size_m / 2.0;
     let u = (half - local.y) / print.printed_size_m;
     let v = (half - local.x) / print.printed_size_m;

@@ -72,7 +72,7 @@ impl RigSpec {
 
     /// The true camera pose: its optical axis through the arena's centre, image up = world +y
     /// (before yaw).
-    pub fn world_from_camera(&self) -> Isometry3<f64> {
+    pub fn map_from_camera(&self) -> Isometry3<f64> {
         let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
         let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.tilt_deg.to_radians());
         let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw_deg.to_radians());
@@ -188,7 +188,7 @@ impl ArenaSpec {
 /// `roll` (radians).
 #[allow(clippy::too_many_arguments)]
 pub fn board_in_view(
-    world_from_camera: &Isometry3<f64>,
+    map_from_camera: &Isometry3<f64>,
     texture: Arc<Texture>,
     width_m: f64,
     height_m: f64,
@@ -205,7 +205,7 @@ pub fn board_in_view(
     let centre = Point3::from(Vector3::new(nx, ny, 1.0).normalize() * distance_m);
     let origin = centre - rotation * Vector3::new(width_m / 2.0, height_m / 2.0, 0.0);
     let camera_from_board = Isometry3::from_parts(Translation3::from(origin.coords), rotation);
-    TexturedPlane { world_from_plane: world_from_camera * camera_from_board, width_m, height_m, texture }
+    TexturedPlane { map_from_plane: map_from_camera * camera_from_board, width_m, height_m, texture }
 }
 
 #[cfg(test)]
@@ -216,15 +216,15 @@ mod tests {
     fn the_overhead_camera_sees_the_whole_arena() {
         let rig = RigSpec::OVERHEAD;
         let camera = rig.camera();
-        let world_from_camera = rig.world_from_camera();
-        assert!((world_from_camera.translation.z - 2.5).abs() < 1e-12);
+        let map_from_camera = rig.map_from_camera();
+        assert!((map_from_camera.translation.z - 2.5).abs() < 1e-12);
         for (x, y) in [(-1.05, -0.7), (1.05, -0.7), (1.05, 0.7), (-1.05, 0.7)] {
             let p =
-                camera.project(&world_from_camera.inverse_transform_point(&Point3::new(x, y, 0.0))).expect("in front");
+                camera.project(&map_from_camera.inverse_transform_point(&Point3::new(x, y, 0.0))).expect("in front");
             assert!(p.x > 10.0 && p.x < 1270.0 && p.y > 10.0 && p.y < 710.0, "arena corner ({x}, {y}) at {p:?}");
         }
         // The optical axis meets the floor at the arena's centre.
-        let centre = camera.project(&world_from_camera.inverse_transform_point(&Point3::origin())).expect("in front");
+        let centre = camera.project(&map_from_camera.inverse_transform_point(&Point3::origin())).expect("in front");
         assert!((centre.x - camera.cx).abs() < 1e-6 && (centre.y - camera.cy).abs() < 1e-6);
     }
 

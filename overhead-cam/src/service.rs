@@ -61,13 +61,12 @@ impl GroundTruthService {
 
     /// Processes one frame captured at `stamp`: the robots' ground truth, in marker order.
     pub fn on_frame(&mut self, image: &GrayImage, stamp: Stamp) -> Result<Vec<GroundTruth>, DetectError> {
-        let stamp_ns = i64::try_from(stamp.0).unwrap_or(i64::MAX);
-        let plan = self.tracker.plan(stamp_ns);
+        let plan = self.tracker.plan(stamp);
         let observations =
-            if plan.is_idle() { Vec::new() } else { self.pipeline.process(image, stamp_ns, plan.windows())? };
+            if plan.is_idle() { Vec::new() } else { self.pipeline.process(image, stamp, plan.windows())? };
         let found: Vec<(u32, [nalgebra::Vector2<f64>; 4])> =
             observations.iter().map(|o| (o.marker_id, o.corners_px)).collect();
-        self.tracker.update(stamp_ns, &plan, &found);
+        self.tracker.update(stamp, &plan, &found);
         self.stats.frames += 1;
         match plan {
             SearchPlan::Full => self.stats.full_searches += 1,
@@ -81,13 +80,7 @@ impl GroundTruthService {
         }
         let mut messages = Vec::with_capacity(observations.len());
         for o in &observations {
-            let mut rows = [[0.0; 3]; 3];
-            for (i, row) in rows.iter_mut().enumerate() {
-                for (j, value) in row.iter_mut().enumerate() {
-                    *value = o.covariance[(i, j)];
-                }
-            }
-            let Ok(covariance) = Covariance3::symmetrized(rows) else {
+            let Ok(covariance) = Covariance3::try_from(&o.covariance) else {
                 self.stats.bad_covariance += 1;
                 continue;
             };
@@ -97,7 +90,7 @@ impl GroundTruthService {
                 camera_id: self.camera_id,
                 incarnation: self.incarnation,
                 message_id: self.next_message_id,
-                stamp_ns: stamp,
+                stamp,
                 pose: o.pose,
                 covariance,
             });

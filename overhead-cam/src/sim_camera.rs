@@ -30,15 +30,15 @@ impl std::fmt::Debug for SimCamera {
 }
 
 impl SimCamera {
-    /// A camera at `world_from_camera` looking at `static_scene` (which must hold no robots).
+    /// A camera at `map_from_camera` looking at `static_scene` (which must hold no robots).
     pub fn new(
         camera: CameraModel,
-        world_from_camera: Isometry3<f64>,
+        map_from_camera: Isometry3<f64>,
         static_scene: &Scene,
         effects: Effects,
         seed: u64,
     ) -> Self {
-        let renderer = Renderer::new(camera, world_from_camera);
+        let renderer = Renderer::new(camera, map_from_camera);
         let (w, h) = (camera.width as usize, camera.height as usize);
         let whole = Window { x: 0, y: 0, width: w, height: h };
         let mut background = renderer.render_window(static_scene, &whole);
@@ -109,7 +109,7 @@ mod tests {
         let rig = RigSpec { width: 320, height: 180, focal_px: 250.0, ..RigSpec::OVERHEAD };
         let effects = Effects { noise_sigma: 0.0, ..Effects::OVERHEAD };
         let static_scene = Scene { arena: Some([-1.05, -0.7, 1.05, 0.7]), ..Scene::default() };
-        let mut camera = SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, effects, 1);
+        let mut camera = SimCamera::new(rig.camera(), rig.map_from_camera(), &static_scene, effects, 1);
         let mut scene = static_scene.clone();
         scene.robots.push(RobotBody { pose: Pose2::new(0.3, 0.2, 0.5), radius_m: 0.1, height_m: 0.16, marker: None });
         scene.robots.push(RobotBody {

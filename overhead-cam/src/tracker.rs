@@ -6,6 +6,7 @@
 use std::collections::HashMap;
 
 use nalgebra::Vector2;
+use swarm_protocols::Stamp;
 
 use crate::image::Window;
 
@@ -77,7 +78,7 @@ struct Track {
     centre_px: Vector2<f64>,
     velocity_px_s: Vector2<f64>,
     half_extent_px: f64,
-    stamp_ns: i64,
+    stamp: Stamp,
     misses: u32,
 }
 
@@ -113,8 +114,8 @@ impl Tracker {
         self.tracks.len()
     }
 
-    /// The search for a frame captured at `stamp_ns`.
-    pub fn plan(&self, stamp_ns: i64) -> SearchPlan {
+    /// The search for a frame captured at `stamp`.
+    pub fn plan(&self, stamp: Stamp) -> SearchPlan {
         let lost = self.expected.iter().any(|id| !self.tracks.contains_key(id));
         let due = self.frames_since_full >= self.config.full_search_every.saturating_sub(1)
             || (lost && self.frames_since_full >= self.config.lost_search_every.saturating_sub(1));
@@ -129,7 +130,7 @@ impl Tracker {
         }
         let mut windows: Vec<Window> = Vec::new();
         for track in self.tracks.values() {
-            let dt = ((stamp_ns - track.stamp_ns) as f64 * 1e-9).clamp(0.0, 1.0);
+            let dt = stamp.seconds_since(track.stamp).clamp(0.0, 1.0);
             let predicted = track.centre_px + track.velocity_px_s * dt;
             // Room for the prediction to be off by half the motion since the last sighting.
             let half = track.half_extent_px + self.config.margin_px + 0.5 * track.velocity_px_s.norm() * dt;
@@ -169,7 +170,7 @@ impl Tracker {
     }
 
     /// What the frame's search found: marker id and its corners in pixels.
-    pub fn update(&mut self, stamp_ns: i64, plan: &SearchPlan, found: &[(u32, [Vector2<f64>; 4])]) {
+    pub fn update(&mut self, stamp: Stamp, plan: &SearchPlan, found: &[(u32, [Vector2<f64>; 4])]) {
         let tiles = self.config.full_search_tiles.max(1);
         self.frames_since_full = match plan {
             SearchPlan::Full => 0,
@@ -193,10 +194,10 @@ impl Tracker {
                 centre_px: centre,
                 velocity_px_s: Vector2::zeros(),
                 half_extent_px: half_extent,
-                stamp_ns,
+                stamp,
                 misses: 0,
             });
-            let dt = (stamp_ns - track.stamp_ns) as f64 * 1e-9;
+            let dt = stamp.seconds_since(track.stamp);
             if dt > 1e-4 {
                 let measured = (centre - track.centre_px) / dt;
                 track.velocity_px_s =
@@ -204,7 +205,7 @@ impl Tracker {
             }
             track.centre_px = centre;
             track.half_extent_px = half_extent;
-            track.stamp_ns = stamp_ns;
+            track.stamp = stamp;
             track.misses = 0;
         }
         let max_misses = self.config.max_misses;
@@ -247,7 +248,7 @@ fn merge_overlapping(mut windows: Vec<Window>) -> Vec<Window> {
 mod tests {
     use super::*;
 
-    const FRAME_NS: i64 = 33_333_333;
+    const FRAME_NS: u64 = 33_333_333;
 
     fn square(cx: f64, cy: f64) -> [Vector2<f64>; 4] {
         [
@@ -265,10 +266,10 @@ mod tests {
     #[test]
     fn windows_follow_a_moving_marker_between_full_searches() {
         let mut tracker = Tracker::new(whole_frame(), &[1], 1280, 720);
-        assert_eq!(tracker.plan(0), SearchPlan::Full, "nothing tracked yet");
+        assert_eq!(tracker.plan(Stamp(0)), SearchPlan::Full, "nothing tracked yet");
         let mut fulls = 0;
-        for frame in 0..90i64 {
-            let stamp = frame * FRAME_NS;
+        for frame in 0..90u64 {
+            let stamp = Stamp(frame * FRAME_NS);
             let plan = tracker.plan(stamp);
             let cx = 300.0 + 6.0 * frame as f64; // 180 px/s
             if let SearchPlan::Windows(windows) = &plan {
@@ -290,12 +291,12 @@ mod tests {
     #[test]
     fn a_lost_marker_brings_full_searches_back() {
         let mut tracker = Tracker::new(whole_frame(), &[1, 2], 1280, 720);
-        let plan = tracker.plan(0);
-        tracker.update(0, &plan, &[(1, square(100.0, 100.0))]);
+        let plan = tracker.plan(Stamp(0));
+        tracker.update(Stamp(0), &plan, &[(1, square(100.0, 100.0))]);
         let mut plans = Vec::new();
         for frame in 1..=10 {
-            let plan = tracker.plan(frame * FRAME_NS);
-            tracker.update(frame * FRAME_NS, &plan, &[(1, square(100.0, 100.0))]);
+            let plan = tracker.plan(Stamp(frame * FRAME_NS));
+            tracker.update(Stamp(frame * FRAME_NS), &plan, &[(1, square(100.0, 100.0))]);
             plans.push(plan == SearchPlan::Full);
         }
         // Robot 2 is missing: a full search every 5 frames.
@@ -305,11 +306,11 @@ mod tests {
     #[test]
     fn an_unseen_track_is_dropped() {
         let mut tracker = Tracker::new(TrackerConfig::default(), &[1], 1280, 720);
-        let plan = tracker.plan(0);
-        tracker.update(0, &plan, &[(1, square(100.0, 100.0))]);
+        let plan = tracker.plan(Stamp(0));
+        tracker.update(Stamp(0), &plan, &[(1, square(100.0, 100.0))]);
         for frame in 1..=3 {
-            let plan = tracker.plan(frame * FRAME_NS);
-            tracker.update(frame * FRAME_NS, &plan, &[]);
+            let plan = tracker.plan(Stamp(frame * FRAME_NS));
+            tracker.update(Stamp(frame * FRAME_NS), &plan, &[]);
         }
         assert_eq!(tracker.tracked(), 0);
     }
@@ -320,7 +321,7 @@ mod tests {
         let mut tracker = Tracker::new(config, &[1], 1280, 720);
         let mut tiles = Vec::new();
         for frame in 0..4 {
-            let plan = tracker.plan(frame * FRAME_NS);
+            let plan = tracker.plan(Stamp(frame * FRAME_NS));
             match &plan {
                 SearchPlan::Sweep { windows, tile } => {
                     assert_eq!(*tile, frame as u32);
@@ -328,9 +329,9 @@ mod tests {
                 }
                 other => panic!("frame {frame}: {other:?}"),
             }
-            tracker.update(frame * FRAME_NS, &plan, &[]);
+            tracker.update(Stamp(frame * FRAME_NS), &plan, &[]);
         }
-        assert!(tracker.plan(4 * FRAME_NS).is_idle(), "the sweep is over and nothing is tracked");
+        assert!(tracker.plan(Stamp(4 * FRAME_NS)).is_idle(), "the sweep is over and nothing is tracked");
         // Every pixel in some tile, and every 64-px square wholly inside one.
         for v in (0..720).step_by(8) {
             for u in (0..1280).step_by(8) {

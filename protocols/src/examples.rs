@@ -28,7 +28,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 robot_id: r3,
                 incarnation: 1_765_000_000,
                 message_id: 1_042,
-                stamp_ns: Stamp(T0),
+                stamp: Stamp(T0),
                 pose: Pose2::new(0.742, -0.311, std::f64::consts::FRAC_PI_2),
                 covariance: covariance3(),
                 source: PoseSource::Fused,
@@ -43,7 +43,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 camera_id: 0,
                 incarnation: 1_764_999_990,
                 message_id: 88_211,
-                stamp_ns: Stamp(T0 - 80_000_000),
+                stamp: Stamp(T0 - 80_000_000),
                 pose: Pose2::new(0.7405, -0.3102, 1.571),
                 covariance: Covariance([[2.5e-5, 0.0, 0.0], [0.0, 2.5e-5, 0.0], [0.0, 0.0, 1.0e-4]]),
             }
@@ -56,7 +56,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_765_000_000,
                 message_id: 1_043,
                 term: 0,
-                stamp_ns: Stamp(T0),
+                stamp: Stamp(T0),
                 position: Point2::new(1.05, 0.7),
                 position_covariance: Covariance([[1.0e-4, 0.0], [0.0, 1.0e-4]]),
                 radius_m: 0.1,
@@ -71,7 +71,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_765_000_000,
                 message_id: 1_044,
                 term: 1,
-                stamp_ns: Stamp(T0 + 5_000_000),
+                stamp: Stamp(T0 + 5_000_000),
                 object: Point2::new(1.05, 0.7),
             }
             .into(),
@@ -83,7 +83,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_764_999_000,
                 message_id: 977,
                 term: 1,
-                stamp_ns: Stamp(T0 + 7_000_000),
+                stamp: Stamp(T0 + 7_000_000),
                 priority_queue: vec![RobotId(1), RobotId(3)],
             }
             .into(),
@@ -95,7 +95,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_764_999_000,
                 message_id: 978,
                 term: 1,
-                stamp_ns: Stamp(T0 + 9_000_000),
+                stamp: Stamp(T0 + 9_000_000),
                 task_master: RobotId(1),
             }
             .into(),
@@ -107,7 +107,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_764_999_000,
                 message_id: 979,
                 term: 1,
-                stamp_ns: Stamp(T0 + 12_000_000),
+                stamp: Stamp(T0 + 12_000_000),
                 paths: vec![
                     RobotPath {
                         depart_ns: Stamp(T0 + 12_000_000),
@@ -130,7 +130,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_764_999_100,
                 message_id: 311,
                 term: 1,
-                stamp_ns: Stamp(T0 + 8_000_000),
+                stamp: Stamp(T0 + 8_000_000),
                 candidate: RobotId(1),
                 granted: true,
             }
@@ -143,7 +143,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_764_999_100,
                 message_id: 312,
                 term: 1,
-                stamp_ns: Stamp(T0 + 13_000_000),
+                stamp: Stamp(T0 + 13_000_000),
                 task_master: RobotId(1),
                 arrived: false,
             }
@@ -156,7 +156,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 incarnation: 1_764_999_000,
                 message_id: 990,
                 term: 1,
-                stamp_ns: Stamp(T0 + 2_500_000_000),
+                stamp: Stamp(T0 + 2_500_000_000),
             }
             .into(),
         ),
@@ -166,7 +166,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 robot_id: RobotId(2),
                 incarnation: 1_764_999_100,
                 message_id: 400,
-                stamp_ns: Stamp(T0 + 3_000_000_000),
+                stamp: Stamp(T0 + 3_000_000_000),
                 engaged: true,
             }
             .into(),
@@ -192,7 +192,7 @@ pub fn sim_examples() -> Vec<(Topic, SimMessage)> {
                 robot_id: r3,
                 incarnation: 7,
                 message_id: 310,
-                stamp_ns: Stamp(T0),
+                stamp: Stamp(T0),
                 range_min_m: 0.05,
                 range_max_m: 40.0,
                 points: ScanPoints(points),
@@ -205,10 +205,10 @@ pub fn sim_examples() -> Vec<(Topic, SimMessage)> {
                 robot_id: r3,
                 incarnation: 7,
                 message_id: 6_200,
-                stamp_ns: Stamp(T0),
+                stamp: Stamp(T0),
                 wheels: (0..4u16)
                     .map(|i| WheelReading {
-                        stamp_ns: Stamp(T0 + u64::from(i) * 400_000),
+                        stamp: Stamp(T0 + u64::from(i) * 400_000),
                         position_raw: 100 + 200 * i,
                         speed_raw: if i % 2 == 0 { 300 } else { 1024 + 300 },
                         load_raw: 40,
@@ -223,18 +223,18 @@ pub fn sim_examples() -> Vec<(Topic, SimMessage)> {
                 robot_id: r3,
                 incarnation: 1_765_000_000,
                 message_id: 5_000,
-                stamp_ns: Stamp(T0),
+                stamp: Stamp(T0),
                 moving_speed_raw: vec![512, 1024 + 512, 512, 1024 + 512],
             }
             .into(),
         ),
-        (Topic::SimClock, SimClock { incarnation: 7, message_id: 90_000, stamp_ns: Stamp(T0) }.into()),
+        (Topic::SimClock, SimClock { incarnation: 7, message_id: 90_000, stamp: Stamp(T0) }.into()),
         (
             Topic::SimTruth,
             TruePoses {
                 incarnation: 7,
                 message_id: 9_000,
-                stamp_ns: Stamp(T0),
+                stamp: Stamp(T0),
                 robots: vec![
                     RobotPose { robot_id: RobotId(1), pose: Pose2::new(0.3, 0.3, 0.0) },
                     RobotPose { robot_id: r3, pose: Pose2::new(0.742, -0.311, std::f64::consts::FRAC_PI_2) },

@@ -14,7 +14,7 @@
 //!     robot_id: RobotId(3),
 //!     incarnation: 1,
 //!     message_id: 42,
-//!     stamp_ns: Stamp(1_700_000_000_000_000_000),
+//!     stamp: Stamp(1_700_000_000_000_000_000),
 //!     pose: Pose2::new(0.5, -0.25, 1.2),
 //!     covariance: Covariance3::from_diagonal([1e-4, 1e-4, 1e-3]).unwrap(),
 //!     source: PoseSource::Fused,
@@ -32,6 +32,8 @@ pub mod examples;
 pub mod keys;
 #[cfg(feature = "cli")]
 pub mod logging;
+#[cfg(feature = "nalgebra")]
+mod matrix;
 pub mod messages;
 mod receive;
 pub mod sequence;

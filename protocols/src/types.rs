@@ -42,6 +42,21 @@ impl Stamp {
         self.0
     }
 
+    /// The stamp `millis` milliseconds after the epoch (saturating).
+    pub const fn from_millis(millis: u64) -> Self {
+        Stamp(millis.saturating_mul(1_000_000))
+    }
+
+    /// The stamp `millis` milliseconds later (saturating).
+    pub const fn after_millis(self, millis: u64) -> Self {
+        Stamp(self.0.saturating_add(millis.saturating_mul(1_000_000)))
+    }
+
+    /// Whole milliseconds from `earlier` to `self`; zero when `earlier` is later.
+    pub const fn millis_since(self, earlier: Stamp) -> u64 {
+        self.0.saturating_sub(earlier.0) / 1_000_000
+    }
+
     /// Seconds since the epoch, as a float (loses sub-microsecond precision for today's dates).
     pub fn as_secs_f64(self) -> f64 {
         self.0 as f64 * 1e-9

@@ -2,7 +2,7 @@
 //! the encoder refuses what the decoder would refuse.
 //!
 //! The base payload of most cases is the documented probe:
-//! `{"v":1,"kind":"probe","robot_id":3,"incarnation":…,"message_id":…,"stamp_ns":…,
+//! `{"v":1,"kind":"probe","robot_id":3,"incarnation":…,"message_id":…,"stamp":…,
 //!   "pose":{"x":…,"y":…,"theta":…},"covariance":[[…],[…],[…]],"source":"fused"}`
 
 use serde_json::{json, Value};
@@ -69,7 +69,7 @@ fn sim_payload_over_1_mib_is_refused_but_a_large_scan_under_it_is_accepted() {
         robot_id: RobotId(1),
         incarnation: 1,
         message_id: 1,
-        stamp_ns: Stamp(1),
+        stamp: Stamp(1),
         range_min_m: 0.0,
         range_max_m: 1.0,
         points: ScanPoints(points),
@@ -257,7 +257,7 @@ fn robot_id_as_string_is_wrong_type() {
 
 #[test]
 fn negative_stamp_is_out_of_range() {
-    assert_swarm_error(&with("probe", |v| v["stamp_ns"] = json!(-5)), K::OutOfRange, Some("stamp_ns"));
+    assert_swarm_error(&with("probe", |v| v["stamp"] = json!(-5)), K::OutOfRange, Some("stamp"));
 }
 
 #[test]
@@ -485,7 +485,7 @@ mod encoder {
             incarnation: 1,
             message_id: 1,
             term: 1,
-            stamp_ns: Stamp(1),
+            stamp: Stamp(1),
             paths: vec![RobotPath {
                 robot_id: RobotId(2),
                 depart_ns: Stamp(0),
@@ -508,7 +508,7 @@ mod encoder {
             robot_id: RobotId(1),
             incarnation: 1,
             message_id: 1,
-            stamp_ns: Stamp(1),
+            stamp: Stamp(1),
             range_min_m: 0.0,
             range_max_m: 10.0,
             points: ScanPoints(vec![ScanPoint { angle_rad: 0.0, range_m: f32::NAN, offset_ns: 0, intensity: 0 }]),

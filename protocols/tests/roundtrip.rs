@@ -68,14 +68,14 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
     let robot_id = RobotId(rng.next_u64() as u32);
     let incarnation = rng.next_u64();
     let message_id = rng.next_u64();
-    let stamp_ns = Stamp(rng.next_u64());
+    let stamp = Stamp(rng.next_u64());
     let term = rng.next_u64();
     match rng.below(7) {
         0 => Probe {
             robot_id,
             incarnation,
             message_id,
-            stamp_ns,
+            stamp,
             pose: random_pose(rng),
             covariance: random_covariance3(rng),
             source: PoseSource::ALL[rng.below(5) as usize],
@@ -87,7 +87,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             camera_id: rng.next_u64() as u32,
             incarnation,
             message_id,
-            stamp_ns,
+            stamp,
             pose: random_pose(rng),
             covariance: random_covariance3(rng),
         }
@@ -97,7 +97,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             position: Point2::new(rng.any_finite(), rng.any_finite()),
             position_covariance: random_covariance2(rng),
             radius_m: rng.any_finite().abs(),
@@ -109,7 +109,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             object: Point2::new(rng.any_finite(), rng.any_finite()),
         }
         .into(),
@@ -118,7 +118,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             priority_queue: (0..rng.below(MAX_SWARM_ROBOTS as u64 + 1))
                 .map(|_| RobotId(rng.next_u64() as u32))
                 .collect(),
@@ -129,7 +129,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             task_master: RobotId(rng.next_u64() as u32),
         }
         .into(),
@@ -138,7 +138,7 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
             incarnation,
             message_id,
             term,
-            stamp_ns,
+            stamp,
             paths: (0..rng.below(4))
                 .map(|_| RobotPath {
                     robot_id: RobotId(rng.next_u64() as u32),
@@ -155,7 +155,7 @@ fn random_sim_message(rng: &mut Rng) -> SimMessage {
     let robot_id = RobotId(rng.next_u64() as u32);
     let incarnation = rng.next_u64();
     let message_id = rng.next_u64();
-    let stamp_ns = Stamp(rng.next_u64());
+    let stamp = Stamp(rng.next_u64());
     match rng.below(5) {
         0 => {
             let mut offset = 0u32;
@@ -175,7 +175,7 @@ fn random_sim_message(rng: &mut Rng) -> SimMessage {
                 robot_id,
                 incarnation,
                 message_id,
-                stamp_ns,
+                stamp,
                 range_min_m,
                 range_max_m: range_min_m + rng.moderate().abs(),
                 points: ScanPoints(points),
@@ -186,10 +186,10 @@ fn random_sim_message(rng: &mut Rng) -> SimMessage {
             robot_id,
             incarnation,
             message_id,
-            stamp_ns,
+            stamp,
             wheels: (0..rng.below(9))
                 .map(|_| WheelReading {
-                    stamp_ns: Stamp(rng.next_u64()),
+                    stamp: Stamp(rng.next_u64()),
                     position_raw: rng.below(1024) as u16,
                     speed_raw: rng.below(2048) as u16,
                     load_raw: rng.below(2048) as u16,
@@ -201,15 +201,15 @@ fn random_sim_message(rng: &mut Rng) -> SimMessage {
             robot_id,
             incarnation,
             message_id,
-            stamp_ns,
+            stamp,
             moving_speed_raw: (0..rng.below(9)).map(|_| rng.below(2048) as u16).collect(),
         }
         .into(),
-        3 => SimClock { incarnation, message_id, stamp_ns }.into(),
+        3 => SimClock { incarnation, message_id, stamp }.into(),
         _ => TruePoses {
             incarnation,
             message_id,
-            stamp_ns,
+            stamp,
             robots: (0..rng.below(10))
                 .map(|_| RobotPose { robot_id: RobotId(rng.next_u64() as u32), pose: random_pose(rng) })
                 .collect(),
@@ -268,7 +268,7 @@ fn negative_zero_and_subnormals_keep_their_bits() {
         robot_id: RobotId(1),
         incarnation: 0,
         message_id: 0,
-        stamp_ns: Stamp(0),
+        stamp: Stamp(0),
         pose: Pose2::new(-0.0, f64::MIN_POSITIVE / 3.0, f64::MAX),
         covariance: Covariance3::from_diagonal([5e-324, 0.0, f64::MAX]).expect("valid"),
         source: PoseSource::SimTruth,

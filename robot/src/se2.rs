@@ -59,7 +59,7 @@ pub fn twist_motion(twist: &BodyTwist, dt_s: f64) -> Pose2 {
 /// A pose and the Jacobians of one integration step.
 #[derive(Debug, Clone, Copy)]
 pub struct Step {
-    /// `world_from_body` after the step.
+    /// `map_from_body` after the step.
     pub pose: Pose2,
     /// ∂pose′/∂pose.
     pub wrt_pose: Matrix3<f64>,
@@ -67,12 +67,12 @@ pub struct Step {
     pub wrt_twist: Matrix3<f64>,
 }
 
-/// Integrates `world_from_body` over `dt_s` under a constant body `twist`, exactly, with the
+/// Integrates `map_from_body` over `dt_s` under a constant body `twist`, exactly, with the
 /// Jacobians that propagate a covariance: `P′ = F P Fᵀ + G Q Gᵀ`.
-pub fn integrate(world_from_body: &Pose2, twist: &BodyTwist, dt_s: f64) -> Step {
+pub fn integrate(map_from_body: &Pose2, twist: &BodyTwist, dt_s: f64) -> Step {
     let motion = twist_motion(twist, dt_s);
-    let pose = compose(world_from_body, &motion);
-    let (sin, cos) = world_from_body.theta.sin_cos();
+    let pose = compose(map_from_body, &motion);
+    let (sin, cos) = map_from_body.theta.sin_cos();
     let mut wrt_pose = Matrix3::identity();
     wrt_pose[(0, 2)] = -sin * motion.x - cos * motion.y;
     wrt_pose[(1, 2)] = cos * motion.x - sin * motion.y;

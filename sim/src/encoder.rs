@@ -68,6 +68,6 @@ impl Encoder {
         let units = speed_rad_s.abs() / SPEED_UNIT_RAD_S + self.config.speed_noise_units * self.rng.gaussian();
         let magnitude = units.round().max(0.0) as i32;
         let speed_raw = signed_word(if speed_rad_s < 0.0 { -magnitude } else { magnitude });
-        WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
+        WheelReading { stamp, position_raw, speed_raw, load_raw: 0 }
     }
 }

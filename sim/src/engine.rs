@@ -121,10 +121,10 @@ impl Output {
     /// The sim time the message is published at.
     pub fn stamp(&self) -> Stamp {
         match self {
-            Output::Scan(s) => s.stamp_ns,
-            Output::Wheels(w) => w.stamp_ns,
-            Output::Truth(t) => t.stamp_ns,
-            Output::Clock(c) => c.stamp_ns,
+            Output::Scan(s) => s.stamp,
+            Output::Wheels(w) => w.stamp,
+            Output::Truth(t) => t.stamp,
+            Output::Clock(c) => c.stamp,
         }
     }
 }
@@ -297,7 +297,7 @@ impl Sim {
         }
         self.now = Stamp(self.now.0 + self.config.physics_step_ns);
         for slot in &mut self.slots {
-            slot.scan_poses.push(slot.robot.world_from_base());
+            slot.scan_poses.push(slot.robot.map_from_base());
         }
     }
 
@@ -308,7 +308,7 @@ impl Sim {
             out.push(Output::Clock(SimClock {
                 incarnation: self.config.incarnation,
                 message_id: self.clock_counter.next_id(),
-                stamp_ns: now,
+                stamp: now,
             }));
             self.next_clock = Stamp(self.next_clock.0 + self.clock_period_ns);
         }
@@ -316,12 +316,12 @@ impl Sim {
             let robots = self
                 .slots
                 .iter()
-                .map(|s| RobotPose { robot_id: s.robot.id(), pose: s.robot.world_from_base() })
+                .map(|s| RobotPose { robot_id: s.robot.id(), pose: s.robot.map_from_base() })
                 .collect();
             out.push(Output::Truth(TruePoses {
                 incarnation: self.config.incarnation,
                 message_id: self.truth_counter.next_id(),
-                stamp_ns: now,
+                stamp: now,
                 robots,
             }));
             self.next_truth = Stamp(self.next_truth.0 + self.truth_period_ns);
@@ -333,7 +333,7 @@ impl Sim {
                     robot_id: slot.robot.id(),
                     incarnation: self.config.incarnation,
                     message_id: slot.wheel_counter.next_id(),
-                    stamp_ns: now,
+                    stamp: now,
                     wheels,
                 }));
             }
@@ -363,7 +363,7 @@ impl Sim {
             );
             out.push(Output::Scan(scan));
             // The next revolution starts where this one ended.
-            let last = slot.scan_poses.last().copied().unwrap_or_else(|| slot.robot.world_from_base());
+            let last = slot.scan_poses.last().copied().unwrap_or_else(|| slot.robot.map_from_base());
             slot.scan_poses.clear();
             slot.scan_poses.push(last);
         }
@@ -406,7 +406,7 @@ mod tests {
             robot_id: RobotId(1),
             incarnation: 1,
             message_id: 0,
-            stamp_ns: Stamp(0),
+            stamp: Stamp(0),
             moving_speed_raw: vec![word; 4],
         })
         .expect("robot 1 exists");
@@ -425,7 +425,7 @@ mod tests {
         assert_eq!(count(|o| matches!(o, Output::Scan(_))), 3 * 10);
         // Published in order of the time they are published at (a scan at its end).
         let published = |o: &Output| match o {
-            Output::Scan(s) => s.stamp_ns.0 + 100_000_000,
+            Output::Scan(s) => s.stamp.0 + 100_000_000,
             other => other.stamp().0,
         };
         assert!(out.windows(2).all(|w| published(&w[0]) <= published(&w[1])));
@@ -458,7 +458,7 @@ mod tests {
             robot_id: RobotId(1),
             incarnation: 1,
             message_id: at_ms,
-            stamp_ns: Stamp(at_ms * 1_000_000),
+            stamp: Stamp(at_ms * 1_000_000),
             moving_speed_raw: vec![word; 4],
         };
         let mut out = Vec::new();
@@ -472,7 +472,7 @@ mod tests {
         sim.advance(Stamp(700_000_000), &mut out);
         assert!(sim.robots().next().expect("robot 1").words().iter().all(|&w| w == 0), "the watchdog stopped it");
         // It coasts to rest through the motor's lag, then stays.
-        let pose = |sim: &Sim| sim.robots().next().map(|r| r.world_from_base()).expect("robot 1");
+        let pose = |sim: &Sim| sim.robots().next().map(|r| r.map_from_base()).expect("robot 1");
         sim.advance(Stamp(2_000_000_000), &mut out);
         let before = pose(&sim);
         sim.advance(Stamp(3_000_000_000), &mut out);
@@ -487,7 +487,7 @@ mod tests {
             robot_id: RobotId(id),
             incarnation: 1,
             message_id: 0,
-            stamp_ns: Stamp(0),
+            stamp: Stamp(0),
             moving_speed_raw: vec![100; n],
         };
         assert_eq!(sim.command(&command(9, 4)), Err(SimError::UnknownRobot(RobotId(9))));

@@ -1,5 +1,5 @@
 //! Ray casting against the arena: segments (walls, obstacle edges) and circles (cylinders,
-//! other robots), in the world frame.
+//! other robots), in the `map` frame.
 
 use swarm_protocols::Point2;
 

@@ -1,12 +1,16 @@
 //! The simulated arena: the world file, robot motion, the LiDAR and encoder models, overhead
 //! frame rendering, the world server and the demo launcher.
 //!
-//! Here so far (issue 3): [`world`] (TOML world files), [`geometry`] (rays, the static scene),
-//! [`robot`] (a body: kinematics, slip, motors, contact), [`motor`] and [`encoder`] (the AX-12W
-//! in wheel mode), [`lidar`] (the RPLidar S3 model), [`engine`] (the sans-IO simulation),
-//! [`script`] (scripted drives), [`logs`] (CARMEN logs and relations), [`record`] (runs written
-//! to a folder) and [`rng`] (seeded randomness); the fake serial devices ([`fake_ax12`],
-//! [`fake_rplidar`]) and the pseudo-terminals they answer on ([`pty_devices`]).
+//! [`world`] (TOML world files), [`geometry`] (rays, the static scene), [`robot`] (a body:
+//! kinematics, slip, motors, contact), [`motor`] and [`encoder`] (the AX-12W in wheel mode),
+//! [`lidar`] (the RPLidar S3 model), [`engine`] (the sans-IO simulation), [`script`] (scripted
+//! drives), [`logs`] (CARMEN logs and relations), [`metrics`] (trajectory errors against the
+//! truth), [`record`] (runs written to a folder) and [`rng`] (seeded randomness); the fake
+//! serial devices ([`fake_ax12`], [`fake_rplidar`], with [`dynamixel_wire`]: they speak the
+//! protocols from their own tables) and the pseudo-terminals they answer on ([`pty_devices`]).
+//!
+//! It builds on swarm-robot (what a robot is) and must not import the agent or the evaluation:
+//! the world's truth and the fake devices never run the estimator's code.
 #![warn(missing_docs)]
 
 pub mod dynamixel_wire;

@@ -117,14 +117,14 @@ impl Lidar {
     }
 
     /// One revolution starting at `header.stamp` in `scene`, with `others` (the other robots)
-    /// as circles. `world_from_base_at(offset_s)` gives the robot's true pose that many seconds
+    /// as circles. `map_from_base_at(offset_s)` gives the robot's true pose that many seconds
     /// into the scan, so motion during the scan shows in it.
     pub fn scan(
         &mut self,
         header: ScanHeader,
         scene: &Scene,
         others: &[Circle],
-        world_from_base_at: impl Fn(f64) -> Pose2,
+        map_from_base_at: impl Fn(f64) -> Pose2,
     ) -> Scan {
         let n = self.config.samples_per_rev.max(1);
         // A laser at the robot's centre, facing forward: its pose is the robot's (the one
@@ -132,14 +132,14 @@ impl Lidar {
         let centred = self.config.base_from_laser == Pose2::default();
         let mut points = Vec::with_capacity(n as usize);
         for &(bearing, offset_s, offset_ns) in &self.returns {
-            let world_from_base = world_from_base_at(offset_s);
-            let world_from_laser = if centred {
-                Pose2::new(world_from_base.x, world_from_base.y, wrap_angle(world_from_base.theta + 0.0))
+            let map_from_base = map_from_base_at(offset_s);
+            let map_from_laser = if centred {
+                Pose2::new(map_from_base.x, map_from_base.y, wrap_angle(map_from_base.theta + 0.0))
             } else {
-                compose(&world_from_base, &self.config.base_from_laser)
+                compose(&map_from_base, &self.config.base_from_laser)
             };
-            let origin = Point2::new(world_from_laser.x, world_from_laser.y);
-            let truth = scene.cast(origin, world_from_laser.theta + bearing, others);
+            let origin = Point2::new(map_from_laser.x, map_from_laser.y);
+            let truth = scene.cast(origin, map_from_laser.theta + bearing, others);
             let range_m = match truth {
                 Some(d) if !self.rng.chance(self.config.dropout_probability) => {
                     let noisy = d + self.config.range_sigma_m * self.rng.gaussian();
@@ -163,7 +163,7 @@ impl Lidar {
             robot_id: header.robot_id,
             incarnation: header.incarnation,
             message_id: header.message_id,
-            stamp_ns: header.stamp,
+            stamp: header.stamp,
             range_min_m: self.config.range_min_m,
             range_max_m: self.config.range_max_m,
             points: ScanPoints(points),

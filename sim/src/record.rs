@@ -185,12 +185,20 @@ pub fn laser_record(scan: &Scan, odom_from_base: Pose2, base_from_laser: &Pose2,
         robot_pose: odom_from_base,
         tv_m_s: twist.0,
         rv_rad_s: twist.1,
-        timestamp_s: scan.stamp_ns.as_nanos() as f64 * 1e-9,
+        timestamp_s: scan.stamp.as_nanos() as f64 * 1e-9,
     }
 }
 
 /// Runs the recording.
 pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
+    record_with_progress(options, &mut |_| {})
+}
+
+/// [`record`], telling `progress` the sim seconds recorded so far as it goes.
+pub fn record_with_progress(
+    options: &RecordOptions,
+    progress: &mut dyn FnMut(f64),
+) -> Result<RecordSummary, RecordError> {
     if !(options.seconds.is_finite() && options.seconds > 0.0) {
         return Err(RecordError::BadDuration { name: "seconds", value: options.seconds });
     }
@@ -246,6 +254,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
     let chunk_ns = step_ns * (100_000_000 / step_ns).max(1);
     let mut out = Vec::new();
     while sim.now() < until {
+        progress(sim.now().as_secs_f64());
         let next = Stamp((sim.now().0 + chunk_ns).min(until.0));
         out.clear();
         driver.run(&mut sim, next, &mut out)?;
@@ -269,7 +278,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
                 }
                 Output::Truth(poses) => {
                     if let Some(p) = poses.robots.iter().find(|p| p.robot_id == robot) {
-                        truth_history.push((poses.stamp_ns, p.pose));
+                        truth_history.push((poses.stamp, p.pose));
                     }
                     summary.truth_messages += 1;
                     message_line(&mut truth, poses.into())?;
@@ -279,7 +288,7 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
                         // Until enough wheels' encoders are tracked there is no odometry to
                         // log (a wheel in its blind zone reads garbage until it turns).
                         let pose = match odometry_origin {
-                            Some(origin) if origin <= scan.stamp_ns => pose_at(&odometry_poses, scan.stamp_ns),
+                            Some(origin) if origin <= scan.stamp => pose_at(&odometry_poses, scan.stamp),
                             _ => None,
                         };
                         match pose {
@@ -287,17 +296,17 @@ pub fn record(options: &RecordOptions) -> Result<RecordSummary, RecordError> {
                             Some(pose) => {
                                 let twist = odometry_poses
                                     .iter()
-                                    .position(|(t, _)| *t >= scan.stamp_ns)
+                                    .position(|(t, _)| *t >= scan.stamp)
                                     .map_or((0.0, 0.0), |i| odometry_twists[i]);
                                 let record = laser_record(&scan, pose, &base_from_laser, twist);
                                 clf.line(
                                     record.to_robotlaser1(options.sim.lidar.range_sigma_m, "swarm-sim").as_bytes(),
                                 )?;
                                 summary.clf_records += 1;
-                                scan_stamps.push(scan.stamp_ns);
+                                scan_stamps.push(scan.stamp);
                                 // Keep only the odometry a later scan can still need.
                                 let keep_from =
-                                    odometry_poses.partition_point(|(t, _)| *t < scan.stamp_ns).saturating_sub(1);
+                                    odometry_poses.partition_point(|(t, _)| *t < scan.stamp).saturating_sub(1);
                                 odometry_poses.drain(..keep_from);
                                 odometry_twists.drain(..keep_from);
                             }

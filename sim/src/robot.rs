@@ -80,7 +80,7 @@ pub struct SimRobot {
     slip: SlipConfig,
     wheels: Vec<Wheel>,
     words: Vec<u16>,
-    world_from_base: Pose2,
+    map_from_base: Pose2,
     twist: BodyTwist,
     stalled: bool,
     contacts: u64,
@@ -89,7 +89,7 @@ pub struct SimRobot {
 
 impl std::fmt::Debug for SimRobot {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimRobot").field("id", &self.id).field("pose", &self.world_from_base).finish_non_exhaustive()
+        f.debug_struct("SimRobot").field("id", &self.id).field("pose", &self.map_from_base).finish_non_exhaustive()
     }
 }
 
@@ -118,7 +118,7 @@ impl SimRobot {
             drive,
             slip: config.slip.clone(),
             wheels,
-            world_from_base: start,
+            map_from_base: start,
             twist: BodyTwist::default(),
             stalled: false,
             contacts: 0,
@@ -137,8 +137,8 @@ impl SimRobot {
     }
 
     /// Its true pose.
-    pub fn world_from_base(&self) -> Pose2 {
-        self.world_from_base
+    pub fn map_from_base(&self) -> Pose2 {
+        self.map_from_base
     }
 
     /// Its true body twist over the last step.
@@ -158,7 +158,7 @@ impl SimRobot {
 
     /// Its footprint now.
     pub fn footprint(&self) -> Circle {
-        Circle { center: Point2::new(self.world_from_base.x, self.world_from_base.y), radius_m: self.radius_m }
+        Circle { center: Point2::new(self.map_from_base.x, self.map_from_base.y), radius_m: self.radius_m }
     }
 
     /// Number of wheels.
@@ -190,14 +190,14 @@ impl SimRobot {
         for wheel in &mut self.wheels {
             wheel.slip_noise = decay * wheel.slip_noise + kick * self.rng.gaussian();
         }
-        let here = Point2::new(self.world_from_base.x, self.world_from_base.y);
+        let here = Point2::new(self.map_from_base.x, self.map_from_base.y);
         let before = scene.clearance(here, self.radius_m, others);
         if self.stalled {
             // Pressed against something: it stays put while the commands push it that way.
             let steady: Vec<f64> =
                 self.wheels.iter().zip(&self.words).map(|(w, &word)| w.motor.steady_speed_rad_s(word)).collect();
             let pushing = self.drive.forward(&steady).map(|s| s.twist).unwrap_or_default();
-            let probe = se2::compose(&self.world_from_base, &se2::twist_motion(&pushing, 1e-3));
+            let probe = se2::compose(&self.map_from_base, &se2::twist_motion(&pushing, 1e-3));
             if scene.clearance(Point2::new(probe.x, probe.y), self.radius_m, others) <= before {
                 for (wheel, &word) in self.wheels.iter_mut().zip(&self.words) {
                     wheel.motor.step(word, dt_s, true);
@@ -215,7 +215,7 @@ impl SimRobot {
             .map(|(&speed, w)| speed * (1.0 - self.slip.mean_fraction - w.slip_noise))
             .collect();
         let twist = self.drive.forward(&ground).map(|s| s.twist).unwrap_or_default();
-        let next = se2::compose(&self.world_from_base, &se2::twist_motion(&twist, dt_s));
+        let next = se2::compose(&self.map_from_base, &se2::twist_motion(&twist, dt_s));
         let after = scene.clearance(Point2::new(next.x, next.y), self.radius_m, others);
         let blocked = after < 0.0 && after < before;
         if blocked {
@@ -228,7 +228,7 @@ impl SimRobot {
         } else {
             self.stalled = false;
             self.twist = twist;
-            self.world_from_base = next;
+            self.map_from_base = next;
             for (wheel, &speed) in self.wheels.iter_mut().zip(&wheel_speeds) {
                 wheel.motor.set_speed(speed);
                 wheel.angle_rad += speed * dt_s;
@@ -268,7 +268,7 @@ mod tests {
         for _ in 0..1000 {
             robot.step(0.001, &scene, &[]);
         }
-        let pose = robot.world_from_base();
+        let pose = robot.map_from_base();
         assert!(pose.x.hypot(pose.y) < 1e-9, "{pose:?}");
         assert!(robot.twist().omega_rad_s > 1.0, "{:?}", robot.twist());
     }
@@ -288,7 +288,7 @@ mod tests {
         for _ in 0..3000 {
             robot.step(0.001, &scene, &[]);
         }
-        let pose = robot.world_from_base();
+        let pose = robot.map_from_base();
         assert!(pose.x <= 1.05 - 0.1 + 1e-9 && pose.x > 0.9, "{pose:?}");
         assert!(robot.stalled() && robot.contacts() == 1);
         assert!(robot.wheel_states().iter().all(|&(_, speed)| speed == 0.0));
@@ -298,7 +298,7 @@ mod tests {
         for _ in 0..200 {
             robot.step(0.001, &scene, &[]);
         }
-        assert!(!robot.stalled() && robot.world_from_base().x < pose.x);
+        assert!(!robot.stalled() && robot.map_from_base().x < pose.x);
     }
 
     #[test]
@@ -318,7 +318,7 @@ mod tests {
             for _ in 0..1000 {
                 robot.step(0.001, &scene, &[]);
             }
-            distances.push(robot.world_from_base().y);
+            distances.push(robot.map_from_base().y);
         }
         assert!((distances[1] / distances[0] - 0.9).abs() < 1e-6, "{distances:?}");
     }

@@ -120,7 +120,7 @@ fn dist(a: Point2, b: Point2) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)
 }
 
-/// A planned pose and its rate of change, in the world frame.
+/// A planned pose and its rate of change, in the `map` frame.
 #[derive(Debug, Clone, Copy)]
 struct Planned {
     pose: Pose2,
@@ -308,14 +308,14 @@ impl ScriptedDriver {
     }
 
     /// Takes a robot's wheel readings and its true pose; returns the wheel command to send.
-    pub fn on_wheels(&mut self, readings: &WheelReadings, world_from_base: Pose2) -> Option<WheelCommands> {
+    pub fn on_wheels(&mut self, readings: &WheelReadings, map_from_base: Pose2) -> Option<WheelCommands> {
         let config = &self.config;
         let robot = self.robots.iter_mut().find(|r| r.id == readings.robot_id)?;
-        let t = readings.stamp_ns.as_nanos() as f64 * 1e-9;
+        let t = readings.stamp.as_nanos() as f64 * 1e-9;
         let planned = if t < config.hold_s { None } else { robot.plan.at(t - config.hold_s, &robot.room, config) };
         let twist = match planned {
             None => BodyTwist::default(),
-            Some(planned) => steer(config, &planned, &world_from_base),
+            Some(planned) => steer(config, &planned, &map_from_base),
         };
         let (command, step) = robot.wheels.command(readings, &twist);
         if let (Some(step), Some(kept)) = (step, robot.kept.as_mut()) {
@@ -337,7 +337,7 @@ impl ScriptedDriver {
             sim.advance(Stamp(sim.now().0 + chunk_ns), &mut fresh);
             for output in &fresh {
                 if let Output::Wheels(readings) = output {
-                    let Some(pose) = sim.robot(readings.robot_id).map(|r| r.world_from_base()) else {
+                    let Some(pose) = sim.robot(readings.robot_id).map(|r| r.map_from_base()) else {
                         continue;
                     };
                     if let Some(command) = self.on_wheels(readings, pose) {
@@ -397,7 +397,7 @@ pub fn scans_with_truth(
     let truth: Vec<(Stamp, Pose2)> = out
         .iter()
         .filter_map(|o| match o {
-            Output::Truth(t) => t.robots.iter().find(|r| r.robot_id == robot).map(|r| (t.stamp_ns, r.pose)),
+            Output::Truth(t) => t.robots.iter().find(|r| r.robot_id == robot).map(|r| (t.stamp, r.pose)),
             _ => None,
         })
         .collect();
@@ -405,7 +405,7 @@ pub fn scans_with_truth(
         .into_iter()
         .filter_map(|o| match o {
             Output::Scan(s) if s.robot_id == robot => {
-                let at = truth.partition_point(|(t, _)| *t < s.stamp_ns);
+                let at = truth.partition_point(|(t, _)| *t < s.stamp);
                 truth.get(at).map(|(_, p)| (s, *p))
             }
             _ => None,

@@ -1,5 +1,5 @@
 //! The world file (TOML): the arena's walls, obstacles, cylinders and robots with their start
-//! poses and markers. The world frame has its origin at the arena's centre, x along its width.
+//! poses and markers. The `map` frame has its origin at the arena's centre, x along its width.
 
 use std::path::Path;
 
@@ -124,7 +124,7 @@ pub struct RobotSpec {
     pub id: RobotId,
     /// The id of the marker on its top.
     pub marker_id: u32,
-    /// `world_from_base` at the start.
+    /// `map_from_base` at the start.
     pub start: Pose2,
     /// Radius of its round body.
     pub radius_m: f64,

@@ -102,12 +102,12 @@ async fn probes_track_the_truth_within_a_centimetre() {
         match decode_on_key(&swarm, &sample.key, &sample.payload).expect("valid messages") {
             (_, Received::Swarm(SwarmMessage::Probe(p))) => {
                 assert_eq!(p.robot_id, RobotId(1));
-                estimates.push((p.stamp_ns, p.pose));
+                estimates.push((p.stamp, p.pose));
             }
             (_, Received::Sim(SimMessage::TruePoses(t))) => {
-                last_truth = t.stamp_ns;
+                last_truth = t.stamp;
                 let pose = t.robots.iter().find(|r| r.robot_id == RobotId(1)).expect("robot 1").pose;
-                true_poses.push((t.stamp_ns, pose));
+                true_poses.push((t.stamp, pose));
             }
             other => panic!("unexpected {other:?}"),
         }

@@ -56,7 +56,7 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
         let Ok((_, received)) = decode_on_key(&swarm, &sample.key, &sample.payload) else { continue };
         match received {
             Received::Sim(SimMessage::TruePoses(t)) => {
-                let now = t.stamp_ns.as_secs_f64();
+                let now = t.stamp.as_secs_f64();
                 let poses: Vec<Pose2> = t.robots.iter().map(|r| r.pose).collect();
                 if let Some((then, before)) = &last {
                     let dt = now - then;

@@ -66,8 +66,8 @@ fn every_robot_reaches_its_slot_within_2_cm_and_2_degrees() {
         for output in &out {
             let Output::Wheels(readings) = output else { continue };
             let i = ids.iter().position(|&id| id == readings.robot_id).expect("a robot");
-            let pose = sim.robot(readings.robot_id).expect("robot").world_from_base();
-            let t = readings.stamp_ns.as_secs_f64();
+            let pose = sim.robot(readings.robot_id).expect("robot").map_from_base();
+            let t = readings.stamp.as_secs_f64();
             let (twist, s) = followers[i].step([pose.x, pose.y, pose.theta], &sure, t, t - last_t[i]);
             last_t[i] = t;
             status[i] = s;
@@ -85,7 +85,7 @@ fn every_robot_reaches_its_slot_within_2_cm_and_2_degrees() {
     }
     let arrived_at = arrived_at.unwrap_or_else(|| panic!("not everyone arrived: {status:?}"));
     for (i, id) in ids.iter().enumerate() {
-        let pose = sim.robot(*id).expect("robot").world_from_base();
+        let pose = sim.robot(*id).expect("robot").map_from_base();
         let slot = formation.slots[formation.slot_of[i]];
         let error = (pose.x - slot.x).hypot(pose.y - slot.y);
         let heading = swarm_protocols::wrap_angle(pose.theta - slot.theta);

@@ -29,7 +29,7 @@ async fn collect(sub: &mut impl Subscriber, swarm: &SwarmName, seen: &mut Seen, 
     let deadline = tokio::time::Instant::now() + for_how_long;
     while let Ok(Some(sample)) = tokio::time::timeout_at(deadline, sub.recv()).await {
         match decode_on_key(swarm, &sample.key, &sample.payload) {
-            Ok((_, Received::Sim(SimMessage::SimClock(c)))) => seen.clock.push((c.stamp_ns, Instant::now())),
+            Ok((_, Received::Sim(SimMessage::SimClock(c)))) => seen.clock.push((c.stamp, Instant::now())),
             Ok((_, Received::Sim(SimMessage::Scan(s)))) => {
                 assert_eq!(s.points.0.len(), 3200);
                 seen.scans[(s.robot_id.0 - 1) as usize] += 1;
@@ -43,7 +43,7 @@ async fn collect(sub: &mut impl Subscriber, swarm: &SwarmName, seen: &mut Seen, 
                 for r in &t.robots {
                     headings[(r.robot_id.0 - 1) as usize] = r.pose.theta;
                 }
-                seen.headings.push((t.stamp_ns, headings));
+                seen.headings.push((t.stamp, headings));
             }
             Ok(_) => {}
             Err(_) => seen.malformed += 1,
@@ -56,7 +56,7 @@ fn spin(robot: u32, message_id: u64, ratio: f64) -> WheelCommands {
         robot_id: RobotId(robot),
         incarnation: 7,
         message_id,
-        stamp_ns: Stamp(0),
+        stamp: Stamp(0),
         moving_speed_raw: vec![moving_speed_word(ratio); 4],
     }
 }

@@ -37,7 +37,7 @@ async fn three_agents_elect_a_master_and_form_up_around_the_target() {
             _ = tokio::time::sleep_until(deadline) => panic!("the run did not finish in time"),
         };
         if let Ok((_, Received::Sim(SimMessage::TruePoses(t)))) = decode_on_key(&swarm, &sample.key, &sample.payload) {
-            let done = t.stamp_ns.as_secs_f64() >= DURATION_S - 0.2;
+            let done = t.stamp.as_secs_f64() >= DURATION_S - 0.2;
             last = Some(t);
             if done {
                 break;

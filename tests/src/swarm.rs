@@ -269,7 +269,7 @@ impl<S: swarm_protocols::Subscriber> Watch<S> {
             let sample = sample.ok_or("the session closed")?;
             match decode_on_key(&self.swarm, &sample.key, &sample.payload) {
                 Ok((_, Received::Sim(SimMessage::TruePoses(t)))) => {
-                    self.sim_s = t.stamp_ns.as_secs_f64();
+                    self.sim_s = t.stamp.as_secs_f64();
                     self.last_truth = Some(t);
                     return Ok(Seen::Truth);
                 }

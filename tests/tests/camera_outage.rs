@@ -72,7 +72,7 @@ async fn the_agents_keep_localizing_without_the_camera_and_recover_when_it_retur
         let Ok((_, received)) = decode_on_key(&key_swarm, &sample.key, &sample.payload) else { continue };
         match received {
             Received::Sim(SimMessage::TruePoses(t)) => {
-                sim_t = t.stamp_ns.as_secs_f64();
+                sim_t = t.stamp.as_secs_f64();
                 for r in &t.robots {
                     history.entry(r.robot_id.0).or_default().push((sim_t, r.pose));
                 }
@@ -85,7 +85,7 @@ async fn the_agents_keep_localizing_without_the_camera_and_recover_when_it_retur
         }
         // Score the probes whose time the truth has reached.
         pending.retain(|p| {
-            let t = p.stamp_ns.as_secs_f64();
+            let t = p.stamp.as_secs_f64();
             let Some(h) = history.get(&p.robot_id.0) else { return true };
             if h.last().is_none_or(|(last, _)| *last < t) {
                 return true;

@@ -89,6 +89,7 @@ fn check_recording(path: &std::path::Path) {
         assert!(topics.contains(&(topic.to_owned(), schema.to_owned())), "{topic} ({schema}) missing: {topics:?}");
     }
     let mut estimate_of_robot_1: Option<(u64, [f64; 3])> = None;
+    let mut parent_of: std::collections::BTreeMap<String, String> = std::collections::BTreeMap::new();
     let (mut walls, mut events, mut scans_checked) = (0, Vec::new(), 0);
     for message in mcap::MessageStream::new(&bytes).expect("messages") {
         let message = message.expect("a valid message");
@@ -97,7 +98,8 @@ fn check_recording(path: &std::path::Path) {
             "/events" => events.push(Log::decode(&message.data[..]).expect("log").message),
             "/tf" => {
                 for t in FrameTransforms::decode(&message.data[..]).expect("tf").transforms {
-                    if t.child_frame_id == "robot_1" {
+                    parent_of.insert(t.child_frame_id.clone(), t.parent_frame_id.clone());
+                    if t.child_frame_id == "robot_1/base_link" {
                         let (p, q) = (t.translation.expect("translation"), t.rotation.expect("rotation"));
                         let theta = 2.0 * q.z.atan2(q.w);
                         estimate_of_robot_1 = Some((message.log_time, [p.x, p.y, theta]));
@@ -133,6 +135,20 @@ fn check_recording(path: &std::path::Path) {
     assert_eq!(walls, 4, "the arena's walls");
     assert!(events.iter().any(|e| e.starts_with("task_done")), "{events:?}");
     assert!(scans_checked >= 20, "{scans_checked} scans checked against the walls");
+    // One tf tree: every frame's chain of parents ends at `map`, the only root.
+    for frame in ["robot_1/base_link", "robot_1/laser", "robot_1/base_link_truth", "robot_1/base_link_camera"] {
+        assert!(parent_of.contains_key(frame), "no transform into {frame}: {parent_of:?}");
+    }
+    for child in parent_of.keys() {
+        let mut frame = child.as_str();
+        for _ in 0..parent_of.len() {
+            match parent_of.get(frame) {
+                Some(parent) => frame = parent,
+                None => break,
+            }
+        }
+        assert_eq!(frame, "map", "{child}'s chain ends at {frame}, not map: {parent_of:?}");
+    }
 }
 
 /// Connects to the demo's live Foxglove WebSocket (retrying while the demo starts) and returns

@@ -96,7 +96,7 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
         while let Ok(Some(sample)) = tokio::time::timeout_at(until, probes.recv()).await {
             if let Ok((_, Received::Swarm(SwarmMessage::Probe(p)))) = decode_on_key(&name, &sample.key, &sample.payload)
             {
-                seen.push((p.stamp_ns.as_secs_f64(), p.pose));
+                seen.push((p.stamp.as_secs_f64(), p.pose));
             }
         }
     };
@@ -109,7 +109,7 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
             robot_id: RobotId(0),
             incarnation: counter.incarnation(),
             message_id: counter.next_id(),
-            stamp_ns: Stamp::now_wall_clock(),
+            stamp: Stamp::now_wall_clock(),
             engaged,
         };
         bus.publish(&Topic::Estop.key(&name), SwarmMessage::from(message).encode().expect("encodes"))
@@ -181,7 +181,7 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     let poses = TruePoses {
         incarnation: 1,
         message_id: 1,
-        stamp_ns: Stamp(0),
+        stamp: Stamp(0),
         robots: vec![RobotPose { robot_id: RobotId(1), pose: last }],
     };
     assert_in_formation(&poses, TARGET, RING_M, &[]);

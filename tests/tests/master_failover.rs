@@ -47,7 +47,7 @@ async fn when_the_master_is_killed_mid_task_the_others_reassign_and_complete() {
         let Ok((_, received)) = decode_on_key(&key_swarm, &sample.key, &sample.payload) else { continue };
         match received {
             Received::Sim(SimMessage::TruePoses(t)) => {
-                sim_t = t.stamp_ns.as_secs_f64();
+                sim_t = t.stamp.as_secs_f64();
                 assert!(sim_t < DURATION_S - 0.5, "the task did not complete after the master died");
                 last_truth = Some(t);
             }
@@ -89,7 +89,7 @@ async fn when_the_master_is_killed_mid_task_the_others_reassign_and_complete() {
         if let Ok((_, Received::Sim(SimMessage::TruePoses(t)))) =
             decode_on_key(&key_swarm, &sample.key, &sample.payload)
         {
-            sim_t = t.stamp_ns.as_secs_f64();
+            sim_t = t.stamp.as_secs_f64();
             last_truth = Some(t);
         }
     }

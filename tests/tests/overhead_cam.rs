@@ -30,7 +30,7 @@ fn config_file() -> PathBuf {
 const DURATION_S: f64 = 16.0;
 /// The sim clock runs at half real time: the camera renders and detects 30 frames per second of
 /// sim time, 1280×720 each, which a slow two-core machine does not keep up with in real time
-/// (16–20 frames/s measured here on 2026-12-16; the count below then fell short).
+/// (docs/PERFORMANCE.md has the frame rates measured).
 const RATE: f64 = 0.5;
 
 #[test]
@@ -107,8 +107,8 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
         let payload = sample["payload"].as_str().expect("payload");
         match decode_on_key(&swarm, key, payload.as_bytes()).expect("valid messages on the swarm's keys") {
             (_, Received::Sim(SimMessage::TruePoses(t))) => {
-                last_truth_s = t.stamp_ns.as_secs_f64();
-                truths.insert(t.stamp_ns.0, t.robots.iter().map(|r| (r.robot_id.0, r.pose)).collect());
+                last_truth_s = t.stamp.as_secs_f64();
+                truths.insert(t.stamp.0, t.robots.iter().map(|r| (r.robot_id.0, r.pose)).collect());
             }
             (_, Received::Swarm(SwarmMessage::GroundTruth(g))) => ground_truth.push(g),
             other => panic!("unexpected {other:?}"),
@@ -129,7 +129,7 @@ fn ground_truth_over_zenoh_matches_the_true_poses() {
         *per_robot.entry(g.robot_id).or_default() += 1;
         // Frames are rendered from one true-poses message and carry its stamp.
         let truth =
-            truths.get(&g.stamp_ns.0).and_then(|t| t.get(&g.robot_id.0)).expect("a true pose at the capture stamp");
+            truths.get(&g.stamp.0).and_then(|t| t.get(&g.robot_id.0)).expect("a true pose at the capture stamp");
         let error = (g.pose.x - truth.x).hypot(g.pose.y - truth.y);
         let heading = swarm_protocols::wrap_angle(g.pose.theta - truth.theta);
         worst_position = worst_position.max(error);

@@ -72,11 +72,11 @@ pub fn mounted_word(word: u16, direction: i8) -> u16 {
 /// A servo's reading in the robot's convention: a reversed servo's position runs backwards
 /// (1023 − p keeps the blind zone where it was and shifts the angle by a constant, which
 /// odometry never sees), its speed and load change sign.
-pub fn mounted_reading(present: Present, direction: i8, stamp_ns: Stamp) -> WheelReading {
+pub fn mounted_reading(present: Present, direction: i8, stamp: Stamp) -> WheelReading {
     let position_raw =
         if direction < 0 { 1023u16.saturating_sub(present.position_raw.min(1023)) } else { present.position_raw };
     WheelReading {
-        stamp_ns,
+        stamp,
         position_raw,
         speed_raw: mounted_word(present.speed_word & 0x07FF, direction),
         load_raw: mounted_word(present.load_word & 0x07FF, direction),

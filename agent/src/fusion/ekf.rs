@@ -1,5 +1,5 @@
 //! The filter's algebra: a 9-dimensional state (pose x, y, θ in the map frame; body velocity
-//! vx, vy, ω; and the anchor `map_from_lidar`, where the LiDAR odometry's own frame lies in the
+//! vx, vy, ω; and the anchor `map_from_lidar_odom`, where the LiDAR odometry's own frame lies in the
 //! map), predicted with wheel odometry or constant velocity, updated with absolute poses and
 //! with LiDAR poses in the LiDAR's frame.
 //!
@@ -174,7 +174,7 @@ impl Ekf {
         self.p = (self.p + self.p.transpose()) * 0.5;
     }
 
-    /// Sets the anchor from the first LiDAR pose `z` (`lidar_from_base`): `map_from_lidar =
+    /// Sets the anchor from the first LiDAR pose `z` (`lidar_from_base`): `map_from_lidar_odom =
     /// map_from_base ∘ z⁻¹`, correlated with the pose (z itself is taken as exact: the first
     /// scan founds the LiDAR's frame).
     pub fn anchor(&mut self, z: &Pose2) {

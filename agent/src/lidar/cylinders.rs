@@ -236,12 +236,12 @@ pub enum Identity {
     Unknown,
 }
 
-/// Tells a circle (in the world frame) apart: a peer when a peer's shared pose lies within
+/// Tells a circle (in the `map` frame) apart: a peer when a peer's shared pose lies within
 /// `peer_gate_m` of its centre, the target when its radius matches `target_radius_m` within
 /// `radius_tolerance_m` less one standard deviation of the fit (an uncertain fit, of a thin post
 /// seen from afar say, must not pass for the target), something else otherwise.
 pub fn classify(
-    centre_in_world: [f64; 2],
+    centre_in_map: [f64; 2],
     circle: &Circle,
     target_radius_m: f64,
     radius_tolerance_m: f64,
@@ -249,7 +249,7 @@ pub fn classify(
     peer_gate_m: f64,
 ) -> Identity {
     if let Some((id, _)) =
-        peers.iter().find(|(_, p)| (p[0] - centre_in_world[0]).hypot(p[1] - centre_in_world[1]) <= peer_gate_m)
+        peers.iter().find(|(_, p)| (p[0] - centre_in_map[0]).hypot(p[1] - centre_in_map[1]) <= peer_gate_m)
     {
         return Identity::Peer(*id);
     }

@@ -54,7 +54,7 @@ pub enum IcpError {
 /// The result of one registration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Registration {
-    /// `odom_from_base` at the scan's stamp.
+    /// `lidar_odom_from_base` at the scan's stamp.
     pub pose: Pose2,
     /// Covariance of (x, y, θ) in the odometry frame, the heading perturbed about the robot.
     pub covariance: Matrix3<f64>,
@@ -155,7 +155,7 @@ fn kernel(r2: f64, k2: f64) -> f64 {
 const INNER_STEPS: usize = 3;
 
 /// Registers `source` (points of the base frame at the scan's stamp) to `map`, starting from
-/// `guess` (`odom_from_base`). Correspondences farther than `max_distance_m` are ignored;
+/// `guess` (`lidar_odom_from_base`). Correspondences farther than `max_distance_m` are ignored;
 /// residuals are weighed by a Geman–McClure kernel of scale `kernel_m`.
 pub fn register(
     source: &[[f64; 2]],
@@ -279,10 +279,10 @@ mod tests {
         map
     }
 
-    /// The world points seen from `odom_from_base`, in the base frame.
-    fn seen_from(points: &[[f64; 2]], odom_from_base: &Pose2) -> Vec<[f64; 2]> {
-        let base_from_odom = swarm_robot::se2::inverse(odom_from_base);
-        points.iter().map(|p| crate::lidar::cloud::transform(&base_from_odom, *p)).collect()
+    /// The world points seen from `lidar_odom_from_base`, in the base frame.
+    fn seen_from(points: &[[f64; 2]], lidar_odom_from_base: &Pose2) -> Vec<[f64; 2]> {
+        let base_from_lidar_odom = swarm_robot::se2::inverse(lidar_odom_from_base);
+        points.iter().map(|p| crate::lidar::cloud::transform(&base_from_lidar_odom, *p)).collect()
     }
 
     fn room() -> Vec<Vec<[f64; 2]>> {

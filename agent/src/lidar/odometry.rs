@@ -121,7 +121,7 @@ pub enum LidarError {
 pub struct LidarStep {
     /// The scan's stamp.
     pub stamp: Stamp,
-    /// `odom_from_base` at the stamp.
+    /// `lidar_odom_from_base` at the stamp.
     pub pose: Pose2,
     /// Its covariance (x, y, θ) relative to the map, odometry frame.
     pub covariance: Matrix3<f64>,
@@ -189,7 +189,7 @@ impl LidarOdometry {
         &self.map
     }
 
-    /// The latest pose, `odom_from_base`, if a scan has been registered.
+    /// The latest pose, `lidar_odom_from_base`, if a scan has been registered.
     pub fn pose(&self) -> Option<Pose2> {
         self.last.map(|(_, p)| p)
     }
@@ -289,8 +289,8 @@ impl LidarOdometry {
         let motion = se2::compose(&se2::inverse(&last_pose), &pose);
         self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y), farthest);
         let covariance = registration.covariance * self.config.covariance_scale;
-        let (keyframe_id, odom_from_keyframe) = self.keyframe;
-        let keyframe_from_base = se2::compose(&se2::inverse(&odom_from_keyframe), &pose);
+        let (keyframe_id, lidar_odom_from_keyframe) = self.keyframe;
+        let keyframe_from_base = se2::compose(&se2::inverse(&lidar_odom_from_keyframe), &pose);
 
         let starts_new = keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
             || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad;
@@ -318,13 +318,13 @@ impl LidarOdometry {
         })
     }
 
-    /// Adds a deskewed scan seen from `odom_from_base` to the map.
-    fn insert(&mut self, deskewed: &[[f64; 2]], odom_from_base: &Pose2) {
-        insert(&mut self.map, &mut self.means, &self.config, deskewed, odom_from_base);
+    /// Adds a deskewed scan seen from `lidar_odom_from_base` to the map.
+    fn insert(&mut self, deskewed: &[[f64; 2]], lidar_odom_from_base: &Pose2) {
+        insert(&mut self.map, &mut self.means, &self.config, deskewed, lidar_odom_from_base);
     }
 }
 
-/// Adds a deskewed scan seen from `odom_from_base` to `map`: cell means at the map spacing, weighed
+/// Adds a deskewed scan seen from `lidar_odom_from_base` to `map`: cell means at the map spacing, weighed
 /// by the returns behind them (a full cell trades its lightest point for a much heavier one), each
 /// with the normal of the line through its neighbours.
 fn insert(
@@ -332,14 +332,14 @@ fn insert(
     means: &mut CellMeans,
     config: &LidarOdometryConfig,
     deskewed: &[[f64; 2]],
-    odom_from_base: &Pose2,
+    lidar_odom_from_base: &Pose2,
 ) {
-    let (s, c) = odom_from_base.theta.sin_cos();
-    let odom_from_base = transformer(odom_from_base);
+    let (s, c) = lidar_odom_from_base.theta.sin_cos();
+    let lidar_odom_from_base = transformer(lidar_odom_from_base);
     let counted = means.counted(deskewed, config.map_spacing_m);
     let means: Vec<[f64; 2]> = counted.iter().map(|(m, _)| *m).collect();
     map.add_weighted_with(
-        counted.iter().enumerate().map(|(i, (mean, returns))| (odom_from_base(*mean), *returns as f64, i)),
+        counted.iter().enumerate().map(|(i, (mean, returns))| (lidar_odom_from_base(*mean), *returns as f64, i)),
         |i| normal_at(&means, i, &config.normals).map(|n| [c * n[0] - s * n[1], s * n[0] + c * n[1]]),
     );
 }

@@ -84,7 +84,7 @@ fn truth(robot: RobotId, message_id: u64, at: Stamp, pose: Pose2) -> GroundTruth
         camera_id: 0,
         incarnation: THEIRS,
         message_id,
-        stamp_ns: at,
+        stamp: at,
         pose,
         covariance: Covariance::new([[2.5e-5, 0.0, 0.0], [0.0, 2.5e-5, 0.0], [0.0, 0.0, 1.0e-4]]).expect("valid"),
     }
@@ -95,7 +95,7 @@ fn probe(robot: RobotId, incarnation: u64, message_id: u64, at: Stamp) -> Probe 
         robot_id: robot,
         incarnation,
         message_id,
-        stamp_ns: at,
+        stamp: at,
         pose: Pose2::new(0.5, 0.2, 0.0),
         covariance: Covariance::new([[1e-4, 0.0, 0.0], [0.0, 1e-4, 0.0], [0.0, 0.0, 1e-3]]).expect("valid"),
         source: PoseSource::Fused,
@@ -103,11 +103,11 @@ fn probe(robot: RobotId, incarnation: u64, message_id: u64, at: Stamp) -> Probe 
 }
 
 fn estop(message_id: u64, engaged: bool) -> Estop {
-    Estop { robot_id: RobotId(9), incarnation: THEIRS, message_id, stamp_ns: ms(message_id), engaged }
+    Estop { robot_id: RobotId(9), incarnation: THEIRS, message_id, stamp: ms(message_id), engaged }
 }
 
 fn candidacy(robot: RobotId, incarnation: u64, message_id: u64, term: u64) -> SwarmMessage {
-    Task { robot_id: robot, incarnation, message_id, term, stamp_ns: ms(10), object: Point2::new(0.5, 0.3) }.into()
+    Task { robot_id: robot, incarnation, message_id, term, stamp: ms(10), object: Point2::new(0.5, 0.3) }.into()
 }
 
 /// Wheels at rest.
@@ -116,9 +116,9 @@ fn wheels(message_id: u64, at: Stamp) -> WheelReadings {
         robot_id: ME,
         incarnation: THEIRS,
         message_id,
-        stamp_ns: at,
+        stamp: at,
         wheels: (0..4u16)
-            .map(|i| WheelReading { stamp_ns: at, position_raw: 100 + 200 * i, speed_raw: 0, load_raw: 0 })
+            .map(|i| WheelReading { stamp: at, position_raw: 100 + 200 * i, speed_raw: 0, load_raw: 0 })
             .collect(),
     }
 }
@@ -128,7 +128,7 @@ fn scan(robot: RobotId, message_id: u64, at: Stamp) -> Scan {
         robot_id: robot,
         incarnation: THEIRS,
         message_id,
-        stamp_ns: at,
+        stamp: at,
         range_min_m: 0.05,
         range_max_m: 12.0,
         points: swarm_protocols::ScanPoints(vec![]),
@@ -301,7 +301,7 @@ fn probes_carry_the_estimate_at_the_configured_rate() {
 #[test]
 fn a_sim_clock_sample_moves_the_clock_forward_only() {
     let mut node = alone();
-    let clock = |t: u64| SimMessage::SimClock(SimClock { incarnation: THEIRS, message_id: t, stamp_ns: ms(t) });
+    let clock = |t: u64| SimMessage::SimClock(SimClock { incarnation: THEIRS, message_id: t, stamp: ms(t) });
     node.on_sample(&key(Topic::SimClock), &clock(500).encode().expect("encodes"));
     assert_eq!(node.clock(), Some(ms(500)));
     node.handle(Input::Tick(ms(200)));
@@ -495,7 +495,7 @@ fn a_wheel_command_on_the_command_key_is_not_for_the_agent() {
         robot_id: ME,
         incarnation: THEIRS,
         message_id: 1,
-        stamp_ns: ms(10),
+        stamp: ms(10),
         moving_speed_raw: vec![0, 0, 0, 0],
     });
     node.on_sample(&key(Topic::SimCommand(ME)), &command.encode().expect("encodes"));

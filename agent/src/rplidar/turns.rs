@@ -54,7 +54,7 @@ impl Turn {
             robot_id: robot,
             incarnation: counter.incarnation(),
             message_id: counter.next_id(),
-            stamp_ns: self.stamp,
+            stamp: self.stamp,
             range_min_m,
             range_max_m,
             points: ScanPoints(points),
@@ -267,6 +267,6 @@ mod tests {
         let scan = turn.into_scan(RobotId(2), &mut counter, 0.05, 40.0);
         let ranges: Vec<f32> = scan.points.0.iter().map(|p| p.range_m).collect();
         assert_eq!(ranges, vec![0.0, 1.0, 0.0]);
-        assert_eq!((scan.robot_id, scan.incarnation, scan.stamp_ns), (RobotId(2), 4, Stamp(9)));
+        assert_eq!((scan.robot_id, scan.incarnation, scan.stamp), (RobotId(2), 4, Stamp(9)));
     }
 }

@@ -24,7 +24,7 @@ pub struct ScanPoint {
     pub angle_rad: f32,
     /// Range in metres; 0 means no return (as the RPLidar reports it).
     pub range_m: f32,
-    /// When the point was measured, in nanoseconds after the scan's `stamp_ns`.
+    /// When the point was measured, in nanoseconds after the scan's `stamp`.
     pub offset_ns: u32,
     /// Return strength, 0–255 (0 when the device reports none).
     pub intensity: u8,
@@ -127,7 +127,7 @@ wire_struct! {
         /// Grows by one per message within the incarnation.
         pub message_id: u64,
         /// When the first point was measured.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// The device's shortest valid range in metres.
         pub range_min_m: f64,
         /// The device's longest valid range in metres.
@@ -154,7 +154,7 @@ wire_struct! {
     #[derive(Copy)]
     pub struct WheelReading {
         /// When this servo answered (servos are read one after another).
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// Present position, 0..=1023 over 0..300°; meaningless in the 300–360° blind zone.
         pub position_raw: u16,
         /// Present speed: magnitude in bits 0–9, direction in bit 10 (set: clockwise).
@@ -194,7 +194,7 @@ wire_struct! {
         /// Grows by one per message within the incarnation.
         pub message_id: u64,
         /// When the sweep over the servos started.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// One reading per wheel, in the robot's wheel order.
         pub wheels: Vec<WheelReading>,
     }
@@ -217,7 +217,7 @@ wire_struct! {
         /// Grows by one per message within the incarnation.
         pub message_id: u64,
         /// When the command was issued.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// One word per wheel, 0..=2047.
         pub moving_speed_raw: Vec<u16>,
     }
@@ -242,7 +242,7 @@ wire_struct! {
         /// Grows by one per message within the incarnation.
         pub message_id: u64,
         /// Simulated time now.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
     }
 }
 
@@ -258,7 +258,7 @@ wire_struct! {
     pub struct RobotPose {
         /// The robot.
         pub robot_id: RobotId,
-        /// Its true pose in the world frame.
+        /// Its true pose in the `map` frame.
         pub pose: Pose2,
     }
 }
@@ -277,7 +277,7 @@ wire_struct! {
         /// Grows by one per message within the incarnation.
         pub message_id: u64,
         /// The instant.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// One pose per robot.
         pub robots: Vec<RobotPose>,
     }

@@ -68,7 +68,8 @@ fn check_variance(value: f64, path: &FieldPath<'_>) -> Result<(), DecodeError> {
 }
 
 wire_struct! {
-    /// A robot's pose in the world (`map`) frame, broadcast at 10–50 Hz for its peers.
+    /// A robot's pose in the `map` frame (REP-105; the swarm's shared frame), broadcast at
+    /// 10–50 Hz for its peers.
     pub struct Probe {
         /// The robot whose pose this is (and who sends it).
         pub robot_id: RobotId,
@@ -77,8 +78,8 @@ wire_struct! {
         /// Grows by one per message within an incarnation.
         pub message_id: u64,
         /// When the pose was valid.
-        pub stamp_ns: Stamp,
-        /// The pose in the world frame.
+        pub stamp: Stamp,
+        /// The pose in the `map` frame.
         pub pose: Pose2,
         /// Its covariance.
         pub covariance: Covariance3,
@@ -107,8 +108,8 @@ wire_struct! {
         /// Grows by one per message within the camera service's incarnation.
         pub message_id: u64,
         /// When the frame was captured (not when it was processed).
-        pub stamp_ns: Stamp,
-        /// The robot's pose in the world frame.
+        pub stamp: Stamp,
+        /// The robot's pose in the `map` frame.
         pub pose: Pose2,
         /// Its covariance, from the corner residuals.
         pub covariance: Covariance3,
@@ -133,8 +134,8 @@ wire_struct! {
         /// The highest task term the sender has seen.
         pub term: u64,
         /// When the object was seen.
-        pub stamp_ns: Stamp,
-        /// The object's centre in the world frame.
+        pub stamp: Stamp,
+        /// The object's centre in the `map` frame.
         pub position: Point2,
         /// Covariance of the centre, m².
         pub position_covariance: Covariance2,
@@ -170,8 +171,8 @@ wire_struct! {
         /// The term the candidate stands for.
         pub term: u64,
         /// When the proposal was made.
-        pub stamp_ns: Stamp,
-        /// The object the task is about, in the world frame.
+        pub stamp: Stamp,
+        /// The object the task is about, in the `map` frame.
         pub object: Point2,
     }
 }
@@ -195,7 +196,7 @@ wire_struct! {
         /// The contested term.
         pub term: u64,
         /// When the conflict was seen.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// Candidates, most preferred first.
         pub priority_queue: Vec<RobotId>,
     }
@@ -219,7 +220,7 @@ wire_struct! {
         /// The term settled.
         pub term: u64,
         /// When it was settled.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// The master of the term.
         pub task_master: RobotId,
     }
@@ -244,7 +245,7 @@ wire_struct! {
         /// The voter's term.
         pub term: u64,
         /// When the vote was cast.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// The candidate voted on.
         pub candidate: RobotId,
         /// Granted or refused.
@@ -271,7 +272,7 @@ wire_struct! {
         /// The robot's term.
         pub term: u64,
         /// When it answered.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// The master answered.
         pub task_master: RobotId,
         /// In its slot.
@@ -297,7 +298,7 @@ wire_struct! {
         /// The master's term.
         pub term: u64,
         /// When the formation was complete.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
     }
 }
 
@@ -318,7 +319,7 @@ wire_struct! {
         /// Grows by one per message within the incarnation.
         pub message_id: u64,
         /// When it was sent.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// Stop (true) or release (false).
         pub engaged: bool,
     }
@@ -331,7 +332,7 @@ impl Validate for Estop {
 }
 
 wire_struct! {
-    /// One robot's path: waypoints in the world frame, each with the heading to hold there, and
+    /// One robot's path: waypoints in the `map` frame, each with the heading to hold there, and
     /// when to leave (the master times the departures so that no two robots meet).
     pub struct RobotPath {
         /// The robot that must follow it.
@@ -361,7 +362,7 @@ wire_struct! {
         /// The master's term: robots obey only the highest term they have seen.
         pub term: u64,
         /// When the paths were planned.
-        pub stamp_ns: Stamp,
+        pub stamp: Stamp,
         /// One path per robot.
         pub paths: Vec<RobotPath>,
     }

@@ -241,12 +241,12 @@ impl Ax12Unwrapper {
             self.rejected.clear();
             return ReadingOutcome::Waiting;
         }
-        if self.rejected.last().is_some_and(|r| r.stamp >= reading.stamp_ns) {
+        if self.rejected.last().is_some_and(|r| r.stamp >= reading.stamp) {
             self.counters.ignored += 1;
             return ReadingOutcome::Ignored;
         }
         let needed = self.config.reacquire_after.max(3);
-        self.remember(Rejected { stamp: reading.stamp_ns, angle: measured, register }, needed);
+        self.remember(Rejected { stamp: reading.stamp, angle: measured, register }, needed);
         let fitted = match self.rejected.len() >= needed {
             true => self.steps_fit(&self.rejected, None),
             false => None,
@@ -266,7 +266,7 @@ impl Ax12Unwrapper {
             self.config.position_sigma_rad.powi(2),
             speed_variance,
             self.config.max_accel_rad_s2,
-            reading.stamp_ns,
+            reading.stamp,
         );
         self.track = Some(track);
         self.counters.accepted += 1;
@@ -285,11 +285,11 @@ impl Ax12Unwrapper {
         let Some(mut track) = self.track else {
             return self.start(reading, measured, register);
         };
-        if reading.stamp_ns <= track.stamp {
+        if reading.stamp <= track.stamp {
             self.counters.ignored += 1;
             return ReadingOutcome::Ignored;
         }
-        let dt = reading.stamp_ns.seconds_since(track.stamp);
+        let dt = reading.stamp.seconds_since(track.stamp);
         let before = track;
         if track.bridging {
             track.bridged_s += dt;
@@ -301,7 +301,7 @@ impl Ax12Unwrapper {
             }
         }
         track.predict(dt, self.config.jerk_sigma_rad_s3, self.config.max_accel_rad_s2);
-        track.stamp = reading.stamp_ns;
+        track.stamp = reading.stamp;
 
         let predicted_wrapped = track.angle.rem_euclid(std::f64::consts::TAU);
         let innovation = wrap_angle(measured - predicted_wrapped);
@@ -323,7 +323,7 @@ impl Ax12Unwrapper {
         if in_gate && (track.bridging || near_zone) {
             // A reading where the wheel may still be inside the zone is one garbage could make.
             let maybe_in_zone = predicted_wrapped > ZONE_START_RAD - zone_margin || predicted_wrapped < zone_margin;
-            self.pending.push((reading.stamp_ns, measured, maybe_in_zone));
+            self.pending.push((reading.stamp, measured, maybe_in_zone));
             let risky = self.pending.iter().any(|&(_, _, maybe)| maybe);
             let needed = if track.speed.abs() * dt > self.config.fast_step_rad && !risky {
                 self.config.confirm_near_zone_fast
@@ -372,7 +372,7 @@ impl Ax12Unwrapper {
         self.counters.bridged += 1;
         if valid_window {
             let keep = self.config.reacquire_after.max(REJECTED_KEPT);
-            self.remember(Rejected { stamp: reading.stamp_ns, angle: measured, register }, keep);
+            self.remember(Rejected { stamp: reading.stamp, angle: measured, register }, keep);
             if let Some(restarted) = self.try_reacquire(&track) {
                 self.rejected.clear();
                 self.pending.clear();

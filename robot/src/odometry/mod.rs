@@ -1,5 +1,5 @@
-//! Odometry: how far the robot moved, from its wheels (and, with issue 4, from its LiDAR).
-//! Sans-IO.
+//! Wheel odometry: how far the robot moved by its wheels, in its `odom` frame, as the base
+//! reports it. Sans-IO.
 
 pub mod wheel;
 

@@ -147,8 +147,8 @@ impl WheelOdometry {
             return Err(WheelOdometryError::WheelCount { expected, got: readings.wheels.len() });
         }
         if let Some((previous, _)) = &self.last {
-            if readings.stamp_ns <= *previous {
-                return Err(WheelOdometryError::OutOfOrder { previous: *previous, got: readings.stamp_ns });
+            if readings.stamp <= *previous {
+                return Err(WheelOdometryError::OutOfOrder { previous: *previous, got: readings.stamp });
             }
         }
         let angles: Vec<Option<WheelAngle>> = self
@@ -165,8 +165,8 @@ impl WheelOdometry {
         let Some(drive_now) = self.drive_of(&tracked) else {
             return Ok(None);
         };
-        let Some((previous_stamp, previous)) = self.last.replace((readings.stamp_ns, angles.clone())) else {
-            self.origin = Some(readings.stamp_ns);
+        let Some((previous_stamp, previous)) = self.last.replace((readings.stamp, angles.clone())) else {
+            self.origin = Some(readings.stamp);
             return Ok(None);
         };
         // The wheels tracked at both readings make this step.
@@ -181,7 +181,7 @@ impl WheelOdometry {
         };
         let pairs: Vec<(usize, WheelAngle, WheelAngle)> =
             both.iter().filter_map(|&i| Some((i, angles[i]?, previous[i]?))).collect();
-        let dt = readings.stamp_ns.seconds_since(previous_stamp);
+        let dt = readings.stamp.seconds_since(previous_stamp);
         let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time.
         let speeds: Vec<f64> = pairs.iter().map(|(i, a, b)| direction(*i) * (a.angle_rad - b.angle_rad) / dt).collect();
@@ -212,7 +212,7 @@ impl WheelOdometry {
         let implied = self.drive.inverse(&solution.twist);
         Ok(Some(OdometryStep {
             previous_stamp,
-            stamp: readings.stamp_ns,
+            stamp: readings.stamp,
             pose: self.pose,
             covariance: self.covariance,
             twist: solution.twist,
@@ -252,10 +252,10 @@ mod tests {
                 let position_raw =
                     if wrapped <= RANGE_DEG.to_radians() { position_ticks(wrapped).round() as u16 } else { 1023 };
                 let speed_raw = signed_word((v / SPEED_UNIT_RAD_S).round() as i32);
-                WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
+                WheelReading { stamp, position_raw, speed_raw, load_raw: 0 }
             })
             .collect();
-        WheelReadings { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp_ns: stamp, wheels }
+        WheelReadings { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp, wheels }
     }
 
     #[test]

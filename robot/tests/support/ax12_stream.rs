@@ -45,7 +45,7 @@ pub fn reading(rng: &mut Rng, stamp: Stamp, angle: f64, speed: f64) -> WheelRead
     let units = speed.abs() / unit + (rng.next() - 0.5) * 10.0;
     let magnitude = (units.round().max(0.0) as u16).min(1023);
     let speed_raw = if speed < 0.0 { magnitude | 0x400 } else { magnitude };
-    WheelReading { stamp_ns: stamp, position_raw, speed_raw, load_raw: 0 }
+    WheelReading { stamp, position_raw, speed_raw, load_raw: 0 }
 }
 
 /// The blind zone (300–360°) and the 3° guard bands either side of it.

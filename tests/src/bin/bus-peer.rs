@@ -261,7 +261,7 @@ async fn source(
             robot_id: RobotId(robot + 1),
             incarnation,
             message_id: i / u64::from(robots),
-            stamp_ns: Stamp::now_wall_clock(),
+            stamp: Stamp::now_wall_clock(),
             pose: Pose2::new(i as f64 * 1e-3, -(i as f64) * 1e-3, 0.1),
             covariance,
             source: PoseSource::Fused,

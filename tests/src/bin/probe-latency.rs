@@ -62,7 +62,7 @@ fn probe(robot_id: RobotId, message_id: u64, covariance: Covariance3) -> Probe {
         robot_id,
         incarnation: 1,
         message_id,
-        stamp_ns: Stamp::now_wall_clock(),
+        stamp: Stamp::now_wall_clock(),
         pose: Pose2::new(1.25, -0.5, 0.75),
         covariance,
         source: PoseSource::Fused,

@@ -65,7 +65,7 @@ fn probe(id: u32, incarnation: u64, message_id: u64) -> Result<Probe> {
         robot_id: RobotId(id),
         incarnation,
         message_id,
-        stamp_ns: Stamp(1_000_000_000),
+        stamp: Stamp(1_000_000_000),
         pose: Pose2::new(0.9, -0.6, 3.0),
         covariance: Covariance3::from_diagonal([1e-4, 1e-4, 1e-3])?,
         source: PoseSource::Fused,
@@ -146,7 +146,7 @@ async fn main() -> Result<()> {
         sent.push((Topic::Probe(RobotId(id)).key(&swarm), SwarmMessage::Probe(probe(other, 1, 0)?).encode()?));
         ledger.everyone("spoofed");
         let task =
-            Task { robot_id: RobotId(other), incarnation: 1, message_id: 0, term: 1_000, stamp_ns: Stamp(0), object };
+            Task { robot_id: RobotId(other), incarnation: 1, message_id: 0, term: 1_000, stamp: Stamp(0), object };
         sent.push((Topic::Task(RobotId(id)).key(&swarm), SwarmMessage::Task(task).encode()?));
         ledger.everyone("spoofed");
         // Ground truth of another robot on this robot's key.
@@ -156,7 +156,7 @@ async fn main() -> Result<()> {
             camera_id: 0,
             incarnation: 1,
             message_id: 0,
-            stamp_ns: Stamp(0),
+            stamp: Stamp(0),
             pose: Pose2::new(0.0, 0.0, 0.0),
             covariance: Covariance3::from_diagonal([1e-6; 3])?,
         };
@@ -174,7 +174,7 @@ async fn main() -> Result<()> {
     let outsider = RobotId(cli.outsider);
     sent.push((Topic::Probe(outsider).key(&swarm), SwarmMessage::Probe(probe(cli.outsider, 1, 0)?).encode()?));
     ledger.everyone("unknown_robot");
-    let task = Task { robot_id: outsider, incarnation: 1, message_id: 0, term: 1_000, stamp_ns: Stamp(0), object };
+    let task = Task { robot_id: outsider, incarnation: 1, message_id: 0, term: 1_000, stamp: Stamp(0), object };
     sent.push((Topic::Task(outsider).key(&swarm), SwarmMessage::Task(task).encode()?));
     ledger.everyone("unknown_robot");
 

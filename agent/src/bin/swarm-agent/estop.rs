@@ -43,7 +43,7 @@ pub fn run(args: &EstopArgs) -> Result<()> {
                 robot_id: RobotId(args.sender),
                 incarnation: counter.incarnation(),
                 message_id: counter.next_id(),
-                stamp_ns: Stamp::now_wall_clock(),
+                stamp: Stamp::now_wall_clock(),
                 engaged: !args.release,
             };
             bus.publish(&key, SwarmMessage::from(message).encode()?).await?;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use swarm_agent::lidar::LidarOdometryConfig;
-use swarm_eval::carmen::{consecutive_errors, run as run_log, split};
+use swarm_eval::carmen::{consecutive_errors, run_with_progress, split};
 use swarm_eval::median;
 use swarm_sim::logs::carmen::parse_entries;
 use swarm_sim::logs::relations::parse_relations;
@@ -97,7 +97,9 @@ pub fn run(args: CarmenArgs) -> Result<()> {
         prior_from_scan_lines = streams.prior_from_scan_lines,
         "log read"
     );
-    let result = run_log(&streams, &config);
+    let bar = swarm_protocols::logging::progress(streams.scans.len() as u64, "scans registered");
+    let result = run_with_progress(&streams, &config, &mut |done, _| bar.set_position(done as u64));
+    bar.finish_and_clear();
     for (k, reason) in result.failures.iter().take(5) {
         tracing::warn!(scan = k, %reason, "scan not registered (wheel prior used)");
     }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use swarm_eval::median;
-use swarm_eval::replay::{mean_chi_square_bounds, nees, replay, CameraModel};
+use swarm_eval::replay::{mean_chi_square_bounds, nees, replay_with_progress, CameraModel};
 use swarm_protocols::RobotId;
 use swarm_sim::metrics::{absolute_error, relative_error, Trajectory};
 
@@ -59,7 +59,12 @@ pub fn run(args: OdometryArgs) -> Result<()> {
         bail!("--withhold only makes sense with --ground-truth");
     }
     let camera = args.ground_truth.then_some(CameraModel { withheld, ..CameraModel::default() });
-    let result = replay(&args.run, robot, camera.as_ref(), args.seed)?;
+    let bar = swarm_protocols::logging::progress(0, "inputs replayed");
+    let result = replay_with_progress(&args.run, robot, camera.as_ref(), args.seed, &mut |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
     let out = args.run.join("estimate.traj");
     std::fs::write(&out, result.fixed_lag.to_text()).with_context(|| format!("cannot write {}", out.display()))?;
 

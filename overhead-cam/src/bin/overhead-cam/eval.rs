@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use overhead_cam::detect::{DetectorConfig, FamilySpec};
-use overhead_cam::eval::{evaluate, EvalConfig};
+use overhead_cam::eval::{evaluate_with_progress, EvalConfig};
 
 /// Options of `eval`.
 #[derive(Debug, clap::Args)]
@@ -76,7 +76,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&report)?);
         return Ok(());
     }
-    let report = evaluate(&config)?;
+    let bar = swarm_protocols::logging::progress(config.frames as u64, "frames evaluated");
+    let report = evaluate_with_progress(&config, &mut |done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
     if !args.json {
         eprintln!(
             "{} ({:?}): position median {:.2} mm, p99 {:.2} mm; heading median {:.3}°; {} of {} markers; {:.1} ms per frame",

@@ -49,7 +49,7 @@ pub fn run(args: &RenderFramesArgs) -> Result<()> {
     let mut printer = MarkerPrinter::default();
     let static_scene = arena.scene(&detector, &mut printer, &[])?;
     let mut camera =
-        SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, file.sim.effects, file.sim.seed);
+        SimCamera::new(rig.camera(), rig.map_from_camera(), &static_scene, file.sim.effects, file.sim.seed);
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let mut truth = std::io::BufWriter::new(std::fs::File::create(args.out.join("truth.jsonl"))?);
     let mut writer = if args.video {

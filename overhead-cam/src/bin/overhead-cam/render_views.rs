@@ -30,7 +30,7 @@ pub struct RenderViewsArgs {
 pub fn run(args: &RenderViewsArgs) -> Result<()> {
     let file = ServiceFile::load(&args.config)?;
     let rig = file.sim.camera;
-    let renderer = Renderer::new(rig.camera(), rig.world_from_camera());
+    let renderer = Renderer::new(rig.camera(), rig.map_from_camera());
     let board = calibration_board();
     let mut rng = SplitMix::new(args.seed);
     let views = calibration_views(&renderer, &board, args.views, &file.sim.effects, &mut rng)?;

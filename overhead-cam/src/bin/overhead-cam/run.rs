@@ -143,7 +143,7 @@ async fn serve(
                     let mut printer = MarkerPrinter::default();
                     let static_scene = arena.scene(&printer_detector, &mut printer, &[])?;
                     let camera =
-                        SimCamera::new(rig.camera(), rig.world_from_camera(), &static_scene, sim.effects, sim.seed);
+                        SimCamera::new(rig.camera(), rig.map_from_camera(), &static_scene, sim.effects, sim.seed);
                     tracing::info!(
                         "sim camera ready: {}×{} at {} m, rendering at {rate} frames/s of sim time",
                         rig.width,
@@ -325,7 +325,7 @@ fn process(
             break register(&camera, &observations)?;
         }
     };
-    let p = registration.world_from_camera.translation.vector;
+    let p = registration.map_from_camera.translation.vector;
     tracing::info!(
         "registered from {} anchors ({} corners): camera at ({:.3}, {:.3}, {:.3}) m, {:.2} px RMS",
         registration.anchors,
@@ -337,7 +337,7 @@ fn process(
     );
     let _ = ready.send((registration.rms_px, registration.anchors));
     let config = PipelineConfig { corner_sigma_px: file.corner_sigma_px, gate: file.gate(), ignore_height: false };
-    let pipeline = FramePipeline::new(detector, camera, registration.world_from_camera, &file.robots, config)
+    let pipeline = FramePipeline::new(detector, camera, registration.map_from_camera, &file.robots, config)
         .with_ignored_ids(file.anchors.iter().map(|a| a.id));
     let incarnation = incarnation_at(Stamp::now_wall_clock());
     let mut service = GroundTruthService::new(pipeline, file.tracking, file.camera_id, incarnation);

@@ -213,16 +213,16 @@ pub fn sim(
         while let Ok(newer) = truths.try_recv() {
             truth = newer;
         }
-        if truth.stamp_ns.0.saturating_add(period_ns * 30) < next_ns {
-            tracing::warn!("sim time went back to {:.3} s: a new simulator", truth.stamp_ns.as_secs_f64());
+        if truth.stamp.0.saturating_add(period_ns * 30) < next_ns {
+            tracing::warn!("sim time went back to {:.3} s: a new simulator", truth.stamp.as_secs_f64());
             next_ns = 0;
         }
-        if truth.stamp_ns.0 < next_ns {
+        if truth.stamp.0 < next_ns {
             continue;
         }
-        next_ns = (truth.stamp_ns.0 / period_ns + 1) * period_ns;
+        next_ns = (truth.stamp.0 / period_ns + 1) * period_ns;
         let image = camera.frame(&scene_of(&truth));
-        if !sink.offer(Frame { image, stamp: truth.stamp_ns }) {
+        if !sink.offer(Frame { image, stamp: truth.stamp }) {
             break;
         }
     }

@@ -130,6 +130,7 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?;
     let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?;
     let mut scans = bus.subscribe(&format!("sim/{swarm}/robot/*/scan")).await?;
+    let mut fixes = bus.subscribe(&Pattern::AllGroundTruth.key_expr(&swarm)).await?;
     let recording = out.join("recording.mcap");
     if recording.exists() {
         std::fs::remove_file(&recording).with_context(|| format!("replacing {}", recording.display()))?;
@@ -178,6 +179,7 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
             s = probes.recv() => s,
             s = tasks.recv() => s,
             s = scans.recv() => s,
+            s = fixes.recv() => s,
             _ = check.tick() => {
                 if let Some((name, status)) = processes.exited() {
                     break format!("{name} exited ({status})");
@@ -192,19 +194,20 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
         let Ok((_, received)) = decode_on_key(&swarm, &sample.key, &sample.payload) else { continue };
         match received {
             Received::Sim(SimMessage::TruePoses(t)) => {
-                sim_t = t.stamp_ns.as_secs_f64();
+                sim_t = t.stamp.as_secs_f64();
                 for r in &t.robots {
                     if let Some(record) = records.get_mut(&r.robot_id.0) {
                         record.truth.push(sim_t, r.pose);
-                        fox.truth(r.robot_id.0, &r.pose, t.stamp_ns);
+                        fox.truth(r.robot_id.0, &r.pose, t.stamp);
                     }
                 }
             }
             Received::Sim(SimMessage::Scan(scan)) => fox.scan(&scan),
+            Received::Swarm(SwarmMessage::GroundTruth(fix)) => fox.camera_fix(fix.robot_id.0, &fix.pose, fix.stamp),
             Received::Swarm(SwarmMessage::Probe(p)) => {
                 if let Some(record) = records.get_mut(&p.robot_id.0) {
-                    record.estimate.push(p.stamp_ns.as_secs_f64(), p.pose);
-                    fox.estimate(p.robot_id.0, &p.pose, p.stamp_ns);
+                    record.estimate.push(p.stamp.as_secs_f64(), p.pose);
+                    fox.estimate(p.robot_id.0, &p.pose, p.stamp);
                     let d = p.covariance.diagonal();
                     record.last_covariance = Some([d[0].sqrt(), d[1].sqrt(), d[2].sqrt().to_degrees()]);
                 }

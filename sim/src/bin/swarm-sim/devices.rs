@@ -118,7 +118,7 @@ async fn serve(args: DevicesArgs) -> Result<()> {
                 robot_id: id,
                 incarnation: counter.incarnation(),
                 message_id: counter.next_id(),
-                stamp_ns: sim.now(),
+                stamp: sim.now(),
                 moving_speed_raw: words.clone(),
             };
             sim.command(&command)?;
@@ -155,14 +155,14 @@ async fn serve(args: DevicesArgs) -> Result<()> {
                         continue;
                     }
                     let step = period / capsules as u32;
-                    let revolution_end = started + Duration::from_nanos(s.stamp_ns.as_nanos()) + period;
+                    let revolution_end = started + Duration::from_nanos(s.stamp.as_nanos()) + period;
                     let mut f = lock(&feed);
                     let bytes = f.fake.turn(start_deg, &distances);
                     f.queue_capsules(&bytes, revolution_end + step, step);
                 }
                 Output::Truth(t) => {
                     if let (Some(w), Some(pose)) = (truth_out.as_mut(), t.robots.iter().find(|r| r.robot_id == id)) {
-                        let wall = (wall_start.as_nanos() + t.stamp_ns.as_nanos()) as f64 * 1e-9;
+                        let wall = (wall_start.as_nanos() + t.stamp.as_nanos()) as f64 * 1e-9;
                         writeln!(w, "{wall:.6} {:.6} {:.6} {:.6}", pose.pose.x, pose.pose.y, pose.pose.theta)?;
                     }
                 }

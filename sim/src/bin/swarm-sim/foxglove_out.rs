@@ -1,11 +1,14 @@
 //! The demo's Foxglove output: an MCAP recording (and, with `--live`, a Foxglove WebSocket
-//! server) of what the demo sees on the bus. Topics, all stamped with sim time:
-//! - `/arena` (SceneUpdate): walls, obstacles and cylinders, in frame `world`;
-//! - `/tf` (FrameTransforms): `world` → `robot_{id}` (the estimate, from the probes) and
-//!   `world` → `robot_{id}_truth` (the simulator's truth);
-//! - `/robot_{id}/scan` (LaserScan) in frame `robot_{id}`: the scans land on the walls when the
-//!   estimate is right;
-//! - `/robot_{id}/estimate` and `/robot_{id}/truth` (PoseInFrame) in `world`;
+//! server) of what the demo sees on the bus. Topics, all stamped with sim time; frames per
+//! REP-105 with the robot's prefix, one tf tree rooted at `map` (the swarm's shared frame):
+//! - `/arena` (SceneUpdate): walls, obstacles and cylinders, in frame `map`;
+//! - `/tf` (FrameTransforms): `map` → `robot_{id}/base_link` (the estimate, from the probes),
+//!   `map` → `robot_{id}/base_link_truth` (the simulator's truth), `map` →
+//!   `robot_{id}/base_link_camera` (the overhead camera's fixes) and `robot_{id}/base_link` →
+//!   `robot_{id}/laser` (the LiDAR's mounting, at the centre in the simulator);
+//! - `/robot_{id}/scan` (LaserScan) in frame `robot_{id}/laser`: the scans land on the walls
+//!   when the estimate is right;
+//! - `/robot_{id}/estimate` and `/robot_{id}/truth` (PoseInFrame) in `map`;
 //! - `/events` (Log): the consensus timeline.
 
 use std::collections::BTreeMap;
@@ -22,6 +25,9 @@ use foxglove::messages::{
 use foxglove::{Channel, McapCompression, McapWriteOptions, McapWriter, McapWriterHandle, WebSocketServerHandle};
 use swarm_protocols::{Pose2, Scan, Stamp};
 use swarm_sim::world::World;
+
+/// The swarm's shared frame (REP-105 `map`): the camera's floor frame.
+const MAP: &str = "map";
 
 /// Wall thickness and height drawn in the scene, metres.
 const WALL_M: f64 = 0.02;
@@ -91,7 +97,7 @@ fn arena_scene(world: &World, stamp: Stamp) -> SceneUpdate {
         deletions: Vec::new(),
         entities: vec![SceneEntity {
             timestamp: Some(timestamp(stamp)),
-            frame_id: "world".to_owned(),
+            frame_id: MAP.to_owned(),
             id: "arena".to_owned(),
             cubes,
             cylinders,
@@ -118,7 +124,7 @@ fn laser_scan(scan: &Scan, frame_id: &str) -> LaserScan {
         }
     }
     LaserScan {
-        timestamp: Some(timestamp(scan.stamp_ns)),
+        timestamp: Some(timestamp(scan.stamp)),
         frame_id: frame_id.to_owned(),
         pose: Some(pose3(0.0, 0.0, 0.0, 0.0)),
         start_angle: start,
@@ -189,10 +195,10 @@ impl FoxgloveOut {
         }
     }
 
-    fn transform(&self, child: String, pose: &Pose2, stamp: Stamp) {
+    fn transform(&self, parent: &str, child: String, pose: &Pose2, stamp: Stamp) {
         let transform = FrameTransform {
             timestamp: Some(timestamp(stamp)),
-            parent_frame_id: "world".to_owned(),
+            parent_frame_id: parent.to_owned(),
             child_frame_id: child,
             translation: Some(Vector3 { x: pose.x, y: pose.y, z: 0.0 }),
             rotation: Some(yaw(pose.theta)),
@@ -204,7 +210,7 @@ impl FoxgloveOut {
         if let Some(channel) = channel {
             let message = PoseInFrame {
                 timestamp: Some(timestamp(stamp)),
-                frame_id: "world".to_owned(),
+                frame_id: MAP.to_owned(),
                 pose: Some(pose3(pose.x, pose.y, 0.0, pose.theta)),
             };
             channel.log_with_time(&message, stamp.as_nanos());
@@ -214,21 +220,29 @@ impl FoxgloveOut {
     /// The simulator's true pose of robot `id`.
     pub fn truth(&mut self, id: u32, pose: &Pose2, stamp: Stamp) {
         self.arena_if_due(stamp);
-        self.transform(format!("robot_{id}_truth"), pose, stamp);
+        self.transform(MAP, format!("robot_{id}/base_link_truth"), pose, stamp);
         Self::pose(self.truths.get(&id), pose, stamp);
     }
 
     /// Robot `id`'s own estimate (its probe).
     pub fn estimate(&mut self, id: u32, pose: &Pose2, stamp: Stamp) {
-        self.transform(format!("robot_{id}"), pose, stamp);
+        self.transform(MAP, format!("robot_{id}/base_link"), pose, stamp);
         Self::pose(self.estimates.get(&id), pose, stamp);
     }
 
-    /// A scan of robot `id`'s LiDAR (mounted at the robot's centre).
+    /// The overhead camera's fix of robot `id`.
+    pub fn camera_fix(&mut self, id: u32, pose: &Pose2, stamp: Stamp) {
+        self.transform(MAP, format!("robot_{id}/base_link_camera"), pose, stamp);
+    }
+
+    /// A scan of robot `id`'s LiDAR (mounted at the robot's centre), with the mounting's
+    /// transform at the scan's time.
     pub fn scan(&mut self, scan: &Scan) {
         let id = scan.robot_id.0;
         if let Some(channel) = self.scans.get(&id) {
-            channel.log_with_time(&laser_scan(scan, &format!("robot_{id}")), scan.stamp_ns.as_nanos());
+            let (base, laser) = (format!("robot_{id}/base_link"), format!("robot_{id}/laser"));
+            self.transform(&base, laser.clone(), &Pose2::default(), scan.stamp);
+            channel.log_with_time(&laser_scan(scan, &laser), scan.stamp.as_nanos());
         }
     }
 

@@ -17,7 +17,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use swarm_protocols::RobotId;
 use swarm_sim::engine::SimConfig;
-use swarm_sim::record::{record, RecordOptions};
+use swarm_sim::record::{record_with_progress, RecordOptions};
 use swarm_sim::script::{ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
@@ -104,7 +104,9 @@ fn run_record(args: RecordArgs) -> Result<()> {
         script: ScriptConfig { max_speed_m_s: args.max_speed_m_s, ..ScriptConfig::default() },
     };
     tracing::info!(world = %options.world.name, seconds = args.seconds, trajectory = %args.trajectory, out = %args.out.display(), "recording");
-    let summary = record(&options)?;
+    let bar = swarm_protocols::logging::progress(args.seconds.ceil() as u64, "sim seconds recorded");
+    let summary = record_with_progress(&options, &mut |sim_s| bar.set_position(sim_s as u64))?;
+    bar.finish_and_clear();
     let speed = summary.sim_seconds / summary.wall_seconds.max(1e-9);
     tracing::info!(
         scans = summary.scans,

@@ -194,10 +194,10 @@ async fn scale(args: ScaleArgs, out: PathBuf) -> Result<()> {
                 let Some(sample) = s else { bail!("the Zenoh session closed") };
                 if let Ok((_, Received::Sim(swarm_protocols::SimMessage::TruePoses(t)))) = decode_on_key(&swarm, &sample.key, &sample.payload) {
                     for r in &t.robots {
-                        true_at.insert((r.robot_id.0, t.stamp_ns.as_nanos()), r.pose);
+                        true_at.insert((r.robot_id.0, t.stamp.as_nanos()), r.pose);
                     }
                     // Keep the last two seconds.
-                    let horizon = t.stamp_ns.as_nanos().saturating_sub(2_000_000_000);
+                    let horizon = t.stamp.as_nanos().saturating_sub(2_000_000_000);
                     true_at.retain(|(_, stamp), _| *stamp >= horizon);
                 }
             }
@@ -208,12 +208,12 @@ async fn scale(args: ScaleArgs, out: PathBuf) -> Result<()> {
                 }
                 if let Ok((_, Received::Swarm(SwarmMessage::Probe(p)))) = decode_on_key(&swarm, &sample.key, &sample.payload) {
                     *counts.entry(p.robot_id.0).or_default() += 1;
-                    if let Some(t) = true_at.get(&(p.robot_id.0, p.stamp_ns.as_nanos())) {
+                    if let Some(t) = true_at.get(&(p.robot_id.0, p.stamp.as_nanos())) {
                         let error = (p.pose.x - t.x).hypot(p.pose.y - t.y);
                         let e = max_error.entry(p.robot_id.0).or_default();
                         *e = e.max(error);
                     }
-                    let t = p.stamp_ns.as_secs_f64();
+                    let t = p.stamp.as_secs_f64();
                     stamps = Some(stamps.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
                 }
             }

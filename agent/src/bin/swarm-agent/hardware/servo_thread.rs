@@ -74,7 +74,7 @@ pub(super) fn servo_loop(
                 robot_id: context.robot,
                 incarnation: context.incarnation,
                 message_id: counter.next_id(),
-                stamp_ns: stamp,
+                stamp,
                 wheels: all,
             };
             context.deliver(Event::Wheels(message));
