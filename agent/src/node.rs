@@ -288,7 +288,6 @@ pub struct AgentNode {
     probe_counter: MessageCounter,
     /// The id of the last probe this process published.
     last_probe_id: Option<u64>,
-    incarnation: u64,
     probe_period_ns: u64,
     next_probe: Stamp,
     clock: Option<Stamp>,
@@ -334,7 +333,6 @@ impl AgentNode {
             sequences: SequenceTracker::new(),
             probe_counter: MessageCounter::new(incarnation),
             last_probe_id: None,
-            incarnation,
             probe_period_ns: (1e9 / probe_rate_hz).round().max(1.0) as u64,
             next_probe: Stamp(0),
             clock: None,
@@ -553,7 +551,7 @@ impl AgentNode {
         let key = self.key_of(Topic::Probe(probe.robot_id));
         if probe.robot_id == self.id {
             // Our own probes come back; one we did not send claims our id.
-            let ours = probe.incarnation == self.incarnation
+            let ours = probe.incarnation == self.probe_counter.incarnation()
                 && self.last_probe_id.is_some_and(|last| probe.message_id <= last);
             if !ours {
                 self.counters.spoofed += 1;
@@ -598,7 +596,7 @@ impl AgentNode {
         let (incarnation, message_id) = message.sequence();
         if robot == self.id {
             // Our own messages come back; one of another process claims our id.
-            if incarnation != self.incarnation {
+            if incarnation != self.probe_counter.incarnation() {
                 self.counters.spoofed += 1;
                 self.event(Event::Spoofed { key, reason: "a task message that claims this robot's id".into() });
             }
