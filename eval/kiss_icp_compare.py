@@ -11,7 +11,10 @@ settings search: KISS_VOXEL, KISS_MAX_RANGE, KISS_POINTS_PER_VOXEL, KISS_INITIAL
 KISS_MIN_MOTION, KISS_DESKEW=0. KISS-ICP has no wheel prior: it predicts with constant velocity,
 as it is designed to.
 
-Set-up:  python3 -m venv .venv-kiss && .venv-kiss/bin/pip install kiss-icp
+The run's messages are read from run.mcap (with the `mcap` package) or, for a recording made with
+`--format jsonl`, from scans.jsonl and truth.jsonl.
+
+Set-up:  python3 -m venv .venv-kiss && .venv-kiss/bin/pip install kiss-icp mcap
 Usage:   .venv-kiss/bin/python eval/kiss_icp_compare.py RUN_DIR [--robot N]   (one JSON line)
 """
 import argparse
@@ -41,6 +44,21 @@ def read_jsonl(path):
         for line in f:
             if line.strip():
                 yield json.loads(line)
+
+
+def read_messages(run, kind):
+    """The run's messages of one kind ("scan" or "true_poses"), in recorded order."""
+    mcap_path = f"{run}/run.mcap"
+    if os.path.exists(mcap_path):
+        from mcap.reader import make_reader
+
+        with open(mcap_path, "rb") as f:
+            for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+                if channel.metadata.get("kind") == kind:
+                    yield json.loads(message.data)
+        return
+    name = {"scan": "scans.jsonl", "true_poses": "truth.jsonl"}[kind]
+    yield from read_jsonl(f"{run}/{name}")
 
 
 def scan_points(message):
@@ -118,7 +136,7 @@ def main():
     truth = Truth(
         [
             (m["stamp"] * 1e-9, (r["pose"]["x"], r["pose"]["y"], r["pose"]["theta"]))
-            for m in read_jsonl(f"{args.run}/truth.jsonl")
+            for m in read_messages(args.run, "true_poses")
             for r in m["robots"]
             if r["robot_id"] == robot
         ]
@@ -137,7 +155,7 @@ def main():
 
     estimate, times = [], []
     start = None
-    for message in read_jsonl(f"{args.run}/scans.jsonl"):
+    for message in read_messages(args.run, "scan"):
         if message["robot_id"] != robot:
             continue
         points = [p for p in scan_points(message) if p[1] > 0.0]

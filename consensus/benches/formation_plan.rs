@@ -2,7 +2,7 @@
 //! 5 × 3.5 m, three boxes, the L-shaped wall as six edges, two posts): three robots from their
 //! start poses to a ring around the target, every ring rotation tried. The master plans inside
 //! its agent's loop, so every input waits for the plan: a plan long against the election's
-//! leases (hundreds of milliseconds) once stalled the agents (see docs/PERFORMANCE.md). Also one
+//! leases (hundreds of milliseconds) stalls the agents (see docs/PERFORMANCE.md). Also one
 //! search path across the floor, as a searching robot plans it.
 
 use criterion::{criterion_group, criterion_main, Criterion};

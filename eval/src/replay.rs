@@ -13,6 +13,7 @@ use swarm_protocols::{Covariance3, GroundTruth, Pose2, RobotId, Scan, SimMessage
 use swarm_robot::se2;
 
 use swarm_sim::metrics::Trajectory;
+use swarm_sim::recording::{read_messages, RecordingError};
 use swarm_sim::rng::SimRng;
 use swarm_sim::robot::RobotConfig;
 
@@ -49,24 +50,9 @@ impl Default for CameraModel {
 /// Why a run could not be replayed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    /// A file is missing or unreadable.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// A line is not a valid message.
-    #[error("{path} line {line}: {reason}")]
-    BadLine {
-        /// The file.
-        path: String,
-        /// 1-based line.
-        line: usize,
-        /// Why.
-        reason: String,
-    },
+    /// The run's messages are missing or unreadable.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
     /// The robot's geometry makes no drive.
     #[error("robot geometry: {0}")]
     Geometry(String),
@@ -114,23 +100,6 @@ pub struct Replay {
     pub accepted: Accepted,
 }
 
-fn read_messages(dir: &Path, name: &str) -> Result<Vec<SimMessage>, ReplayError> {
-    let path = dir.join(name);
-    let shown = path.display().to_string();
-    let text = std::fs::read_to_string(&path).map_err(|source| ReplayError::Io { path: shown.clone(), source })?;
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            SimMessage::decode(l.as_bytes()).map_err(|e| ReplayError::BadLine {
-                path: shown.clone(),
-                line: i + 1,
-                reason: e.to_string(),
-            })
-        })
-        .collect()
-}
-
 /// The localizer configuration for a simulated robot.
 pub fn localizer_config(initial_pose: Option<Pose2>) -> Result<LocalizerConfig, ReplayError> {
     let robot = RobotConfig::default();
@@ -162,30 +131,29 @@ pub fn replay_with_progress(
     seed: u64,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Replay, ReplayError> {
+    // Wheel readings first, then scans, each family in recorded order: equal times sort by kind.
+    let messages = read_messages(dir)?;
     let mut inputs: Vec<(u64, u8, Input)> = Vec::new();
-    for message in read_messages(dir, "wheels.jsonl")? {
-        if let SimMessage::WheelReadings(w) = message {
-            if w.robot_id == robot {
-                inputs.push((w.stamp.as_nanos(), 0, Input::Wheels(w)));
-            }
-        }
-    }
-    for message in read_messages(dir, "scans.jsonl")? {
-        if let SimMessage::Scan(s) = message {
-            if s.robot_id == robot {
-                let end = s.stamp.as_nanos() + s.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
-                inputs.push((end, 1, Input::Scan(s)));
-            }
-        }
-    }
+    let mut scans = Vec::new();
     let mut truth = Trajectory::new();
-    for message in read_messages(dir, "truth.jsonl")? {
-        if let SimMessage::TruePoses(t) = message {
-            if let Some(r) = t.robots.iter().find(|r| r.robot_id == robot) {
-                truth.push(t.stamp.as_secs_f64(), r.pose);
+    for message in messages {
+        match message {
+            SimMessage::WheelReadings(w) if w.robot_id == robot => {
+                inputs.push((w.stamp.as_nanos(), 0, Input::Wheels(w)))
             }
+            SimMessage::Scan(s) if s.robot_id == robot => {
+                let end = s.stamp.as_nanos() + s.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
+                scans.push((end, 1, Input::Scan(s)));
+            }
+            SimMessage::TruePoses(t) => {
+                if let Some(r) = t.robots.iter().find(|r| r.robot_id == robot) {
+                    truth.push(t.stamp.as_secs_f64(), r.pose);
+                }
+            }
+            _ => {}
         }
     }
+    inputs.extend(scans);
     if truth.is_empty() {
         return Err(ReplayError::Empty { what: "true poses", robot: robot.0 });
     }

@@ -1,7 +1,7 @@
 //! Detection + pose per 1280×720 frame, single thread, for AprilTag and ArUco, next to the bare
 //! library detection call on the same frames (the frame already in the library's image type).
 //!
-//! `cargo bench -p overhead-cam --bench detection`. Frames: the overhead camera (2.5 m,
+//! `cargo bench -p overhead-cam --bench detection`. Frames: the reference overhead camera (2.5 m,
 //! tilted 3°, distortion, blur σ 1 px, noise σ 3, uneven light), four robots with 8 cm markers
 //! at random poses, six floor anchors. Timing only: the pipeline uses the rig's own camera
 //! numbers here; accuracy is `overhead-cam eval`'s job.

@@ -25,7 +25,7 @@ impl Default for Effects {
 }
 
 impl Effects {
-    /// The camera: blur σ 1 px, noise σ 3 grey levels, uneven light.
+    /// The reference overhead camera's image: blur σ 1 px, noise σ 3 grey levels, uneven light.
     pub const OVERHEAD: Effects = Effects { blur_sigma_px: 1.0, noise_sigma: 3.0, vignetting: 0.3, gradient: 0.2 };
     /// No degradation.
     pub const NONE: Effects = Effects { blur_sigma_px: 0.0, noise_sigma: 0.0, vignetting: 0.0, gradient: 0.0 };

@@ -74,7 +74,7 @@ pub struct EvalConfig {
 }
 
 impl EvalConfig {
-    /// The set-up for `family`: 1280×720 at 2.5 m, tilted 3°, 8 cm markers 10 cm above the
+    /// The reference set-up for `family`: 1280×720 at 2.5 m, tilted 3°, 8 cm markers 10 cm above the
     /// floor, blur σ 1 px, noise σ 3, uneven light, four robots per frame.
     pub fn standard(family: FamilySpec, frames: usize) -> Self {
         EvalConfig {

@@ -43,7 +43,7 @@ impl Default for RigSpec {
 }
 
 impl RigSpec {
-    /// The camera: 1280×720, 2.5 m above the 2.1 × 1.4 m arena, tilted 3°, with barrel
+    /// The reference overhead camera: 1280×720, 2.5 m above the 2.1 × 1.4 m arena, tilted 3°, with barrel
     /// distortion and slightly decentred lens.
     pub const OVERHEAD: RigSpec = RigSpec {
         width: 1280,

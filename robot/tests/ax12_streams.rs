@@ -1,7 +1,7 @@
 //! The AX-12W unwrapper on synthetic reading streams: 0.1–3 rev/s, 20–200 Hz, jittered sample
 //! times, quantised and noisy positions, a present-speed register that saturates, and garbage
 //! in the 300–360° blind zone. The accumulated angle must stay within 1° per revolution
-//! (tighter where the issue asks: ≤ 2 rev/s at 50 Hz).
+//! (tighter at ≤ 2 rev/s and 50 Hz, the wheel loop's operating range).
 
 use std::f64::consts::TAU;
 

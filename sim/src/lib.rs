@@ -5,9 +5,10 @@
 //! kinematics, slip, motors, contact), [`motor`] and [`encoder`] (the AX-12W in wheel mode),
 //! [`lidar`] (the RPLidar S3 model), [`engine`] (the sans-IO simulation), [`script`] (scripted
 //! drives), [`logs`] (CARMEN logs and relations), [`metrics`] (trajectory errors against the
-//! truth), [`record`] (runs written to a folder) and [`rng`] (seeded randomness); the fake
-//! serial devices ([`fake_ax12`], [`fake_rplidar`], with [`dynamixel_wire`]: they speak the
-//! protocols from their own tables) and the pseudo-terminals they answer on ([`pty_devices`]).
+//! truth), [`record`] (runs written to a folder), [`recording`] (a run's message files, MCAP
+//! or JSON lines) and [`rng`] (seeded randomness); the fake serial devices ([`fake_ax12`],
+//! [`fake_rplidar`], with [`dynamixel_wire`]: they speak the protocols from their own tables)
+//! and the pseudo-terminals they answer on ([`pty_devices`]).
 //!
 //! It builds on swarm-robot (what a robot is) and must not import the agent or the evaluation:
 //! the world's truth and the fake devices never run the estimator's code.
@@ -25,6 +26,7 @@ pub mod metrics;
 pub mod motor;
 pub mod pty_devices;
 pub mod record;
+pub mod recording;
 pub mod rng;
 pub mod robot;
 pub mod script;

@@ -1,8 +1,8 @@
 //! `swarm-sim record`: a scripted drive without Zenoh, written to a folder.
 //!
-//! - `scans.jsonl`, `wheels.jsonl`, `truth.jsonl`: every `scan`, `wheel_readings` and
-//!   `true_poses` message, one per line, byte for byte as `swarm-sim serve` publishes them
-//!   (docs/protocol.md).
+//! - `run.mcap` (or, with [`Format::Jsonl`], `scans.jsonl`, `wheels.jsonl`, `truth.jsonl`):
+//!   every `scan`, `wheel_readings` and `true_poses` message, byte for byte as `swarm-sim serve`
+//!   publishes them (docs/protocol.md), on the keys it publishes them on; see [`crate::recording`].
 //! - `run.clf`: one robot's run as a CARMEN log, one `ROBOTLASER1` line per scan. The scan is
 //!   binned into readings from −180° counter-clockwise at 360°/samples, no return written as the
 //!   maximum range; both pose triples come from wheel odometry integrated from the simulated
@@ -14,18 +14,23 @@
 //! - `run.relations`: the true motion between pairs of run.clf's scans (consecutive ones, and
 //!   ones `relation_gap_s` apart), in the format of Kümmerle et al. 2009.
 //! - `run.json`: what was recorded and how.
+//!
+//! The messages and the CARMEN log are encoded and written on the recording's writer thread
+//! while the simulation runs on the calling one.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
+use swarm_protocols::{Pose2, RobotId, Scan, Stamp, SwarmName};
 use swarm_robot::se2;
 
 use crate::engine::{Output, Sim, SimConfig, SimError};
 use crate::logs::carmen::LaserRecord;
 use crate::logs::relations::Relation;
+pub use crate::recording::Format;
+use crate::recording::{RecordingError, RunWriter, JSONL_FILES, MCAP_FILE};
 use crate::script::{ScriptConfig, ScriptedDriver, Trajectory};
 use crate::world::World;
 
@@ -50,6 +55,10 @@ pub struct RecordOptions {
     pub relation_gap_s: f64,
     /// The scripted drive's limits.
     pub script: ScriptConfig,
+    /// How the messages are stored.
+    pub format: Format,
+    /// The swarm whose keys the messages are recorded on (as `swarm-sim serve --swarm`).
+    pub swarm: SwarmName,
 }
 
 /// What a recording wrote.
@@ -104,14 +113,9 @@ pub enum RecordError {
         /// The cause.
         source: std::io::Error,
     },
-    /// A message the engine produced does not encode (a bug: it would not go on the bus).
-    #[error("encoding a {kind} message: {source}")]
-    Encode {
-        /// Its kind.
-        kind: &'static str,
-        /// The cause.
-        source: swarm_protocols::EncodeError,
-    },
+    /// Writing the messages or the CARMEN log failed.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
 }
 
 struct Sink {
@@ -137,12 +141,6 @@ impl Sink {
     fn finish(mut self) -> Result<(), RecordError> {
         self.writer.flush().map_err(|source| RecordError::Io { path: self.path.display().to_string(), source })
     }
-}
-
-fn message_line(sink: &mut Sink, message: SimMessage) -> Result<(), RecordError> {
-    let kind = message.kind();
-    let bytes = message.encode().map_err(|source| RecordError::Encode { kind, source })?;
-    sink.line(&bytes)
 }
 
 /// The pose at `stamp` from a time-ordered history (linear between neighbours; the first or
@@ -221,14 +219,13 @@ pub fn record_with_progress(
     let base_from_laser = config.lidar.base_from_laser;
     let mut sim = Sim::new(world.clone(), config)?;
 
-    let mut scans = Sink::create(&options.out, "scans.jsonl")?;
-    let mut wheels = Sink::create(&options.out, "wheels.jsonl")?;
-    let mut truth = Sink::create(&options.out, "truth.jsonl")?;
-    let mut clf = Sink::create(&options.out, "run.clf")?;
-    clf.line(
-        format!("# swarm-sim record: robot {robot}, world {:?}, seed {}", world.name, options.sim.seed).as_bytes(),
-    )?;
-    clf.line(b"# ROBOTLASER1 poses are wheel odometry from the simulated AX-12W encoders; timestamps are sim seconds")?;
+    let clf_header = [
+        format!("# swarm-sim record: robot {robot}, world {:?}, seed {}", world.name, options.sim.seed),
+        "# ROBOTLASER1 poses are wheel odometry from the simulated AX-12W encoders; timestamps are sim seconds"
+            .to_owned(),
+    ];
+    let mut writer =
+        RunWriter::create(&options.out, options.format, &options.swarm, &options.out.join("run.clf"), &clf_header)?;
 
     let mut summary = RecordSummary {
         robot,
@@ -274,14 +271,14 @@ pub fn record_with_progress(
             match output {
                 Output::Wheels(readings) => {
                     summary.wheel_messages += 1;
-                    message_line(&mut wheels, readings.into())?;
+                    writer.message(Output::Wheels(readings))?;
                 }
                 Output::Truth(poses) => {
                     if let Some(p) = poses.robots.iter().find(|p| p.robot_id == robot) {
                         truth_history.push((poses.stamp, p.pose));
                     }
                     summary.truth_messages += 1;
-                    message_line(&mut truth, poses.into())?;
+                    writer.message(Output::Truth(poses))?;
                 }
                 Output::Scan(scan) => {
                     if scan.robot_id == robot {
@@ -299,9 +296,7 @@ pub fn record_with_progress(
                                     .position(|(t, _)| *t >= scan.stamp)
                                     .map_or((0.0, 0.0), |i| odometry_twists[i]);
                                 let record = laser_record(&scan, pose, &base_from_laser, twist);
-                                clf.line(
-                                    record.to_robotlaser1(options.sim.lidar.range_sigma_m, "swarm-sim").as_bytes(),
-                                )?;
+                                writer.clf_line(record, options.sim.lidar.range_sigma_m, "swarm-sim")?;
                                 summary.clf_records += 1;
                                 scan_stamps.push(scan.stamp);
                                 // Keep only the odometry a later scan can still need.
@@ -313,12 +308,13 @@ pub fn record_with_progress(
                         }
                     }
                     summary.scans += 1;
-                    message_line(&mut scans, scan.into())?;
+                    writer.message(Output::Scan(scan))?;
                 }
                 Output::Clock(_) => {}
             }
         }
     }
+    writer.finish()?;
     let mut relations = Sink::create(&options.out, "run.relations")?;
     relations.line(
         b"# t1 t2 x y z roll pitch yaw: true motion from t1 to t2 in the robot's frame at t1 (Kummerle et al. 2009)",
@@ -348,11 +344,19 @@ pub fn record_with_progress(
             }
         }
     }
-    for sink in [scans, wheels, truth, clf, relations] {
-        sink.finish()?;
-    }
+    relations.finish()?;
     summary.sim_seconds = sim.now().as_nanos() as f64 * 1e-9;
     summary.wall_seconds = started.elapsed().as_secs_f64();
+    let files = match options.format {
+        Format::Mcap => serde_json::json!({ "messages": MCAP_FILE, "clf": "run.clf", "relations": "run.relations" }),
+        Format::Jsonl => serde_json::json!({
+            "scans": JSONL_FILES[0],
+            "wheels": JSONL_FILES[1],
+            "truth": JSONL_FILES[2],
+            "clf": "run.clf",
+            "relations": "run.relations",
+        }),
+    };
     let meta = serde_json::json!({
         "world": world.name,
         "world_source": options.world_source,
@@ -373,13 +377,8 @@ pub fn record_with_progress(
         "wheel_rate_hz": options.sim.wheel_rate_hz,
         "truth_rate_hz": options.sim.truth_rate_hz,
         "relation_gap_s": options.relation_gap_s,
-        "files": {
-            "scans": "scans.jsonl",
-            "wheels": "wheels.jsonl",
-            "truth": "truth.jsonl",
-            "clf": "run.clf",
-            "relations": "run.relations",
-        },
+        "swarm": options.swarm.as_str(),
+        "files": files,
         "counts": {
             "scans": summary.scans,
             "wheel_messages": summary.wheel_messages,

@@ -1,14 +1,16 @@
 //! `record` read back: run.clf and run.relations parsed with our readers and checked against the
-//! recorded truth (truth.jsonl) and scans (scans.jsonl), message by message.
+//! recorded truth and scans, message by message; run.mcap read back as a subscriber would, and
+//! against the same run in JSON lines.
 
 use std::path::{Path, PathBuf};
 
-use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp};
+use swarm_protocols::{Pose2, RobotId, Scan, SimMessage, Stamp, SwarmName};
 use swarm_robot::se2;
 use swarm_sim::engine::SimConfig;
 use swarm_sim::logs::carmen::parse_log;
 use swarm_sim::logs::relations::parse_relations;
-use swarm_sim::record::{pose_at, record, RecordOptions};
+use swarm_sim::record::{pose_at, record, Format, RecordOptions};
+use swarm_sim::recording::{read_messages, RecordingError};
 use swarm_sim::script::{ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
@@ -30,12 +32,9 @@ fn options(out: &Path, seconds: f64, trajectory: Trajectory, seed: u64) -> Recor
         robot: None,
         relation_gap_s: 10.0,
         script: ScriptConfig::default(),
+        format: Format::Mcap,
+        swarm: SwarmName::new("swarm").expect("valid"),
     }
-}
-
-fn messages(path: &Path) -> Vec<SimMessage> {
-    let text = std::fs::read_to_string(path).expect("readable");
-    text.lines().map(|l| SimMessage::decode(l.as_bytes()).expect("every line is a valid message")).collect()
 }
 
 fn heading_error(a: f64, b: f64) -> f64 {
@@ -49,17 +48,18 @@ fn clf_and_relations_agree_with_the_recorded_truth() {
     let summary = record(&options).expect("recording works");
 
     // The recorded truth and scans of robot 2.
-    let truth: Vec<(Stamp, Pose2)> = messages(&out.join("truth.jsonl"))
-        .into_iter()
+    let recorded = read_messages(&out).expect("run.mcap reads back");
+    let truth: Vec<(Stamp, Pose2)> = recorded
+        .iter()
         .filter_map(|m| match m {
             SimMessage::TruePoses(t) => Some((t.stamp, t.robots.iter().find(|r| r.robot_id == RobotId(2))?.pose)),
             _ => None,
         })
         .collect();
-    let scans: Vec<Scan> = messages(&out.join("scans.jsonl"))
-        .into_iter()
+    let scans: Vec<Scan> = recorded
+        .iter()
         .filter_map(|m| match m {
-            SimMessage::Scan(s) if s.robot_id == RobotId(2) => Some(s),
+            SimMessage::Scan(s) if s.robot_id == RobotId(2) => Some(s.clone()),
             _ => None,
         })
         .collect();
@@ -155,8 +155,7 @@ fn the_same_seed_records_the_same_bytes() {
     let run = |name: &str, seed: u64| {
         let out = out_dir(name);
         record(&options(&out, 2.0, Trajectory::FigureEight, seed)).expect("recording works");
-        ["scans.jsonl", "wheels.jsonl", "truth.jsonl", "run.clf", "run.relations"]
-            .map(|f| std::fs::read(out.join(f)).expect("written"))
+        ["run.mcap", "run.clf", "run.relations"].map(|f| std::fs::read(out.join(f)).expect("written"))
     };
     assert_eq!(run("seed-a", 11), run("seed-b", 11));
     assert_ne!(run("seed-c", 11)[0], run("seed-d", 12)[0]);
@@ -169,4 +168,137 @@ fn an_unknown_robot_is_refused_before_anything_is_written() {
     let err = record(&options).expect_err("robot 42 is not in the default arena");
     assert!(err.to_string().contains("no robot 42") && err.to_string().contains("1, 2, 3"), "{err}");
     assert!(!out.exists());
+}
+
+/// The payloads of each family (scans, wheel readings, true poses) in a run.mcap, in order.
+fn mcap_payloads(path: &Path) -> [Vec<Vec<u8>>; 3] {
+    let bytes = std::fs::read(path).expect("run.mcap");
+    let mut families: [Vec<Vec<u8>>; 3] = Default::default();
+    let mut last_log_time = [0u64; 3];
+    for message in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
+        let message = message.expect("valid message");
+        assert_eq!(message.channel.message_encoding, "json");
+        assert_eq!(message.log_time, message.publish_time);
+        let family = match SimMessage::decode(&message.data).expect("a protocol message") {
+            SimMessage::Scan(scan) => {
+                assert_eq!(message.channel.topic, format!("sim/swarm/robot/{}/scan", scan.robot_id));
+                // Available when the revolution ends.
+                let end = scan.stamp.as_nanos() + u64::from(scan.points.0.last().expect("points").offset_ns);
+                assert_eq!(message.log_time, end);
+                0
+            }
+            SimMessage::WheelReadings(w) => {
+                assert_eq!(message.channel.topic, format!("sim/swarm/robot/{}/wheels", w.robot_id));
+                assert_eq!(message.log_time, w.stamp.as_nanos());
+                1
+            }
+            SimMessage::TruePoses(t) => {
+                assert_eq!(message.channel.topic, "sim/swarm/truth");
+                assert_eq!(message.log_time, t.stamp.as_nanos());
+                2
+            }
+            other => panic!("unexpected {} in a recording", other.kind()),
+        };
+        if family > 0 {
+            assert!(message.log_time >= last_log_time[family], "time order within a family");
+        }
+        last_log_time[family] = message.log_time;
+        families[family].push(message.data.into_owned());
+    }
+    families
+}
+
+#[test]
+fn mcap_holds_the_json_lines_payloads_byte_for_byte() {
+    let (mcap_dir, jsonl_dir) = (out_dir("record-format-mcap"), out_dir("record-format-jsonl"));
+    let a = record(&options(&mcap_dir, 3.0, Trajectory::FigureEight, 7)).expect("mcap recording");
+    let b = record(&RecordOptions { format: Format::Jsonl, ..options(&jsonl_dir, 3.0, Trajectory::FigureEight, 7) })
+        .expect("jsonl recording");
+    assert_eq!((a.scans, a.wheel_messages, a.truth_messages), (b.scans, b.wheel_messages, b.truth_messages));
+    assert_eq!((a.scans, a.wheel_messages, a.truth_messages), (90, 450, 151), "3 s of 3 robots");
+
+    let payloads = mcap_payloads(&mcap_dir.join("run.mcap"));
+    for (family, name) in ["scans.jsonl", "wheels.jsonl", "truth.jsonl"].iter().enumerate() {
+        let text = std::fs::read_to_string(jsonl_dir.join(name)).expect("jsonl");
+        let lines: Vec<Vec<u8>> = text.lines().map(|l| l.as_bytes().to_vec()).collect();
+        assert_eq!(lines, payloads[family], "{name}");
+    }
+    for name in ["run.clf", "run.relations"] {
+        assert_eq!(std::fs::read(mcap_dir.join(name)).ok(), std::fs::read(jsonl_dir.join(name)).ok(), "{name}");
+    }
+    // Both read back as the same messages, family by family.
+    let family = |messages: &[SimMessage], kind: &str| -> Vec<SimMessage> {
+        messages.iter().filter(|m| m.kind() == kind).cloned().collect()
+    };
+    let (from_mcap, from_jsonl) = (read_messages(&mcap_dir).expect("mcap"), read_messages(&jsonl_dir).expect("jsonl"));
+    assert_eq!(from_mcap.len(), a.scans + a.wheel_messages + a.truth_messages);
+    for kind in ["scan", "wheel_readings", "true_poses"] {
+        assert_eq!(family(&from_mcap, kind), family(&from_jsonl, kind), "{kind}");
+    }
+    // Smaller than the JSON lines.
+    let size = |dir: &Path, names: &[&str]| -> u64 {
+        names.iter().map(|n| std::fs::metadata(dir.join(n)).expect("file").len()).sum()
+    };
+    let (mcap_bytes, jsonl_bytes) =
+        (size(&mcap_dir, &["run.mcap"]), size(&jsonl_dir, &["scans.jsonl", "wheels.jsonl", "truth.jsonl"]));
+    assert!(mcap_bytes < jsonl_bytes, "run.mcap {mcap_bytes} bytes, JSON lines {jsonl_bytes}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(mcap_dir.join("run.json")).expect("run.json")).expect("json");
+    assert_eq!(meta["files"]["messages"], "run.mcap");
+    assert_eq!(meta["swarm"], "swarm");
+
+    // Recording again in the other form leaves no stale files for a reader to take.
+    record(&options(&jsonl_dir, 1.0, Trajectory::Stationary, 7)).expect("mcap over jsonl");
+    assert!(["scans.jsonl", "wheels.jsonl", "truth.jsonl"].iter().all(|n| !jsonl_dir.join(n).exists()));
+    record(&RecordOptions { format: Format::Jsonl, ..options(&mcap_dir, 1.0, Trajectory::Stationary, 7) })
+        .expect("jsonl over mcap");
+    assert!(!mcap_dir.join("run.mcap").exists());
+}
+
+#[test]
+fn a_damaged_or_forged_recording_is_a_clear_error() {
+    let out = out_dir("record-damaged");
+    record(&options(&out, 2.0, Trajectory::FigureEight, 3)).expect("recording works");
+    let path = out.join("run.mcap");
+    let good = std::fs::read(&path).expect("run.mcap");
+    assert!(read_messages(&out).is_ok());
+
+    // Cut short: the reader says so, naming the file.
+    std::fs::write(&path, &good[..good.len() / 2]).expect("write");
+    let err = read_messages(&out).expect_err("a truncated file");
+    assert!(matches!(err, RecordingError::Mcap { .. }) && err.to_string().contains("run.mcap"), "{err}");
+
+    // A flipped byte inside a compressed chunk: the chunk's CRC catches it.
+    let mut flipped = good.clone();
+    let middle = flipped.len() / 3;
+    flipped[middle] ^= 0x40;
+    std::fs::write(&path, &flipped).expect("write");
+    let err = read_messages(&out).expect_err("a damaged chunk");
+    assert!(err.to_string().contains("run.mcap"), "{err}");
+
+    // A message on another robot's key, as a forger would put it.
+    std::fs::write(&path, &good).expect("restore");
+    let robot2_scan = read_messages(&out)
+        .expect("restored")
+        .into_iter()
+        .find(|m| matches!(m, SimMessage::Scan(s) if s.robot_id == RobotId(2)))
+        .expect("a scan of robot 2");
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&path).expect("create"));
+        let mut writer = mcap::Writer::new(file).expect("writer");
+        let channel = writer.add_channel(0, "sim/swarm/robot/1/scan", "json", &Default::default()).expect("channel");
+        let header = mcap::records::MessageHeader { channel_id: channel, sequence: 0, log_time: 0, publish_time: 0 };
+        writer.write_to_known_channel(&header, &robot2_scan.encode().expect("encodes")).expect("message");
+        writer.finish().expect("finish");
+    }
+    let err = read_messages(&out).expect_err("robot 2's scan on robot 1's key");
+    let text = err.to_string();
+    assert!(matches!(err, RecordingError::BadMessage { index: 1, .. }), "{text}");
+    assert!(text.contains("sim/swarm/robot/1/scan") && text.contains("run.mcap"), "{text}");
+
+    // Nothing recorded at all.
+    let empty = out_dir("record-empty");
+    std::fs::create_dir_all(&empty).expect("mkdir");
+    let err = read_messages(&empty).expect_err("an empty folder");
+    assert!(matches!(err, RecordingError::NoMessages { .. }), "{err}");
 }

@@ -20,7 +20,7 @@ pub struct WheelOdometryConfig {
     /// Floor of each wheel's angle-increment variance, rad² per second (unmodelled slip and
     /// backlash: the encoder's own variance says nothing of the ground). The default, with the
     /// fusion's LiDAR scale and anchor walk, makes the fused covariance cover the error of the
-    /// simulated 2 % slip (NEES of 30 s camera gaps near 3, docs/ACCURACY.md).
+    /// simulated 2 % slip over camera gaps (the NEES check in docs/ACCURACY.md).
     pub slip_variance_rad2_per_s: f64,
     /// While a wheel is left out (parked in its blind zone since the odometry started), the
     /// standard deviation added to each wheel's speed, as a fraction of the fastest wheel's: the

@@ -63,8 +63,10 @@ impl LaserRecord {
             accuracy_m,
             self.ranges_m.len()
         );
-        for r in &self.ranges_m {
-            let _ = write!(line, " {r:.4}");
+        line.reserve(self.ranges_m.len() * 8);
+        for &r in &self.ranges_m {
+            line.push(' ');
+            push_fixed4(&mut line, r);
         }
         let (l, p) = (&self.laser_pose, &self.robot_pose);
         let _ = write!(
@@ -73,6 +75,23 @@ impl LaserRecord {
             l.x, l.y, l.theta, p.x, p.y, p.theta, self.tv_m_s, self.rv_rad_s, self.timestamp_s, self.timestamp_s
         );
         line
+    }
+}
+
+/// Appends `value` with four decimals, exactly as `format!("{value:.4}")` writes it.
+///
+/// The general formatter is the log writer's main cost. Scaled by 10⁴, a value whose fraction
+/// is not within 10⁻⁶ of one half rounds the same whether the product is exact or rounded (its
+/// rounding error is far smaller there), so the digits come from the integer; anything else
+/// (a possible tie, a negative, a non-finite or a huge value) goes to the general formatter.
+fn push_fixed4(line: &mut String, value: f64) {
+    use std::fmt::Write;
+    let scaled = value * 1e4;
+    if value.is_sign_positive() && scaled < 1e9 && (scaled - scaled.floor() - 0.5).abs() > 1e-6 {
+        let n = scaled.round() as u64;
+        let _ = write!(line, "{}.{:04}", n / 10_000, n % 10_000);
+    } else {
+        let _ = write!(line, "{value:.4}");
     }
 }
 
@@ -279,6 +298,51 @@ pub fn parse_entries(text: &str) -> Result<Vec<LogEntry>, CarmenError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn four_decimals_match_the_general_formatter() {
+        let mut edges = vec![
+            0.0,
+            -0.0,
+            0.03125,
+            0.00005,
+            0.99995,
+            1.00005,
+            39.99995,
+            40.0,
+            12.3456,
+            1e5 - 0.00005,
+            99_999.999_95,
+            f64::MAX,
+            f64::NAN,
+            f64::INFINITY,
+            -1.25,
+            5e-324,
+        ];
+        // Exact ties at four decimals: odd multiples of 1/20000 that are dyadic.
+        edges.extend((0..64).map(|k| f64::from(2 * k + 1) * 0.03125));
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut random = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut values = edges;
+        for _ in 0..200_000 {
+            // Millimetre-quantised f32 ranges as the simulator makes them, uniform values to 10⁵
+            // and arbitrary bit patterns below 2.
+            let mm = (random() % 40_000) as f32 * 0.001;
+            values.push(f64::from(mm));
+            values.push((random() >> 11) as f64 * (1e5 / 9_007_199_254_740_992.0));
+            values.push(f64::from_bits(random() >> 2));
+        }
+        for v in values {
+            let mut fast = String::new();
+            push_fixed4(&mut fast, v);
+            assert_eq!(fast, format!("{v:.4}"), "{v:e}");
+        }
+    }
 
     fn record() -> LaserRecord {
         LaserRecord {

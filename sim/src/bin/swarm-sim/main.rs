@@ -17,7 +17,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use swarm_protocols::RobotId;
 use swarm_sim::engine::SimConfig;
-use swarm_sim::record::{record_with_progress, RecordOptions};
+use swarm_sim::record::{record_with_progress, Format, RecordOptions};
 use swarm_sim::script::{ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
@@ -33,8 +33,8 @@ enum Command {
     /// Run a world over Zenoh: per robot, publish scans and wheel readings and obey wheel
     /// commands; publish the sim clock and (under sim/ only) the true poses.
     Serve(serve::ServeArgs),
-    /// Drive a scripted trajectory without Zenoh and write scans, wheel readings, true poses,
-    /// a CARMEN log (run.clf) and relative-motion truth (run.relations) to a folder.
+    /// Drive a scripted trajectory without Zenoh and write scans, wheel readings and true poses
+    /// (run.mcap), a CARMEN log (run.clf) and relative-motion truth (run.relations) to a folder.
     Record(RecordArgs),
     /// The collaborative-transport scenario, every part a separate process on loopback Zenoh:
     /// serve, the agents, the overhead camera; a report and recordings in the output folder.
@@ -74,6 +74,13 @@ struct RecordArgs {
     /// Peak speed of the scripted drive, m/s.
     #[arg(long, default_value_t = ScriptConfig::default().max_speed_m_s)]
     max_speed_m_s: f64,
+    /// How the messages are stored: mcap (run.mcap) or jsonl (scans.jsonl, wheels.jsonl,
+    /// truth.jsonl).
+    #[arg(long, default_value_t = Format::Mcap)]
+    format: Format,
+    /// Swarm name in the recorded keys (as `serve --swarm`).
+    #[arg(long, default_value = "swarm")]
+    swarm: String,
 }
 
 /// The world file, or the default arena.
@@ -102,6 +109,8 @@ fn run_record(args: RecordArgs) -> Result<()> {
         robot: args.robot.map(RobotId),
         relation_gap_s: args.relation_gap_s,
         script: ScriptConfig { max_speed_m_s: args.max_speed_m_s, ..ScriptConfig::default() },
+        format: args.format,
+        swarm: swarm_protocols::SwarmName::new(&args.swarm).context("--swarm")?,
     };
     tracing::info!(world = %options.world.name, seconds = args.seconds, trajectory = %args.trajectory, out = %args.out.display(), "recording");
     let bar = swarm_protocols::logging::progress(args.seconds.ceil() as u64, "sim seconds recorded");
