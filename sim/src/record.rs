@@ -219,6 +219,14 @@ pub fn record_with_progress(
     let base_from_laser = config.lidar.base_from_laser;
     let mut sim = Sim::new(world.clone(), config)?;
 
+    // An earlier recording's summary would describe files this one replaces.
+    let meta_path = options.out.join("run.json");
+    match std::fs::remove_file(&meta_path) {
+        Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
+            return Err(RecordError::Io { path: meta_path.display().to_string(), source })
+        }
+        _ => {}
+    }
     let clf_header = [
         format!("# swarm-sim record: robot {robot}, world {:?}, seed {}", world.name, options.sim.seed),
         "# ROBOTLASER1 poses are wheel odometry from the simulated AX-12W encoders; timestamps are sim seconds"

@@ -25,6 +25,9 @@ use crate::logs::carmen::LaserRecord;
 
 /// The MCAP file of a run.
 pub const MCAP_FILE: &str = "run.mcap";
+/// The MCAP file while it is written: renamed to [`MCAP_FILE`] once its summary is written, so
+/// a recording that failed or was interrupted leaves no `run.mcap` for a reader to trust.
+pub const MCAP_PARTIAL_FILE: &str = "run.mcap.partial";
 /// The JSON-lines files of a run, by message family.
 pub const JSONL_FILES: [&str; 3] = ["scans.jsonl", "wheels.jsonl", "truth.jsonl"];
 
@@ -131,8 +134,10 @@ impl RunWriter {
         clf: &Path,
         clf_header: &[String],
     ) -> Result<Self, RecordingError> {
+        // An earlier recording's run.mcap goes in either form: this one's is written under
+        // another name until it is complete.
         let stale: &[&str] = match format {
-            Format::Mcap => &JSONL_FILES,
+            Format::Mcap => &[JSONL_FILES[0], JSONL_FILES[1], JSONL_FILES[2], MCAP_FILE],
             Format::Jsonl => &[MCAP_FILE],
         };
         for name in stale {
@@ -197,7 +202,8 @@ impl RunWriter {
 
 impl Drop for RunWriter {
     fn drop(&mut self) {
-        // Unfinished (an error elsewhere): stop the thread; what it wrote stays as it is.
+        // Unfinished (an error elsewhere): stop the thread. JSON lines keep what was written;
+        // an MCAP file stays under its partial name.
         self.jobs = None;
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
@@ -216,7 +222,8 @@ fn write_jobs(queue: &Receiver<Job>, mut messages: MessageFiles, clf: &mut LineF
             }
         }
     }
-    // The sender went away without finishing: leave the files as they are.
+    // The sender went away without finishing: leave the files as they are (an MCAP file under
+    // its partial name).
     Ok(())
 }
 
@@ -256,7 +263,7 @@ enum MessageFiles {
 impl MessageFiles {
     fn create(dir: &Path, format: Format, swarm: &SwarmName) -> Result<Self, RecordingError> {
         match format {
-            Format::Mcap => Ok(Self::Mcap(Box::new(McapFile::create(&dir.join(MCAP_FILE), swarm.clone())?))),
+            Format::Mcap => Ok(Self::Mcap(Box::new(McapFile::create(dir, swarm.clone())?))),
             Format::Jsonl => {
                 let [scans, wheels, truth] = JSONL_FILES.map(|name| dir.join(name));
                 Ok(Self::Jsonl {
@@ -303,7 +310,9 @@ impl MessageFiles {
 }
 
 struct McapFile {
+    /// Where it is written, and where it goes once complete.
     path: PathBuf,
+    done: PathBuf,
     swarm: SwarmName,
     writer: mcap::Writer<BufWriter<File>>,
     /// Channel id and the next sequence number of each key written so far.
@@ -311,8 +320,9 @@ struct McapFile {
 }
 
 impl McapFile {
-    fn create(path: &Path, swarm: SwarmName) -> Result<Self, RecordingError> {
-        let file = File::create(path).map_err(|source| io_error(path, source))?;
+    fn create(dir: &Path, swarm: SwarmName) -> Result<Self, RecordingError> {
+        let (path, done) = (dir.join(MCAP_PARTIAL_FILE), dir.join(MCAP_FILE));
+        let file = File::create(&path).map_err(|source| io_error(&path, source))?;
         // zstd at level 1 on this thread alone: the scans' base64 repeats from one revolution to
         // the next at shifting offsets, which lz4 barely finds and zstd's entropy coding does.
         let writer = mcap::WriteOptions::new()
@@ -323,7 +333,7 @@ impl McapFile {
             .library(concat!("swarm-sim ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(|source| RecordingError::Mcap { path: path.display().to_string(), source })?;
-        Ok(Self { path: path.to_owned(), swarm, writer, channels: HashMap::new() })
+        Ok(Self { path, done, swarm, writer, channels: HashMap::new() })
     }
 
     fn mcap_error(&self, source: mcap::McapError) -> RecordingError {
@@ -354,9 +364,10 @@ impl McapFile {
     }
 
     fn finish(self) -> Result<(), RecordingError> {
-        let Self { path, mut writer, .. } = self;
+        let Self { path, done, mut writer, .. } = self;
         writer.finish().map_err(|source| RecordingError::Mcap { path: path.display().to_string(), source })?;
-        writer.into_inner().flush().map_err(|source| io_error(&path, source))
+        writer.into_inner().flush().map_err(|source| io_error(&path, source))?;
+        std::fs::rename(&path, &done).map_err(|source| io_error(&done, source))
     }
 }
 

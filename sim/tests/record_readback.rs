@@ -10,7 +10,7 @@ use swarm_sim::engine::SimConfig;
 use swarm_sim::logs::carmen::parse_log;
 use swarm_sim::logs::relations::parse_relations;
 use swarm_sim::record::{pose_at, record, Format, RecordOptions};
-use swarm_sim::recording::{read_messages, RecordingError};
+use swarm_sim::recording::{read_messages, RecordingError, RunWriter};
 use swarm_sim::script::{ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
@@ -224,7 +224,8 @@ fn mcap_holds_the_json_lines_payloads_byte_for_byte() {
         assert_eq!(lines, payloads[family], "{name}");
     }
     for name in ["run.clf", "run.relations"] {
-        assert_eq!(std::fs::read(mcap_dir.join(name)).ok(), std::fs::read(jsonl_dir.join(name)).ok(), "{name}");
+        let read = |dir: &Path| std::fs::read(dir.join(name)).expect("written");
+        assert_eq!(read(&mcap_dir), read(&jsonl_dir), "{name}");
     }
     // Both read back as the same messages, family by family.
     let family = |messages: &[SimMessage], kind: &str| -> Vec<SimMessage> {
@@ -253,6 +254,8 @@ fn mcap_holds_the_json_lines_payloads_byte_for_byte() {
     record(&RecordOptions { format: Format::Jsonl, ..options(&mcap_dir, 1.0, Trajectory::Stationary, 7) })
         .expect("jsonl over mcap");
     assert!(!mcap_dir.join("run.mcap").exists());
+    // A complete recording leaves no partial file behind.
+    assert!(!jsonl_dir.join("run.mcap.partial").exists());
 }
 
 #[test]
@@ -301,4 +304,19 @@ fn a_damaged_or_forged_recording_is_a_clear_error() {
     std::fs::create_dir_all(&empty).expect("mkdir");
     let err = read_messages(&empty).expect_err("an empty folder");
     assert!(matches!(err, RecordingError::NoMessages { .. }), "{err}");
+}
+
+#[test]
+fn an_unfinished_recording_leaves_no_run_mcap() {
+    let out = out_dir("record-unfinished");
+    record(&options(&out, 1.0, Trajectory::Stationary, 5)).expect("an earlier, complete recording");
+    assert!(out.join("run.mcap").exists());
+    // A recording that stops before it finishes (an error, a panic elsewhere): the writer is
+    // dropped unfinished.
+    let swarm = SwarmName::new("swarm").expect("valid");
+    let writer = RunWriter::create(&out, Format::Mcap, &swarm, &out.join("run.clf"), &[]).expect("writer");
+    drop(writer);
+    assert!(!out.join("run.mcap").exists(), "neither the earlier run.mcap nor this one's");
+    assert!(out.join("run.mcap.partial").exists());
+    assert!(matches!(read_messages(&out), Err(RecordingError::NoMessages { .. })));
 }
