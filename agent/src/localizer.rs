@@ -144,7 +144,7 @@ impl Localizer {
     pub fn on_scan(&mut self, scan: &Scan) -> Result<LidarStep, LocalizeError> {
         let config = self.lidar.config();
         let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
-        let duration_ns = scan.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
+        let duration_ns = scan.duration_ns();
         let stamp = scan.stamp;
         let wheel_now = self.wheel_pose_at(stamp);
         let motion =

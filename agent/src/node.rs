@@ -637,10 +637,10 @@ impl AgentNode {
     fn step_task(&mut self, readings: &WheelReadings) {
         let Some(part) = self.task.as_mut() else { return };
         // The task takes the estimate's covariance row-major, as the wire has it.
-        let estimate = self
-            .localizer
-            .estimate_at(readings.stamp)
-            .and_then(|e| Covariance3::try_from(&e.covariance).ok().map(|c| (e.pose, *c.rows())));
+        let estimate = self.localizer.estimate_at(readings.stamp).map(|e| {
+            let rows: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| e.covariance[(i, j)]));
+            (e.pose, rows)
+        });
         let command = part.task.on_wheels(readings, estimate);
         for message in part.task.take_outgoing() {
             self.counters.task_messages_out += 1;

@@ -142,8 +142,7 @@ pub fn replay_with_progress(
                 inputs.push((w.stamp.as_nanos(), 0, Input::Wheels(w)))
             }
             SimMessage::Scan(s) if s.robot_id == robot => {
-                let end = s.stamp.as_nanos() + s.points.0.last().map_or(0, |p| u64::from(p.offset_ns));
-                scans.push((end, 1, Input::Scan(s)));
+                scans.push((s.last_point_stamp().as_nanos(), 1, Input::Scan(s)));
             }
             SimMessage::TruePoses(t) => {
                 if let Some(r) = t.robots.iter().find(|r| r.robot_id == robot) {

@@ -18,9 +18,7 @@
 //! The messages and the CARMEN log are encoded and written on the recording's writer thread
 //! while the simulation runs on the calling one.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use swarm_protocols::{Pose2, RobotId, Scan, Stamp, SwarmName};
@@ -30,7 +28,7 @@ use crate::engine::{Output, Sim, SimConfig, SimError};
 use crate::logs::carmen::LaserRecord;
 use crate::logs::relations::Relation;
 pub use crate::recording::Format;
-use crate::recording::{RecordingError, RunWriter, JSONL_FILES, MCAP_FILE};
+use crate::recording::{remove_if_present, LineFile, RecordingError, RunWriter, JSONL_FILES, MCAP_FILE};
 use crate::script::{ScriptConfig, ScriptedDriver, Trajectory};
 use crate::world::World;
 
@@ -118,31 +116,6 @@ pub enum RecordError {
     Recording(#[from] RecordingError),
 }
 
-struct Sink {
-    path: PathBuf,
-    writer: BufWriter<File>,
-}
-
-impl Sink {
-    fn create(dir: &Path, name: &str) -> Result<Self, RecordError> {
-        let path = dir.join(name);
-        let file =
-            File::create(&path).map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
-        Ok(Self { path, writer: BufWriter::new(file) })
-    }
-
-    fn line(&mut self, bytes: &[u8]) -> Result<(), RecordError> {
-        self.writer
-            .write_all(bytes)
-            .and_then(|()| self.writer.write_all(b"\n"))
-            .map_err(|source| RecordError::Io { path: self.path.display().to_string(), source })
-    }
-
-    fn finish(mut self) -> Result<(), RecordError> {
-        self.writer.flush().map_err(|source| RecordError::Io { path: self.path.display().to_string(), source })
-    }
-}
-
 /// The pose at `stamp` from a time-ordered history (linear between neighbours; the first or
 /// last outside it).
 pub fn pose_at(history: &[(Stamp, Pose2)], stamp: Stamp) -> Option<Pose2> {
@@ -183,7 +156,7 @@ pub fn laser_record(scan: &Scan, odom_from_base: Pose2, base_from_laser: &Pose2,
         robot_pose: odom_from_base,
         tv_m_s: twist.0,
         rv_rad_s: twist.1,
-        timestamp_s: scan.stamp.as_nanos() as f64 * 1e-9,
+        timestamp_s: scan.stamp.as_secs_f64(),
     }
 }
 
@@ -220,13 +193,7 @@ pub fn record_with_progress(
     let mut sim = Sim::new(world.clone(), config)?;
 
     // An earlier recording's summary would describe files this one replaces.
-    let meta_path = options.out.join("run.json");
-    match std::fs::remove_file(&meta_path) {
-        Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
-            return Err(RecordError::Io { path: meta_path.display().to_string(), source })
-        }
-        _ => {}
-    }
+    remove_if_present(&options.out.join("run.json"))?;
     let clf_header = [
         format!("# swarm-sim record: robot {robot}, world {:?}, seed {}", world.name, options.sim.seed),
         "# ROBOTLASER1 poses are wheel odometry from the simulated AX-12W encoders; timestamps are sim seconds"
@@ -323,7 +290,7 @@ pub fn record_with_progress(
         }
     }
     writer.finish()?;
-    let mut relations = Sink::create(&options.out, "run.relations")?;
+    let mut relations = LineFile::create(&options.out.join("run.relations"))?;
     relations.line(
         b"# t1 t2 x y z roll pitch yaw: true motion from t1 to t2 in the robot's frame at t1 (Kummerle et al. 2009)",
     )?;
@@ -332,7 +299,7 @@ pub fn record_with_progress(
         let b = pose_at(&truth_history, t2)?;
         let mut m = se2::compose(&se2::inverse(&a), &b);
         m.theta = se2::wrap_angle(m.theta);
-        Some(Relation { t1_s: t1.as_nanos() as f64 * 1e-9, t2_s: t2.as_nanos() as f64 * 1e-9, t1_from_t2: m })
+        Some(Relation { t1_s: t1.as_secs_f64(), t2_s: t2.as_secs_f64(), t1_from_t2: m })
     };
     let period_ns = options.sim.lidar.period_ns();
     let gap_ns = (options.relation_gap_s * 1e9).round() as u64;
@@ -353,7 +320,7 @@ pub fn record_with_progress(
         }
     }
     relations.finish()?;
-    summary.sim_seconds = sim.now().as_nanos() as f64 * 1e-9;
+    summary.sim_seconds = sim.now().as_secs_f64();
     summary.wall_seconds = started.elapsed().as_secs_f64();
     let files = match options.format {
         Format::Mcap => serde_json::json!({ "messages": MCAP_FILE, "clf": "run.clf", "relations": "run.relations" }),
@@ -396,11 +363,10 @@ pub fn record_with_progress(
             "relations": summary.relations,
         },
     });
-    let mut meta_sink = Sink::create(&options.out, "run.json")?;
-    let text = serde_json::to_vec_pretty(&meta).map_err(|e| RecordError::Io {
-        path: meta_sink.path.display().to_string(),
-        source: std::io::Error::other(e),
-    })?;
+    let meta_path = options.out.join("run.json");
+    let text = serde_json::to_vec_pretty(&meta)
+        .map_err(|e| RecordError::Io { path: meta_path.display().to_string(), source: std::io::Error::other(e) })?;
+    let mut meta_sink = LineFile::create(&meta_path)?;
     meta_sink.line(&text)?;
     meta_sink.finish()?;
     Ok(summary)

@@ -141,11 +141,7 @@ impl RunWriter {
             Format::Jsonl => &[MCAP_FILE],
         };
         for name in stale {
-            let path = dir.join(name);
-            match std::fs::remove_file(&path) {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io_error(&path, e)),
-                _ => {}
-            }
+            remove_if_present(&dir.join(name))?;
         }
         let messages = MessageFiles::create(dir, format, swarm)?;
         let mut clf = LineFile::create(clf)?;
@@ -227,26 +223,37 @@ fn write_jobs(queue: &Receiver<Job>, mut messages: MessageFiles, clf: &mut LineF
     Ok(())
 }
 
+/// Removes `path` if it exists.
+pub(crate) fn remove_if_present(path: &Path) -> Result<(), RecordingError> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(io_error(path, e)),
+        _ => Ok(()),
+    }
+}
+
 /// A buffered text file written line by line.
-struct LineFile {
+pub(crate) struct LineFile {
     path: PathBuf,
     writer: BufWriter<File>,
 }
 
 impl LineFile {
-    fn create(path: &Path) -> Result<Self, RecordingError> {
+    /// Creates (or empties) the file.
+    pub(crate) fn create(path: &Path) -> Result<Self, RecordingError> {
         let file = File::create(path).map_err(|source| io_error(path, source))?;
         Ok(Self { path: path.to_owned(), writer: BufWriter::new(file) })
     }
 
-    fn line(&mut self, bytes: &[u8]) -> Result<(), RecordingError> {
+    /// Writes `bytes` and a newline.
+    pub(crate) fn line(&mut self, bytes: &[u8]) -> Result<(), RecordingError> {
         self.writer
             .write_all(bytes)
             .and_then(|()| self.writer.write_all(b"\n"))
             .map_err(|source| io_error(&self.path, source))
     }
 
-    fn finish(&mut self) -> Result<(), RecordingError> {
+    /// Flushes what is buffered.
+    pub(crate) fn finish(&mut self) -> Result<(), RecordingError> {
         self.writer.flush().map_err(|source| io_error(&self.path, source))
     }
 }
@@ -278,7 +285,7 @@ impl MessageFiles {
     fn write(&mut self, output: Output) -> Result<(), RecordingError> {
         let topic = output.topic();
         let available = match &output {
-            Output::Scan(scan) => scan.stamp.as_nanos() + scan.points.0.last().map_or(0, |p| u64::from(p.offset_ns)),
+            Output::Scan(scan) => scan.last_point_stamp().as_nanos(),
             other => other.stamp().as_nanos(),
         };
         let message = SimMessage::from(output);

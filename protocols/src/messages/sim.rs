@@ -137,6 +137,18 @@ wire_struct! {
     }
 }
 
+impl Scan {
+    /// Nanoseconds from the first point to the last (0 without points).
+    pub fn duration_ns(&self) -> u64 {
+        self.points.0.last().map_or(0, |p| u64::from(p.offset_ns))
+    }
+
+    /// When the last point was measured: the end of the revolution, when the scan can be used.
+    pub fn last_point_stamp(&self) -> Stamp {
+        Stamp(self.stamp.0.saturating_add(self.duration_ns()))
+    }
+}
+
 impl Validate for Scan {
     fn validate(&self, path: &FieldPath<'_>) -> Result<(), DecodeError> {
         check_range_f64(self.range_min_m, &path.field("range_min_m"), self.range_min_m >= 0.0, "zero or more metres")?;
