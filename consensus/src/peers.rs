@@ -149,7 +149,7 @@ mod tests {
             robot_id: RobotId(id),
             incarnation: 1,
             message_id: stamp_ms,
-            stamp: Stamp(stamp_ms * 1_000_000),
+            stamp: Stamp::from_millis(stamp_ms),
             pose: Pose2::new(0.1 * f64::from(id), 0.0, 0.0),
             covariance: Covariance3::from_diagonal([1e-4, 1e-4, 1e-4]).expect("valid"),
             source: PoseSource::Fused,

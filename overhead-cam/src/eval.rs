@@ -316,7 +316,7 @@ pub fn evaluate_with_progress(
         let detections = pipeline.detector_mut().detect(&image)?;
         let found: Vec<(u32, Pose2, Option<f64>)> = match config.method {
             EvalMethod::Plane => pipeline
-                .observe(&detections, Stamp(index as u64 * 33_000_000))
+                .observe(&detections, Stamp::from_millis(index as u64 * 33))
                 .iter()
                 .map(|o| (o.robot_id, o.pose, Some(((o.covariance[(0, 0)] + o.covariance[(1, 1)]) / 2.0).sqrt())))
                 .collect(),

@@ -95,16 +95,18 @@ impl Gate {
 mod tests {
     use super::*;
 
-    const MS: u64 = 1_000_000;
-
     #[test]
     fn steady_motion_passes_and_a_jump_is_dropped() {
         let mut gate = Gate::new(GateConfig::default());
         assert_eq!(gate.check(Stamp(0), &Pose2::new(0.0, 0.0, 0.0)), Verdict::Reacquire);
-        assert_eq!(gate.check(Stamp(33 * MS), &Pose2::new(0.02, 0.0, 0.05)), Verdict::Accept);
-        assert_eq!(gate.check(Stamp(66 * MS), &Pose2::new(0.5, 0.0, 0.05)), Verdict::Jump);
-        assert_eq!(gate.check(Stamp(66 * MS), &Pose2::new(0.04, 0.0, 2.0)), Verdict::Jump, "a half-turn in 33 ms");
-        assert_eq!(gate.check(Stamp(100 * MS), &Pose2::new(0.06, 0.0, 0.1)), Verdict::Accept);
+        assert_eq!(gate.check(Stamp::from_millis(33), &Pose2::new(0.02, 0.0, 0.05)), Verdict::Accept);
+        assert_eq!(gate.check(Stamp::from_millis(66), &Pose2::new(0.5, 0.0, 0.05)), Verdict::Jump);
+        assert_eq!(
+            gate.check(Stamp::from_millis(66), &Pose2::new(0.04, 0.0, 2.0)),
+            Verdict::Jump,
+            "a half-turn in 33 ms"
+        );
+        assert_eq!(gate.check(Stamp::from_millis(100), &Pose2::new(0.06, 0.0, 0.1)), Verdict::Accept);
     }
 
     #[test]
@@ -114,7 +116,7 @@ mod tests {
         let moved = Pose2::new(1.5, 0.5, 1.0);
         let mut verdicts = Vec::new();
         for i in 1..=40 {
-            verdicts.push(gate.check(Stamp(i * 33 * MS), &moved));
+            verdicts.push(gate.check(Stamp::from_millis(i * 33), &moved));
         }
         let first_accept = verdicts.iter().position(|v| *v == Verdict::Reacquire).expect("reacquired");
         assert!(verdicts[..first_accept].iter().all(|v| *v == Verdict::Jump));
@@ -141,9 +143,9 @@ mod tests {
         // The robot stands still and is seen every frame; between its frames, a reflection
         // shows up at alternating far places.
         for i in 1..=90 {
-            assert_eq!(gate.check(Stamp(i * 33 * MS), &Pose2::new(0.0, 0.0, 0.0)), Verdict::Accept);
+            assert_eq!(gate.check(Stamp::from_millis(i * 33), &Pose2::new(0.0, 0.0, 0.0)), Verdict::Accept);
             let outlier = Pose2::new(if i % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0);
-            assert_eq!(gate.check(Stamp(i * 33 * MS + MS), &outlier), Verdict::Jump);
+            assert_eq!(gate.check(Stamp::from_millis(i * 33 + 1), &outlier), Verdict::Jump);
         }
     }
 }

@@ -458,14 +458,14 @@ mod tests {
             robot_id: RobotId(1),
             incarnation: 1,
             message_id: at_ms,
-            stamp: Stamp(at_ms * 1_000_000),
+            stamp: Stamp::from_millis(at_ms),
             moving_speed_raw: vec![word; 4],
         };
         let mut out = Vec::new();
         // Commands every 20 ms keep it turning for 0.5 s.
         for at_ms in (0..500).step_by(20) {
             sim.command(&command(at_ms)).expect("valid");
-            sim.advance(Stamp((at_ms + 20) * 1_000_000), &mut out);
+            sim.advance(Stamp::from_millis(at_ms + 20), &mut out);
         }
         assert!(sim.robots().next().expect("robot 1").words().iter().all(|&w| w == word), "still commanded");
         // Then silence: stopped 200 ms after the last command, and it stays put.

@@ -311,7 +311,7 @@ impl ScriptedDriver {
     pub fn on_wheels(&mut self, readings: &WheelReadings, map_from_base: Pose2) -> Option<WheelCommands> {
         let config = &self.config;
         let robot = self.robots.iter_mut().find(|r| r.id == readings.robot_id)?;
-        let t = readings.stamp.as_nanos() as f64 * 1e-9;
+        let t = readings.stamp.as_secs_f64();
         let planned = if t < config.hold_s { None } else { robot.plan.at(t - config.hold_s, &robot.room, config) };
         let twist = match planned {
             None => BodyTwist::default(),

@@ -75,7 +75,7 @@ fn clf_and_relations_agree_with_the_recorded_truth() {
     let scans = &scans[summary.clf_skipped..];
     assert!(clf_text.lines().filter(|l| !l.starts_with('#')).all(|l| l.starts_with("ROBOTLASER1 ")));
     for (record, scan) in records.iter().zip(scans) {
-        assert!((record.timestamp_s - scan.stamp.as_nanos() as f64 * 1e-9).abs() < 1e-6);
+        assert!((record.timestamp_s - scan.stamp.as_secs_f64()).abs() < 1e-6);
         assert_eq!(record.ranges_m.len(), 3200);
         assert!((record.field_of_view_rad - std::f64::consts::TAU).abs() < 1e-5);
         let mut returns = 0;

@@ -74,7 +74,7 @@ fn in_task() -> AgentNode {
 }
 
 fn ms(t: u64) -> Stamp {
-    Stamp(t * 1_000_000)
+    Stamp::from_millis(t)
 }
 
 fn truth(robot: RobotId, message_id: u64, at: Stamp, pose: Pose2) -> GroundTruth {

@@ -97,7 +97,7 @@ impl TwistDrive {
     /// Takes the robot's wheel readings and the twist wanted now; returns the wheel command to
     /// send and the odometry step the readings gave.
     pub fn command(&mut self, readings: &WheelReadings, twist: &BodyTwist) -> (WheelCommands, Option<OdometryStep>) {
-        let t = readings.stamp.as_nanos() as f64 * 1e-9;
+        let t = readings.stamp.as_secs_f64();
         let dt = self.last_stamp.map_or(0.0, |last| t - last);
         self.last_stamp = Some(t);
         // The odometry runs the wheels' unwrappers; each wheel's own speed estimate closes its

@@ -204,7 +204,7 @@ async fn serve(args: ServeArgs) -> Result<()> {
         }
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
-            let sim_s = sim.now().as_nanos() as f64 * 1e-9;
+            let sim_s = sim.now().as_secs_f64();
             let achieved = sim_s / started.elapsed().as_secs_f64();
             if achieved < 0.9 * args.rate {
                 tracing::warn!("falling behind: {achieved:.2}x real time achieved, {:.2}x asked", args.rate);
@@ -227,7 +227,7 @@ async fn serve(args: ServeArgs) -> Result<()> {
     let summary = serde_json::json!({
         "event": "stopped",
         "reason": stop_reason,
-        "sim_seconds": sim.now().as_nanos() as f64 * 1e-9,
+        "sim_seconds": sim.now().as_secs_f64(),
         "wall_seconds": started.elapsed().as_secs_f64(),
         "published": published,
         "commands_received": counters.received.load(Ordering::Relaxed),
