@@ -27,6 +27,7 @@ use swarm_robot::control::{TwistDrive, WheelSpeedConfig};
 use crate::lidar::cloud::{transformer, Cloud};
 use crate::localizer::{LocalizeError, Localizer, LocalizerConfig};
 use crate::task_loop::{TaskLoop, TaskLoopConfig};
+use swarm_consensus::task::Persistent;
 
 /// What the node is built from.
 #[derive(Debug, Clone)]
@@ -45,6 +46,9 @@ pub struct NodeConfig {
     pub task: Option<TaskLoopConfig>,
     /// Whether the task drives the wheels.
     pub drive: bool,
+    /// What the task's state file held (`None`: there was none, so the task's node waits out
+    /// its amnesia wait before it votes, answers or stands).
+    pub task_state: Option<Persistent>,
 }
 
 /// One input to the node.
@@ -309,10 +313,10 @@ impl AgentNode {
     /// A node in its initial state: no estimate until the first ground truth (or the configured
     /// start pose), the task, if any, from scratch.
     pub fn new(config: NodeConfig) -> Self {
-        let NodeConfig { id, swarm, incarnation, localizer, probe_rate_hz, task, drive } = config;
+        let NodeConfig { id, swarm, incarnation, localizer, probe_rate_hz, task, drive, task_state } = config;
         let task = task.map(|task_config| {
             let members = task_config.swarm.clone();
-            let task = TaskLoop::new(id, task_config, Default::default(), incarnation, Stamp(0));
+            let task = TaskLoop::new(id, task_config, task_state, incarnation, Stamp(0));
             let task = if drive {
                 task.with_drive(TwistDrive::new(id, localizer.drive.clone(), incarnation, &WheelSpeedConfig::default()))
             } else {

@@ -129,9 +129,15 @@ fn rotate(covariance: [[f64; 2]; 2], theta: f64) -> [[f64; 2]; 2] {
 }
 
 impl TaskLoop {
-    /// A loop for robot `me`, its node restored from `persistent`, its messages of process
-    /// `incarnation`.
-    pub fn new(me: RobotId, config: TaskLoopConfig, persistent: Persistent, incarnation: u64, now: Stamp) -> Self {
+    /// A loop for robot `me`, its node restored from `persistent` (`None`: nothing on disk, so
+    /// the node waits out its amnesia wait first), its messages of process `incarnation`.
+    pub fn new(
+        me: RobotId,
+        config: TaskLoopConfig,
+        persistent: Option<Persistent>,
+        incarnation: u64,
+        now: Stamp,
+    ) -> Self {
         let node = TaskNode::new(me.0, &config.swarm, config.task, persistent, now);
         let peers = PeerTable::new(me, config.peers);
         let object_estimate = (Covariance2::ZERO, config.target_radius_m, 0.0);
@@ -382,7 +388,7 @@ impl TaskLoop {
         }
         let term = self.node.term();
         let paths = self.plans.get(&term).cloned().unwrap_or_default();
-        let outgoing = Outgoing { stamp, object_estimate: self.object_estimate, paths: &paths };
+        let outgoing = Outgoing { object_estimate: self.object_estimate, paths: &paths };
         for message in self.node.take_messages() {
             self.outgoing.push(to_wire(&message, &mut self.counter, &outgoing));
         }

@@ -4,7 +4,7 @@
 
 use swarm_protocols::{
     Covariance2, MessageCounter, ObjectDetected, PathFollowing, Point2, RobotId, RobotPath, Stamp, SwarmMessage, Task,
-    TaskConflict, TaskDone, TaskProgress, TaskSuccessful, TaskVote,
+    TaskAck, TaskConflict, TaskDone, TaskProgress, TaskSuccessful, TaskVote,
 };
 
 use crate::task::{Body, Message};
@@ -12,8 +12,6 @@ use crate::task::{Body, Message};
 /// What the wire needs on top of a node's message.
 #[derive(Debug, Clone)]
 pub struct Outgoing<'a> {
-    /// When the message is sent.
-    pub stamp: Stamp,
     /// The object's covariance, radius and the radius's variance (for `object_detected`).
     pub object_estimate: (Covariance2, f64, f64),
     /// The master's planned paths (for `path_following`); robots without one get an empty path.
@@ -29,7 +27,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
     let robot_id = RobotId(message.from);
     let incarnation = counter.incarnation();
     let message_id = counter.next_id();
-    let (term, stamp) = (message.term, outgoing.stamp);
+    let (term, stamp) = (message.term, message.stamp);
     match &message.body {
         Body::ObjectDetected { object } => {
             let (position_covariance, radius_m, radius_variance_m2) = outgoing.object_estimate;
@@ -47,7 +45,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
             .into()
         }
         Body::Task { object } => Task { robot_id, incarnation, message_id, term, stamp, object: point(*object) }.into(),
-        Body::Vote { candidate, granted } => TaskVote {
+        Body::Vote { candidate, granted, answers } => TaskVote {
             robot_id,
             incarnation,
             message_id,
@@ -55,6 +53,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
             stamp,
             candidate: RobotId(*candidate),
             granted: *granted,
+            answers: *answers,
         }
         .into(),
         Body::TaskConflict { priority_queue } => TaskConflict {
@@ -69,7 +68,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
         Body::TaskSuccessful { .. } => {
             TaskSuccessful { robot_id, incarnation, message_id, term, stamp, task_master: robot_id }.into()
         }
-        Body::PathFollowing { slots } => {
+        Body::PathFollowing { slots, acks } => {
             let paths = slots
                 .iter()
                 .map(|&id| {
@@ -80,9 +79,10 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
                     })
                 })
                 .collect();
-            PathFollowing { robot_id, incarnation, message_id, term, stamp, paths }.into()
+            let acks = acks.iter().map(|&(id, stamp)| TaskAck { robot_id: RobotId(id), stamp }).collect();
+            PathFollowing { robot_id, incarnation, message_id, term, stamp, paths, acks }.into()
         }
-        Body::Progress { master, arrived } => TaskProgress {
+        Body::Progress { master, arrived, answers } => TaskProgress {
             robot_id,
             incarnation,
             message_id,
@@ -90,6 +90,7 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
             stamp,
             task_master: RobotId(*master),
             arrived: *arrived,
+            answers: *answers,
         }
         .into(),
         Body::TaskDone => TaskDone { robot_id, incarnation, message_id, term, stamp }.into(),
@@ -100,13 +101,16 @@ pub fn to_wire(message: &Message, counter: &mut MessageCounter, outgoing: &Outgo
 /// task protocol's (probes, ground truth, the emergency stop) or a `task_successful` that names someone other than
 /// its sender as master (a master announces only itself).
 pub fn from_wire(message: &SwarmMessage) -> Option<Message> {
+    let stamp = message.stamp();
     let (from, term, body) = match message {
         SwarmMessage::Probe(_) | SwarmMessage::GroundTruth(_) | SwarmMessage::Estop(_) => return None,
         SwarmMessage::ObjectDetected(m) => {
             (m.robot_id, m.term, Body::ObjectDetected { object: [m.position.x, m.position.y] })
         }
         SwarmMessage::Task(m) => (m.robot_id, m.term, Body::Task { object: [m.object.x, m.object.y] }),
-        SwarmMessage::TaskVote(m) => (m.robot_id, m.term, Body::Vote { candidate: m.candidate.0, granted: m.granted }),
+        SwarmMessage::TaskVote(m) => {
+            (m.robot_id, m.term, Body::Vote { candidate: m.candidate.0, granted: m.granted, answers: m.answers })
+        }
         SwarmMessage::TaskConflict(m) => (
             m.robot_id,
             m.term,
@@ -118,15 +122,20 @@ pub fn from_wire(message: &SwarmMessage) -> Option<Message> {
             }
             (m.robot_id, m.term, Body::TaskSuccessful { object: None })
         }
-        SwarmMessage::PathFollowing(m) => {
-            (m.robot_id, m.term, Body::PathFollowing { slots: m.paths.iter().map(|p| p.robot_id.0).collect() })
-        }
+        SwarmMessage::PathFollowing(m) => (
+            m.robot_id,
+            m.term,
+            Body::PathFollowing {
+                slots: m.paths.iter().map(|p| p.robot_id.0).collect(),
+                acks: m.acks.iter().map(|a| (a.robot_id.0, a.stamp)).collect(),
+            },
+        ),
         SwarmMessage::TaskProgress(m) => {
-            (m.robot_id, m.term, Body::Progress { master: m.task_master.0, arrived: m.arrived })
+            (m.robot_id, m.term, Body::Progress { master: m.task_master.0, arrived: m.arrived, answers: m.answers })
         }
         SwarmMessage::TaskDone(m) => (m.robot_id, m.term, Body::TaskDone),
     };
-    Some(Message { from: from.0, term, depth: 0, body })
+    Some(Message { from: from.0, term, depth: 0, stamp, body })
 }
 
 #[cfg(test)]
@@ -138,11 +147,11 @@ mod tests {
         let bodies = vec![
             Body::ObjectDetected { object: [0.45, 0.2] },
             Body::Task { object: [0.45, 0.2] },
-            Body::Vote { candidate: 1, granted: true },
+            Body::Vote { candidate: 1, granted: true, answers: Stamp(900) },
             Body::TaskConflict { priority_queue: vec![1, 3] },
             Body::TaskSuccessful { object: None },
-            Body::PathFollowing { slots: vec![1, 2, 3] },
-            Body::Progress { master: 1, arrived: false },
+            Body::PathFollowing { slots: vec![1, 2, 3], acks: vec![(1, Stamp(800)), (3, Stamp(700))] },
+            Body::Progress { master: 1, arrived: false, answers: Stamp(600) },
             Body::TaskDone,
         ];
         let mut counter = MessageCounter::new(7);
@@ -152,12 +161,11 @@ mod tests {
             waypoints: vec![swarm_protocols::Pose2::new(0.1, 0.2, 0.3)],
         }];
         let outgoing = Outgoing {
-            stamp: Stamp(1_000),
             object_estimate: (Covariance2::from_diagonal([1e-4, 1e-4]).expect("valid"), 0.055, 1e-6),
             paths: &paths,
         };
         for body in bodies {
-            let message = Message { from: 2, term: 4, depth: 0, body };
+            let message = Message { from: 2, term: 4, depth: 0, stamp: Stamp(1_000), body };
             let wire = to_wire(&message, &mut counter, &outgoing);
             let bytes = wire.encode().expect("valid on the wire");
             let decoded = SwarmMessage::decode(&bytes).expect("decodes");

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeSet;
 
-use swarm_consensus::netsim::{run, RunConfig};
+use swarm_consensus::netsim::{run, Faults, RunConfig};
 use swarm_consensus::task::{State, TaskConfig};
 
 fn state(name: &str) -> State {
@@ -38,7 +38,7 @@ fn every_transition_of_the_table_is_taken_and_no_other() {
     assert_eq!(table.len(), 15, "the table has 15 rows");
     let mut seen = BTreeSet::new();
     for seed in 0..2500 {
-        for (faults, loss) in [(false, 0.0), (true, 0.3)] {
+        for (faults, loss) in [(Faults::none(), 0.0), (Faults::all(), 0.3)] {
             let report = run(&RunConfig::new(3 + (seed % 7) as usize, loss, faults, seed), &TaskConfig::default());
             assert!(report.violations.is_empty(), "seed {seed}: {:?}", report.violations);
             for t in &report.transitions {

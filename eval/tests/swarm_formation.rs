@@ -49,8 +49,10 @@ fn the_swarm_detects_elects_plans_and_forms_up() {
             TwistDrive::new(id, config.robot.drive().expect("drive"), config.incarnation, &WheelSpeedConfig::default())
         })
         .collect();
-    let mut loops: Vec<TaskLoop> =
-        ids.iter().map(|&id| TaskLoop::new(id, loop_config.clone(), Persistent::default(), 1, Stamp(0))).collect();
+    let mut loops: Vec<TaskLoop> = ids
+        .iter()
+        .map(|&id| TaskLoop::new(id, loop_config.clone(), Some(Persistent::default()), 1, Stamp(0)))
+        .collect();
     let mut counters: Vec<MessageCounter> = ids.iter().map(|_| MessageCounter::new(1)).collect();
     let mut twists = vec![BodyTwist::default(); ids.len()];
     let mut in_flight: Vec<(u64, usize, Vec<u8>)> = Vec::new();

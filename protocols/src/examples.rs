@@ -7,8 +7,8 @@ use crate::messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
 use crate::messages::swarm::{
-    Estop, GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
-    TaskDone, TaskProgress, TaskSuccessful, TaskVote,
+    Estop, GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskAck,
+    TaskConflict, TaskDone, TaskProgress, TaskSuccessful, TaskVote,
 };
 use crate::types::{Covariance, Point2, Pose2, RobotId, Stamp};
 
@@ -120,6 +120,10 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                         waypoints: vec![Pose2::new(1.2, 0.44, 2.094)],
                     },
                 ],
+                acks: vec![
+                    TaskAck { robot_id: RobotId(2), stamp: Stamp(T0 + 10_500_000) },
+                    TaskAck { robot_id: r3, stamp: Stamp(T0 + 11_000_000) },
+                ],
             }
             .into(),
         ),
@@ -133,6 +137,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 stamp: Stamp(T0 + 8_000_000),
                 candidate: RobotId(1),
                 granted: true,
+                answers: Stamp(T0 + 7_000_000),
             }
             .into(),
         ),
@@ -146,6 +151,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
                 stamp: Stamp(T0 + 13_000_000),
                 task_master: RobotId(1),
                 arrived: false,
+                answers: Stamp(T0 + 12_000_000),
             }
             .into(),
         ),

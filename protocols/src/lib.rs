@@ -1,7 +1,7 @@
 //! The swarm's wire protocol: message types, their strict JSON codec, key expressions, and the
 //! `Bus` every process talks through (Zenoh between processes, in-memory inside unit tests).
 //!
-//! Every payload is a JSON object `{"v":1,"kind":"probe",…}`. Decoding is strict: an unknown
+//! Every payload is a JSON object `{"v":2,"kind":"probe",…}`. Decoding is strict: an unknown
 //! version or kind, a missing or unknown field, NaN or infinity anywhere, a negative variance, an
 //! asymmetric or indefinite covariance, an over-long list or an oversized payload each give a
 //! [`DecodeError`] that names the field. Encoding refuses whatever decoding would refuse, and
@@ -49,8 +49,8 @@ pub use messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
 pub use messages::swarm::{
-    Estop, GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskConflict,
-    TaskDone, TaskProgress, TaskSuccessful, TaskVote, MAX_PATH_WAYPOINTS, MAX_SWARM_ROBOTS,
+    Estop, GroundTruth, ObjectDetected, PathFollowing, PoseSource, Probe, RobotPath, SwarmMessage, Task, TaskAck,
+    TaskConflict, TaskDone, TaskProgress, TaskSuccessful, TaskVote, MAX_PATH_WAYPOINTS, MAX_SWARM_ROBOTS,
 };
 pub use receive::{allowed_kinds, decode_on_key, Received};
 pub use sequence::{incarnation_at, Arrival, MessageCounter, SequenceTracker};

@@ -2,7 +2,7 @@
 //! the encoder refuses what the decoder would refuse.
 //!
 //! The base payload of most cases is the documented probe:
-//! `{"v":1,"kind":"probe","robot_id":3,"incarnation":…,"message_id":…,"stamp":…,
+//! `{"v":2,"kind":"probe","robot_id":3,"incarnation":…,"message_id":…,"stamp":…,
 //!   "pose":{"x":…,"y":…,"theta":…},"covariance":[[…],[…],[…]],"source":"fused"}`
 
 use serde_json::{json, Value};
@@ -86,7 +86,7 @@ fn empty_payload_is_a_syntax_error() {
 
 #[test]
 fn invalid_utf8_is_a_syntax_error() {
-    assert_swarm_error(b"{\"v\":1,\"kind\":\"pro\xffbe\"}", K::Syntax, None);
+    assert_swarm_error(b"{\"v\":2,\"kind\":\"pro\xffbe\"}", K::Syntax, None);
 }
 
 #[test]
@@ -114,13 +114,15 @@ fn missing_version_is_named() {
 }
 
 #[test]
-fn version_two_is_unsupported() {
-    assert_swarm_error(&with("probe", |v| v["v"] = json!(2)), K::UnsupportedVersion, Some("v"));
+fn the_old_version_and_a_newer_one_are_unsupported() {
+    // Version 1 had no `answers` and `acks`: its leases were measured differently.
+    assert_swarm_error(&with("probe", |v| v["v"] = json!(1)), K::UnsupportedVersion, Some("v"));
+    assert_swarm_error(&with("probe", |v| v["v"] = json!(3)), K::UnsupportedVersion, Some("v"));
 }
 
 #[test]
 fn version_as_string_is_unsupported() {
-    assert_swarm_error(&with("probe", |v| v["v"] = json!("1")), K::UnsupportedVersion, Some("v"));
+    assert_swarm_error(&with("probe", |v| v["v"] = json!("2")), K::UnsupportedVersion, Some("v"));
 }
 
 #[test]
@@ -400,7 +402,7 @@ fn moving_speed_word_beyond_2047_is_refused() {
 
 #[test]
 fn deeply_nested_json_is_refused_without_overflowing_the_stack() {
-    let mut text = String::from("{\"v\":1,\"kind\":\"probe\",\"pose\":");
+    let mut text = String::from("{\"v\":2,\"kind\":\"probe\",\"pose\":");
     text.push_str(&"[".repeat(100_000));
     assert_swarm_error(text.as_bytes(), K::Syntax, None);
 }
@@ -491,6 +493,7 @@ mod encoder {
                 depart_ns: Stamp(0),
                 waypoints: vec![Pose2::default(); MAX_PATH_WAYPOINTS + 1],
             }],
+            acks: Vec::new(),
         };
         let EncodeError::Invalid(err) = SwarmMessage::from(path).encode().unwrap_err();
         assert_eq!((err.kind(), err.field()), (K::TooManyItems, Some("paths[0].waypoints")));

@@ -146,6 +146,9 @@ fn random_swarm_message(rng: &mut Rng) -> SwarmMessage {
                     waypoints: (0..rng.below(40)).map(|_| random_pose(rng)).collect(),
                 })
                 .collect(),
+            acks: (0..rng.below(4))
+                .map(|_| TaskAck { robot_id: RobotId(rng.next_u64() as u32), stamp: Stamp(rng.next_u64()) })
+                .collect(),
         }
         .into(),
     }

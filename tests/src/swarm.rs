@@ -28,6 +28,16 @@ pub struct Swarm {
     own_endpoint: String,
     members: BTreeMap<String, Member>,
     starts: BTreeMap<u32, [f64; 3]>,
+    /// The agents' state directories live here, one per robot; removed with the swarm.
+    state_root: PathBuf,
+    /// Robots whose state directory was provisioned (`swarm-agent init-state`).
+    provisioned: std::collections::BTreeSet<u32>,
+}
+
+impl Drop for Swarm {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.state_root);
+    }
 }
 
 /// The default arena's robots and their start poses, from sim/worlds/default.toml.
@@ -72,7 +82,32 @@ impl Swarm {
             root,
             own_endpoint: free_loopback_endpoint().map_err(|e| e.to_string())?,
             members: BTreeMap::new(),
+            state_root: std::env::temp_dir().join(format!("swarm-test-state-{name}-{}", std::process::id())),
+            provisioned: std::collections::BTreeSet::new(),
         })
+    }
+
+    /// Provisions robot `id`'s state directory once, as an install would (`swarm-agent
+    /// init-state`): its first start then needs no amnesia wait. Later calls do nothing, so a
+    /// restarted agent finds what it wrote, and a test that erases the directory sees the wait.
+    pub fn provision(&mut self, id: u32) -> Result<(), String> {
+        if !self.provisioned.insert(id) {
+            return Ok(());
+        }
+        let output = Command::new(self.bin_dir.join("swarm-agent"))
+            .args(["init-state", "--id", &id.to_string(), "--swarm", &self.name, "--state-dir"])
+            .arg(self.state_dir(id))
+            .output()
+            .map_err(|e| format!("swarm-agent init-state: {e}"))?;
+        if !output.status.success() {
+            return Err(format!("swarm-agent init-state: {}", String::from_utf8_lossy(&output.stderr)));
+        }
+        Ok(())
+    }
+
+    /// Robot `id`'s state directory (its task's election state survives a restart there).
+    pub fn state_dir(&self, id: u32) -> PathBuf {
+        self.state_root.join(format!("robot-{id}"))
     }
 
     /// The test's own Zenoh session, listening on [`own_endpoint`](Self::own_endpoint).
@@ -150,8 +185,10 @@ impl Swarm {
     /// [`start_agent`](Self::start_agent) with another config file.
     pub fn start_agent_with(&mut self, id: u32, from_camera: bool, config: &Path) -> Result<(), String> {
         let start = *self.starts.get(&id).ok_or(format!("robot {id} is not in the default arena"))?;
+        self.provision(id)?;
         let mut command = Command::new(self.bin_dir.join("swarm-agent"));
         command.args(["--id", &id.to_string(), "--hardware", "sim", "--swarm", &self.name, "--config"]).arg(config);
+        command.arg("--state-dir").arg(self.state_dir(id));
         if !from_camera {
             command.arg(format!("--start-pose={},{},{}", start[0], start[1], start[2]));
         }

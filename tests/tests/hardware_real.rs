@@ -79,9 +79,11 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
     let name = SwarmName::new(swarm.name()).expect("a name");
     let mut probes = bus.subscribe(&Topic::Probe(RobotId(1)).key(&name)).await.expect("probes");
     let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&name)).await.expect("tasks");
+    swarm.provision(1).expect("the state directory");
     let start_agent = |swarm: &mut Swarm, member: &str, start: Pose2| {
         let mut command = std::process::Command::new(swarm.binary("swarm-agent"));
         command.args(["--id", "1", "--hardware", "real", "--swarm", swarm.name(), "--config"]).arg(&config);
+        command.arg("--state-dir").arg(swarm.state_dir(1));
         command.arg(format!("--start-pose={},{},{}", start.x, start.y, start.theta));
         swarm.start(member, command).expect("the agent starts");
         swarm.wait_line(member, Duration::from_secs(30), |l| l.contains("\"ready\"")).expect("the agent is ready");

@@ -56,6 +56,7 @@ fn alone() -> AgentNode {
         probe_rate_hz: 20.0,
         task: None,
         drive: false,
+        task_state: None,
     })
 }
 
@@ -70,6 +71,8 @@ fn in_task() -> AgentNode {
         probe_rate_hz: 20.0,
         task: Some(task_config()),
         drive: true,
+        // Restored from a state file that has seen nothing yet: no amnesia wait.
+        task_state: Some(Default::default()),
     })
 }
 

@@ -250,6 +250,9 @@ wire_struct! {
         pub candidate: RobotId,
         /// Granted or refused.
         pub granted: bool,
+        /// The `stamp` of the candidate's `task` this answers (the candidate's clock): the
+        /// candidate's lease runs from there.
+        pub answers: Stamp,
     }
 }
 
@@ -277,6 +280,9 @@ wire_struct! {
         pub task_master: RobotId,
         /// In its slot.
         pub arrived: bool,
+        /// The `stamp` of the master's `task_successful` or `path_following` this answers (the
+        /// master's clock): the master's lease runs from there.
+        pub answers: Stamp,
     }
 }
 
@@ -351,6 +357,23 @@ impl Validate for RobotPath {
 }
 
 wire_struct! {
+    /// A robot's latest answer as its master holds it: the robot drives for at most its follower
+    /// lease from `stamp` (its own clock).
+    pub struct TaskAck {
+        /// The robot that answered.
+        pub robot_id: RobotId,
+        /// The `stamp` of its latest `task_vote` or `task_progress` the master has.
+        pub stamp: Stamp,
+    }
+}
+
+impl Validate for TaskAck {
+    fn validate(&self, _path: &FieldPath<'_>) -> Result<(), DecodeError> {
+        Ok(())
+    }
+}
+
+wire_struct! {
     /// The master's paths for the robots of a task (seed 003: `path_following`).
     pub struct PathFollowing {
         /// The master sending them.
@@ -365,12 +388,16 @@ wire_struct! {
         pub stamp: Stamp,
         /// One path per robot.
         pub paths: Vec<RobotPath>,
+        /// The robots' latest answers the master has (one per robot: a robot reads the first
+        /// that names it).
+        pub acks: Vec<TaskAck>,
     }
 }
 
 impl Validate for PathFollowing {
     fn validate(&self, path: &FieldPath<'_>) -> Result<(), DecodeError> {
-        check_len(&self.paths, MAX_SWARM_ROBOTS, &path.field("paths"))
+        check_len(&self.paths, MAX_SWARM_ROBOTS, &path.field("paths"))?;
+        check_len(&self.acks, MAX_SWARM_ROBOTS, &path.field("acks"))
     }
 }
 
@@ -421,6 +448,23 @@ impl SwarmMessage {
             Self::TaskVote(m) => Some(m.term),
             Self::TaskProgress(m) => Some(m.term),
             Self::TaskDone(m) => Some(m.term),
+        }
+    }
+
+    /// When the message was sent (or the ground truth observed), on its sender's clock.
+    pub fn stamp(&self) -> Stamp {
+        match self {
+            Self::Probe(m) => m.stamp,
+            Self::GroundTruth(m) => m.stamp,
+            Self::ObjectDetected(m) => m.stamp,
+            Self::Task(m) => m.stamp,
+            Self::TaskConflict(m) => m.stamp,
+            Self::TaskSuccessful(m) => m.stamp,
+            Self::PathFollowing(m) => m.stamp,
+            Self::TaskVote(m) => m.stamp,
+            Self::TaskProgress(m) => m.stamp,
+            Self::TaskDone(m) => m.stamp,
+            Self::Estop(m) => m.stamp,
         }
     }
 

@@ -35,6 +35,16 @@ pub fn spawn_task_agents(
             .arg(&config)
             .arg(format!("--start-pose={},{},{}", robot.start.x, robot.start.y, robot.start.theta))
             .args(["--listen", &endpoints[i], "--connect", sim_endpoint]);
+        // A fresh state directory: each test's swarm starts a new task.
+        let state_dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("{swarm_name}-robot-{}", robot.id.0));
+        let _ = std::fs::remove_dir_all(&state_dir);
+        let provisioned = Command::new(swarm_agent(swarm_sim))
+            .args(["init-state", "--id", &robot.id.0.to_string(), "--swarm", swarm_name, "--state-dir"])
+            .arg(&state_dir)
+            .status()
+            .expect("swarm-agent init-state runs");
+        assert!(provisioned.success(), "swarm-agent init-state");
+        command.arg("--state-dir").arg(&state_dir);
         for other in &endpoints[..i] {
             command.args(["--connect", other]);
         }

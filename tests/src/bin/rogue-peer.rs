@@ -107,7 +107,7 @@ async fn main() -> Result<()> {
     let swarm_garbage: Vec<Vec<u8>> = vec![
         b"\x00\xff not json at all".to_vec(),
         b"[1, 2, 3]".to_vec(),
-        with_number(&valid_probe, "\"v\":1", "\"v\":2")?,
+        with_number(&valid_probe, "\"v\":2", "\"v\":3")?,
         with_number(&valid_probe, "0.9", "NaN")?,
         with_number(&valid_probe, "0.0001", "-0.0001")?,
         vec![b' '; SWARM_PAYLOAD_LIMIT_BYTES + 1],
@@ -129,7 +129,7 @@ async fn main() -> Result<()> {
             ledger.count(&format!("robot {id}"), "malformed");
         }
         // The simulator hears the wheel-command keys.
-        for payload in [b"{\"v\":1,\"kind\":\"wheel_commands\"}".to_vec(), vec![b'x'; SIM_PAYLOAD_LIMIT_BYTES + 1]] {
+        for payload in [b"{\"v\":2,\"kind\":\"wheel_commands\"}".to_vec(), vec![b'x'; SIM_PAYLOAD_LIMIT_BYTES + 1]] {
             sent.push((Topic::SimCommand(RobotId(id)).key(&swarm), payload));
             ledger.count("serve", "commands_malformed");
         }

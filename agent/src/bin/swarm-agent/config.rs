@@ -1,6 +1,7 @@
 //! The agent's TOML configuration: every key optional, unknown keys refused.
 
-use std::path::Path;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use nalgebra::{Matrix3, Vector3};
@@ -162,6 +163,10 @@ pub struct TaskSection {
     /// Publish wheel commands to the simulator (`sim/{swarm}/robot/{id}/cmd`).
     #[serde(default)]
     pub drive_sim: bool,
+    /// Where the election state (term, vote, object) is kept across restarts; relative to the
+    /// working directory. `--state-dir` overrides it; without either, systemd's
+    /// `$STATE_DIRECTORY`.
+    pub state_dir: Option<PathBuf>,
 }
 
 fn positive(name: &str, value: Option<f64>, default: f64) -> Result<f64> {
@@ -233,6 +238,29 @@ impl AgentFile {
         Ok(config)
     }
 
+    /// The task's state directory, when the file has a `[task]` table: `cli` (`--state-dir`),
+    /// else `[task] state_dir`, else `env` (systemd's `$STATE_DIRECTORY`, which may list
+    /// several: the first is taken).
+    pub fn state_dir(&self, cli: Option<&Path>, env: Option<OsString>) -> Result<Option<PathBuf>> {
+        if self.task.is_none() {
+            return Ok(None);
+        }
+        let from_env = env.and_then(|v| v.to_str().and_then(|v| v.split(':').next()).map(PathBuf::from));
+        let dir = cli
+            .map(Path::to_path_buf)
+            .or_else(|| self.task.as_ref().and_then(|t| t.state_dir.clone()))
+            .or(from_env)
+            .filter(|d| !d.as_os_str().is_empty());
+        match dir {
+            Some(dir) => Ok(Some(dir)),
+            None => bail!(
+                "a [task] needs a state directory for its election state (term, vote, object), so that a \
+                 restarted robot does not vote twice: set [task] state_dir, pass --state-dir, or run under \
+                 systemd with StateDirectory="
+            ),
+        }
+    }
+
     /// The task loop's configuration, when the file has a `[task]` table.
     pub fn task(&self, me: u32) -> Result<Option<swarm_agent::task_loop::TaskLoopConfig>> {
         use swarm_consensus::{
@@ -290,7 +318,12 @@ impl AgentFile {
             formation,
             planner: PlannerConfig::default(),
             follower,
-            task: Default::default(),
+            // The wheels stop within the servo watchdog of the loop's last command: a new master
+            // waits that out too (the simulator's wheels stop on the same default).
+            task: swarm_consensus::task::TaskConfig {
+                wheel_stop_ms: self.hardware.servos.watchdog_ms.unwrap_or(200),
+                ..Default::default()
+            },
             peers: Default::default(),
             detector: Default::default(),
             search_after_ms: match task.search_after_s {

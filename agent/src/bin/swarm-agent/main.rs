@@ -5,6 +5,7 @@
 
 mod config;
 mod device_tools;
+mod durable;
 mod estop;
 mod hardware;
 mod runtime;
@@ -57,6 +58,14 @@ pub struct Args {
     /// Stop after this many seconds of the robot's clock (default: until SIGINT or SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Where the task's election state is kept across restarts (overrides `[task] state_dir`;
+    /// default: systemd's `$STATE_DIRECTORY`). Needed with a `[task]` table.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+    /// For the tests of the state file only: abort the process right after a state write that
+    /// records a vote, before the vote is published.
+    #[arg(long, hide = true)]
+    pub abort_after_vote_write: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -74,6 +83,9 @@ pub enum Tool {
     /// The wheel guard the agent starts beside itself: stops the wheels when its stdin closes.
     #[command(hide = true)]
     WheelGuard(device_tools::GuardArgs),
+    /// Provision a new robot's state directory with the task's initial election state, once, at
+    /// install: its first start then needs no amnesia wait. Refuses to replace a state file.
+    InitState(durable::InitStateArgs),
 }
 
 /// `x,y,theta` as three finite numbers.
@@ -96,6 +108,7 @@ fn main() -> Result<()> {
         Some(Tool::Check(a)) => return device_tools::check(a),
         Some(Tool::StopWheels(a)) => return device_tools::stop_wheels(a),
         Some(Tool::WheelGuard(a)) => return device_tools::guard(a),
+        Some(Tool::InitState(a)) => return durable::init_state(a),
         None => {}
     }
     let (Some(id), Some(hardware)) = (args.id, args.hardware) else {
@@ -115,6 +128,7 @@ fn main() -> Result<()> {
         localizer: file.localizer(args.start_pose)?,
         probe_rate_hz: file.probe_rate_hz()?,
         task: file.task(id)?,
+        state_dir: file.state_dir(args.state_dir.as_deref(), std::env::var_os("STATE_DIRECTORY"))?,
         // On the real robot a task always drives its wheels.
         drive: real || file.drive_sim(),
         hardware: if real { Some(file.hardware()?) } else { None },

@@ -2,6 +2,7 @@
 //! decision core (`swarm_agent::node::AgentNode`), and carries out what it asks: publish, drive
 //! the wheels, log.
 
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -14,6 +15,7 @@ use swarm_protocols::{
     Topic,
 };
 
+use crate::durable::Durable;
 use crate::hardware::{Event, Hardware, HardwareConfig};
 use crate::sources::{recv_optional, watch_optional, Input, Source};
 use crate::Args;
@@ -46,13 +48,23 @@ pub struct Setup {
     pub drive: bool,
     /// The real robot's devices (`--hardware real`); `None`: the simulator over Zenoh.
     pub hardware: Option<HardwareConfig>,
+    /// Where the task's election state is kept (with a task).
+    pub state_dir: Option<PathBuf>,
 }
 
 /// Runs the agent until a signal or `--duration-s`.
 pub async fn run(args: Args, setup: Setup) -> Result<()> {
-    let Setup { localizer: config, probe_rate_hz, task, drive, hardware } = setup;
+    let Setup { localizer: config, probe_rate_hz, task, drive, hardware, state_dir } = setup;
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
     let id = RobotId(args.id.unwrap_or_default());
+    // The state file before anything else: the task does not start on a guess.
+    let (mut durable, task_state) = match (&task, state_dir) {
+        (Some(_), Some(dir)) => {
+            let (durable, state) = Durable::open(dir, id, &swarm, args.abort_after_vote_write)?;
+            (Some(durable), state)
+        }
+        _ => (None, None),
+    };
     let incarnation = incarnation_at(Stamp::now_wall_clock());
     // The devices first: a robot whose servos or LiDAR do not answer must not join the swarm.
     let hardware = match hardware {
@@ -84,7 +96,17 @@ pub async fn run(args: Args, setup: Setup) -> Result<()> {
     let probe_key = Topic::Probe(id).key(&swarm);
     let task_key = Topic::Task(id).key(&swarm);
     let command_key = Topic::SimCommand(id).key(&swarm);
-    let mut node = AgentNode::new(NodeConfig { id, swarm, incarnation, localizer: config, probe_rate_hz, task, drive });
+    let mut amnesia_wait = durable.is_some() && task_state.is_none();
+    let mut node = AgentNode::new(NodeConfig {
+        id,
+        swarm,
+        incarnation,
+        localizer: config,
+        probe_rate_hz,
+        task,
+        drive,
+        task_state,
+    });
     let hardware_mode = if matches!(source, Source::Real(_)) { "real" } else { "sim" };
     println!(
         "{}",
@@ -138,8 +160,21 @@ pub async fn run(args: Args, setup: Setup) -> Result<()> {
             Some(None) => break "the Zenoh session closed",
             None => {}
         }
+        // What the task's messages depend on is on disk before they leave.
+        let stored = match (durable.as_mut(), node.task()) {
+            (Some(durable), Some(task)) => task.node().durable_state().is_none_or(|state| durable.sync(state)),
+            _ => true,
+        };
+        if let Some(task) = node.task().filter(|t| amnesia_wait && !t.node().in_amnesia_wait()) {
+            amnesia_wait = false;
+            tracing::info!(
+                term = task.node().term(),
+                "amnesia wait over: this robot votes again, in terms after this one"
+            );
+        }
         for output in node.drain() {
             match output {
+                Output::Task(_) if !stored => {}
                 Output::Probe(probe) => {
                     let payload = SwarmMessage::Probe(probe).encode().context("encoding a probe")?;
                     bus.publish(&probe_key, payload).await?;

@@ -116,6 +116,24 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     for (i, id) in ids.iter().enumerate() {
         let mut agent = Command::new(sibling("swarm-agent")?);
         agent.args(["--id", &id.to_string(), "--hardware", "sim", "--swarm", swarm_name, "--config"]).arg(&task_config);
+        // A fresh state directory per run: the demo's swarm starts a new task.
+        let state_dir = out.join(format!("state-robot-{id}"));
+        match std::fs::remove_dir_all(&state_dir) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| format!("cannot clear {}", state_dir.display()));
+            }
+            _ => {}
+        }
+        // Provisioned as an install would be, so the first start needs no amnesia wait.
+        let provisioned = Command::new(sibling("swarm-agent")?)
+            .args(["init-state", "--id", &id.to_string(), "--swarm", swarm_name, "--state-dir"])
+            .arg(&state_dir)
+            .output()
+            .context("running swarm-agent init-state")?;
+        if !provisioned.status.success() {
+            bail!("swarm-agent init-state: {}", String::from_utf8_lossy(&provisioned.stderr).trim());
+        }
+        agent.arg("--state-dir").arg(&state_dir);
         agent.args(["--listen", &agent_eps[i], "--connect", &cam_ep, "--connect", &sim_ep]);
         for other in &agent_eps[..i] {
             agent.args(["--connect", other]);
