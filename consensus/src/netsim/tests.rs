@@ -28,6 +28,10 @@ fn when_the_master_dies_for_good_the_others_elect_another_and_complete_without_i
     }
 }
 
+/// After the last fault, every run completes within this (the worst of 10,000 seeds with every
+/// fault on was 15.1 s), milliseconds.
+const CONVERGENCE_BOUND_MS: u64 = 20_000;
+
 #[test]
 fn with_loss_and_every_fault_every_run_ends_safely_and_complete() {
     let (mut late, mut stalls, mut amnesia) = (0, 0, 0);
@@ -36,6 +40,7 @@ fn with_loss_and_every_fault_every_run_ends_safely_and_complete() {
         let report = run(&RunConfig::new(robots, 0.3, Faults::all(), seed), &TaskConfig::default());
         assert!(report.violations.is_empty(), "seed {seed}: {:?}", report.violations);
         assert!(report.completed, "seed {seed}, {robots} robots: {report:?}");
+        assert!(report.convergence_ms.is_some_and(|c| c <= CONVERGENCE_BOUND_MS), "seed {seed}: {report:?}");
         late += report.late_deliveries;
         stalls += report.stalls;
         amnesia += report.restarts.1;
@@ -51,6 +56,7 @@ fn clocks_two_percent_apart_and_three_second_stalls_stay_safe() {
         let report = run(&RunConfig::new(3 + (seed % 7) as usize, 0.3, faults, seed), &TaskConfig::default());
         assert!(report.violations.is_empty(), "seed {seed}: {:?}", report.violations);
         assert!(report.completed, "seed {seed}: {report:?}");
+        assert!(report.convergence_ms.is_some_and(|c| c <= CONVERGENCE_BOUND_MS), "seed {seed}: {report:?}");
     }
 }
 
