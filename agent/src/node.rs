@@ -261,6 +261,9 @@ pub struct Counters {
     pub peer_probes: u64,
     /// Peers' task messages admitted.
     pub task_messages_in: u64,
+    /// Peers' task messages that came before the robot's clock had started (not handled: the
+    /// task runs on that clock, and its sender repeats them).
+    pub task_messages_before_clock: u64,
     /// Task messages sent.
     pub task_messages_out: u64,
     /// Wheel commands sent.
@@ -606,12 +609,15 @@ impl AgentNode {
             }
             return;
         }
+        let Some(now) = self.clock else {
+            self.counters.task_messages_before_clock += 1;
+            return;
+        };
         if !self.sequences.observe(Topic::Task(robot), incarnation, message_id).is_fresh() {
             self.counters.out_of_sequence += 1;
             return;
         }
         self.counters.task_messages_in += 1;
-        let now = self.now();
         if let Some(part) = self.task.as_mut() {
             part.task.on_task_message(&message, now);
         }

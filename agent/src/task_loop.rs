@@ -304,7 +304,10 @@ impl TaskLoop {
             return;
         }
         let Some(object) = self.node.persistent().object else { return };
-        let members = self.node.formation().to_vec();
+        // Robots that departed since the term was won (never seen at all, or gone) get no path:
+        // waiting for their poses would hold the plan for ever.
+        let departed: Vec<u32> = self.node.departed().collect();
+        let members: Vec<u32> = self.node.formation().iter().copied().filter(|id| !departed.contains(id)).collect();
         let mut starts = Vec::with_capacity(members.len());
         for &id in &members {
             let pose = if id == self.me.0 {

@@ -293,6 +293,8 @@ pub struct TaskNode {
     depth: u32,
     /// The latest time handed in: messages are stamped with it.
     now: Stamp,
+    /// Whether a time has been handed in since the node was made (its timers start then).
+    clock_started: bool,
     /// Started without persisted state: no vote, no answer, no candidacy before this time
     /// (`Some(None)`: from the first time the node is handed, plus the wait).
     amnesia_until: Option<Option<Stamp>>,
@@ -346,6 +348,7 @@ impl TaskNode {
             state,
             depth: 0,
             now,
+            clock_started: false,
             amnesia_until,
             no_vote_through: 0,
             mutation: Mutation::None,
@@ -397,10 +400,16 @@ impl TaskNode {
         self.amnesia_until.is_some()
     }
 
-    /// Moves the node's clock to `now`, starts an amnesia wait at the first time handed, and ends
-    /// one that is over.
+    /// Moves the node's clock to `now`, starts its timers (and an amnesia wait) at the first time
+    /// handed, and ends an amnesia wait that is over.
     fn advance(&mut self, now: Stamp) {
         self.now = self.now.max(now);
+        if !self.clock_started {
+            // A node made before its robot's clock was known (the agent makes it at start) waits
+            // for masters from its first time on.
+            self.clock_started = true;
+            self.waiting_since = self.waiting_since.max(self.now);
+        }
         if self.amnesia_until == Some(None) {
             self.amnesia_until = Some(Some(self.now.after_millis(self.config.amnesia_wait_ms())));
         }

@@ -184,6 +184,17 @@ impl Swarm {
 
     /// [`start_agent`](Self::start_agent) with another config file.
     pub fn start_agent_with(&mut self, id: u32, from_camera: bool, config: &Path) -> Result<(), String> {
+        self.start_agent_args(id, from_camera, config, &[])
+    }
+
+    /// [`start_agent_with`](Self::start_agent_with) with `extra` flags.
+    pub fn start_agent_args(
+        &mut self,
+        id: u32,
+        from_camera: bool,
+        config: &Path,
+        extra: &[&str],
+    ) -> Result<(), String> {
         let start = *self.starts.get(&id).ok_or(format!("robot {id} is not in the default arena"))?;
         self.provision(id)?;
         let mut command = Command::new(self.bin_dir.join("swarm-agent"));
@@ -192,6 +203,7 @@ impl Swarm {
         if !from_camera {
             command.arg(format!("--start-pose={},{},{}", start[0], start[1], start[2]));
         }
+        command.args(extra);
         let name = format!("agent {id}");
         self.start(&name, command)?;
         self.wait_line(&name, Duration::from_secs(30), |l| l.contains("\"ready\"")).map(|_| ())
@@ -238,6 +250,12 @@ impl Swarm {
         }
         let json = line.find('{').map_or("", |at| &line[at..]);
         serde_json::from_str(json).map_err(|e| format!("{name}: its summary is not JSON ({e}): {line}"))
+    }
+
+    /// Waits for member `name` to exit on its own and forgets it; kills it after `timeout`.
+    pub fn wait_exit(&mut self, name: &str, timeout: Duration) -> Result<std::process::ExitStatus, String> {
+        let mut member = self.members.remove(name).ok_or(format!("no member {name}"))?;
+        member.child.wait_exit(timeout)
     }
 
     /// Whether member `name` is still running.

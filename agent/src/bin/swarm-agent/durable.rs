@@ -46,6 +46,11 @@ impl Durable {
         Ok((Durable { file, stored: loaded.clone(), abort_after_vote }, loaded))
     }
 
+    /// The state file's path.
+    pub fn path(&self) -> std::path::PathBuf {
+        self.file.path()
+    }
+
     /// Writes the node's state if it changed. `false`: it could not be written, and nothing that
     /// depends on it may be sent.
     pub fn sync(&mut self, current: &Persistent) -> bool {
@@ -60,7 +65,7 @@ impl Durable {
             && self.stored.as_ref().map(|s| (s.term, s.voted_for)) != Some((current.term, current.voted_for));
         self.stored = Some(current.clone());
         if new_vote && self.abort_after_vote {
-            eprintln!(
+            println!(
                 "{}",
                 serde_json::json!({"event": "aborting_after_vote_write", "term": current.term, "voted_for": current.voted_for})
             );

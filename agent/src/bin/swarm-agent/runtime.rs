@@ -112,6 +112,10 @@ pub async fn run(args: Args, setup: Setup) -> Result<()> {
         "{}",
         serde_json::json!({"event": "ready", "robot": id.0, "hardware": hardware_mode, "probe_key": probe_key, "probe_rate_hz": probe_rate_hz, "zenoh_id": bus.id()})
     );
+    if let Some(durable) = durable.as_ref().filter(|_| amnesia_wait) {
+        let wait_ms = swarm_consensus::task::TaskConfig::default().amnesia_wait_ms();
+        println!("{}", serde_json::json!({"event": "amnesia_wait", "path": durable.path(), "wait_ms": wait_ms}));
+    }
     tracing::info!(robot = id.0, probe_rate_hz, hardware = hardware_mode, "agent running");
     let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
         .context("installing the SIGINT handler")?;
