@@ -157,20 +157,22 @@ async fn vote_kill_restart(erase: bool) -> (Seen, u32, Swarm, ZenohBus) {
     (seen, voter, swarm, bus)
 }
 
-fn answers_to_robot_3(seen: &Seen, voter: u32, term: u64) -> Vec<bool> {
-    seen.votes.iter().filter(|(v, t, c, _)| *v == voter && *t == term && *c == ROGUE).map(|(_, _, _, g)| *g).collect()
+/// The restarted voter answered robot 3's requests in the term it had voted in, refusing every
+/// one, and no term had two masters.
+fn assert_refused_in_its_voting_term(seen: &Seen, voter: u32) {
+    let (_, term, _, _) = *seen.votes.iter().find(|(v, _, c, g)| *v == voter && *g && *c != ROGUE).expect("its vote");
+    let answers: Vec<bool> =
+        seen.votes.iter().filter(|(v, t, c, _)| *v == voter && *t == term && *c == ROGUE).map(|(.., g)| *g).collect();
+    eprintln!("robot {voter}'s answers to robot 3 in term {term}: {answers:?}; commanders {:?}", seen.commanders);
+    assert!(answers.len() >= 3, "the restarted robot answered robot 3: {answers:?}");
+    assert!(answers.iter().all(|granted| !granted), "it voted twice in term {term}");
+    seen.assert_one_master_per_term();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_voter_restarted_with_its_state_refuses_a_second_candidate_of_the_same_term() {
     let (seen, voter, mut swarm, bus) = vote_kill_restart(false).await;
-    let (_, vote_term, _, _) =
-        *seen.votes.iter().find(|(v, _, c, g)| *v == voter && *g && *c != ROGUE).expect("its vote");
-    let answers = answers_to_robot_3(&seen, voter, vote_term);
-    eprintln!("robot {voter}'s answers to robot 3 in term {vote_term}: {answers:?}; commanders {:?}", seen.commanders);
-    assert!(answers.len() >= 3, "the restarted robot answered robot 3: {answers:?}");
-    assert!(answers.iter().all(|granted| !granted), "it voted twice in term {vote_term}");
-    seen.assert_one_master_per_term();
+    assert_refused_in_its_voting_term(&seen, voter);
     let (master, _) = seen.done.expect("done");
     let summary = swarm.stop(&format!("agent {master}")).expect("stops cleanly");
     assert_eq!(summary["task"]["done"], true, "{summary}");
@@ -180,13 +182,7 @@ async fn a_voter_restarted_with_its_state_refuses_a_second_candidate_of_the_same
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_voter_restarted_without_its_state_waits_refuses_and_the_swarm_finishes() {
     let (seen, voter, mut swarm, bus) = vote_kill_restart(true).await;
-    let (_, vote_term, _, _) =
-        *seen.votes.iter().find(|(v, _, c, g)| *v == voter && *g && *c != ROGUE).expect("its vote");
-    let answers = answers_to_robot_3(&seen, voter, vote_term);
-    eprintln!("robot {voter}'s answers to robot 3 in term {vote_term}: {answers:?}; commanders {:?}", seen.commanders);
-    assert!(answers.len() >= 3, "the restarted robot answered robot 3: {answers:?}");
-    assert!(answers.iter().all(|granted| !granted), "it voted twice in term {vote_term}");
-    seen.assert_one_master_per_term();
+    assert_refused_in_its_voting_term(&seen, voter);
     for id in [1, 2] {
         let summary = swarm.stop(&format!("agent {id}")).expect("stops cleanly");
         assert_eq!(summary["task"]["done"], true, "robot {id}: {summary}");
