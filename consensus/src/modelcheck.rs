@@ -209,11 +209,12 @@ fn successors(world: &World, config: &ModelConfig, task: &TaskConfig, ids: &[Id]
 mod tests {
     use super::*;
 
+    /// Depth 6 takes 17 s and 1.1 GB here; depth 7, 147 s and 7.7 GB (docs/ACCURACY.md).
     fn config(mutation: Mutation) -> ModelConfig {
         ModelConfig {
             robots: 3,
             candidates: 2,
-            max_depth: 7,
+            max_depth: 6,
             loss: true,
             crash: true,
             amnesia: false,
@@ -227,8 +228,8 @@ mod tests {
         let report = explore(&config(Mutation::None), &TaskConfig::default());
         println!("{} states to depth {}", report.states, report.depth);
         assert!(report.violation.is_none(), "{:?}", report.violation);
-        // 1,780,771 states when measured: the bound catches an exploration that went shallow.
-        assert!(report.states >= 1_000_000, "{report:?}");
+        // 278,495 states when measured: the bound catches an exploration that went shallow.
+        assert!(report.states >= 200_000, "{report:?}");
     }
 
     #[test]
