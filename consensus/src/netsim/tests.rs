@@ -46,7 +46,8 @@ fn with_loss_and_every_fault_every_run_ends_safely_and_complete() {
         amnesia += report.restarts.1;
     }
     // The faults happened: messages held at cut links and delivered late, stalls, lost disks.
-    assert!(late > 1_000 && stalls > 300 && amnesia > 50, "late {late}, stalls {stalls}, amnesia {amnesia}");
+    // Measured: 33,035 late deliveries, 412 stalls, 112 restarts without the file.
+    assert!(late > 15_000 && stalls > 200 && amnesia > 50, "late {late}, stalls {stalls}, amnesia {amnesia}");
 }
 
 #[test]

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use swarm_agent::state_file::StateFile;
-use swarm_consensus::task::{Persistent, TaskConfig};
+use swarm_consensus::task::Persistent;
 use swarm_protocols::{RobotId, SwarmName};
 
 /// The task's state file and what was last written to it.
@@ -23,6 +23,7 @@ impl Durable {
         dir: PathBuf,
         id: RobotId,
         swarm: &SwarmName,
+        wait_ms: u64,
         abort_after_vote: bool,
     ) -> Result<(Self, Option<Persistent>)> {
         let file = StateFile::new(dir, id.0, swarm.as_str());
@@ -37,7 +38,7 @@ impl Durable {
             ),
             None => tracing::warn!(
                 path = %file.path().display(),
-                wait_ms = TaskConfig::default().amnesia_wait_ms(),
+                wait_ms,
                 "no task state file: a first start and a lost disk look alike, so this robot neither votes, nor \
                  answers a master, nor stands until an election timeout and the longest lease have passed \
                  (it may have voted before it lost its state)"

@@ -58,9 +58,10 @@ pub async fn run(args: Args, setup: Setup) -> Result<()> {
     let swarm = SwarmName::new(&args.swarm).context("--swarm")?;
     let id = RobotId(args.id.unwrap_or_default());
     // The state file before anything else: the task does not start on a guess.
+    let wait_ms = task.as_ref().map_or(0, |t| t.task.amnesia_wait_ms());
     let (mut durable, task_state) = match (&task, state_dir) {
         (Some(_), Some(dir)) => {
-            let (durable, state) = Durable::open(dir, id, &swarm, args.abort_after_vote_write)?;
+            let (durable, state) = Durable::open(dir, id, &swarm, wait_ms, args.abort_after_vote_write)?;
             (Some(durable), state)
         }
         _ => (None, None),
@@ -113,7 +114,6 @@ pub async fn run(args: Args, setup: Setup) -> Result<()> {
         serde_json::json!({"event": "ready", "robot": id.0, "hardware": hardware_mode, "probe_key": probe_key, "probe_rate_hz": probe_rate_hz, "zenoh_id": bus.id()})
     );
     if let Some(durable) = durable.as_ref().filter(|_| amnesia_wait) {
-        let wait_ms = swarm_consensus::task::TaskConfig::default().amnesia_wait_ms();
         println!("{}", serde_json::json!({"event": "amnesia_wait", "path": durable.path(), "wait_ms": wait_ms}));
     }
     tracing::info!(robot = id.0, probe_rate_hz, hardware = hardware_mode, "agent running");
