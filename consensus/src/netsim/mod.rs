@@ -323,7 +323,6 @@ impl Sim<'_> {
     }
 
     fn send(&mut self, i: usize, t_us: u64, handling: Option<usize>, message: Message) -> usize {
-        let now_ms = t_us / 1_000;
         match &message.body {
             MessageBody::PathFollowing { .. } => {
                 if let (Some(after), false) = (self.config.kill_master_after_command_ms, self.kill_scheduled) {
@@ -336,7 +335,7 @@ impl Sim<'_> {
                 self.candidacies.entry((message.from, message.term)).or_insert(message.depth);
             }
             MessageBody::TaskSuccessful { .. } if self.report.election_ms.is_none() => {
-                self.report.election_ms = Some(now_ms.saturating_sub(DETECT_AT_MS));
+                self.report.election_ms = Some((t_us / 1_000).saturating_sub(DETECT_AT_MS));
                 let started = self.candidacies.get(&(message.from, message.term)).copied().unwrap_or(1);
                 self.report.election_rounds = Some(message.depth + 1 - started);
             }
