@@ -12,11 +12,13 @@
 #![warn(missing_docs)]
 
 pub mod dynamixel;
+pub mod fix_guard;
 pub mod fusion;
 pub mod lidar;
 pub mod localizer;
 pub mod node;
 pub mod rplidar;
 pub mod serial;
+pub mod source_watch;
 pub mod state_file;
 pub mod task_loop;

@@ -168,7 +168,21 @@ impl Localizer {
         Ok(step)
     }
 
-    /// One overhead ground truth.
+    /// One overhead ground truth, gated, never re-founding the filter.
+    pub fn on_ground_truth_gated(&mut self, truth: &GroundTruth) -> Result<(), LocalizeError> {
+        let covariance = Matrix3::from(&truth.covariance);
+        self.fusion.ground_truth_gated(truth.stamp, &truth.pose, &covariance)?;
+        Ok(())
+    }
+
+    /// Starts the filter again from `truth`.
+    pub fn refound(&mut self, truth: &GroundTruth) -> Result<(), LocalizeError> {
+        let covariance = Matrix3::from(&truth.covariance);
+        self.fusion.refound(truth.stamp, &truth.pose, &covariance)?;
+        Ok(())
+    }
+
+    /// One overhead ground truth; the filter re-founds on its own after a run of refused ones.
     pub fn on_ground_truth(&mut self, truth: &GroundTruth) -> Result<(), LocalizeError> {
         let covariance = Matrix3::from(&truth.covariance);
         self.fusion.ground_truth(truth.stamp, &truth.pose, &covariance)?;

@@ -18,14 +18,17 @@ use std::fmt;
 use nalgebra::Matrix3;
 use serde::Serialize;
 use swarm_protocols::{
-    decode_on_key, Covariance3, DecodeErrorKind, Estop, GroundTruth, MessageCounter, Pose2, PoseSource, Probe,
-    Received, RobotId, Scan, SequenceTracker, SimMessage, Stamp, SwarmMessage, SwarmName, Topic, WheelCommands,
+    decode_on_key, Covariance3, DecodeErrorKind, Estop, EstopAction, GroundTruth, MessageCounter, Pose2, PoseSource,
+    Probe, Received, RobotId, Scan, SequenceTracker, SimMessage, Stamp, SwarmMessage, SwarmName, Topic, WheelCommands,
     WheelReadings,
 };
 use swarm_robot::control::{TwistDrive, WheelSpeedConfig};
 
+use crate::fix_guard::{Decision, FixGuard, FixGuardConfig};
+use crate::fusion::Rejection;
 use crate::lidar::cloud::{transformer, Cloud};
 use crate::localizer::{LocalizeError, Localizer, LocalizerConfig};
+use crate::source_watch::{SourceWatch, SourceWatchConfig, Verdict};
 use crate::task_loop::{TaskLoop, TaskLoopConfig};
 use swarm_consensus::task::Persistent;
 
@@ -50,6 +53,10 @@ pub struct NodeConfig {
     /// its amnesia wait before it votes, answers or stands).
     pub task_state: Option<Persistent>,
 }
+
+/// How far ahead of the robot's clock a fix may be stamped: the clocks of the camera host and
+/// the robots agree within milliseconds under chrony (docs/DEPLOY.md); a second is generous.
+const MAX_FIX_AHEAD_NS: u64 = 1_000_000_000;
 
 /// One input to the node.
 #[derive(Debug, Clone, PartialEq)]
@@ -158,6 +165,36 @@ pub enum Event {
         /// The camera's pose it started from.
         pose: Pose2,
     },
+    /// A fix stamped further ahead of the robot's clock than clocks can differ.
+    FromTheFuture {
+        /// The key.
+        key: String,
+        /// How far ahead, seconds.
+        ahead_s: f64,
+    },
+    /// Two processes speak as one sender at once: an older incarnation kept speaking after a
+    /// newer one appeared (a forger beside the real process, or a replay).
+    TwoSources {
+        /// The key.
+        key: String,
+        /// The newest incarnation and the older one.
+        incarnations: (u64, u64),
+    },
+    /// A source the filter refused for a run of fixes while another source agreed with it.
+    ConflictingFixes {
+        /// The refused source: camera id and incarnation.
+        refused: (u32, u64),
+        /// The source the filter accepted.
+        accepted: (u32, u64),
+    },
+    /// One source's fixes sat at a steady offset from the estimate for a whole run, with no
+    /// other source agreeing with the filter: the filter starts again from them.
+    SteadyOffset {
+        /// The source: camera id and incarnation.
+        source: (u32, u64),
+        /// The offset, fix minus estimate (x, y in metres, heading in radians).
+        offset: [f64; 3],
+    },
     /// The emergency stop was engaged.
     EstopEngaged {
         /// Who engaged it.
@@ -207,6 +244,27 @@ impl fmt::Display for Event {
                 "the estimate disagreed with the camera for too many fixes in a row: started again from the camera \
                  at x {} y {} theta {}",
                 pose.x, pose.y, pose.theta
+            ),
+            Event::FromTheFuture { key, ahead_s } => write!(
+                f,
+                "dropped a fix on {key} stamped {ahead_s:.3} s ahead of this robot's clock (a clock far off, or a forger)"
+            ),
+            Event::TwoSources { key, incarnations: (newest, older) } => write!(
+                f,
+                "ALARM: two sources on {key} at once (incarnations {newest} and {older}): a second process speaks \
+                 as this sender; its messages cannot re-found the filter or enter the peer table until one falls silent"
+            ),
+            Event::ConflictingFixes { refused, accepted } => write!(
+                f,
+                "ALARM: camera {} (incarnation {}) disagrees with the estimate while camera {} (incarnation {}) agrees: \
+                 its fixes are refused and cannot re-found the filter",
+                refused.0, refused.1, accepted.0, accepted.1
+            ),
+            Event::SteadyOffset { source, offset } => write!(
+                f,
+                "ALARM: camera {} (incarnation {}) sat at a steady offset from the estimate (x {:.3} m, y {:.3} m, \
+                 theta {:.3} rad) with no other source agreeing with the filter",
+                source.0, source.1, offset[0], offset[1], offset[2]
             ),
             Event::EstopEngaged { sender } => {
                 write!(f, "EMERGENCY STOP from {sender}: wheels to zero, task paused")
@@ -274,6 +332,18 @@ pub struct Counters {
     pub estop_releases: u64,
     /// Inputs ignored because a device had failed.
     pub after_fault: u64,
+    /// Ground truths stamped further ahead of the robot's clock than clocks can differ.
+    pub from_the_future: u64,
+    /// Alarms: two processes speaking as one camera or one robot at once (each contest once).
+    pub two_sources: u64,
+    /// Ground truths of a contested camera (fused if the gate takes them, never re-founding).
+    pub contested_fixes: u64,
+    /// Probes of a contested robot (dropped).
+    pub contested_probes: u64,
+    /// Alarms: a camera the filter refused while another agreed with it (each run once).
+    pub conflicting_fixes: u64,
+    /// Alarms: a steady offset that re-founded the filter.
+    pub steady_offsets: u64,
 }
 
 /// The swarm task, when the config has one.
@@ -292,6 +362,13 @@ pub struct AgentNode {
     localizer: Localizer,
     counters: Counters,
     sequences: SequenceTracker<Topic>,
+    /// Who speaks as each camera, and as each robot.
+    camera_sources: SourceWatch<u32>,
+    probe_sources: SourceWatch<RobotId>,
+    /// Fixes of a contested camera, per camera and incarnation.
+    contested_sequences: SequenceTracker<(u32, u64)>,
+    /// When the filter may start again from the camera.
+    fix_guard: FixGuard,
     probe_counter: MessageCounter,
     /// The id of the last probe this process published.
     last_probe_id: Option<u64>,
@@ -317,6 +394,10 @@ impl AgentNode {
     /// start pose), the task, if any, from scratch.
     pub fn new(config: NodeConfig) -> Self {
         let NodeConfig { id, swarm, incarnation, localizer, probe_rate_hz, task, drive, task_state } = config;
+        let fix_guard = FixGuard::new(FixGuardConfig {
+            refound_after: localizer.fusion.refound_after_gated_fixes,
+            ..FixGuardConfig::default()
+        });
         let task = task.map(|task_config| {
             let members = task_config.swarm.clone();
             let task = TaskLoop::new(id, task_config, task_state, incarnation, Stamp(0));
@@ -338,6 +419,10 @@ impl AgentNode {
             localizer: Localizer::new(localizer),
             counters: Counters::default(),
             sequences: SequenceTracker::new(),
+            camera_sources: SourceWatch::new(SourceWatchConfig::default()),
+            probe_sources: SourceWatch::new(SourceWatchConfig::default()),
+            contested_sequences: SequenceTracker::new(),
+            fix_guard,
             probe_counter: MessageCounter::new(incarnation),
             last_probe_id: None,
             probe_period_ns: (1e9 / probe_rate_hz).round().max(1.0) as u64,
@@ -386,7 +471,7 @@ impl AgentNode {
                 let kind = err.kind();
                 *self.counters.dropped.entry(kind.as_str()).or_default() += 1;
                 let (key, reason) = (key.to_owned(), err.to_string());
-                if kind == DecodeErrorKind::KeyIdMismatch {
+                if matches!(kind, DecodeErrorKind::KeyIdMismatch | DecodeErrorKind::EstopKeyMismatch) {
                     self.counters.spoofed += 1;
                     self.event(Event::Spoofed { key, reason });
                 } else {
@@ -515,25 +600,95 @@ impl AgentNode {
         self.step_task(&readings);
     }
 
+    /// A fix is fused if the gate takes it. The filter starts again from the camera only as
+    /// `fix_guard` allows: a run of refused fixes from one uncontested source, agreeing with
+    /// each other, with no other source agreeing with the filter meanwhile.
     fn on_ground_truth(&mut self, truth: GroundTruth) {
-        if !self.admit(Topic::GroundTruth(truth.robot_id), truth.robot_id, truth.incarnation, truth.message_id) {
+        if truth.robot_id != self.id {
+            self.counters.wrong_robot += 1;
             return;
         }
+        if let Some(now) = self.clock {
+            // One stamped ahead of the robot's clock would move the filter's history past
+            // every input to come: refused, and told.
+            if truth.stamp.as_nanos() > now.as_nanos() + MAX_FIX_AHEAD_NS {
+                self.counters.from_the_future += 1;
+                let key = self.key_of(Topic::GroundTruth(truth.robot_id));
+                self.event(Event::FromTheFuture {
+                    key,
+                    ahead_s: (truth.stamp.as_nanos() - now.as_nanos()) as f64 * 1e-9,
+                });
+                return;
+            }
+        }
+        let source = (truth.camera_id, truth.incarnation);
+        // The receiver's clock, not the sender's: a forger chooses its stamps.
+        let now = self.clock.unwrap_or(truth.stamp);
+        let contested = match self.camera_sources.observe(&truth.camera_id, truth.incarnation, now) {
+            Verdict::Single => {
+                if !self.admit(Topic::GroundTruth(truth.robot_id), truth.robot_id, truth.incarnation, truth.message_id)
+                {
+                    return;
+                }
+                false
+            }
+            Verdict::Contested { incarnations, started } => {
+                if started {
+                    self.counters.two_sources += 1;
+                    let key = self.key_of(Topic::GroundTruth(truth.robot_id));
+                    self.event(Event::TwoSources { key, incarnations });
+                }
+                // Each incarnation in its own sequence: the older one is not silenced.
+                if !self.contested_sequences.observe(source, truth.incarnation, truth.message_id).is_fresh() {
+                    self.counters.out_of_sequence += 1;
+                    return;
+                }
+                self.counters.contested_fixes += 1;
+                true
+            }
+        };
         self.counters.ground_truth += 1;
-        let refounded = self.localizer.fusion().accepted().refounded;
-        let result = self.localizer.on_ground_truth(&truth);
+        let result = self.localizer.on_ground_truth_gated(&truth);
+        let gated = matches!(result, Err(LocalizeError::Fusion(Rejection::Gated)));
+        let accepted = result.is_ok();
         if self.refusal("ground truth", result).is_some() {
             self.counters.ground_truth_not_fused += 1;
         }
-        if self.localizer.fusion().accepted().refounded > refounded {
-            self.event(Event::Refounded { pose: truth.pose });
+        if accepted {
+            if let Some(Decision::Conflict { refused, accepted }) = self.fix_guard.accepted(source) {
+                self.counters.conflicting_fixes += 1;
+                self.event(Event::ConflictingFixes { refused, accepted });
+            }
+            return;
+        }
+        if !gated {
+            return;
+        }
+        let Some(estimate) = self.localizer.estimate_at(truth.stamp) else { return };
+        let offset = [
+            truth.pose.x - estimate.pose.x,
+            truth.pose.y - estimate.pose.y,
+            swarm_protocols::wrap_angle(truth.pose.theta - estimate.pose.theta),
+        ];
+        match self.fix_guard.refused(source, offset, contested) {
+            Decision::Wait => {}
+            Decision::Conflict { .. } => {}
+            Decision::Refound { offset } => {
+                self.counters.steady_offsets += 1;
+                self.event(Event::SteadyOffset { source, offset });
+                if self.localizer.refound(&truth).is_ok() {
+                    self.event(Event::Refounded { pose: truth.pose });
+                }
+            }
         }
     }
 
     /// Anyone in the swarm may engage or release the emergency stop; a replayed one does
     /// nothing.
     fn on_estop(&mut self, estop: Estop) {
-        if !self.sequences.observe(Topic::Estop, estop.incarnation, estop.message_id).is_fresh() {
+        // One sequence per sender for both keys: a replayed engage after a release is stale.
+        let sequence = Topic::Estop(EstopAction::Engage);
+        if !self.sequences.observe(sequence, estop.incarnation, estop.message_id).is_fresh() {
             self.counters.out_of_sequence += 1;
             return;
         }
@@ -574,6 +729,17 @@ impl AgentNode {
         if self.task.is_none() {
             self.counters.malformed += 1;
             self.event(Event::Unexpected { key, what: format!("{probe:?}") });
+            return;
+        }
+        let now = self.now();
+        if let Verdict::Contested { incarnations, started } =
+            self.probe_sources.observe(&probe.robot_id, probe.incarnation, now)
+        {
+            if started {
+                self.counters.two_sources += 1;
+                self.event(Event::TwoSources { key, incarnations });
+            }
+            self.counters.contested_probes += 1;
             return;
         }
         if !self.sequences.observe(Topic::Probe(probe.robot_id), probe.incarnation, probe.message_id).is_fresh() {

@@ -1,4 +1,4 @@
-//! The JSON envelope `{"v":2,"kind":…, fields…}`: size limits, parsing, version and kind, and
+//! The JSON envelope `{"v":3,"kind":…, fields…}`: size limits, parsing, version and kind, and
 //! the families of messages that share an envelope.
 
 use serde_json::{Map, Value};
@@ -7,7 +7,7 @@ use crate::error::{DecodeError, EncodeError};
 use crate::wire::{find_non_finite_token, FieldPath, ObjectReader, ObjectWriter, WireStruct};
 
 /// The protocol version this build speaks, sent as `"v"`.
-pub const PROTOCOL_VERSION: u64 = 2;
+pub const PROTOCOL_VERSION: u64 = 3;
 /// The largest swarm payload (probes, ground truth, task messages) a receiver accepts.
 pub const SWARM_PAYLOAD_LIMIT_BYTES: usize = 256 * 1024;
 /// The largest simulator payload (scans above all) a receiver accepts.

@@ -39,6 +39,8 @@ pub enum DecodeErrorKind {
     KindNotAllowedOnKey,
     /// The robot id in the key differs from the `robot_id` of the payload.
     KeyIdMismatch,
+    /// An emergency stop that engages on the release key, or releases on the engage key.
+    EstopKeyMismatch,
     /// The key expression is not one of the protocol's keys.
     BadKey,
 }
@@ -64,6 +66,7 @@ impl DecodeErrorKind {
             Self::BadEncoding => "bad_encoding",
             Self::KindNotAllowedOnKey => "kind_not_allowed_on_key",
             Self::KeyIdMismatch => "key_id_mismatch",
+            Self::EstopKeyMismatch => "estop_key_mismatch",
             Self::BadKey => "bad_key",
         }
     }
@@ -196,6 +199,14 @@ pub enum DecodeError {
         /// The key it arrived on.
         key: String,
     },
+    /// See [`DecodeErrorKind::EstopKeyMismatch`].
+    #[error("field `engaged`: {engaged} on key {key}")]
+    EstopKeyMismatch {
+        /// The key it arrived on.
+        key: String,
+        /// The payload's `engaged`.
+        engaged: bool,
+    },
     /// See [`DecodeErrorKind::KeyIdMismatch`].
     #[error("field `robot_id`: key names robot {key_id} but the payload says {payload_id}")]
     KeyIdMismatch {
@@ -231,6 +242,7 @@ impl DecodeError {
             Self::BadEncoding { .. } => K::BadEncoding,
             Self::KindNotAllowedOnKey { .. } => K::KindNotAllowedOnKey,
             Self::KeyIdMismatch { .. } => K::KeyIdMismatch,
+            Self::EstopKeyMismatch { .. } => K::EstopKeyMismatch,
             Self::BadKey(_) => K::BadKey,
         }
     }
@@ -241,6 +253,7 @@ impl DecodeError {
             Self::UnsupportedVersion { .. } => Some("v"),
             Self::UnknownKind { .. } => Some("kind"),
             Self::KeyIdMismatch { .. } => Some("robot_id"),
+            Self::EstopKeyMismatch { .. } => Some("engaged"),
             Self::MissingField { field }
             | Self::UnknownField { field }
             | Self::WrongType { field, .. }

@@ -2,7 +2,7 @@
 //! docs/protocol.md, the seeds of the fuzz corpus and the subjects of the round-trip tests.
 
 use crate::error::EncodeError;
-use crate::keys::{SwarmName, Topic};
+use crate::keys::{EstopAction, SwarmName, Topic};
 use crate::messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };
@@ -167,7 +167,7 @@ pub fn swarm_examples() -> Vec<(Topic, SwarmMessage)> {
             .into(),
         ),
         (
-            Topic::Estop,
+            Topic::Estop(EstopAction::Engage),
             Estop {
                 robot_id: RobotId(2),
                 incarnation: 1_764_999_100,

@@ -6,7 +6,7 @@
 //! | `swarm/{swarm}/robot/{id}/task` | `object_detected`, `task`, `task_conflict`, `task_successful`, `path_following`, `task_vote`, `task_progress`, `task_done` |
 //! | `swarm/{swarm}/groundtruth/{id}` | `ground_truth` |
 //! | `swarm/{swarm}/alive/{id}` | liveliness token, no payload |
-//! | `swarm/{swarm}/estop` | `estop` |
+//! | `swarm/{swarm}/estop/engage`, `swarm/{swarm}/estop/release` | `estop` (`engaged` true, false) |
 //! | `sim/{swarm}/robot/{id}/scan` | `scan` |
 //! | `sim/{swarm}/robot/{id}/wheels` | `wheel_readings` |
 //! | `sim/{swarm}/robot/{id}/cmd` | `wheel_commands` |
@@ -58,6 +58,34 @@ impl std::str::FromStr for SwarmName {
     }
 }
 
+/// What an emergency-stop message does; each has its own key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EstopAction {
+    /// Stop every robot (`engaged: true`).
+    Engage,
+    /// Let them go again (`engaged: false`).
+    Release,
+}
+
+impl EstopAction {
+    /// The action of an `Estop` message whose `engaged` field is `engaged`.
+    pub fn of(engaged: bool) -> Self {
+        if engaged {
+            EstopAction::Engage
+        } else {
+            EstopAction::Release
+        }
+    }
+
+    /// The key's last segment.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            EstopAction::Engage => "engage",
+            EstopAction::Release => "release",
+        }
+    }
+}
+
 /// One concrete key of the protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Topic {
@@ -69,8 +97,9 @@ pub enum Topic {
     GroundTruth(RobotId),
     /// `swarm/{swarm}/alive/{id}`
     Alive(RobotId),
-    /// `swarm/{swarm}/estop`
-    Estop,
+    /// `swarm/{swarm}/estop/engage` or `swarm/{swarm}/estop/release`: two keys, so that an
+    /// access-control policy can let anyone stop the swarm and only an operator release it.
+    Estop(EstopAction),
     /// `sim/{swarm}/robot/{id}/scan`
     SimScan(RobotId),
     /// `sim/{swarm}/robot/{id}/wheels`
@@ -91,7 +120,7 @@ impl Topic {
             Topic::Task(id) => format!("swarm/{swarm}/robot/{id}/task"),
             Topic::GroundTruth(id) => format!("swarm/{swarm}/groundtruth/{id}"),
             Topic::Alive(id) => format!("swarm/{swarm}/alive/{id}"),
-            Topic::Estop => format!("swarm/{swarm}/estop"),
+            Topic::Estop(action) => format!("swarm/{swarm}/estop/{}", action.as_str()),
             Topic::SimScan(id) => format!("sim/{swarm}/robot/{id}/scan"),
             Topic::SimWheels(id) => format!("sim/{swarm}/robot/{id}/wheels"),
             Topic::SimCommand(id) => format!("sim/{swarm}/robot/{id}/cmd"),
@@ -110,7 +139,7 @@ impl Topic {
             | Topic::SimScan(id)
             | Topic::SimWheels(id)
             | Topic::SimCommand(id) => Some(*id),
-            Topic::Estop | Topic::SimClock | Topic::SimTruth => None,
+            Topic::Estop(_) | Topic::SimClock | Topic::SimTruth => None,
         }
     }
 
@@ -135,7 +164,8 @@ impl Topic {
             ("swarm", ["robot", robot, "task"]) => Ok(Topic::Task(id(robot)?)),
             ("swarm", ["groundtruth", robot]) => Ok(Topic::GroundTruth(id(robot)?)),
             ("swarm", ["alive", robot]) => Ok(Topic::Alive(id(robot)?)),
-            ("swarm", ["estop"]) => Ok(Topic::Estop),
+            ("swarm", ["estop", "engage"]) => Ok(Topic::Estop(EstopAction::Engage)),
+            ("swarm", ["estop", "release"]) => Ok(Topic::Estop(EstopAction::Release)),
             ("sim", ["robot", robot, "scan"]) => Ok(Topic::SimScan(id(robot)?)),
             ("sim", ["robot", robot, "wheels"]) => Ok(Topic::SimWheels(id(robot)?)),
             ("sim", ["robot", robot, "cmd"]) => Ok(Topic::SimCommand(id(robot)?)),
@@ -169,6 +199,8 @@ pub enum Pattern {
     AllGroundTruth,
     /// Every robot's liveliness token.
     AllAlive,
+    /// Both emergency-stop keys.
+    AllEstops,
     /// Every swarm key (probes, tasks, ground truth).
     AllSwarm,
     /// Every simulator key.
@@ -185,6 +217,7 @@ impl Pattern {
             Pattern::AllTasks => format!("swarm/{swarm}/robot/*/task"),
             Pattern::AllGroundTruth => format!("swarm/{swarm}/groundtruth/*"),
             Pattern::AllAlive => format!("swarm/{swarm}/alive/*"),
+            Pattern::AllEstops => format!("swarm/{swarm}/estop/*"),
             Pattern::AllSwarm => format!("swarm/{swarm}/**"),
             Pattern::AllSim => format!("sim/{swarm}/**"),
             Pattern::AllSimCommands => format!("sim/{swarm}/robot/*/cmd"),
@@ -207,7 +240,8 @@ mod tests {
             Topic::Task(RobotId(0)),
             Topic::GroundTruth(RobotId(4_294_967_295)),
             Topic::Alive(RobotId(12)),
-            Topic::Estop,
+            Topic::Estop(EstopAction::Engage),
+            Topic::Estop(EstopAction::Release),
             Topic::SimScan(RobotId(1)),
             Topic::SimWheels(RobotId(2)),
             Topic::SimCommand(RobotId(3)),
@@ -226,6 +260,8 @@ mod tests {
         assert_eq!(Topic::GroundTruth(RobotId(3)).key(&lab()), "swarm/lab/groundtruth/3");
         assert_eq!(Pattern::AllProbes.key_expr(&lab()), "swarm/lab/robot/*/probe");
         assert_eq!(Pattern::AllSimCommands.key_expr(&lab()), "sim/lab/robot/*/cmd");
+        assert_eq!(Topic::Estop(EstopAction::Release).key(&lab()), "swarm/lab/estop/release");
+        assert_eq!(Pattern::AllEstops.key_expr(&lab()), "swarm/lab/estop/*");
     }
 
     #[test]
@@ -251,6 +287,8 @@ mod tests {
             "",
             "sim/lab/clock/x",
             "swarm/lab/robot/1/probe/extra",
+            "swarm/lab/estop",
+            "swarm/lab/estop/pause",
         ] {
             assert!(matches!(Topic::parse(&lab(), key), Err(KeyError::Unrecognised { .. })), "{key}");
         }

@@ -1,7 +1,7 @@
 //! The swarm's wire protocol: message types, their strict JSON codec, key expressions, and the
 //! `Bus` every process talks through (Zenoh between processes, in-memory inside unit tests).
 //!
-//! Every payload is a JSON object `{"v":2,"kind":"probe",…}`. Decoding is strict: an unknown
+//! Every payload is a JSON object `{"v":3,"kind":"probe",…}`. Decoding is strict: an unknown
 //! version or kind, a missing or unknown field, NaN or infinity anywhere, a negative variance, an
 //! asymmetric or indefinite covariance, an over-long list or an oversized payload each give a
 //! [`DecodeError`] that names the field. Encoding refuses whatever decoding would refuse, and
@@ -27,6 +27,8 @@
 #[cfg(feature = "bus")]
 pub mod bus;
 mod codec;
+#[cfg(feature = "credentials")]
+pub mod credentials;
 pub mod error;
 pub mod examples;
 pub mod keys;
@@ -44,7 +46,7 @@ mod wire;
 pub use bus::{Bus, BusError, Liveliness, LivelinessWatcher, Sample, Subscriber};
 pub use codec::{PROTOCOL_VERSION, SIM_PAYLOAD_LIMIT_BYTES, SWARM_PAYLOAD_LIMIT_BYTES};
 pub use error::{DecodeError, DecodeErrorKind, EncodeError, KeyError};
-pub use keys::{Pattern, SwarmName, Topic};
+pub use keys::{EstopAction, Pattern, SwarmName, Topic};
 pub use messages::sim::{
     RobotPose, Scan, ScanPoint, ScanPoints, SimClock, SimMessage, TruePoses, WheelCommands, WheelReading, WheelReadings,
 };

@@ -1,8 +1,8 @@
 //! Checks an incoming sample against its key: the right family and kind for the topic, and the
-//! key's robot id equal to the payload's.
+//! key's robot id equal to the payload's, an emergency stop's action equal to its key's.
 
 use crate::error::DecodeError;
-use crate::keys::{SwarmName, Topic};
+use crate::keys::{EstopAction, SwarmName, Topic};
 use crate::messages::sim::SimMessage;
 use crate::messages::swarm::SwarmMessage;
 
@@ -31,7 +31,7 @@ pub fn allowed_kinds(topic: &Topic) -> &'static [&'static str] {
         ],
         Topic::GroundTruth(_) => &["ground_truth"],
         Topic::Alive(_) => &[],
-        Topic::Estop => &["estop"],
+        Topic::Estop(_) => &["estop"],
         Topic::SimScan(_) => &["scan"],
         Topic::SimWheels(_) => &["wheel_readings"],
         Topic::SimCommand(_) => &["wheel_commands"],
@@ -53,6 +53,11 @@ pub fn decode_on_key(swarm: &SwarmName, key: &str, payload: &[u8]) -> Result<(To
     };
     if !allowed_kinds(&topic).contains(&kind) {
         return Err(DecodeError::KindNotAllowedOnKey { kind, key: key.to_owned() });
+    }
+    if let (Topic::Estop(action), Received::Swarm(SwarmMessage::Estop(estop))) = (&topic, &received) {
+        if EstopAction::of(estop.engaged) != *action {
+            return Err(DecodeError::EstopKeyMismatch { key: key.to_owned(), engaged: estop.engaged });
+        }
     }
     if let (Some(key_id), Some(payload_id)) = (topic.robot_id(), payload_id) {
         if key_id != payload_id {

@@ -2,7 +2,7 @@
 //! the encoder refuses what the decoder would refuse.
 //!
 //! The base payload of most cases is the documented probe:
-//! `{"v":2,"kind":"probe","robot_id":3,"incarnation":…,"message_id":…,"stamp":…,
+//! `{"v":3,"kind":"probe","robot_id":3,"incarnation":…,"message_id":…,"stamp":…,
 //!   "pose":{"x":…,"y":…,"theta":…},"covariance":[[…],[…],[…]],"source":"fused"}`
 
 use serde_json::{json, Value};
@@ -86,7 +86,7 @@ fn empty_payload_is_a_syntax_error() {
 
 #[test]
 fn invalid_utf8_is_a_syntax_error() {
-    assert_swarm_error(b"{\"v\":2,\"kind\":\"pro\xffbe\"}", K::Syntax, None);
+    assert_swarm_error(b"{\"v\":3,\"kind\":\"pro\xffbe\"}", K::Syntax, None);
 }
 
 #[test]
@@ -114,15 +114,17 @@ fn missing_version_is_named() {
 }
 
 #[test]
-fn the_old_version_and_a_newer_one_are_unsupported() {
-    // Version 1 had no `answers` and `acks`: its leases were measured differently.
-    assert_swarm_error(&with("probe", |v| v["v"] = json!(1)), K::UnsupportedVersion, Some("v"));
-    assert_swarm_error(&with("probe", |v| v["v"] = json!(3)), K::UnsupportedVersion, Some("v"));
+fn the_old_versions_and_a_newer_one_are_unsupported() {
+    // Version 1 had no `answers` and `acks`: its leases were measured differently. Version 2
+    // had one emergency-stop key: its releases would land where ours only engage.
+    for version in [1, 2, 4] {
+        assert_swarm_error(&with("probe", |v| v["v"] = json!(version)), K::UnsupportedVersion, Some("v"));
+    }
 }
 
 #[test]
 fn version_as_string_is_unsupported() {
-    assert_swarm_error(&with("probe", |v| v["v"] = json!("2")), K::UnsupportedVersion, Some("v"));
+    assert_swarm_error(&with("probe", |v| v["v"] = json!("3")), K::UnsupportedVersion, Some("v"));
 }
 
 #[test]
@@ -402,7 +404,7 @@ fn moving_speed_word_beyond_2047_is_refused() {
 
 #[test]
 fn deeply_nested_json_is_refused_without_overflowing_the_stack() {
-    let mut text = String::from("{\"v\":2,\"kind\":\"probe\",\"pose\":");
+    let mut text = String::from("{\"v\":3,\"kind\":\"probe\",\"pose\":");
     text.push_str(&"[".repeat(100_000));
     assert_swarm_error(text.as_bytes(), K::Syntax, None);
 }
@@ -449,6 +451,21 @@ mod on_key {
     fn ground_truth_of_another_robot_is_refused() {
         let err = decode_on_key(&lab(), "swarm/lab/groundtruth/9", &with("ground_truth", |_| {})).unwrap_err();
         assert_eq!(err.kind(), K::KeyIdMismatch);
+    }
+
+    #[test]
+    fn an_estop_must_do_what_its_key_says() {
+        let engage = with("estop", |v| v["engaged"] = json!(true));
+        let release = with("estop", |v| v["engaged"] = json!(false));
+        assert!(decode_on_key(&lab(), "swarm/lab/estop/engage", &engage).is_ok());
+        assert!(decode_on_key(&lab(), "swarm/lab/estop/release", &release).is_ok());
+        for (key, payload) in [("swarm/lab/estop/engage", &release), ("swarm/lab/estop/release", &engage)] {
+            let err = decode_on_key(&lab(), key, payload).unwrap_err();
+            assert_eq!(err.kind(), K::EstopKeyMismatch, "{key}");
+            assert_eq!(err.field(), Some("engaged"));
+        }
+        let err = decode_on_key(&lab(), "swarm/lab/estop", &engage).unwrap_err();
+        assert_eq!(err.kind(), K::BadKey);
     }
 }
 

@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use serde_json::Value;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
-use swarm_protocols::{decode_on_key, Bus, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic};
+use swarm_protocols::{
+    decode_on_key, Bus, Pattern, Pose2, Received, SimMessage, Subscriber, SwarmMessage, SwarmName, Topic,
+};
 use swarm_sim::world::World;
 use swarm_tests::net::free_loopback_endpoint;
 
@@ -37,7 +39,7 @@ async fn every_robot_stops_within_200_ms_and_the_task_resumes_after_release() {
     connect.extend(endpoints.iter().cloned());
     let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &connect)).await.expect("bus");
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await.expect("truth");
-    let mut estops = bus.subscribe(&Topic::Estop.key(&swarm)).await.expect("estop");
+    let mut estops = bus.subscribe(&Pattern::AllEstops.key_expr(&swarm)).await.expect("estop");
     let sim = support::spawn_serve(SWARM_SIM, swarm_name, DURATION_S, &sim_endpoint);
 
     let swarm_arg = ["--swarm", swarm_name];

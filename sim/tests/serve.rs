@@ -90,7 +90,7 @@ async fn serve_publishes_obeys_and_refuses_over_real_zenoh() {
     let good = SimMessage::from(spin(1, 0, 0.3)).encode().expect("encodes");
     let spoofed = SimMessage::from(spin(1, 1, -0.3)).encode().expect("encodes");
     bus.publish(&cmd_key(1), good).await.expect("publish");
-    bus.publish(&cmd_key(2), b"{\"kind\":\"wheel_commands\",\"v\":2".to_vec()).await.expect("publish");
+    bus.publish(&cmd_key(2), b"{\"kind\":\"wheel_commands\",\"v\":3".to_vec()).await.expect("publish");
     bus.publish(&cmd_key(3), spoofed).await.expect("publish");
     let before = *seen.headings.last().expect("truth");
     seen.headings.clear();

@@ -32,6 +32,8 @@ pub struct Swarm {
     state_root: PathBuf,
     /// Robots whose state directory was provisioned (`swarm-agent init-state`).
     provisioned: std::collections::BTreeSet<u32>,
+    /// A secure swarm's key store (in `state_root`): every member then runs with `--keys`.
+    keys: Option<PathBuf>,
 }
 
 impl Drop for Swarm {
@@ -84,7 +86,53 @@ impl Swarm {
             members: BTreeMap::new(),
             state_root: std::env::temp_dir().join(format!("swarm-test-state-{name}-{}", std::process::id())),
             provisioned: std::collections::BTreeSet::new(),
+            keys: None,
         })
+    }
+
+    /// [`beside`](Self::beside), secure: a key store made for the test by `swarm-ctl keys`
+    /// with a certificate for each robot, the camera, the simulator and the test's own session
+    /// (`operator test`); every endpoint is TLS and every member runs with its `--keys`.
+    pub fn beside_secure(exe: &str, name: &str) -> Result<Self, String> {
+        let mut swarm = Self::beside(exe, name)?;
+        let dir = swarm.state_root.join("keys");
+        swarm.swarm_ctl(&["keys", "init", "--dir", &dir.display().to_string(), "--swarm", name])?;
+        swarm.keys = Some(dir);
+        for id in swarm.robots() {
+            swarm.keys_ctl(&["issue", "robot", &id.to_string()])?;
+        }
+        for holder in [&["camera"][..], &["sim"], &["operator", "test"]] {
+            swarm.keys_ctl(&[&["issue"][..], holder].concat())?;
+        }
+        swarm.own_endpoint = swarm.own_endpoint.replacen("tcp/", "tls/", 1);
+        Ok(swarm)
+    }
+
+    /// Runs `swarm-ctl ARGS`; returns its JSON line.
+    pub fn swarm_ctl(&self, args: &[&str]) -> Result<Value, String> {
+        let output =
+            Command::new(self.bin_dir.join("swarm-ctl")).args(args).output().map_err(|e| format!("swarm-ctl: {e}"))?;
+        if !output.status.success() {
+            return Err(format!("swarm-ctl {}: {}", args.join(" "), String::from_utf8_lossy(&output.stderr)));
+        }
+        serde_json::from_slice(&output.stdout).map_err(|e| format!("swarm-ctl {}: not JSON: {e}", args.join(" ")))
+    }
+
+    /// Runs `swarm-ctl keys ARGS --dir <this swarm's key store>`.
+    pub fn keys_ctl(&self, args: &[&str]) -> Result<Value, String> {
+        let dir = self.keys.as_ref().ok_or("not a secure swarm")?.display().to_string();
+        self.swarm_ctl(&[&["keys"][..], args, &["--dir", &dir]].concat())
+    }
+
+    /// A holder's folder (`robot-3`, `camera-0`, `sim`, `operator-test`) in the key store.
+    pub fn holder_keys(&self, holder: &str) -> Option<PathBuf> {
+        self.keys.as_ref().map(|dir| dir.join(holder))
+    }
+
+    /// A fresh loopback endpoint: `tls/…` in a secure swarm, `tcp/…` otherwise.
+    pub fn endpoint(&self) -> Result<String, String> {
+        let plain = free_loopback_endpoint().map_err(|e| e.to_string())?;
+        Ok(if self.keys.is_some() { plain.replacen("tcp/", "tls/", 1) } else { plain })
     }
 
     /// Provisions robot `id`'s state directory once, as an install would (`swarm-agent
@@ -110,15 +158,32 @@ impl Swarm {
         self.state_root.join(format!("robot-{id}"))
     }
 
-    /// The test's own Zenoh session, listening on [`own_endpoint`](Self::own_endpoint).
+    /// The test's own Zenoh session, listening on [`own_endpoint`](Self::own_endpoint) (in a
+    /// secure swarm with the `operator test` certificate).
     pub async fn session(&self) -> Result<swarm_protocols::bus::zenoh::ZenohBus, String> {
-        let config = swarm_protocols::bus::zenoh::ZenohConfig::loopback(std::slice::from_ref(&self.own_endpoint), &[]);
+        let config = swarm_protocols::bus::zenoh::ZenohConfig {
+            keys: self.holder_keys("operator-test"),
+            ..swarm_protocols::bus::zenoh::ZenohConfig::loopback(std::slice::from_ref(&self.own_endpoint), &[])
+        };
         swarm_protocols::bus::zenoh::ZenohBus::open(&config).await.map_err(|e| e.to_string())
+    }
+
+    /// Moves the test's own session to a fresh endpoint (members started from now on connect
+    /// there), for a test that closes its session and opens another while the old one's port
+    /// may not be free yet.
+    pub fn renew_own_endpoint(&mut self) -> Result<(), String> {
+        self.own_endpoint = self.endpoint()?;
+        Ok(())
     }
 
     /// The endpoint the test's own Zenoh session listens on: every process connects to it.
     pub fn own_endpoint(&self) -> &str {
         &self.own_endpoint
+    }
+
+    /// Every endpoint of the swarm: the test's own and each running member's.
+    pub fn endpoints(&self) -> Vec<String> {
+        std::iter::once(self.own_endpoint.clone()).chain(self.members.values().map(|m| m.endpoint.clone())).collect()
     }
 
     /// The swarm's name (in every key).
@@ -142,18 +207,40 @@ impl Swarm {
     }
 
     /// Starts `command` (a binary that takes `--listen` and `--connect`) as member `name`,
-    /// listening on a fresh endpoint and connected to the test and to every member running.
+    /// listening on a fresh endpoint and connected to the test and to every member running. In
+    /// a secure swarm, `agent N` runs with robot N's keys, `serve` with the simulator's and
+    /// `camera` with the camera's; any other member brings its own.
     pub fn start(&mut self, name: &str, mut command: Command) -> Result<(), String> {
         if self.members.contains_key(name) {
             return Err(format!("{name} is already running"));
         }
-        let endpoint = free_loopback_endpoint().map_err(|e| e.to_string())?;
+        let holder = match name {
+            "serve" => Some("sim".to_owned()),
+            "camera" => Some("camera-0".to_owned()),
+            _ => name.strip_prefix("agent ").map(|id| format!("robot-{id}")),
+        };
+        if let Some(dir) = holder.and_then(|h| self.holder_keys(&h)) {
+            command.arg("--keys").arg(dir);
+        }
+        let endpoint = self.endpoint()?;
         command.args(["--listen", &endpoint, "--connect", &self.own_endpoint]);
         for member in self.members.values() {
             command.args(["--connect", &member.endpoint]);
         }
         let child = TestChild::spawn(name, command).map_err(|e| format!("{name}: {e}"))?;
         self.members.insert(name.to_owned(), Member { child, endpoint });
+        Ok(())
+    }
+
+    /// Starts `command` as member `name` with the endpoints it was given and none of the
+    /// swarm's (a process that is not to join it: it neither listens nor gets `--keys`).
+    pub fn start_unlisted(&mut self, name: &str, command: Command) -> Result<(), String> {
+        if self.members.contains_key(name) {
+            return Err(format!("{name} is already running"));
+        }
+        let child = TestChild::spawn(name, command).map_err(|e| format!("{name}: {e}"))?;
+        // Nobody connects to it: its endpoint is the test's own, for the member table.
+        self.members.insert(name.to_owned(), Member { child, endpoint: self.own_endpoint.clone() });
         Ok(())
     }
 

@@ -114,9 +114,12 @@ async fn the_agent_drives_the_robot_through_its_serial_devices() {
             stamp: Stamp::now_wall_clock(),
             engaged,
         };
-        bus.publish(&Topic::Estop.key(&name), SwarmMessage::from(message).encode().expect("encodes"))
-            .await
-            .expect("sent");
+        bus.publish(
+            &Topic::Estop(swarm_protocols::EstopAction::of(message.engaged)).key(&name),
+            SwarmMessage::from(message).encode().expect("encodes"),
+        )
+        .await
+        .expect("sent");
     };
     devices.drain_lines();
     let engaged = Instant::now();

@@ -22,6 +22,11 @@ const COMMANDS: &[&[&str]] = &[
     &["swarm-eval", "odometry"],
     &["swarm-eval", "carmen"],
     &["rogue-peer"],
+    &["forger"],
+    &["swarm-ctl", "keys", "init"],
+    &["swarm-ctl", "keys", "issue"],
+    &["swarm-ctl", "keys", "revoke"],
+    &["swarm-ctl", "keys", "list"],
 ];
 
 /// Whether a help line is a flag's own line (`  -x, --name <V>  text` or `      --name`).

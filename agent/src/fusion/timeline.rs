@@ -209,18 +209,38 @@ impl Fusion {
         self.insert(Event::Lidar { stamp: step.stamp, z: step.pose, covariance })
     }
 
-    /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`.
-    pub fn ground_truth(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
+    /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`, gated,
+    /// never re-founding: the caller decides when to start again ([`Fusion::refound`]).
+    pub fn ground_truth_gated(
+        &mut self,
+        stamp: Stamp,
+        pose: &Pose2,
+        covariance: &Matrix3<f64>,
+    ) -> Result<(), Rejection> {
         let z = swarm_robot::se2::to_vector(pose);
         let covariance = check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
         if self.base.is_none() && self.config.initial_pose.is_none() {
-            // The first fix founds the filter.
             self.found(stamp, pose, &covariance);
             self.accepted.ground_truth += 1;
             return Ok(());
         }
         self.initialise_at(stamp)?;
-        match self.insert(Event::Truth { stamp, z: *pose, covariance }) {
+        self.insert(Event::Truth { stamp, z: *pose, covariance })
+    }
+
+    /// Starts the filter again from a fix the caller judged right (counted as a re-founding).
+    pub fn refound(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
+        let z = swarm_robot::se2::to_vector(pose);
+        let covariance = check_measurement(&z, covariance).inspect_err(|r| self.rejections.count(*r))?;
+        self.found(stamp, pose, &covariance);
+        self.accepted.refounded += 1;
+        Ok(())
+    }
+
+    /// One absolute pose (`map_from_base`, overhead ground truth) captured at `stamp`; after
+    /// `refound_after_gated_fixes` refused in a row, the filter starts again from it.
+    pub fn ground_truth(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
+        match self.ground_truth_gated(stamp, pose, covariance) {
             Err(Rejection::Gated) => {
                 self.gated_fixes += 1;
                 let limit = self.config.refound_after_gated_fixes;
@@ -229,9 +249,7 @@ impl Fusion {
                 }
                 // The camera has disagreed for long enough: start again from it. The LiDAR
                 // anchors anew at its next scan; inputs older than the fix are refused as too old.
-                self.found(stamp, pose, &covariance);
-                self.accepted.refounded += 1;
-                Ok(())
+                self.refound(stamp, pose, covariance)
             }
             Err(other) => Err(other),
             Ok(()) => {

@@ -505,3 +505,147 @@ fn a_wheel_command_on_the_command_key_is_not_for_the_agent() {
     assert_eq!(node.counters().malformed, 1);
     assert!(matches!(events(&node.drain())[..], [Event::Unexpected { .. }]));
 }
+
+/// The clock at `at`, and the wheels at rest then: the filter's motion, as on a robot.
+fn tick_at_rest(node: &mut AgentNode, at_ms: u64) {
+    node.handle(Input::Tick(ms(at_ms)));
+    node.handle(Input::Wheels(wheels(at_ms, ms(at_ms))));
+}
+
+/// Robot 1's fixes at `pose`, `count` of them 33 ms apart from `from_ms`, from `incarnation`,
+/// with the clock and the wheels ticking along; `first_id` numbers them.
+fn fixes(node: &mut AgentNode, incarnation: u64, first_id: u64, from_ms: u64, count: u64, pose: Pose2) {
+    for i in 0..count {
+        let at = ms(from_ms + 33 * i);
+        tick_at_rest(node, from_ms + 33 * i);
+        let mut fix = truth(ME, first_id + i, at, pose);
+        fix.incarnation = incarnation;
+        node.handle(Input::GroundTruth(fix));
+    }
+}
+
+fn forged_and_real(node: &mut AgentNode, from_ms: u64, count: u64, real: Pose2, forged: Pose2) -> Vec<Output> {
+    let mut outputs = Vec::new();
+    for i in 0..count {
+        let at = ms(from_ms + 33 * i);
+        tick_at_rest(node, from_ms + 33 * i);
+        for (incarnation, pose) in [(THEIRS, real), (THEIRS + 1, forged)] {
+            let mut fix = truth(ME, 1_000 + i, at, pose);
+            fix.incarnation = incarnation;
+            node.handle(Input::GroundTruth(fix));
+        }
+        outputs.extend(node.drain());
+    }
+    outputs
+}
+
+#[test]
+fn a_second_process_speaking_as_the_camera_raises_the_alarm_and_never_refounds_the_filter() {
+    let mut node = alone();
+    let real = Pose2::new(0.3, -0.2, 0.5);
+    fixes(&mut node, THEIRS, 1, 0, 30, real);
+    let forged = Pose2::new(0.4, -0.2, 0.5);
+    let outputs = forged_and_real(&mut node, 1_000, 100, real, forged);
+    let alarms = events(&outputs).into_iter().filter(|e| matches!(e, Event::TwoSources { .. })).count();
+    assert_eq!(alarms, 1, "one alarm per contest");
+    let counters = node.counters();
+    assert_eq!(counters.two_sources, 1);
+    // Both sources' fixes are heard once the contest starts; the forged ones are gated.
+    assert!(counters.contested_fixes > 150, "{counters:?}");
+    assert_eq!(node.localizer().fusion().accepted().refounded, 0);
+    let estimate = node.localizer().estimate().expect("an estimate").pose;
+    assert!((estimate.x - real.x).abs() < 1e-3, "the estimate followed the forger: {estimate:?}");
+}
+
+#[test]
+fn without_the_real_camera_beside_it_a_forged_one_silences_nothing_and_is_refused_for_good_by_the_gate() {
+    // The old behaviour this guards against: a newer incarnation made the real camera's fixes
+    // stale, so only the forged ones reached the filter, which then started again from them.
+    // Here the real one keeps speaking: check its fixes keep being fused.
+    let mut node = alone();
+    let real = Pose2::new(0.0, 0.0, 0.0);
+    fixes(&mut node, THEIRS, 1, 0, 10, real);
+    let fused_before = node.localizer().fusion().accepted().ground_truth;
+    forged_and_real(&mut node, 1_000, 60, real, Pose2::new(0.1, 0.0, 0.0));
+    let fused = node.localizer().fusion().accepted().ground_truth - fused_before;
+    assert!(fused >= 50, "the real camera's fixes were fused only {fused} times");
+}
+
+#[test]
+fn a_camera_that_restarts_is_not_an_alarm() {
+    let mut node = alone();
+    let pose = Pose2::new(0.3, -0.2, 0.5);
+    fixes(&mut node, THEIRS, 1, 0, 30, pose);
+    fixes(&mut node, THEIRS + 1, 0, 1_000, 30, pose);
+    assert_eq!(node.counters().two_sources, 0);
+    assert_eq!(node.counters().contested_fixes, 0);
+    assert_eq!(node.counters().ground_truth_not_fused, 0);
+}
+
+#[test]
+fn one_camera_at_a_steady_offset_refounds_the_filter_with_an_alarm() {
+    let mut node = alone();
+    fixes(&mut node, THEIRS, 1, 0, 30, Pose2::new(0.0, 0.0, 0.0));
+    node.drain();
+    // The robot was carried away (or the filter lost its place): the camera says 0.2 m on.
+    fixes(&mut node, THEIRS, 100, 1_000, 20, Pose2::new(0.2, 0.0, 0.0));
+    let outputs = node.drain();
+    let steady: Vec<&Event> =
+        events(&outputs).into_iter().filter(|e| matches!(e, Event::SteadyOffset { .. })).collect();
+    assert_eq!(steady.len(), 1, "{steady:?}");
+    let Event::SteadyOffset { offset, .. } = steady[0] else { unreachable!() };
+    assert!((offset[0] - 0.2).abs() < 0.01, "{offset:?}");
+    assert_eq!(node.counters().steady_offsets, 1);
+    assert_eq!(node.localizer().fusion().accepted().refounded, 1);
+    let estimate = node.localizer().estimate().expect("an estimate").pose;
+    assert!((estimate.x - 0.2).abs() < 1e-3, "{estimate:?}");
+}
+
+#[test]
+fn fixes_that_scatter_never_refound_the_filter() {
+    let mut node = alone();
+    fixes(&mut node, THEIRS, 1, 0, 30, Pose2::new(0.0, 0.0, 0.0));
+    for i in 0..60u64 {
+        let x = if i % 2 == 0 { 0.3 } else { -0.3 };
+        fixes(&mut node, THEIRS, 100 + i, 1_000 + 33 * i, 1, Pose2::new(x, 0.0, 0.0));
+    }
+    assert_eq!(node.localizer().fusion().accepted().refounded, 0);
+    assert_eq!(node.counters().steady_offsets, 0);
+}
+
+#[test]
+fn a_second_process_speaking_as_a_peer_has_its_probes_and_the_peers_dropped() {
+    let mut node = in_task();
+    let peer = RobotId(2);
+    for i in 0..10 {
+        node.handle(Input::Tick(ms(33 * i)));
+        node.handle(Input::Probe(probe(peer, THEIRS, i, ms(33 * i))));
+    }
+    assert_eq!(node.counters().peer_probes, 10);
+    for i in 10..40 {
+        let at = ms(33 * i);
+        node.handle(Input::Tick(at));
+        node.handle(Input::Probe(probe(peer, THEIRS + 1, i, at)));
+        node.handle(Input::Probe(probe(peer, THEIRS, i, at)));
+    }
+    let counters = node.counters();
+    assert_eq!(counters.two_sources, 1, "{counters:?}");
+    assert!(counters.contested_probes > 30, "{counters:?}");
+    // Only the forger's first few, before the real one was heard past the grace, got in.
+    assert!(counters.peer_probes < 25, "{counters:?}");
+}
+
+#[test]
+fn a_fix_stamped_ahead_of_the_clock_is_refused_and_does_not_poison_the_history() {
+    let mut node = alone();
+    fixes(&mut node, THEIRS, 1, 0, 30, Pose2::new(0.0, 0.0, 0.0));
+    let mut ahead = truth(ME, 200, ms(1_000 + 60_000), Pose2::new(0.0, 0.0, 0.0));
+    ahead.incarnation = THEIRS;
+    node.handle(Input::GroundTruth(ahead));
+    assert_eq!(node.counters().from_the_future, 1);
+    // What comes next on the robot's own time is still fused.
+    let not_fused = node.counters().wheel_readings_not_fused + node.counters().ground_truth_not_fused;
+    fixes(&mut node, THEIRS, 300, 1_000, 10, Pose2::new(0.0, 0.0, 0.0));
+    let counters = node.counters();
+    assert_eq!(counters.wheel_readings_not_fused + counters.ground_truth_not_fused, not_fused, "{counters:?}");
+}

@@ -32,6 +32,10 @@ pub struct ZenohConfig {
     /// The link lease in milliseconds: how long a silent peer (frozen, or off the network
     /// without closing its sockets) stays "alive". Zenoh's default is 10 s.
     pub lease_ms: Option<u64>,
+    /// A holder's folder from `swarm-ctl keys issue`: the session then starts from its
+    /// `zenoh.json5` and is refused unless every link is mutual TLS under an access-control
+    /// policy that denies by default, and every endpoint is `tls/`.
+    pub keys: Option<PathBuf>,
 }
 
 impl ZenohConfig {
@@ -47,7 +51,15 @@ impl ZenohConfig {
     }
 
     fn to_zenoh(&self) -> Result<zenoh::Config, BusError> {
-        let mut config = match &self.config_file {
+        let file = match (&self.config_file, &self.keys) {
+            (Some(_), Some(_)) => {
+                return Err(BusError::Config("--keys and --zenoh-config both give a Zenoh config: pass one".into()))
+            }
+            (Some(path), None) => Some(path.clone()),
+            (None, Some(keys)) => Some(keys.join("zenoh.json5")),
+            (None, None) => None,
+        };
+        let mut config = match &file {
             Some(path) => zenoh::Config::from_file(path)
                 .map_err(|err| BusError::Config(format!("cannot load Zenoh config {}: {err}", path.display())))?,
             None => {
@@ -71,8 +83,63 @@ impl ZenohConfig {
         if let Some(lease_ms) = self.lease_ms {
             insert(&mut config, "transport/link/tx/lease", &lease_ms.to_string())?;
         }
+        if let Some(keys) = &self.keys {
+            // Zenoh's peers listen on tcp/[::]:0 unless told otherwise, and their peers would
+            // find that plain listener by gossip: a secure session without TLS listeners of its
+            // own listens on nothing.
+            if self.listen.is_empty()
+                && !endpoints_in(config.get_json("listen/endpoints").ok()).iter().all(|e| e.starts_with("tls/"))
+            {
+                insert(&mut config, "listen/endpoints", "[]")?;
+            }
+            self.check_secure(&config, keys)?;
+        }
         Ok(config)
     }
+
+    /// Refuses a secure session that would not be one: a plain endpoint, TLS without client
+    /// certificates, or no policy that denies what it does not allow.
+    fn check_secure(&self, config: &zenoh::Config, keys: &std::path::Path) -> Result<(), BusError> {
+        let configured = ["listen/endpoints", "connect/endpoints"].map(|key| endpoints_in(config.get_json(key).ok()));
+        let plain: Vec<&String> = configured.iter().flatten().filter(|e| !e.starts_with("tls/")).collect();
+        if !plain.is_empty() {
+            return Err(BusError::Config(format!(
+                "with --keys every endpoint must be tls/…; these are not: {plain:?}"
+            )));
+        }
+        let file = keys.join("zenoh.json5");
+        let expect = |key: &str, want: &str| -> Result<(), BusError> {
+            match config.get_json(key) {
+                Ok(value) if value == want => Ok(()),
+                found => Err(BusError::Config(format!(
+                    "{}: {key} must be {want} for a secure session (found {}); re-issue it with swarm-ctl keys",
+                    file.display(),
+                    found.map_or("nothing".into(), |v| v)
+                ))),
+            }
+        };
+        expect("transport/link/tls/enable_mtls", "true")?;
+        expect("access_control/enabled", "true")?;
+        expect("access_control/default_permission", "\"deny\"")
+    }
+}
+
+/// Every endpoint string in a Zenoh `listen/endpoints` or `connect/endpoints` value (a list, or
+/// one list per mode).
+fn endpoints_in(json: Option<String>) -> Vec<String> {
+    fn walk(value: &serde_json::Value, out: &mut Vec<String>) {
+        match value {
+            serde_json::Value::String(text) => out.push(text.clone()),
+            serde_json::Value::Array(items) => items.iter().for_each(|v| walk(v, out)),
+            serde_json::Value::Object(map) => map.values().for_each(|v| walk(v, out)),
+            _ => {}
+        }
+    }
+    let mut out = Vec::new();
+    if let Some(value) = json.and_then(|text| serde_json::from_str(&text).ok()) {
+        walk(&value, &mut out);
+    }
+    out
 }
 
 fn quote(text: &str) -> String {
@@ -118,6 +185,11 @@ impl ZenohBus {
     /// The session's Zenoh id, for logs.
     pub fn id(&self) -> String {
         self.session.zid().to_string()
+    }
+
+    /// How many peers this session has a link to right now.
+    pub async fn peer_count(&self) -> usize {
+        self.session.info().peers_zid().await.count()
     }
 
     /// Closes the session, flushing what it can.

@@ -17,8 +17,12 @@ pub struct ZenohArgs {
     #[arg(long)]
     pub lease_ms: Option<u64>,
     /// A Zenoh JSON5 config file to start from.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "keys")]
     pub zenoh_config: Option<PathBuf>,
+    /// Run secure: this process's folder from `swarm-ctl keys issue` (its certificate and the
+    /// swarm's access-control policy). Every link is then mutual TLS and every endpoint tls/….
+    #[arg(long)]
+    pub keys: Option<PathBuf>,
     /// Turn multicast scouting on (off by default: tests stay on loopback).
     #[arg(long)]
     pub multicast_scouting: bool,
@@ -34,6 +38,7 @@ impl ZenohArgs {
             connect: self.connect.clone(),
             multicast_scouting: Some(self.multicast_scouting),
             lease_ms: self.lease_ms,
+            keys: self.keys.clone(),
         }
     }
 }

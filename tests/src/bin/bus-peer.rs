@@ -71,7 +71,7 @@ enum Command {
         zenoh: ZenohArgs,
         /// Key expression to subscribe to (repeatable).
         #[arg(long = "key", required = true)]
-        keys: Vec<String>,
+        key_exprs: Vec<String>,
         /// Stop after this many seconds.
         #[arg(long)]
         duration_s: f64,
@@ -119,7 +119,7 @@ async fn main() -> Result<()> {
         Command::Source { zenoh, count, robots, wait_for, timeout_s } => {
             source(&swarm, &zenoh.to_config(), count, robots, RobotId(wait_for), timeout_s).await
         }
-        Command::Echo { zenoh, keys, duration_s } => echo(&zenoh.to_config(), &keys, duration_s).await,
+        Command::Echo { zenoh, key_exprs, duration_s } => echo(&zenoh.to_config(), &key_exprs, duration_s).await,
         Command::Alive { zenoh, id } => alive(&swarm, &zenoh.to_config(), RobotId(id)).await,
         Command::LivelinessDetect { signal, lease_ms, timeout_s, repeat } => {
             detect_repeatedly(&swarm, signal, lease_ms, timeout_s, repeat).await

@@ -1,7 +1,9 @@
 //! Probe round trip over Zenoh on loopback: this process (ping) starts a pong process itself,
 //! sends probes as robot 1, and the pong decodes each and answers as robot 2 with the same
 //! message id; ping decodes the answer. Prints one JSON line:
-//! `{"count":…,"p50_us":…,"p99_us":…,"max_us":…}` (plus the mean and the minimum).
+//! `{"count":…,"p50_us":…,"p99_us":…,"max_us":…}` (plus the mean, the minimum, and `setup_ms`:
+//! from opening ping's session to seeing pong's liveliness token). With `--secure` both run as
+//! a secure swarm would: certificates made for the run, mutual TLS, the access-control policy.
 //!
 //! `cargo run --release -p swarm-tests --bin probe-latency -- --count 10000`
 
@@ -11,6 +13,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::credentials::{Holder, KeyStore};
 use swarm_protocols::{
     decode_on_key, Bus, Covariance3, Pose2, PoseSource, Probe, Received, RobotId, Stamp, Subscriber, SwarmMessage,
     SwarmName, Topic,
@@ -41,9 +44,41 @@ struct Cli {
     /// Zenoh's own round trip, the floor under ours.
     #[arg(long)]
     raw: bool,
+    /// Mutual TLS and the access-control policy, with a key store made for the run (ping holds
+    /// robot 1's certificate, pong robot 2's), instead of plain TCP.
+    #[arg(long)]
+    secure: bool,
     /// Run as the pong side, listening on this endpoint (ping starts it so).
     #[arg(long, hide = true)]
     pong_listen: Option<String>,
+    /// The pong side's keys (ping passes them).
+    #[arg(long, hide = true)]
+    pong_keys: Option<std::path::PathBuf>,
+}
+
+/// A key store for the run in the temporary folder, with robots 1 and 2; removed on drop.
+struct RunKeys(std::path::PathBuf);
+
+impl RunKeys {
+    fn make(swarm: &SwarmName) -> Result<Self> {
+        let dir = std::env::temp_dir().join(format!("probe-latency-keys-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut store = KeyStore::init(&dir, swarm.clone())?;
+        for id in [PING, PONG] {
+            store.issue(Holder::Robot(id), 1)?;
+        }
+        Ok(RunKeys(dir))
+    }
+
+    fn of(&self, id: RobotId) -> std::path::PathBuf {
+        self.0.join(Holder::Robot(id).label())
+    }
+}
+
+impl Drop for RunKeys {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 /// A raw request or reply: the message id in 8 little-endian bytes, padded to a probe's size.
@@ -75,13 +110,19 @@ async fn main() -> Result<()> {
     let swarm = SwarmName::new(&cli.swarm)?;
     let covariance = Covariance3::from_diagonal([1e-4, 1e-4, 1e-3])?;
     match &cli.pong_listen {
-        Some(endpoint) => pong(&swarm, endpoint, covariance, cli.raw).await,
+        Some(endpoint) => pong(&swarm, endpoint, cli.pong_keys.clone(), covariance, cli.raw).await,
         None => ping(&cli, &swarm, covariance).await,
     }
 }
 
-async fn pong(swarm: &SwarmName, endpoint: &str, covariance: Covariance3, raw: bool) -> Result<()> {
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[endpoint.to_owned()], &[])).await?;
+async fn pong(
+    swarm: &SwarmName,
+    endpoint: &str,
+    keys: Option<std::path::PathBuf>,
+    covariance: Covariance3,
+    raw: bool,
+) -> Result<()> {
+    let bus = ZenohBus::open(&ZenohConfig { keys, ..ZenohConfig::loopback(&[endpoint.to_owned()], &[]) }).await?;
     let mut requests = bus.subscribe(&Topic::Probe(PING).key(swarm)).await?;
     let _token = bus.declare_liveliness(&Topic::Alive(PONG).key(swarm)).await?;
     println!("{}", json!({"event": "ready"}));
@@ -105,21 +146,31 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
     if cli.count == 0 {
         bail!("--count must be at least 1");
     }
-    let endpoint = free_loopback_endpoint()?;
+    let keys = if cli.secure { Some(RunKeys::make(swarm)?) } else { None };
+    let mut endpoint = free_loopback_endpoint()?;
+    if keys.is_some() {
+        endpoint = endpoint.replacen("tcp/", "tls/", 1);
+    }
     let exe = std::env::current_exe().context("cannot find this executable to start the pong")?;
     let mut command = std::process::Command::new(exe);
     command.args(["--swarm", swarm.as_str(), "--pong-listen", &endpoint]);
     if cli.raw {
         command.arg("--raw");
     }
+    if let Some(keys) = &keys {
+        command.arg("--pong-keys").arg(keys.of(PONG));
+    }
     let _pong = TestChild::spawn("pong", command)?;
     _pong.wait_line(Duration::from_secs(20), |l| l.contains("\"ready\"")).map_err(|e| anyhow!(e))?;
 
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &[endpoint])).await?;
+    let opening = Instant::now();
+    let config = ZenohConfig { keys: keys.as_ref().map(|k| k.of(PING)), ..ZenohConfig::loopback(&[], &[endpoint]) };
+    let bus = ZenohBus::open(&config).await?;
     let mut replies = bus.subscribe(&Topic::Probe(PONG).key(swarm)).await?;
     let alive_key = Topic::Alive(PONG).key(swarm);
     let mut watch = bus.watch_liveliness(&alive_key).await?;
     liveliness::wait_for(&mut watch, &alive_key, true, Duration::from_secs(20)).await?;
+    let setup_ms = opening.elapsed().as_secs_f64() * 1e3;
     let request_key = Topic::Probe(PING).key(swarm);
     let probe_len = SwarmMessage::from(probe(PING, u64::MAX, covariance)).encode()?.len();
     let reply_timeout = Duration::from_millis(cli.reply_timeout_ms);
@@ -182,6 +233,8 @@ async fn ping(cli: &Cli, swarm: &SwarmName, covariance: Covariance3) -> Result<(
             "min_us": quantile(0.0).round(),
             "mean_us": mean.round(),
             "lost": lost,
+            "setup_ms": (setup_ms * 10.0).round() / 10.0,
+            "transport": if cli.secure { "mutual TLS, access control" } else { "TCP" },
             "payload": if cli.raw { "raw bytes" } else { "probe, encoded and decoded on both sides" },
             "payload_bytes": probe_len,
         })

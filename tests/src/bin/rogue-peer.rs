@@ -2,7 +2,8 @@
 //! liveliness tokens, then publishes malformed payloads (garbage, not an object, a future
 //! version, NaN, a negative variance, a kind the key does not carry), oversized ones, and
 //! messages that lie about their sender (a payload id that is not the key's, a robot's own id
-//! under an old incarnation, a robot outside the swarm), a few milliseconds apart. It prints
+//! under an old incarnation, a robot outside the swarm, a release on the engage key), a few
+//! milliseconds apart. It prints
 //! what each receiver should have counted: `{"event":"done","expect":{"robot 1":{"malformed":…,
 //! "spoofed":…,…},…,"serve":{"commands_malformed":…}}}`.
 
@@ -15,8 +16,9 @@ use serde_json::json;
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::bus::zenoh_args::ZenohArgs;
 use swarm_protocols::{
-    Bus, Covariance3, GroundTruth, Liveliness, LivelinessWatcher, Pattern, Point2, Pose2, PoseSource, Probe, RobotId,
-    Stamp, SwarmMessage, SwarmName, Task, Topic, SIM_PAYLOAD_LIMIT_BYTES, SWARM_PAYLOAD_LIMIT_BYTES,
+    Bus, Covariance3, Estop, EstopAction, GroundTruth, Liveliness, LivelinessWatcher, Pattern, Point2, Pose2,
+    PoseSource, Probe, RobotId, Stamp, SwarmMessage, SwarmName, Task, Topic, SIM_PAYLOAD_LIMIT_BYTES,
+    SWARM_PAYLOAD_LIMIT_BYTES,
 };
 
 #[derive(Parser)]
@@ -107,7 +109,7 @@ async fn main() -> Result<()> {
     let swarm_garbage: Vec<Vec<u8>> = vec![
         b"\x00\xff not json at all".to_vec(),
         b"[1, 2, 3]".to_vec(),
-        with_number(&valid_probe, "\"v\":2", "\"v\":3")?,
+        with_number(&valid_probe, "\"v\":3", "\"v\":4")?,
         with_number(&valid_probe, "0.9", "NaN")?,
         with_number(&valid_probe, "0.0001", "-0.0001")?,
         vec![b' '; SWARM_PAYLOAD_LIMIT_BYTES + 1],
@@ -129,13 +131,13 @@ async fn main() -> Result<()> {
             ledger.count(&format!("robot {id}"), "malformed");
         }
         // The simulator hears the wheel-command keys.
-        for payload in [b"{\"v\":2,\"kind\":\"wheel_commands\"}".to_vec(), vec![b'x'; SIM_PAYLOAD_LIMIT_BYTES + 1]] {
+        for payload in [b"{\"v\":3,\"kind\":\"wheel_commands\"}".to_vec(), vec![b'x'; SIM_PAYLOAD_LIMIT_BYTES + 1]] {
             sent.push((Topic::SimCommand(RobotId(id)).key(&swarm), payload));
             ledger.count("serve", "commands_malformed");
         }
     }
     for payload in &swarm_garbage {
-        sent.push((Topic::Estop.key(&swarm), payload.clone()));
+        sent.push((Topic::Estop(EstopAction::Engage).key(&swarm), payload.clone()));
         ledger.everyone("malformed");
     }
     // Lies about the sender.
@@ -177,6 +179,11 @@ async fn main() -> Result<()> {
     let task = Task { robot_id: outsider, incarnation: 1, message_id: 0, term: 1_000, stamp: Stamp(0), object };
     sent.push((Topic::Task(outsider).key(&swarm), SwarmMessage::Task(task).encode()?));
     ledger.everyone("unknown_robot");
+
+    // A release on the engage key (the key is what an access-control policy judges).
+    let release = Estop { robot_id: RobotId(0), incarnation: 1, message_id: 0, stamp: Stamp(0), engaged: false };
+    sent.push((Topic::Estop(EstopAction::Engage).key(&swarm), SwarmMessage::Estop(release).encode()?));
+    ledger.everyone("spoofed");
 
     for (key, payload) in &sent {
         bus.publish(key, payload.clone()).await.with_context(|| format!("publishing on {key}"))?;

@@ -1,12 +1,14 @@
 //! `swarm-agent estop`: the emergency stop from the command line. Publishes `estop` on
-//! `swarm/{swarm}/estop` a few times (a lost message must not leave a robot driving) and exits.
+//! `swarm/{swarm}/estop/engage` (or `…/release`) a few times (a lost message must not leave a robot driving) and exits.
 
 use std::time::Duration;
 
 use anyhow::{Context, Result};
 use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::bus::zenoh_args::ZenohArgs;
-use swarm_protocols::{incarnation_at, Bus, Estop, MessageCounter, RobotId, Stamp, SwarmMessage, SwarmName, Topic};
+use swarm_protocols::{
+    incarnation_at, Bus, Estop, EstopAction, MessageCounter, RobotId, Stamp, SwarmMessage, SwarmName, Topic,
+};
 
 /// Options of `estop`.
 #[derive(Debug, clap::Args)]
@@ -37,7 +39,7 @@ pub fn run(args: &EstopArgs) -> Result<()> {
         let bus = ZenohBus::open(&args.zenoh.to_config()).await.context("opening the Zenoh session")?;
         tokio::time::sleep(Duration::from_millis(args.settle_ms)).await;
         let mut counter = MessageCounter::new(incarnation_at(Stamp::now_wall_clock()));
-        let key = Topic::Estop.key(&swarm);
+        let key = Topic::Estop(EstopAction::of(!args.release)).key(&swarm);
         for _ in 0..args.repeat.max(1) {
             let message = Estop {
                 robot_id: RobotId(args.sender),

@@ -86,7 +86,7 @@ pub async fn run(args: Args, setup: Setup) -> Result<()> {
         },
     };
     let mut truth = bus.subscribe(&Topic::GroundTruth(id).key(&swarm)).await?;
-    let mut estop = bus.subscribe(&Topic::Estop.key(&swarm)).await?;
+    let mut estop = bus.subscribe(&Pattern::AllEstops.key_expr(&swarm)).await?;
     let token = bus.declare_liveliness(&Topic::Alive(id).key(&swarm)).await?;
     let with_task = task.is_some();
     let mut peer_probes =

@@ -23,7 +23,7 @@ use tokio::signal::unix::{signal, SignalKind};
 
 use crate::demo_config::{self, task_config as task_config_for};
 use crate::foxglove_out::FoxgloveOut;
-use crate::launch::{free_endpoint, repo_file, sibling, Processes};
+use crate::launch::{free_endpoint, make_keys, repo_file, sibling, Processes};
 use crate::load_world;
 
 /// Options of `demo`.
@@ -53,6 +53,10 @@ pub struct DemoArgs {
     /// Swarm name in every key (runs with different names do not hear each other).
     #[arg(long, default_value = "demo")]
     swarm: String,
+    /// Run secure: certificates made for the run (OUT/keys, by swarm-ctl keys), every link
+    /// mutual TLS, every process enforcing the swarm's access-control policy.
+    #[arg(long)]
+    secure: bool,
 }
 
 /// One robot's record.
@@ -90,8 +94,29 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
     let swarm = SwarmName::new(swarm_name).with_context(|| format!("--swarm {swarm_name:?}"))?;
     let ids: Vec<u32> = world.robots.iter().take(args.robots).map(|r| r.id.0).collect();
     let target = world.cylinders.iter().find(|c| c.target).map(|c| c.circle);
-    let (sim_ep, cam_ep) = (free_endpoint()?, free_endpoint()?);
-    let agent_eps: Vec<String> = ids.iter().map(|_| free_endpoint()).collect::<Result<_>>()?;
+    // Secure: a certificate per process, TLS endpoints, `--keys` on every command line.
+    let keys = if args.secure {
+        let mut holders: Vec<Vec<String>> = ids.iter().map(|id| vec!["robot".to_owned(), id.to_string()]).collect();
+        holders.extend([
+            vec!["camera".to_owned()],
+            vec!["sim".to_owned()],
+            vec!["operator".to_owned(), "demo".to_owned()],
+        ]);
+        Some(make_keys(&out.join("keys"), swarm_name, &holders)?)
+    } else {
+        None
+    };
+    let endpoint = || -> Result<String> {
+        let plain = free_endpoint()?;
+        Ok(if keys.is_some() { plain.replacen("tcp/", "tls/", 1) } else { plain })
+    };
+    let with_keys = |command: &mut Command, holder: &str| {
+        if let Some(dir) = &keys {
+            command.arg("--keys").arg(dir.join(holder));
+        }
+    };
+    let (sim_ep, cam_ep) = (endpoint()?, endpoint()?);
+    let agent_eps: Vec<String> = ids.iter().map(|_| endpoint()).collect::<Result<_>>()?;
     // The agents' task config and the camera's config for this world.
     let task_config = out.join("agent-task.toml");
     std::fs::write(&task_config, task_config_for(&world, &ids))?;
@@ -112,6 +137,7 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
         "--connect",
         &sim_ep,
     ]);
+    with_keys(&mut cam, "camera-0");
     processes.spawn("overhead-cam", cam, &out.join("overhead-cam.log"))?;
     for (i, id) in ids.iter().enumerate() {
         let mut agent = Command::new(sibling("swarm-agent")?);
@@ -138,12 +164,17 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
         for other in &agent_eps[..i] {
             agent.args(["--connect", other]);
         }
+        with_keys(&mut agent, &format!("robot-{id}"));
         processes.spawn(&format!("swarm-agent {id}"), agent, &out.join(format!("agent-{id}.log")))?;
     }
     // Our own session: truth, probes, task messages.
     let mut connect = vec![sim_ep.clone(), cam_ep.clone()];
     connect.extend(agent_eps.iter().cloned());
-    let bus = ZenohBus::open(&ZenohConfig::loopback(&[], &connect)).await.context("the demo's Zenoh session")?;
+    let own = ZenohConfig {
+        keys: keys.as_ref().map(|dir| dir.join("operator-demo")),
+        ..ZenohConfig::loopback(&[], &connect)
+    };
+    let bus = ZenohBus::open(&own).await.context("the demo's Zenoh session")?;
     let mut truth = bus.subscribe(&Topic::SimTruth.key(&swarm)).await?;
     let mut probes = bus.subscribe(&Pattern::AllProbes.key_expr(&swarm)).await?;
     let mut tasks = bus.subscribe(&Pattern::AllTasks.key_expr(&swarm)).await?;
@@ -177,11 +208,14 @@ async fn demo(args: DemoArgs, world: swarm_sim::world::World, out: PathBuf) -> R
         "--listen",
         &sim_ep,
     ]);
+    with_keys(&mut serve, "sim");
     if let Some(w) = &args.world {
         serve.arg("--world").arg(w);
     }
     processes.spawn("swarm-sim serve", serve, &out.join("serve.log"))?;
-    println!("demo: {} robots, logs in {}", ids.len(), out.display());
+    let mode =
+        if keys.is_some() { "secure: mutual TLS and the access-control policy, keys in OUT/keys" } else { "open" };
+    println!("demo: {} robots ({mode}), logs in {}", ids.len(), out.display());
 
     let mut records: BTreeMap<u32, RobotRecord> = ids.iter().map(|&id| (id, RobotRecord::default())).collect();
     let mut timeline: Vec<(f64, String)> = Vec::new();

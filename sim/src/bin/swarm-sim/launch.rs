@@ -73,6 +73,33 @@ pub fn free_endpoint() -> Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
 }
 
+/// Makes a fresh key store for `swarm` in `dir` with `swarm-ctl keys` and issues a certificate
+/// to each of `holders` (`robot 3`, `camera`, `sim`, `operator demo`). Returns `dir`.
+pub fn make_keys(dir: &Path, swarm: &str, holders: &[Vec<String>]) -> Result<PathBuf> {
+    match std::fs::remove_dir_all(dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(e).with_context(|| format!("cannot clear {}", dir.display()));
+        }
+        _ => {}
+    }
+    let ctl = sibling("swarm-ctl")?;
+    let run = |args: Vec<String>| -> Result<()> {
+        let output = Command::new(&ctl).args(&args).output().context("running swarm-ctl")?;
+        if !output.status.success() {
+            bail!("swarm-ctl {}: {}", args.join(" "), String::from_utf8_lossy(&output.stderr).trim());
+        }
+        Ok(())
+    };
+    let dir_text = dir.display().to_string();
+    run(["keys", "init", "--dir", &dir_text, "--swarm", swarm].map(str::to_owned).to_vec())?;
+    for holder in holders {
+        let mut args: Vec<String> = ["keys", "issue", "--dir", &dir_text].map(str::to_owned).to_vec();
+        args.extend(holder.iter().cloned());
+        run(args)?;
+    }
+    Ok(dir.to_owned())
+}
+
 /// A binary of the workspace next to swarm-sim.
 pub fn sibling(name: &str) -> Result<PathBuf> {
     let me = std::env::current_exe().context("locating swarm-sim")?;

@@ -1,0 +1,285 @@
+//! A secure swarm of real processes on loopback: certificates made by `swarm-ctl keys`, every
+//! link mutual TLS, every process enforcing the access-control policy. A process without a
+//! certificate, or with one of another CA, joins nothing: it sees no robot and nothing it sends
+//! arrives anywhere. Robot 2's own certificate cannot speak for robot 1, put ground truth, drive
+//! the swarm or release an emergency stop; it can engage one (the control: its messages do flow
+//! where the policy allows). A revoked robot is shut out once the peers run the new policy.
+//! `swarm-sim demo --secure` completes its task.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde_json::Value;
+use swarm_protocols::bus::zenoh::{ZenohBus, ZenohSubscriber};
+use swarm_protocols::{
+    decode_on_key, incarnation_at, Bus, Estop, EstopAction, MessageCounter, Pattern, Received, RobotId, Stamp,
+    Subscriber, SwarmMessage, SwarmName, Topic,
+};
+use swarm_tests::swarm::Swarm;
+
+const FORGER: &str = env!("CARGO_BIN_EXE_forger");
+/// The incarnation every forged message carries.
+const FORGED: u64 = 4_242_424_242;
+
+/// The test's own session, drained all the time (a full queue would stall every Zenoh session
+/// of this process): it keeps what arrived of the forger's messages, by kind and key.
+struct Witness {
+    seen: Arc<Mutex<BTreeMap<String, u32>>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Witness {
+    fn start(mut subscriber: ZenohSubscriber, swarm: SwarmName) -> Self {
+        let seen = Arc::new(Mutex::new(BTreeMap::new()));
+        let keep = seen.clone();
+        let task = tokio::spawn(async move {
+            while let Some(sample) = subscriber.recv().await {
+                if let Ok((_, Received::Swarm(message))) = decode_on_key(&swarm, &sample.key, &sample.payload) {
+                    if message.sequence().0 == FORGED {
+                        let mut seen = keep.lock().expect("not poisoned");
+                        *seen.entry(format!("{} on {}", message.kind(), sample.key)).or_default() += 1;
+                    }
+                }
+            }
+        });
+        Witness { seen, task }
+    }
+
+    /// What arrived of the forgeries since the last call, after `settle_s` more seconds.
+    async fn forgeries(&self, settle_s: f64) -> BTreeMap<String, u32> {
+        tokio::time::sleep(Duration::from_secs_f64(settle_s)).await;
+        std::mem::take(&mut *self.seen.lock().expect("not poisoned"))
+    }
+}
+
+impl Drop for Witness {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// Runs the forger as robot `victim`'s impersonator with `flags`, connected to `endpoints` and
+/// waiting for the tokens of `robots`, off the async runtime; returns its last line.
+async fn forge(swarm: &Swarm, robots: &str, victim: u32, endpoints: &[String], flags: &[&str]) -> Value {
+    let mut command = Command::new(FORGER);
+    command.args(["--swarm", swarm.name(), "--robots", robots, "--victim", &victim.to_string(), "--wait-s", "6"]);
+    command.args(["--peers", &endpoints.len().to_string()]);
+    command.args(["--incarnation", &FORGED.to_string()]).args(flags);
+    for endpoint in endpoints {
+        command.args(["--connect", endpoint]);
+    }
+    let output = tokio::task::spawn_blocking(move || command.output()).await.expect("joined").expect("the forger runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "forger {flags:?}: {stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let last = stdout.lines().last().expect("a line");
+    eprintln!("forger {flags:?}: {last}");
+    serde_json::from_str(last).expect("JSON")
+}
+
+/// A Zenoh config that speaks TLS and trusts the swarm's CA, but has no certificate of its own.
+fn no_certificate_config(dir: &Path, ca: &Path) -> PathBuf {
+    let path = dir.join("no-certificate.json5");
+    let config = serde_json::json!({"mode": "peer", "transport": {"link": {"tls": {
+        "root_ca_certificate": ca, "enable_mtls": false, "verify_name_on_connect": false}}}});
+    std::fs::write(&path, config.to_string()).expect("written");
+    path
+}
+
+async fn release(bus: &ZenohBus, swarm: &SwarmName) {
+    let mut counter = MessageCounter::new(incarnation_at(Stamp::now_wall_clock()));
+    let estop = Estop {
+        robot_id: RobotId(0),
+        incarnation: counter.incarnation(),
+        message_id: counter.next_id(),
+        stamp: Stamp::now_wall_clock(),
+        engaged: false,
+    };
+    let key = Topic::Estop(EstopAction::Release).key(swarm);
+    bus.publish(&key, SwarmMessage::from(estop).encode().expect("encodes")).await.expect("sent");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
+    let name = format!("secure{}", std::process::id());
+    let mut swarm = Swarm::beside_secure(FORGER, &name).expect("the binaries are built and the keys made");
+    let key_swarm = SwarmName::new(&name).expect("valid");
+    let bus = swarm.session().await.expect("the operator's session");
+    let witness = Witness::start(
+        bus.subscribe(&Pattern::AllSwarm.key_expr(&key_swarm)).await.expect("subscribed"),
+        key_swarm.clone(),
+    );
+    for id in swarm.robots() {
+        swarm.start_agent(id, false).expect("agent starts");
+    }
+    swarm.start_serve(120.0, &[]).expect("serve starts");
+    let endpoints = swarm.endpoints();
+
+    // (a) No certificate, and a certificate of another CA for "robot 1": neither joins.
+    let scratch = std::env::temp_dir().join(format!("swarm-secure-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).expect("scratch");
+    let ca = swarm.holder_keys("operator-test").expect("secure").parent().expect("store").join("ca.pem");
+    let no_certificate = no_certificate_config(&scratch, &ca);
+    let other = scratch.join("other-ca");
+    let _ = std::fs::remove_dir_all(&other);
+    let other_text = other.display().to_string();
+    swarm.swarm_ctl(&["keys", "init", "--dir", &other_text, "--swarm", &name]).expect("another CA");
+    swarm.swarm_ctl(&["keys", "issue", "robot", "1", "--dir", &other_text]).expect("its robot 1");
+    let outsiders = [
+        ("no certificate", vec!["--zenoh-config".to_owned(), no_certificate.display().to_string()]),
+        ("another CA", vec!["--keys".to_owned(), other.join("robot-1").display().to_string()]),
+    ];
+    for (who, flags) in &outsiders {
+        let flags: Vec<&str> = flags.iter().map(String::as_str).chain(["--engage"]).collect();
+        let done = forge(&swarm, "1,2,3", 1, &endpoints, &flags).await;
+        assert_eq!(done["saw"], serde_json::json!([]), "{who}: it saw robots: {done}");
+        assert_eq!(done["peers"], 0, "{who}: it has links: {done}");
+        assert_eq!(done["published"]["estop_engage"], 3, "{who}: {done}");
+    }
+    let from_outsiders = witness.forgeries(1.0).await;
+    assert!(from_outsiders.is_empty(), "outsiders' messages arrived: {from_outsiders:?}");
+
+    // (b) Robot 2's real certificate, lying: nothing but the engage arrives.
+    let robot2 = swarm.holder_keys("robot-2").expect("secure").display().to_string();
+    let done = forge(&swarm, "1,2,3", 1, &endpoints, &["--keys", &robot2, "--engage"]).await;
+    assert_eq!(done["saw"], serde_json::json!(["1", "2", "3"]), "robot 2's certificate joins: {done}");
+    assert_eq!(done["peers"], endpoints.len(), "robot 2's certificate links to every member: {done}");
+    let seen = witness.forgeries(1.5).await;
+    let engage_key = Topic::Estop(EstopAction::Engage).key(&key_swarm);
+    assert_eq!(seen, BTreeMap::from([(format!("estop on {engage_key}"), 3)]), "what arrived of robot 2's forgeries");
+    // The operator releases the stop; the swarm hears it.
+    release(&bus, &key_swarm).await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+
+    for id in swarm.robots() {
+        let summary = swarm.stop(&format!("agent {id}")).expect("the agent stops cleanly");
+        let counters = &summary["counters"];
+        eprintln!("robot {id}: {counters}");
+        // Every peer refused the forgeries (none was even decoded: zero spoofs, zero fixes).
+        assert_eq!(counters["spoofed"], 0, "robot {id}: {summary}");
+        assert_eq!(counters["ground_truth"], 0, "robot {id}: {summary}");
+        assert_eq!(counters["malformed"], 0, "robot {id}: {summary}");
+        // The control: robot 2's three engages and the operator's one release arrived, and
+        // neither the outsiders' engages nor robot 2's forged releases did.
+        assert_eq!(counters["estops"], 3, "robot {id}: {summary}");
+        assert_eq!(counters["estop_releases"], 1, "robot {id}: {summary}");
+        assert_eq!(summary["estopped"], false, "robot {id}: {summary}");
+        let term = summary["task"]["term"].as_u64().unwrap_or(0);
+        assert!(term < 1_000, "robot {id} took the forged term: {summary}");
+    }
+    swarm.stop("serve").expect("serve stops cleanly");
+    let _ = std::fs::remove_dir_all(&scratch);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_robot_is_shut_out_once_the_peers_run_the_new_policy() {
+    let name = format!("revoke{}", std::process::id());
+    let mut swarm = Swarm::beside_secure(FORGER, &name).expect("the binaries are built and the keys made");
+    let key_swarm = SwarmName::new(&name).expect("valid");
+    // Robot 3's machine keeps its configuration: the attacker has it.
+    let scratch = std::env::temp_dir().join(format!("swarm-revoke-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    std::fs::create_dir_all(&scratch).expect("scratch");
+    let stolen = scratch.join("robot-3");
+    std::fs::create_dir_all(&stolen).expect("dir");
+    let issued = swarm.holder_keys("robot-3").expect("secure");
+    std::fs::copy(issued.join("zenoh.json5"), stolen.join("zenoh.json5")).expect("copied");
+    let stolen_flags = ["--keys", &stolen.display().to_string(), "--engage"].map(str::to_owned);
+    let stolen_flags: Vec<&str> = stolen_flags.iter().map(String::as_str).collect();
+
+    let mut estops = Vec::new();
+    for phase in ["before", "after"] {
+        let bus = swarm.session().await.expect("the operator's session");
+        let witness = Witness::start(
+            bus.subscribe(&Pattern::AllEstops.key_expr(&key_swarm)).await.expect("subscribed"),
+            key_swarm.clone(),
+        );
+        for id in [1, 2] {
+            swarm.start_agent(id, false).expect("agent starts");
+        }
+        let endpoints = swarm.endpoints();
+        let done = forge(&swarm, "1,2", 3, &endpoints, &stolen_flags).await;
+        let seen = witness.forgeries(1.0).await;
+        eprintln!("{phase} revocation: robot 3 saw {} and delivered {seen:?}", done["saw"]);
+        if phase == "before" {
+            assert_eq!(done["saw"], serde_json::json!(["1", "2"]), "{done}");
+            assert_eq!(done["peers"], endpoints.len(), "{done}");
+            assert_eq!(seen.values().sum::<u32>(), 3, "{seen:?}");
+            release(&bus, &key_swarm).await;
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        } else {
+            assert_eq!(done["saw"], serde_json::json!([]), "the revoked robot still sees the swarm: {done}");
+            assert_eq!(done["peers"], endpoints.len(), "its TLS links stand (no revocation list in Zenoh): {done}");
+            assert!(seen.is_empty(), "the revoked robot's messages arrived: {seen:?}");
+        }
+        for id in [1, 2] {
+            let summary = swarm.stop(&format!("agent {id}")).expect("the agent stops cleanly");
+            estops.push(summary["counters"]["estops"].as_u64());
+        }
+        drop(witness);
+        // A loaded machine may take longer than Zenoh's close timeout; the next session listens
+        // elsewhere anyway.
+        if let Err(e) = bus.close().await {
+            eprintln!("closing the {phase} session: {e}");
+        }
+        swarm.renew_own_endpoint().expect("an endpoint");
+        if phase == "before" {
+            let revoked = swarm.keys_ctl(&["revoke", "robot", "3"]).expect("revoked");
+            eprintln!("{revoked}");
+            assert_eq!(revoked["common_names"].as_array().map(Vec::len), Some(1), "{revoked}");
+        }
+    }
+    // Both agents heard robot 3's three engages before, none after.
+    assert_eq!(estops, [Some(3), Some(3), Some(0), Some(0)]);
+    let _ = std::fs::remove_dir_all(&scratch);
+}
+
+#[test]
+fn the_secure_demo_completes_its_task() {
+    let swarm_sim = PathBuf::from(FORGER).with_file_name("swarm-sim");
+    let out = std::env::temp_dir().join(format!("swarm-secure-demo-{}", std::process::id()));
+    let swarm = format!("securedemo{}", std::process::id());
+    let output = Command::new(&swarm_sim)
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .args(["demo", "--secure", "--swarm", &swarm, "--timeout-s", "80", "--out"])
+        .arg(&out)
+        .output()
+        .expect("swarm-sim demo runs");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "demo failed: {stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("secure"), "{stdout}");
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("JSON");
+    assert_eq!(summary["consensus"]["completed"], true, "{summary}");
+    for robot in summary["robots"].as_array().expect("robots") {
+        eprintln!("robot {}: ATE {} m", robot["id"], robot["ate_rmse_m"]);
+        assert!(robot["ate_rmse_m"].as_f64().expect("an ATE") <= 0.03, "{robot}");
+    }
+    // Every link was TLS (no process listened on TCP), and no log holds a secret: the keys'
+    // PEM armour, or the base64 of any holder's key as the Zenoh files embed it.
+    let secrets: Vec<String> = std::fs::read_dir(out.join("keys"))
+        .expect("keys")
+        .filter_map(|entry| std::fs::read_to_string(entry.ok()?.path().join("key.pem")).ok())
+        .map(|pem| {
+            use base64::Engine as _;
+            base64::engine::general_purpose::STANDARD.encode(pem.as_bytes())[..40].to_owned()
+        })
+        .collect();
+    assert_eq!(secrets.len(), 6, "three robots, the camera, the simulator, the operator");
+    for log in ["serve.log", "overhead-cam.log", "agent-1.log", "agent-2.log", "agent-3.log"] {
+        let text = std::fs::read_to_string(out.join(log)).expect("a log");
+        assert!(!text.contains("tcp/127.0.0.1"), "{log} mentions a TCP endpoint");
+        assert!(!text.contains("PRIVATE KEY"), "{log} holds a private key");
+        for secret in &secrets {
+            assert!(!text.contains(secret.as_str()), "{log} holds a key's base64");
+        }
+    }
+    assert!(!stdout.contains("PRIVATE KEY"), "{stdout}");
+    // The run's keys are private.
+    use std::os::unix::fs::PermissionsExt as _;
+    let mode = std::fs::metadata(out.join("keys/robot-1/key.pem")).expect("key").permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+    let _ = std::fs::remove_dir_all(&out);
+}
