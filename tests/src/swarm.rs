@@ -129,6 +129,19 @@ impl Swarm {
         self.keys.as_ref().map(|dir| dir.join(holder))
     }
 
+    /// An outsider's Zenoh config (removed with the swarm): it speaks TLS and trusts this
+    /// secure swarm's CA, but has no certificate of its own.
+    pub fn no_certificate_config(&self) -> Result<PathBuf, String> {
+        let ca = self.keys.as_ref().ok_or("not a secure swarm")?.join("ca.pem");
+        let dir = self.state_root.join("outsider");
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let path = dir.join("no-certificate.json5");
+        let config = serde_json::json!({"mode": "peer", "transport": {"link": {"tls": {
+            "root_ca_certificate": ca, "enable_mtls": false, "verify_name_on_connect": false}}}});
+        std::fs::write(&path, config.to_string()).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(path)
+    }
+
     /// A fresh loopback endpoint: `tls/…` in a secure swarm, `tcp/…` otherwise.
     pub fn endpoint(&self) -> Result<String, String> {
         let plain = free_loopback_endpoint().map_err(|e| e.to_string())?;

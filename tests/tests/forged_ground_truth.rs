@@ -59,14 +59,7 @@ async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
     forger.args(["--incarnation", &FORGED.to_string(), "--ground-truth-for-s", "120", "--shift-m", "0.1"]);
     forger.arg("--pose=-0.75,-0.45,0");
     if secure {
-        let dir = std::env::temp_dir().join(format!("{name}-forger"));
-        std::fs::create_dir_all(&dir).expect("dir");
-        let ca = swarm.holder_keys("operator-test").expect("secure").parent().expect("store").join("ca.pem");
-        let config = dir.join("no-certificate.json5");
-        let text = serde_json::json!({"mode": "peer", "transport": {"link": {"tls": {
-            "root_ca_certificate": ca, "enable_mtls": false, "verify_name_on_connect": false}}}});
-        std::fs::write(&config, text.to_string()).expect("written");
-        forger.arg("--zenoh-config").arg(&config);
+        forger.arg("--zenoh-config").arg(swarm.no_certificate_config().expect("written"));
         for endpoint in swarm.endpoints() {
             forger.args(["--connect", &endpoint]);
         }

@@ -7,7 +7,7 @@
 //! `swarm-sim demo --secure` completes its task.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -79,15 +79,6 @@ async fn forge(swarm: &Swarm, robots: &str, victim: u32, endpoints: &[String], f
     serde_json::from_str(last).expect("JSON")
 }
 
-/// A Zenoh config that speaks TLS and trusts the swarm's CA, but has no certificate of its own.
-fn no_certificate_config(dir: &Path, ca: &Path) -> PathBuf {
-    let path = dir.join("no-certificate.json5");
-    let config = serde_json::json!({"mode": "peer", "transport": {"link": {"tls": {
-        "root_ca_certificate": ca, "enable_mtls": false, "verify_name_on_connect": false}}}});
-    std::fs::write(&path, config.to_string()).expect("written");
-    path
-}
-
 async fn release(bus: &ZenohBus, swarm: &SwarmName) {
     let mut counter = MessageCounter::new(incarnation_at(Stamp::now_wall_clock()));
     let estop = Estop {
@@ -120,8 +111,7 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
     // (a) No certificate, and a certificate of another CA for "robot 1": neither joins.
     let scratch = std::env::temp_dir().join(format!("swarm-secure-{}", std::process::id()));
     std::fs::create_dir_all(&scratch).expect("scratch");
-    let ca = swarm.holder_keys("operator-test").expect("secure").parent().expect("store").join("ca.pem");
-    let no_certificate = no_certificate_config(&scratch, &ca);
+    let no_certificate = swarm.no_certificate_config().expect("written");
     let other = scratch.join("other-ca");
     let _ = std::fs::remove_dir_all(&other);
     let other_text = other.display().to_string();
