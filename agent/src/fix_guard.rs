@@ -71,13 +71,17 @@ impl FixGuard {
         FixGuard { config, source: None, offsets: Vec::new(), accepted_other: None }
     }
 
-    /// The filter accepted a fix from `source`.
+    /// The filter accepted a fix from `source`. Returns a conflict the first time another
+    /// camera agrees with the filter during a run (the alarm, once per run).
     pub fn accepted(&mut self, source: FixSource) -> Option<Decision> {
         match self.source {
-            Some(run) if run != source && !self.offsets.is_empty() => {
+            // Another camera agrees with the filter while this run's disagrees.
+            Some(run) if run.0 != source.0 && !self.offsets.is_empty() => {
+                let first = self.accepted_other.is_none();
                 self.accepted_other = Some(source);
-                Some(Decision::Conflict { refused: run, accepted: source })
+                first.then_some(Decision::Conflict { refused: run, accepted: source })
             }
+            // The run's own camera agrees again (or restarted and agrees): the run is over.
             _ => {
                 self.clear();
                 None
@@ -166,15 +170,24 @@ mod tests {
     }
 
     #[test]
-    fn a_source_the_filter_agrees_with_turns_the_run_into_a_conflict() {
+    fn another_camera_the_filter_agrees_with_turns_the_run_into_one_conflict() {
         let mut g = guard();
-        assert_eq!(g.refused(FORGER, [0.1, 0.0, 0.0], false), Decision::Wait);
-        assert_eq!(g.accepted(CAMERA), Some(Decision::Conflict { refused: FORGER, accepted: CAMERA }));
+        let other_camera: FixSource = (1, 3);
+        assert_eq!(g.refused(other_camera, [0.1, 0.0, 0.0], false), Decision::Wait);
+        assert_eq!(g.accepted(CAMERA), Some(Decision::Conflict { refused: other_camera, accepted: CAMERA }));
         for _ in 0..20 {
             assert_eq!(
-                g.refused(FORGER, [0.1, 0.0, 0.0], false),
-                Decision::Conflict { refused: FORGER, accepted: CAMERA }
+                g.refused(other_camera, [0.1, 0.0, 0.0], false),
+                Decision::Conflict { refused: other_camera, accepted: CAMERA }
             );
+            assert_eq!(g.accepted(CAMERA), None, "one alarm per run");
+        }
+        // A camera that restarted and agrees again ends its own run, with no alarm.
+        let mut g = guard();
+        assert_eq!(g.refused(CAMERA, [0.1, 0.0, 0.0], false), Decision::Wait);
+        assert_eq!(g.accepted(FORGER), None);
+        for _ in 0..4 {
+            assert_eq!(g.refused(CAMERA, [0.1, 0.0, 0.0], false), Decision::Wait);
         }
         // The same source accepted again ends the run.
         let mut g = guard();

@@ -18,8 +18,8 @@ use std::fmt;
 use nalgebra::Matrix3;
 use serde::Serialize;
 use swarm_protocols::{
-    decode_on_key, Covariance3, DecodeErrorKind, Estop, EstopAction, GroundTruth, MessageCounter, Pose2, PoseSource,
-    Probe, Received, RobotId, Scan, SequenceTracker, SimMessage, Stamp, SwarmMessage, SwarmName, Topic, WheelCommands,
+    decode_on_key, Covariance3, DecodeErrorKind, Estop, GroundTruth, MessageCounter, Pose2, PoseSource, Probe,
+    Received, RobotId, Scan, SequenceTracker, SimMessage, Stamp, SwarmMessage, SwarmName, Topic, WheelCommands,
     WheelReadings,
 };
 use swarm_robot::control::{TwistDrive, WheelSpeedConfig};
@@ -365,8 +365,11 @@ pub struct AgentNode {
     /// Who speaks as each camera, and as each robot.
     camera_sources: SourceWatch<u32>,
     probe_sources: SourceWatch<RobotId>,
-    /// Fixes of a contested camera, per camera and incarnation.
+    /// Fixes per camera, and of a contested camera per camera and incarnation.
+    camera_sequences: SequenceTracker<u32>,
     contested_sequences: SequenceTracker<(u32, u64)>,
+    /// Emergency stops per sender.
+    estop_sequences: SequenceTracker<RobotId>,
     /// When the filter may start again from the camera.
     fix_guard: FixGuard,
     probe_counter: MessageCounter,
@@ -421,7 +424,9 @@ impl AgentNode {
             sequences: SequenceTracker::new(),
             camera_sources: SourceWatch::new(SourceWatchConfig::default()),
             probe_sources: SourceWatch::new(SourceWatchConfig::default()),
+            camera_sequences: SequenceTracker::new(),
             contested_sequences: SequenceTracker::new(),
+            estop_sequences: SequenceTracker::new(),
             fix_guard,
             probe_counter: MessageCounter::new(incarnation),
             last_probe_id: None,
@@ -626,8 +631,18 @@ impl AgentNode {
         let now = self.clock.unwrap_or(truth.stamp);
         let contested = match self.camera_sources.observe(&truth.camera_id, truth.incarnation, now) {
             Verdict::Single => {
-                if !self.admit(Topic::GroundTruth(truth.robot_id), truth.robot_id, truth.incarnation, truth.message_id)
-                {
+                // Each camera its own sequence: several may see one robot.
+                if !self.camera_sequences.observe(truth.camera_id, truth.incarnation, truth.message_id).is_fresh() {
+                    self.counters.out_of_sequence += 1;
+                    // Refused again and again past a restart's grace: a second process, such as
+                    // one that copies the camera's incarnation with higher ids.
+                    if let Verdict::Contested { incarnations, started: true } =
+                        self.camera_sources.refused(&truth.camera_id, now)
+                    {
+                        self.counters.two_sources += 1;
+                        let key = self.key_of(Topic::GroundTruth(truth.robot_id));
+                        self.event(Event::TwoSources { key, incarnations });
+                    }
                     return;
                 }
                 false
@@ -670,7 +685,10 @@ impl AgentNode {
             truth.pose.y - estimate.pose.y,
             swarm_protocols::wrap_angle(truth.pose.theta - estimate.pose.theta),
         ];
-        match self.fix_guard.refused(source, offset, contested) {
+        // No re-founding on one source while another incarnation of its camera spoke lately (a
+        // restart, or a forger not yet caught): one source alone must have held for a while.
+        let doubtful = contested || self.camera_sources.other_heard_lately(&truth.camera_id, truth.incarnation, now);
+        match self.fix_guard.refused(source, offset, doubtful) {
             Decision::Wait => {}
             Decision::Conflict { .. } => {}
             Decision::Refound { offset } => {
@@ -683,12 +701,12 @@ impl AgentNode {
         }
     }
 
-    /// Anyone in the swarm may engage or release the emergency stop; a replayed one does
-    /// nothing.
+    /// Anyone in the swarm may engage or release the emergency stop (in a secure swarm only
+    /// operators release). A release must be fresh in its sender's sequence: a replayed one
+    /// does nothing. An engage always stops: stopping must never depend on a clock or a sequence.
     fn on_estop(&mut self, estop: Estop) {
-        // One sequence per sender for both keys: a replayed engage after a release is stale.
-        let sequence = Topic::Estop(EstopAction::Engage);
-        if !self.sequences.observe(sequence, estop.incarnation, estop.message_id).is_fresh() {
+        let fresh = self.estop_sequences.observe(estop.robot_id, estop.incarnation, estop.message_id).is_fresh();
+        if !fresh && !estop.engaged {
             self.counters.out_of_sequence += 1;
             return;
         }
@@ -744,6 +762,11 @@ impl AgentNode {
         }
         if !self.sequences.observe(Topic::Probe(probe.robot_id), probe.incarnation, probe.message_id).is_fresh() {
             self.counters.out_of_sequence += 1;
+            if let Verdict::Contested { incarnations, started: true } = self.probe_sources.refused(&probe.robot_id, now)
+            {
+                self.counters.two_sources += 1;
+                self.event(Event::TwoSources { key, incarnations });
+            }
             return;
         }
         self.counters.peer_probes += 1;

@@ -1,7 +1,8 @@
 //! A forged overhead camera during the task, with real processes on loopback: `swarm-sim serve`,
 //! `overhead-cam --source sim`, three agents that start from the camera, and a forger that copies
 //! the camera's fixes of robot 1, shifts them 10 cm and republishes them with the camera's own
-//! stamps under a fresh incarnation (it makes fixes up when it hears none).
+//! stamps under a fresh incarnation, newer than the camera's, as a process started after it
+//! would have (it makes fixes up when it hears none).
 //!
 //! - Open swarm: the alarm fires (two sources as camera 0), robot 1's filter is never started
 //!   again from the forged fixes, and robot 1 ends within 5 mm of its formation slot.
@@ -17,7 +18,6 @@ use swarm_protocols::{Bus, Pattern, Pose2, RobotId, SwarmMessage, SwarmName};
 use swarm_tests::swarm::{Seen, Swarm, Watch};
 
 const FORGER: &str = env!("CARGO_BIN_EXE_forger");
-const FORGED: u64 = 4_343_434_343;
 const VICTIM: u32 = 1;
 /// How far robot 1 may end from its slot, metres.
 const SLOT_M: f64 = 0.005;
@@ -26,6 +26,7 @@ static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(())
 
 /// Runs the task with the forger beside it; returns each agent's summary, robot 1's distance
 /// from its slot at the end, the forger's last line and the forged fixes the test's session got.
+/// The forger's incarnation is a second newer than anything started before it.
 async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
     let _one = ONE_AT_A_TIME.lock().await;
     let name = format!("forged{}{}", if secure { "s" } else { "o" }, std::process::id());
@@ -35,13 +36,14 @@ async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
     let bus = swarm.session().await.expect("the test's session");
     let mut watch = Watch::open(&bus, &name).await.expect("watch");
     let mut fixes = bus.subscribe(&Pattern::AllGroundTruth.key_expr(&key_swarm)).await.expect("fixes");
+    let forged_incarnation = swarm_protocols::Stamp::now_wall_clock().as_nanos() + 1_000_000_000;
     let forged_seen = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let counter = forged_seen.clone();
     let drain = tokio::spawn(async move {
         use swarm_protocols::Subscriber;
         while let Some(sample) = fixes.recv().await {
             if let Ok(SwarmMessage::GroundTruth(fix)) = SwarmMessage::decode(&sample.payload) {
-                if fix.incarnation == FORGED {
+                if fix.incarnation == forged_incarnation {
                     counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 }
             }
@@ -56,7 +58,7 @@ async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
     // The forger: with the swarm's keys it would be a member; here it has none.
     let mut forger = Command::new(FORGER);
     forger.args(["--swarm", &name, "--robots", "1,2,3", "--victim", &VICTIM.to_string(), "--wait-s", "3"]);
-    forger.args(["--incarnation", &FORGED.to_string(), "--ground-truth-for-s", "120", "--shift-m", "0.1"]);
+    forger.args(["--incarnation", &forged_incarnation.to_string(), "--ground-truth-for-s", "120", "--shift-m", "0.1"]);
     forger.arg("--pose=-0.75,-0.45,0");
     if secure {
         forger.arg("--zenoh-config").arg(swarm.no_certificate_config().expect("written"));

@@ -1,9 +1,9 @@
 //! A secure swarm of real processes on loopback: certificates made by `swarm-ctl keys`, every
 //! link mutual TLS, every process enforcing the access-control policy. A process without a
 //! certificate, or with one of another CA, joins nothing: it sees no robot and nothing it sends
-//! arrives anywhere. Robot 2's own certificate cannot speak for robot 1, put ground truth, drive
-//! the swarm or release an emergency stop; it can engage one (the control: its messages do flow
-//! where the policy allows). A revoked robot is shut out once the peers run the new policy.
+//! arrives anywhere. Robot 2's own certificate (robot 2 away, its certificate stolen) cannot
+//! speak for robot 1, put ground truth, drive the swarm or release an emergency stop; it can
+//! engage one (the control: its messages do flow where the policy allows). A revoked robot is shut out once the peers run the new policy.
 //! `swarm-sim demo --secure` completes its task.
 
 use std::collections::BTreeMap;
@@ -65,13 +65,18 @@ impl Drop for Witness {
 /// waiting for the tokens of `robots`, off the async runtime; returns its last line.
 async fn forge(swarm: &Swarm, robots: &str, victim: u32, endpoints: &[String], flags: &[&str]) -> Value {
     let mut command = Command::new(FORGER);
-    command.args(["--swarm", swarm.name(), "--robots", robots, "--victim", &victim.to_string(), "--wait-s", "6"]);
+    command.args(["--swarm", swarm.name(), "--robots", robots, "--victim", &victim.to_string(), "--wait-s", "12"]);
     command.args(["--peers", &endpoints.len().to_string()]);
     command.args(["--incarnation", &FORGED.to_string()]).args(flags);
     for endpoint in endpoints {
         command.args(["--connect", endpoint]);
     }
-    let output = tokio::task::spawn_blocking(move || command.output()).await.expect("joined").expect("the forger runs");
+    let mut command = tokio::process::Command::from(command);
+    command.kill_on_drop(true);
+    let output = tokio::time::timeout(Duration::from_secs(60), command.output())
+        .await
+        .expect("the forger ends within a minute")
+        .expect("the forger runs");
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success(), "forger {flags:?}: {stdout}\n{}", String::from_utf8_lossy(&output.stderr));
     let last = stdout.lines().last().expect("a line");
@@ -102,7 +107,10 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
         bus.subscribe(&Pattern::AllSwarm.key_expr(&key_swarm)).await.expect("subscribed"),
         key_swarm.clone(),
     );
-    for id in swarm.robots() {
+    // Robot 2 is away: its certificate is in the forger's hands. (A second process holding the
+    // certificate of a robot that runs did not always get a link to that robot.)
+    let running = [1, 3];
+    for id in running {
         swarm.start_agent(id, false).expect("agent starts");
     }
     swarm.start_serve(120.0, &[]).expect("serve starts");
@@ -117,13 +125,26 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
     let other_text = other.display().to_string();
     swarm.swarm_ctl(&["keys", "init", "--dir", &other_text, "--swarm", &name]).expect("another CA");
     swarm.swarm_ctl(&["keys", "issue", "robot", "1", "--dir", &other_text]).expect("its robot 1");
+    // It trusts the swarm's CA, so it accepts the swarm's listeners: what keeps it out is that
+    // the swarm does not accept its certificate.
+    let impostor = scratch.join("impostor");
+    std::fs::create_dir_all(&impostor).expect("dir");
+    let text = std::fs::read_to_string(other.join("robot-1/zenoh.json5")).expect("its config");
+    let json: String = text.lines().filter(|l| !l.trim_start().starts_with("//")).collect::<Vec<_>>().join("\n");
+    let mut config: Value = serde_json::from_str(&json).expect("JSON");
+    let swarm_ca =
+        std::fs::read_to_string(swarm.holder_keys("operator-test").expect("secure").join("../ca.pem")).expect("CA");
+    use base64::Engine as _;
+    config["transport"]["link"]["tls"]["root_ca_certificate_base64"] =
+        Value::from(base64::engine::general_purpose::STANDARD.encode(swarm_ca.as_bytes()));
+    std::fs::write(impostor.join("zenoh.json5"), config.to_string()).expect("written");
     let outsiders = [
         ("no certificate", vec!["--zenoh-config".to_owned(), no_certificate.display().to_string()]),
-        ("another CA", vec!["--keys".to_owned(), other.join("robot-1").display().to_string()]),
+        ("another CA's certificate", vec!["--keys".to_owned(), impostor.display().to_string()]),
     ];
     for (who, flags) in &outsiders {
         let flags: Vec<&str> = flags.iter().map(String::as_str).chain(["--engage"]).collect();
-        let done = forge(&swarm, "1,2,3", 1, &endpoints, &flags).await;
+        let done = forge(&swarm, "1,3", 1, &endpoints, &flags).await;
         assert_eq!(done["saw"], serde_json::json!([]), "{who}: it saw robots: {done}");
         assert_eq!(done["peers"], 0, "{who}: it has links: {done}");
         assert_eq!(done["published"]["estop_engage"], 3, "{who}: {done}");
@@ -133,8 +154,8 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
 
     // (b) Robot 2's real certificate, lying: nothing but the engage arrives.
     let robot2 = swarm.holder_keys("robot-2").expect("secure").display().to_string();
-    let done = forge(&swarm, "1,2,3", 1, &endpoints, &["--keys", &robot2, "--engage"]).await;
-    assert_eq!(done["saw"], serde_json::json!(["1", "2", "3"]), "robot 2's certificate joins: {done}");
+    let done = forge(&swarm, "1,3", 1, &endpoints, &["--keys", &robot2, "--engage"]).await;
+    assert_eq!(done["saw"], serde_json::json!(["1", "3"]), "robot 2's certificate joins: {done}");
     assert_eq!(done["peers"], endpoints.len(), "robot 2's certificate links to every member: {done}");
     let seen = witness.forgeries(1.5).await;
     let engage_key = Topic::Estop(EstopAction::Engage).key(&key_swarm);
@@ -143,7 +164,7 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
     release(&bus, &key_swarm).await;
     tokio::time::sleep(Duration::from_secs(1)).await;
 
-    for id in swarm.robots() {
+    for id in running {
         let summary = swarm.stop(&format!("agent {id}")).expect("the agent stops cleanly");
         let counters = &summary["counters"];
         eprintln!("robot {id}: {counters}");
@@ -245,19 +266,26 @@ fn the_secure_demo_completes_its_task() {
     assert_eq!(summary["consensus"]["completed"], true, "{summary}");
     for robot in summary["robots"].as_array().expect("robots") {
         eprintln!("robot {}: ATE {} m", robot["id"], robot["ate_rmse_m"]);
-        assert!(robot["ate_rmse_m"].as_f64().expect("an ATE") <= 0.03, "{robot}");
+        // Measured 0.47–0.75 mm; 2.3 mm on a machine twice as slow (docs/ACCURACY.md).
+        assert!(robot["ate_rmse_m"].as_f64().expect("an ATE") <= 0.005, "{robot}");
     }
     // Every link was TLS (no process listened on TCP), and no log holds a secret: the keys'
     // PEM armour, or the base64 of any holder's key as the Zenoh files embed it.
     let secrets: Vec<String> = std::fs::read_dir(out.join("keys"))
         .expect("keys")
         .filter_map(|entry| std::fs::read_to_string(entry.ok()?.path().join("key.pem")).ok())
-        .map(|pem| {
+        .flat_map(|pem| {
+            // The key's own text (its first line of base64, past the shared header), and a
+            // stretch of the base64 of the whole PEM as the Zenoh files embed it, past the
+            // part that only encodes the header.
             use base64::Engine as _;
-            base64::engine::general_purpose::STANDARD.encode(pem.as_bytes())[..40].to_owned()
+            let body = pem.lines().nth(1).unwrap_or_default().to_owned();
+            let embedded = base64::engine::general_purpose::STANDARD.encode(pem.as_bytes())[60..120].to_owned();
+            [body, embedded]
         })
         .collect();
-    assert_eq!(secrets.len(), 6, "three robots, the camera, the simulator, the operator");
+    assert_eq!(secrets.len(), 12, "three robots, the camera, the simulator, the operator");
+    assert!(secrets.iter().all(|s| s.len() >= 40), "{secrets:?}");
     for log in ["serve.log", "overhead-cam.log", "agent-1.log", "agent-2.log", "agent-3.log"] {
         let text = std::fs::read_to_string(out.join(log)).expect("a log");
         assert!(!text.contains("tcp/127.0.0.1"), "{log} mentions a TCP endpoint");

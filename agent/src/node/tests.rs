@@ -558,10 +558,7 @@ fn a_second_process_speaking_as_the_camera_raises_the_alarm_and_never_refounds_t
 }
 
 #[test]
-fn without_the_real_camera_beside_it_a_forged_one_silences_nothing_and_is_refused_for_good_by_the_gate() {
-    // The old behaviour this guards against: a newer incarnation made the real camera's fixes
-    // stale, so only the forged ones reached the filter, which then started again from them.
-    // Here the real one keeps speaking: check its fixes keep being fused.
+fn a_forger_with_a_newer_incarnation_does_not_silence_the_real_camera() {
     let mut node = alone();
     let real = Pose2::new(0.0, 0.0, 0.0);
     fixes(&mut node, THEIRS, 1, 0, 10, real);
@@ -648,4 +645,78 @@ fn a_fix_stamped_ahead_of_the_clock_is_refused_and_does_not_poison_the_history()
     fixes(&mut node, THEIRS, 300, 1_000, 10, Pose2::new(0.0, 0.0, 0.0));
     let counters = node.counters();
     assert_eq!(counters.wheel_readings_not_fused + counters.ground_truth_not_fused, not_fused, "{counters:?}");
+}
+
+/// Robot 1's fix from `camera` and `incarnation`.
+fn fix_from(camera: u32, incarnation: u64, message_id: u64, at: Stamp, pose: Pose2) -> GroundTruth {
+    GroundTruth { camera_id: camera, incarnation, ..truth(ME, message_id, at, pose) }
+}
+
+#[test]
+fn a_burst_of_forged_fixes_under_a_newer_incarnation_cannot_refound_before_the_contest_is_seen() {
+    let mut node = alone();
+    let real = Pose2::new(0.0, 0.0, 0.0);
+    fixes(&mut node, THEIRS, 1, 0, 30, real);
+    // 40 forged fixes in 40 ms, before the real camera's next one: past the re-found count,
+    // inside a restart's grace.
+    tick_at_rest(&mut node, 1_000);
+    for i in 0..40 {
+        node.handle(Input::GroundTruth(fix_from(0, THEIRS + 1, i, ms(1_000 + i), Pose2::new(0.1, 0.0, 0.0))));
+    }
+    assert_eq!(node.localizer().fusion().accepted().refounded, 0);
+    assert_eq!(node.counters().steady_offsets, 0);
+}
+
+#[test]
+fn a_forger_under_another_camera_id_silences_nothing_and_never_refounds() {
+    let mut node = alone();
+    let real = Pose2::new(0.0, 0.0, 0.0);
+    fixes(&mut node, THEIRS, 1, 0, 30, real);
+    let fused_before = node.localizer().fusion().accepted().ground_truth;
+    let mut outputs = Vec::new();
+    for i in 0..100 {
+        let at_ms = 1_000 + 33 * i;
+        tick_at_rest(&mut node, at_ms);
+        node.handle(Input::GroundTruth(fix_from(1, THEIRS + 1, i, ms(at_ms), Pose2::new(0.1, 0.0, 0.0))));
+        node.handle(Input::GroundTruth(fix_from(0, THEIRS, 100 + i, ms(at_ms), real)));
+        outputs.extend(node.drain());
+    }
+    assert_eq!(node.localizer().fusion().accepted().ground_truth - fused_before, 100, "every real fix fused");
+    assert_eq!(node.localizer().fusion().accepted().refounded, 0);
+    let conflicts = events(&outputs).into_iter().filter(|e| matches!(e, Event::ConflictingFixes { .. })).count();
+    assert_eq!((conflicts, node.counters().conflicting_fixes), (1, 1), "one alarm for the run");
+}
+
+#[test]
+fn a_copy_of_the_cameras_incarnation_with_higher_ids_raises_the_alarm() {
+    let mut node = alone();
+    let real = Pose2::new(0.0, 0.0, 0.0);
+    fixes(&mut node, THEIRS, 1, 0, 30, real);
+    for i in 0..30 {
+        let at_ms = 1_000 + 33 * i;
+        tick_at_rest(&mut node, at_ms);
+        node.handle(Input::GroundTruth(fix_from(0, THEIRS, 10_000 + i, ms(at_ms), Pose2::new(0.1, 0.0, 0.0))));
+        node.handle(Input::GroundTruth(fix_from(0, THEIRS, 100 + i, ms(at_ms), real)));
+    }
+    assert_eq!(node.counters().two_sources, 1, "{:?}", node.counters());
+    assert_eq!(node.localizer().fusion().accepted().refounded, 0);
+}
+
+#[test]
+fn an_engage_stops_whatever_its_sequence_and_a_sender_with_a_huge_incarnation_blocks_no_one() {
+    let mut node = in_task();
+    // A sender that claims the largest incarnation there is.
+    let hog = Estop { robot_id: RobotId(7), incarnation: u64::MAX, message_id: u64::MAX, stamp: ms(1), engaged: true };
+    node.handle(Input::Estop(hog.clone()));
+    assert!(node.estopped());
+    // The operator's release, from its own sequence, lets go.
+    node.handle(Input::Estop(estop(1, false)));
+    assert!(!node.estopped(), "another sender's incarnation blocked the release");
+    // A tool whose clock is behind (an old incarnation) still stops the robot.
+    let behind = Estop { robot_id: RobotId(9), incarnation: 1, message_id: 0, stamp: ms(2), engaged: true };
+    node.handle(Input::Estop(behind));
+    assert!(node.estopped(), "an engage was refused for its sequence");
+    // But a replayed release does not release.
+    node.handle(Input::Estop(estop(1, false)));
+    assert!(node.estopped());
 }

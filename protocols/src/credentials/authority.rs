@@ -62,13 +62,21 @@ fn read_text(path: &Path) -> Result<String, CredentialError> {
     fs::read_to_string(path).map_err(io(path))
 }
 
-/// A certificate's validity: from an hour ago (robots' clocks differ a little) for `days`.
-fn validity(params: &mut CertificateParams, days: u32) -> String {
+/// A certificate's validity: from an hour ago (robots' clocks differ a little) for `days`, at
+/// least one and at most the CA's.
+fn validity(params: &mut CertificateParams, days: u32) -> Result<String, CredentialError> {
+    if !(1..=CA_DAYS).contains(&days) {
+        return Err(CredentialError::BadDays(days));
+    }
     let now = time::OffsetDateTime::now_utc();
     params.not_before = now - time::Duration::hours(1);
-    params.not_after = now + time::Duration::days(i64::from(days));
+    params.not_after = now.checked_add(time::Duration::days(i64::from(days))).ok_or(CredentialError::BadDays(days))?;
     let end = params.not_after.date();
-    format!("{:04}-{:02}-{:02}", end.year(), u8::from(end.month()), end.day())
+    Ok(format!("{:04}-{:02}-{:02}", end.year(), u8::from(end.month()), end.day()))
+}
+
+fn to_text(value: &serde_json::Value) -> Result<String, CredentialError> {
+    serde_json::to_string_pretty(value).map(|text| text + "\n").map_err(|e| CredentialError::Certificate(e.to_string()))
 }
 
 /// An X.509 serial number in minimal big-endian form.
@@ -92,7 +100,7 @@ impl KeyStore {
         params.key_usages =
             vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
         params.serial_number = Some(serial_number(1));
-        validity(&mut params, CA_DAYS);
+        validity(&mut params, CA_DAYS)?;
         let certificate = params.self_signed(&key)?;
         write_file(&dir.join("ca.key"), key.serialize_pem().as_bytes(), true)?;
         write_file(&dir.join("ca.pem"), certificate.pem().as_bytes(), false)?;
@@ -130,8 +138,7 @@ impl KeyStore {
     }
 
     fn save_roster(&self) -> Result<(), CredentialError> {
-        let text = serde_json::to_string_pretty(&self.roster.to_json()).unwrap_or_default() + "\n";
-        write_file(&self.dir.join("roster.json"), text.as_bytes(), false)
+        write_file(&self.dir.join("roster.json"), to_text(&self.roster.to_json())?.as_bytes(), false)
     }
 
     /// Issues a certificate for `holder` valid `days` days, writes its folder, and rewrites every
@@ -149,17 +156,19 @@ impl KeyStore {
         // Each holder both listens (server) and connects (client).
         params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
         params.serial_number = Some(serial_number(serial));
-        let not_after = validity(&mut params, days);
+        let not_after = validity(&mut params, days)?;
         let certificate = params.signed_by(&key, &issuer)?;
+        // The serial is spent in the roster before any file is written: a crash in between
+        // leaves a name nobody holds, never two certificates with one serial.
+        let issued = Issued { holder: holder.clone(), serial, not_after, revoked: false };
+        self.roster.issued.push(issued.clone());
+        self.roster.next_serial += 1;
+        self.save_roster()?;
 
         let folder = self.holder_dir(&holder);
         make_private_dir(&folder)?;
         write_file(&folder.join("key.pem"), key.serialize_pem().as_bytes(), true)?;
         write_file(&folder.join("cert.pem"), certificate.pem().as_bytes(), false)?;
-        let issued = Issued { holder, serial, not_after, revoked: false };
-        self.roster.issued.push(issued.clone());
-        self.roster.next_serial += 1;
-        self.save_roster()?;
         self.refresh()?;
         Ok(issued)
     }
@@ -216,7 +225,7 @@ impl KeyStore {
                 "// Zenoh configuration of {holder} in swarm {}, written by `swarm-ctl keys`.\n// It holds {holder}'s private key: keep it 0600, on that machine only.\n",
                 self.roster.swarm
             );
-            let text = header + &serde_json::to_string_pretty(&config).unwrap_or_default() + "\n";
+            let text = header + &to_text(&config)?;
             let path = folder.join("zenoh.json5");
             write_file(&path, text.as_bytes(), true)?;
             written.push(path);
@@ -273,6 +282,18 @@ mod tests {
         assert!(!store.holder_dir(&robot).exists());
         assert!(!read_text(&camera_config).expect("rewritten").contains("robot-3#"));
         assert!(matches!(store.revoke(&robot, None), Err(CredentialError::NothingToRevoke { .. })));
+        fs::remove_dir_all(&dir).expect("clean");
+    }
+
+    #[test]
+    fn a_validity_outside_the_cas_is_refused_and_changes_nothing() {
+        let dir = scratch("days");
+        let mut store = KeyStore::init(&dir, SwarmName::new("lab").expect("valid")).expect("init");
+        for days in [0, CA_DAYS + 1, u32::MAX] {
+            assert!(matches!(store.issue(Holder::Sim, days), Err(CredentialError::BadDays(d)) if d == days));
+        }
+        assert!(store.roster().issued.is_empty());
+        assert!(!store.holder_dir(&Holder::Sim).exists());
         fs::remove_dir_all(&dir).expect("clean");
     }
 

@@ -42,6 +42,9 @@ pub enum CredentialError {
     /// `init` on a folder that already holds a key store.
     #[error("{0} already holds a key store: its CA would be lost")]
     StoreExists(std::path::PathBuf),
+    /// A certificate's validity must be at least a day and at most the CA's.
+    #[error("--days {0}: a certificate is valid 1 to {max} days (the CA's)", max = CA_DAYS)]
+    BadDays(u32),
     /// Making or signing a certificate failed.
     #[error("certificate: {0}")]
     Certificate(String),
