@@ -629,39 +629,7 @@ impl AgentNode {
         let source = (truth.camera_id, truth.incarnation);
         // The receiver's clock, not the sender's: a forger chooses its stamps.
         let now = self.clock.unwrap_or(truth.stamp);
-        let contested = match self.camera_sources.observe(&truth.camera_id, truth.incarnation, now) {
-            Verdict::Single => {
-                // Each camera its own sequence: several may see one robot.
-                if !self.camera_sequences.observe(truth.camera_id, truth.incarnation, truth.message_id).is_fresh() {
-                    self.counters.out_of_sequence += 1;
-                    // Refused again and again past a restart's grace: a second process, such as
-                    // one that copies the camera's incarnation with higher ids.
-                    if let Verdict::Contested { incarnations, started: true } =
-                        self.camera_sources.refused(&truth.camera_id, now)
-                    {
-                        self.counters.two_sources += 1;
-                        let key = self.key_of(Topic::GroundTruth(truth.robot_id));
-                        self.event(Event::TwoSources { key, incarnations });
-                    }
-                    return;
-                }
-                false
-            }
-            Verdict::Contested { incarnations, started } => {
-                if started {
-                    self.counters.two_sources += 1;
-                    let key = self.key_of(Topic::GroundTruth(truth.robot_id));
-                    self.event(Event::TwoSources { key, incarnations });
-                }
-                // Each incarnation in its own sequence: the older one is not silenced.
-                if !self.contested_sequences.observe(source, truth.incarnation, truth.message_id).is_fresh() {
-                    self.counters.out_of_sequence += 1;
-                    return;
-                }
-                self.counters.contested_fixes += 1;
-                true
-            }
-        };
+        let Some(contested) = self.admit_fix(&truth, now) else { return };
         self.counters.ground_truth += 1;
         let result = self.localizer.on_ground_truth_gated(&truth);
         let gated = matches!(result, Err(LocalizeError::Fusion(Rejection::Gated)));
@@ -698,6 +666,46 @@ impl AgentNode {
                     self.event(Event::Refounded { pose: truth.pose });
                 }
             }
+        }
+    }
+
+    /// Whether a fix is fresh in its camera's sequence (`None`: refused, counted), and whether
+    /// its camera is contested (then each incarnation is its own sequence, so the older one is
+    /// not silenced).
+    fn admit_fix(&mut self, truth: &GroundTruth, now: Stamp) -> Option<bool> {
+        let topic = Topic::GroundTruth(truth.robot_id);
+        let (camera, incarnation) = (truth.camera_id, truth.incarnation);
+        let verdict = self.camera_sources.observe(&camera, incarnation, now);
+        self.alarm_if_started(topic, verdict);
+        let contested = matches!(verdict, Verdict::Contested { .. });
+        let fresh = if contested {
+            self.contested_sequences.observe((camera, incarnation), incarnation, truth.message_id).is_fresh()
+        } else {
+            // Each camera its own sequence: several may see one robot.
+            self.camera_sequences.observe(camera, incarnation, truth.message_id).is_fresh()
+        };
+        if !fresh {
+            self.counters.out_of_sequence += 1;
+            if !contested {
+                // Refused again and again past a restart's grace: a second process, such as one
+                // that copies the camera's incarnation with higher ids.
+                let verdict = self.camera_sources.refused(&camera, now);
+                self.alarm_if_started(topic, verdict);
+            }
+            return None;
+        }
+        if contested {
+            self.counters.contested_fixes += 1;
+        }
+        Some(contested)
+    }
+
+    /// Raises the two-sources alarm (counted, logged) for a contest that `verdict` started.
+    fn alarm_if_started(&mut self, topic: Topic, verdict: Verdict) {
+        if let Verdict::Contested { incarnations, started: true } = verdict {
+            self.counters.two_sources += 1;
+            let key = self.key_of(topic);
+            self.event(Event::TwoSources { key, incarnations });
         }
     }
 
@@ -750,27 +758,20 @@ impl AgentNode {
             return;
         }
         let now = self.now();
-        if let Verdict::Contested { incarnations, started } =
-            self.probe_sources.observe(&probe.robot_id, probe.incarnation, now)
-        {
-            if started {
-                self.counters.two_sources += 1;
-                self.event(Event::TwoSources { key, incarnations });
-            }
+        let topic = Topic::Probe(probe.robot_id);
+        let verdict = self.probe_sources.observe(&probe.robot_id, probe.incarnation, now);
+        self.alarm_if_started(topic, verdict);
+        if matches!(verdict, Verdict::Contested { .. }) {
             self.counters.contested_probes += 1;
             return;
         }
-        if !self.sequences.observe(Topic::Probe(probe.robot_id), probe.incarnation, probe.message_id).is_fresh() {
+        if !self.sequences.observe(topic, probe.incarnation, probe.message_id).is_fresh() {
             self.counters.out_of_sequence += 1;
-            if let Verdict::Contested { incarnations, started: true } = self.probe_sources.refused(&probe.robot_id, now)
-            {
-                self.counters.two_sources += 1;
-                self.event(Event::TwoSources { key, incarnations });
-            }
+            let verdict = self.probe_sources.refused(&probe.robot_id, now);
+            self.alarm_if_started(topic, verdict);
             return;
         }
         self.counters.peer_probes += 1;
-        let now = self.now();
         if let Some(part) = self.task.as_mut() {
             part.task.on_probe(&probe, now);
         }

@@ -16,6 +16,7 @@ use std::time::Duration;
 use serde_json::Value;
 use swarm_protocols::{Bus, Pattern, Pose2, RobotId, SwarmMessage, SwarmName};
 use swarm_tests::swarm::{Seen, Swarm, Watch};
+use swarm_tests::witness::Witness;
 
 const FORGER: &str = env!("CARGO_BIN_EXE_forger");
 const VICTIM: u32 = 1;
@@ -35,20 +36,9 @@ async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
     let key_swarm = SwarmName::new(&name).expect("valid");
     let bus = swarm.session().await.expect("the test's session");
     let mut watch = Watch::open(&bus, &name).await.expect("watch");
-    let mut fixes = bus.subscribe(&Pattern::AllGroundTruth.key_expr(&key_swarm)).await.expect("fixes");
     let forged_incarnation = swarm_protocols::Stamp::now_wall_clock().as_nanos() + 1_000_000_000;
-    let forged_seen = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let counter = forged_seen.clone();
-    let drain = tokio::spawn(async move {
-        use swarm_protocols::Subscriber;
-        while let Some(sample) = fixes.recv().await {
-            if let Ok(SwarmMessage::GroundTruth(fix)) = SwarmMessage::decode(&sample.payload) {
-                if fix.incarnation == forged_incarnation {
-                    counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                }
-            }
-        }
-    });
+    let fixes = bus.subscribe(&Pattern::AllGroundTruth.key_expr(&key_swarm)).await.expect("fixes");
+    let witness = Witness::start(fixes, key_swarm.clone(), forged_incarnation);
     swarm.start_camera().expect("the camera starts");
     for id in swarm.robots() {
         swarm.start_agent(id, true).expect("the agent starts");
@@ -97,8 +87,8 @@ async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
         eprintln!("robot {id}: {}", summary["counters"]);
         summaries.push(summary);
     }
-    drain.abort();
-    (summaries, off, done, forged_seen.load(std::sync::atomic::Ordering::Relaxed))
+    let forged_seen: u32 = witness.forgeries(0.0).await.values().sum();
+    (summaries, off, done, u64::from(forged_seen))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -9,57 +9,19 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use serde_json::Value;
-use swarm_protocols::bus::zenoh::{ZenohBus, ZenohSubscriber};
+use swarm_protocols::bus::zenoh::ZenohBus;
 use swarm_protocols::{
-    decode_on_key, incarnation_at, Bus, Estop, EstopAction, MessageCounter, Pattern, Received, RobotId, Stamp,
-    Subscriber, SwarmMessage, SwarmName, Topic,
+    incarnation_at, Bus, Estop, EstopAction, MessageCounter, Pattern, RobotId, Stamp, SwarmMessage, SwarmName, Topic,
 };
 use swarm_tests::swarm::Swarm;
+use swarm_tests::witness::Witness;
 
 const FORGER: &str = env!("CARGO_BIN_EXE_forger");
 /// The incarnation every forged message carries.
 const FORGED: u64 = 4_242_424_242;
-
-/// The test's own session, drained all the time (a full queue would stall every Zenoh session
-/// of this process): it keeps what arrived of the forger's messages, by kind and key.
-struct Witness {
-    seen: Arc<Mutex<BTreeMap<String, u32>>>,
-    task: tokio::task::JoinHandle<()>,
-}
-
-impl Witness {
-    fn start(mut subscriber: ZenohSubscriber, swarm: SwarmName) -> Self {
-        let seen = Arc::new(Mutex::new(BTreeMap::new()));
-        let keep = seen.clone();
-        let task = tokio::spawn(async move {
-            while let Some(sample) = subscriber.recv().await {
-                if let Ok((_, Received::Swarm(message))) = decode_on_key(&swarm, &sample.key, &sample.payload) {
-                    if message.sequence().0 == FORGED {
-                        let mut seen = keep.lock().expect("not poisoned");
-                        *seen.entry(format!("{} on {}", message.kind(), sample.key)).or_default() += 1;
-                    }
-                }
-            }
-        });
-        Witness { seen, task }
-    }
-
-    /// What arrived of the forgeries since the last call, after `settle_s` more seconds.
-    async fn forgeries(&self, settle_s: f64) -> BTreeMap<String, u32> {
-        tokio::time::sleep(Duration::from_secs_f64(settle_s)).await;
-        std::mem::take(&mut *self.seen.lock().expect("not poisoned"))
-    }
-}
-
-impl Drop for Witness {
-    fn drop(&mut self) {
-        self.task.abort();
-    }
-}
 
 /// Runs the forger as robot `victim`'s impersonator with `flags`, connected to `endpoints` and
 /// waiting for the tokens of `robots`, off the async runtime; returns its last line.
@@ -106,6 +68,7 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
     let witness = Witness::start(
         bus.subscribe(&Pattern::AllSwarm.key_expr(&key_swarm)).await.expect("subscribed"),
         key_swarm.clone(),
+        FORGED,
     );
     // Robot 2 is away: its certificate is in the forger's hands. (A second process holding the
     // certificate of a robot that runs did not always get a link to that robot.)
@@ -206,6 +169,7 @@ async fn a_revoked_robot_is_shut_out_once_the_peers_run_the_new_policy() {
         let witness = Witness::start(
             bus.subscribe(&Pattern::AllEstops.key_expr(&key_swarm)).await.expect("subscribed"),
             key_swarm.clone(),
+            FORGED,
         );
         for id in [1, 2] {
             swarm.start_agent(id, false).expect("agent starts");

@@ -48,18 +48,11 @@ pub fn access_control(roster: &Roster) -> Value {
         subjects.push(json!({"id": subject, "cert_common_names": names}));
         policies.push(json!({"id": subject, "rules": ids, "subjects": [subject]}));
     };
-    let cameras: Vec<String> = roster
-        .holders()
-        .iter()
-        .filter(|h| matches!(h, Holder::Camera(_)))
-        .flat_map(|h| roster.common_names_of(h))
-        .collect();
-    let operators: Vec<String> = roster
-        .holders()
-        .iter()
-        .filter(|h| matches!(h, Holder::Operator(_)))
-        .flat_map(|h| roster.common_names_of(h))
-        .collect();
+    let names = |kind: fn(&Holder) -> bool| -> Vec<String> {
+        roster.current().filter(|issued| kind(&issued.holder)).map(|issued| issued.common_name()).collect()
+    };
+    let cameras = names(|h| matches!(h, Holder::Camera(_)));
+    let operators = names(|h| matches!(h, Holder::Operator(_)));
     grant(
         "cameras".into(),
         cameras,
