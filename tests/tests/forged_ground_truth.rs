@@ -95,10 +95,11 @@ async fn run(secure: bool) -> (Vec<Value>, f64, Value, u64) {
 async fn in_an_open_swarm_the_forged_camera_raises_the_alarm_and_moves_no_robot() {
     let (summaries, off, forger, _) = run(false).await;
     eprintln!("forger: {forger}");
-    assert!(forger["copied"].as_u64().unwrap_or(0) > 100, "the forger copied the camera: {forger}");
+    // Measured 281–289 copied, 815–862 contested fixes (docs/ACCURACY.md): bounds at half.
+    assert!(forger["copied"].as_u64().unwrap_or(0) > 140, "the forger copied the camera: {forger}");
     let robot1 = &summaries[0];
     assert!(robot1["counters"]["two_sources"].as_u64().unwrap_or(0) >= 1, "no alarm: {robot1}");
-    assert!(robot1["counters"]["contested_fixes"].as_u64().unwrap_or(0) > 100, "{robot1}");
+    assert!(robot1["counters"]["contested_fixes"].as_u64().unwrap_or(0) > 400, "{robot1}");
     assert_eq!(robot1["fusion_accepted"]["refounded"], 0, "started again from the forger: {robot1}");
     assert!(off <= SLOT_M, "robot 1 ends {off} m from its slot");
 }
@@ -109,7 +110,8 @@ async fn in_a_secure_swarm_the_forger_cannot_connect_and_nothing_it_sends_arrive
     eprintln!("forger: {forger}");
     assert_eq!(forger["peers"], 0, "the forger linked to someone: {forger}");
     assert_eq!(forger["copied"], 0, "the forger heard the camera: {forger}");
-    assert!(forger["made_up"].as_u64().unwrap_or(0) > 200, "the forger sent: {forger}");
+    // Measured 464–478 made up: the bound at half.
+    assert!(forger["made_up"].as_u64().unwrap_or(0) > 230, "the forger sent: {forger}");
     assert_eq!(forged_seen, 0, "forged fixes reached the test's session");
     for summary in &summaries {
         for counter in ["two_sources", "contested_fixes", "spoofed", "out_of_sequence"] {

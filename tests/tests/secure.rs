@@ -230,8 +230,8 @@ fn the_secure_demo_completes_its_task() {
     assert_eq!(summary["consensus"]["completed"], true, "{summary}");
     for robot in summary["robots"].as_array().expect("robots") {
         eprintln!("robot {}: ATE {} m", robot["id"], robot["ate_rmse_m"]);
-        // Measured 0.47–0.75 mm; 2.3 mm on a machine twice as slow (docs/ACCURACY.md).
-        assert!(robot["ate_rmse_m"].as_f64().expect("an ATE") <= 0.005, "{robot}");
+        // Measured 0.40–0.75 mm over five runs (docs/ACCURACY.md).
+        assert!(robot["ate_rmse_m"].as_f64().expect("an ATE") <= 0.002, "{robot}");
     }
     // Every link was TLS (no process listened on TCP), and no log holds a secret: the keys'
     // PEM armour, or the base64 of any holder's key as the Zenoh files embed it.
