@@ -19,7 +19,7 @@ def agg(vals, worst=max):
     return f"{st.median(vals):.3g} / {worst(vals):.3g}"
 metrics={
  'stationary':[('final_error_mm',lambda r:g(r,'r.final_error_m')*1e3),('final_heading_deg',lambda r:abs(g(r,'r.final_heading_error_deg'))),('max_error_mm',lambda r:g(r,'r.max_error_m')*1e3)],
- 'f8':[('rpe_pct',lambda r:g(r,'r.rpe_10s_pct')),('rpe_deg_10m',lambda r:g(r,'r.rpe_deg_per_10m')),('online_pct',lambda r:g(r,'r.online.rpe_10s_pct')),('online_deg',lambda r:g(r,'r.online.rpe_deg_per_10m')),('ate_mm',lambda r:g(r,'r.ate_rmse_m')*1e3),('max_mm',lambda r:g(r,'r.max_error_m')*1e3),('gated',lambda r:g(r,'r.rejections.gated')),('inflated',lambda r:g(r,'r.accepted.lidar_inflated'))],
+ 'f8':[('rpe_pct',lambda r:g(r,'r.rpe_10s_pct')),('rpe_deg_10m',lambda r:g(r,'r.rpe_deg_per_10m')),('online_pct',lambda r:g(r,'r.online.rpe_10s_pct')),('online_deg',lambda r:g(r,'r.online.rpe_deg_per_10m')),('ate_mm',lambda r:g(r,'r.ate_rmse_m')*1e3),('max_mm',lambda r:g(r,'r.max_error_m')*1e3),('gated',lambda r:g(r,'r.rejections.gated')),('widened',lambda r:g(r,'r.accepted.lidar_widened'))],
 }
 for (case,prof),rs in sorted(cases.items()):
     seeds=[r['seed'] for r in rs]

@@ -72,6 +72,8 @@ pub struct Localizer {
     wheel_poses: VecDeque<(Stamp, Pose2)>,
     /// The wheel pose at the previous scan, if there was one and the wheels covered it.
     wheel_at_last_scan: Option<Pose2>,
+    /// LiDAR odometry's last step, fused or refused by the filter.
+    last_lidar_step: Option<LidarStep>,
 }
 
 impl Localizer {
@@ -83,6 +85,7 @@ impl Localizer {
             fusion: Fusion::new(config.fusion),
             wheel_poses: VecDeque::new(),
             wheel_at_last_scan: None,
+            last_lidar_step: None,
         }
     }
 
@@ -99,6 +102,12 @@ impl Localizer {
     /// LiDAR odometry (its map).
     pub fn lidar_odometry(&self) -> &LidarOdometry {
         &self.lidar
+    }
+
+    /// LiDAR odometry's last registered scan, whether or not the filter took it (a refused
+    /// scan's step is otherwise lost with the error).
+    pub fn last_lidar_step(&self) -> Option<&LidarStep> {
+        self.last_lidar_step.as_ref()
     }
 
     /// The fused estimate at the latest input.
@@ -164,7 +173,9 @@ impl Localizer {
         };
         let step = self.lidar.process(stamp, &cloud, &MotionPrior { motion, twist })?;
         self.wheel_at_last_scan = wheel_now;
-        self.fusion.lidar(&step)?;
+        let fused = self.fusion.lidar(&step);
+        self.last_lidar_step = Some(step.clone());
+        fused?;
         Ok(step)
     }
 

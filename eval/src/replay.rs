@@ -9,6 +9,7 @@ use std::time::Instant;
 use nalgebra::{Matrix3, Vector3};
 use swarm_agent::calibration::Calibration;
 use swarm_agent::fusion::{Accepted, Rejections};
+use swarm_agent::lidar::LidarStep;
 use swarm_agent::localizer::{LocalizeError, Localizer, LocalizerConfig};
 use swarm_protocols::{Covariance3, GroundTruth, Pose2, RobotId, Scan, SimMessage, Stamp, WheelReadings};
 use swarm_robot::se2;
@@ -103,8 +104,28 @@ pub struct Replay {
     pub fixes: Vec<(Stamp, Pose2)>,
     /// Wheel odometry's intervals: from, to, each wheel's mean speed.
     pub wheel_intervals: Vec<swarm_agent::calibration::WheelInterval>,
-    /// LiDAR odometry's poses in its own frame, by scan stamp.
-    pub lidar_poses: Vec<(Stamp, Pose2)>,
+    /// Each scan LiDAR odometry registered, with what the filter did with it.
+    pub scans: Vec<ScanRecord>,
+}
+
+/// One registered scan: LiDAR odometry's step and the filter's verdict on it.
+#[derive(Debug, Clone)]
+pub struct ScanRecord {
+    /// The step (pose in the LiDAR's own frame, covariance, points, correspondences, ...).
+    pub step: LidarStep,
+    /// Whether the filter took it when it arrived.
+    pub fused: bool,
+    /// Whether the filter's gate refused it when it arrived.
+    pub gated: bool,
+    /// Whether the filter took it with the pose's or the anchor's prior widened after a run of refusals.
+    pub widened: bool,
+}
+
+impl Replay {
+    /// LiDAR odometry's poses in its own frame of the scans the filter took, by scan stamp.
+    pub fn fused_lidar_poses(&self) -> Vec<(Stamp, Pose2)> {
+        self.scans.iter().filter(|s| s.fused).map(|s| (s.step.stamp, s.step.pose)).collect()
+    }
 }
 
 /// The localizer configuration for a simulated robot.
@@ -241,7 +262,7 @@ pub fn replay_calibrated(
         accepted: Accepted::default(),
         fixes: Vec::new(),
         wheel_intervals: Vec::new(),
-        lidar_poses: Vec::new(),
+        scans: Vec::new(),
     };
     let (mut wheel_start, mut lidar_start) = (None, None);
     let mut lagged = std::collections::VecDeque::new();
@@ -277,6 +298,8 @@ pub fn replay_calibrated(
                 }
             }
             Input::Scan(s) => {
+                let (gated_before, widened_before) =
+                    (localizer.fusion().rejections().gated, localizer.fusion().accepted().lidar_widened);
                 let started = Instant::now();
                 let result = localizer.on_scan(s);
                 out.ms_per_scan.push(started.elapsed().as_secs_f64() * 1e3);
@@ -286,8 +309,19 @@ pub fn replay_calibrated(
                 if let Some(e) = localizer.fusion().estimate_after_input(s.stamp) {
                     out.fused_at_scans.push(s.stamp.as_secs_f64(), e.pose);
                 }
-                if let Ok(step) = &result {
-                    out.lidar_poses.push((step.stamp, step.pose));
+                // A scan the filter refused was still registered: its step is the localizer's last.
+                let step = match &result {
+                    Ok(step) => Some(step),
+                    Err(LocalizeError::Fusion(_)) => localizer.last_lidar_step(),
+                    Err(_) => None,
+                };
+                if let Some(step) = step {
+                    out.scans.push(ScanRecord {
+                        step: step.clone(),
+                        fused: result.is_ok(),
+                        gated: localizer.fusion().rejections().gated > gated_before,
+                        widened: localizer.fusion().accepted().lidar_widened > widened_before,
+                    });
                 }
                 if let Some(pose) = localizer.lidar_odometry().pose() {
                     let start = *lidar_start.get_or_insert_with(|| out.truth.pose_at(s.stamp.as_secs_f64()));

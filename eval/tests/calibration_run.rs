@@ -53,7 +53,8 @@ fn a_calibration_from_the_camera_finds_the_build() {
     let (factors, _, windows) =
         wheel_radius_factors(&config.drive, &replay.fixes, &replay.wheel_intervals, &settings).expect("wheels");
     let (found, _, _) =
-        lidar_mount(&replay.fixes, &replay.lidar_poses, &config.lidar.base_from_laser, &settings).expect("mount");
+        lidar_mount(&replay.fixes, &replay.fused_lidar_poses(), &config.lidar.base_from_laser, &settings)
+            .expect("mount");
     let wheel_errors: Vec<f64> =
         factors.iter().zip(&drawn).map(|(f, d)| 100.0 * (f / (d * (1.0 - slip)) - 1.0)).collect();
     let mount_error = ((found.x - mount[0]) * 1e3, (found.y - mount[1]) * 1e3, (found.theta - mount[2]).to_degrees());

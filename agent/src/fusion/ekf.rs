@@ -170,6 +170,28 @@ impl Ekf {
         }
     }
 
+    /// Multiplies the pose's covariance by `factor` (≥ 1) with the added part independent of
+    /// the rest of the state: the wheels moved the pose by more than they claimed, which tells
+    /// nothing of the anchor or the velocity.
+    pub fn widen_pose(&mut self, factor: f64) {
+        self.widen_block(POSE, factor);
+    }
+
+    /// Multiplies the anchor's covariance by `factor` (≥ 1), the added part independent of the
+    /// rest: the LiDAR's frame moved against the map by more than its walk allows.
+    pub fn widen_anchor(&mut self, factor: f64) {
+        self.widen_block(CLONE, factor);
+    }
+
+    fn widen_block(&mut self, start: usize, factor: f64) {
+        if !(factor.is_finite() && factor > 1.0) {
+            return;
+        }
+        let block = self.p.fixed_view::<3, 3>(start, start) * factor;
+        self.p.fixed_view_mut::<3, 3>(start, start).copy_from(&block);
+        self.symmetrize();
+    }
+
     fn symmetrize(&mut self) {
         self.p = (self.p + self.p.transpose()) * 0.5;
     }

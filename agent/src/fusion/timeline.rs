@@ -53,11 +53,13 @@ pub struct FusionConfig {
     /// held up, a robot carried away), and the gate alone would refuse the camera for good.
     /// 15 is half a second of the camera's 30 Hz.
     pub refound_after_gated_fixes: u32,
-    /// LiDAR scans refused by the gate in a row after which the next one is taken with its
-    /// covariance inflated (by fourfold steps) until it passes (0: never). The LiDAR registers
-    /// against its own map, so a run of disagreements means the wheels slipped beyond what
-    /// they claim; refusing the LiDAR then would leave the estimate on the wheels for good.
-    pub inflate_lidar_after_gated: u32,
+    /// LiDAR scans refused by the gate in a row after which the next one is taken with a prior
+    /// variance widened (by fourfold steps) until it passes (0: never): the pose's, or the
+    /// anchor's when a camera fix lies in the history. The LiDAR registers against its own map,
+    /// so without the camera a run of disagreements means the wheels slipped beyond what they
+    /// claim, and refusing the LiDAR then would leave the estimate on the wheels for good; with
+    /// the camera holding the pose, the LiDAR's frame is what moved.
+    pub widen_after_gated_scans: u32,
 }
 
 impl Default for FusionConfig {
@@ -72,7 +74,7 @@ impl Default for FusionConfig {
             wheel_model: WheelModel::Input,
             wheel_slip_variance: [4e-4, 4e-4, 2e-2],
             refound_after_gated_fixes: 15,
-            inflate_lidar_after_gated: 3,
+            widen_after_gated_scans: 3,
         }
     }
 }
@@ -86,8 +88,8 @@ pub struct Accepted {
     pub lidar: u64,
     /// Ground-truth updates.
     pub ground_truth: u64,
-    /// LiDAR scans taken with an inflated covariance after a run of gated ones.
-    pub lidar_inflated: u64,
+    /// LiDAR scans taken with the pose's or the anchor's prior widened after a run of gated ones.
+    pub lidar_widened: u64,
     /// Times the filter was founded again on a ground truth after a run of gated ones.
     pub refounded: u64,
 }
@@ -96,10 +98,23 @@ pub struct Accepted {
 enum Event {
     /// The wheels' twist over `start..end`.
     Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64> },
-    /// A LiDAR pose in the LiDAR's own frame (the first one anchors that frame).
-    Lidar { stamp: Stamp, z: Pose2, covariance: Matrix3<f64> },
+    /// A LiDAR pose in the LiDAR's own frame (the first one anchors that frame), and what to
+    /// widen before it is applied (after a run of refused scans).
+    Lidar { stamp: Stamp, z: Pose2, covariance: Matrix3<f64>, widen: Widen },
     /// An absolute pose.
     Truth { stamp: Stamp, z: Pose2, covariance: Matrix3<f64> },
+}
+
+/// What a LiDAR scan that follows a run of refused ones widens before it is applied, and by
+/// what factor on its variances.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Widen {
+    /// Nothing: a scan as any other.
+    Nothing,
+    /// The pose's prior: without the camera, the wheels carried the pose off.
+    Pose(f64),
+    /// The anchor: with the camera holding the pose, the LiDAR's frame is what moved.
+    Anchor(f64),
 }
 
 impl Event {
@@ -217,23 +232,30 @@ impl Fusion {
         let z = swarm_robot::se2::to_vector(&step.pose);
         let covariance = check_measurement(&z, &covariance).inspect_err(|r| self.rejections.count(*r))?;
         self.initialise_at(step.stamp)?;
-        let event = |covariance| Event::Lidar { stamp: step.stamp, z: step.pose, covariance };
-        let result = self.try_insert(event(covariance));
+        let event = |widen| Event::Lidar { stamp: step.stamp, z: step.pose, covariance, widen };
+        let mut result = self.try_insert(event(Widen::Nothing));
         if let Err(Rejection::Gated) = result {
             self.gated_scans += 1;
-            let limit = self.config.inflate_lidar_after_gated;
+            let limit = self.config.widen_after_gated_scans;
             if limit > 0 && self.gated_scans >= limit {
-                let mut inflated = covariance;
+                // Widen what must have moved (not the scan's covariance, which would let the
+                // estimate follow the scan only in part and leave it lagging) until the scan
+                // fits: with a ground truth taken within the history the camera holds the
+                // pose, so the LiDAR's frame moved; without, the wheels carried the pose off.
+                let held = self.events.iter().any(|e| matches!(e, Event::Truth { stamp, .. } if *stamp <= step.stamp));
+                let mut factor = 1.0;
                 for _ in 0..8 {
-                    inflated *= 4.0;
-                    if self.try_insert(event(inflated)).is_ok() {
-                        self.gated_scans = 0;
-                        self.accepted.lidar_inflated += 1;
-                        return Ok(());
+                    factor *= 4.0;
+                    let widen = if held { Widen::Anchor(factor) } else { Widen::Pose(factor) };
+                    if self.try_insert(event(widen)).is_ok() {
+                        self.accepted.lidar_widened += 1;
+                        result = Ok(());
+                        break;
                     }
                 }
             }
-        } else if result.is_ok() {
+        }
+        if result.is_ok() {
             self.gated_scans = 0;
         }
         result.inspect_err(|r| self.rejections.count(*r))
@@ -396,11 +418,16 @@ impl Fusion {
                     Ok(false)
                 }
             },
-            Event::Lidar { stamp, z, covariance } => {
+            Event::Lidar { stamp, z, covariance, widen } => {
                 let mut moved = state.clone();
                 advance(&mut moved, *stamp, next, self.config.wheel_model, q);
                 let updated = moved.anchored;
                 if updated {
+                    match widen {
+                        Widen::Nothing => {}
+                        Widen::Pose(factor) => moved.widen_pose(*factor),
+                        Widen::Anchor(factor) => moved.widen_anchor(*factor),
+                    }
                     moved.update_lidar_valid(z, covariance, gate)?;
                 } else {
                     moved.anchor(z);
@@ -552,5 +579,68 @@ mod tests {
         f.wheel(&step(1, 0.3)).expect("step");
         let e = f.estimate().expect("estimate");
         assert!((e.pose.x - (1.0 + 0.006 * 0.5f64.cos())).abs() < 1e-9, "{e:?}");
+    }
+
+    fn scan(stamp: Stamp, x: f64) -> LidarStep {
+        LidarStep {
+            stamp,
+            pose: Pose2::new(x, 0.0, 0.0),
+            covariance: Matrix3::from_diagonal(&Vector3::new(1e-7, 1e-7, 1e-7)),
+            motion: Pose2::default(),
+            keyframe_id: 0,
+            starts_keyframe: None,
+            points: 500,
+            correspondences: 450,
+            iterations: 3,
+            max_correspondence_m: 0.05,
+            degenerate_directions: 0,
+        }
+    }
+
+    /// A robot standing still by its wheels for 16 scans, the LiDAR's pose 20 mm along x from
+    /// the twelfth on, and the camera seeing it still at every scan when `camera` gives its
+    /// covariance: the filter and what it said to each scan.
+    fn lidar_jumps_while_still(camera: Option<Matrix3<f64>>) -> (Fusion, Vec<Result<(), Rejection>>) {
+        let mut f = started();
+        let (mut k, mut results) = (0, Vec::new());
+        for j in 0..16u64 {
+            for _ in 0..5 {
+                f.wheel(&step(k, 0.0)).expect("step");
+                k += 1;
+            }
+            let stamp = Stamp(k * 20_000_000);
+            if let Some(r) = &camera {
+                f.ground_truth(stamp, &Pose2::default(), r).expect("the camera agrees with the wheels");
+            }
+            let x = if j < 11 { 0.0 } else { 0.02 };
+            results.push(f.lidar(&scan(stamp, x)));
+        }
+        (f, results)
+    }
+
+    #[test]
+    fn after_a_run_of_refused_scans_the_pose_moves_onto_the_lidar_not_part_way() {
+        // The robot is pushed 20 mm while its wheels say it stood still.
+        let (f, results) = lidar_jumps_while_still(None);
+        assert!(results[..11].iter().all(Result::is_ok), "{results:?}");
+        assert_eq!(results[11..13], [Err(Rejection::Gated), Err(Rejection::Gated)]);
+        assert_eq!(results[13..], [Ok(()), Ok(()), Ok(())], "the third refusal's scan is taken widened, then all");
+        assert_eq!((f.accepted().lidar_widened, f.rejections().gated), (1, 2));
+        // Inflating the scan's covariance instead would have moved the pose a fraction of the way
+        // (the gain of a prior of 0.4 mm against a scan inflated past 5 mm), and the next scans
+        // would have been refused again.
+        let after = f.estimate_after_input(Stamp(14 * 5 * 20_000_000)).expect("estimate");
+        assert!((after.pose.x - 0.02).abs() < 1e-3, "{:?}", after.pose);
+    }
+
+    #[test]
+    fn with_the_camera_holding_the_pose_a_lidar_that_jumps_moves_its_anchor_not_the_pose() {
+        // The LiDAR's frame jumps 20 mm (its map slipped) while the camera sees the robot still.
+        let (f, results) = lidar_jumps_while_still(Some(Matrix3::from_diagonal(&Vector3::new(4e-6, 4e-6, 1e-5))));
+        assert_eq!(results[11..13], [Err(Rejection::Gated), Err(Rejection::Gated)], "{results:?}");
+        assert_eq!(results[13..], [Ok(()), Ok(()), Ok(())]);
+        assert_eq!(f.accepted().lidar_widened, 1);
+        let e = f.estimate().expect("estimate");
+        assert!(e.pose.x.abs() < 2e-3, "the pose stays with the camera: {:?}", e.pose);
     }
 }

@@ -8,7 +8,7 @@ use swarm_protocols::{Pose2, Stamp};
 
 use crate::lidar::cell_means::CellMeans;
 use crate::lidar::cloud::{transformer, Cloud};
-use crate::lidar::icp::{register, IcpConfig, IcpError};
+use crate::lidar::icp::{register, IcpConfig, IcpError, Registration};
 use crate::lidar::normals::{normal_at, NormalConfig};
 use crate::lidar::threshold::AdaptiveThreshold;
 use crate::lidar::voxel::VoxelMap;
@@ -52,6 +52,20 @@ pub struct LidarOdometryConfig {
     pub keyframe_angle_rad: f64,
     /// Factor on the registration's covariance (neighbouring returns are not independent).
     pub covariance_scale: f64,
+    /// A scan fits badly when its share of points with a correspondence falls below this
+    /// fraction of the recent scans' mean share…
+    pub misfit_share_ratio: f64,
+    /// …and below that mean by this many of their standard deviations (a sensor whose share
+    /// varies much from scan to scan, as a 180-beam scanner's does, is not searched again for
+    /// its ordinary variation).
+    pub misfit_share_sigmas: f64,
+    /// A scan that fits badly and whose returns span time may have stopped in a wrong minimum
+    /// (a scan smeared by a wrong deskew, as the wheels' twist is in a hard reversal when they
+    /// spin): it is registered again from there with the correspondence distance and the
+    /// kernel this many times wider, then refined at the usual ones, and the result is kept
+    /// when more points fit and it moved the pose by at most one usual correspondence distance
+    /// and 5° (a smear's error, not another place). 1: no second search.
+    pub wide_correspondence_factor: f64,
     /// Normal estimation for map points.
     pub normals: NormalConfig,
     /// ICP limits.
@@ -77,6 +91,9 @@ impl Default for LidarOdometryConfig {
             keyframe_distance_m: 0.05,
             keyframe_angle_rad: 2.5f64.to_radians(),
             covariance_scale: 4.0,
+            misfit_share_ratio: 0.9,
+            misfit_share_sigmas: 3.0,
+            wide_correspondence_factor: 3.0,
             normals: NormalConfig::default(),
             icp: IcpConfig::default(),
         }
@@ -159,6 +176,9 @@ pub struct LidarOdometry {
     provisional: Option<Cloud>,
     /// Scratch space of the cell means, kept from scan to scan.
     means: CellMeans,
+    /// The recent scans' share of points with a correspondence: its running mean and variance
+    /// (over about ten scans).
+    share: Option<(f64, f64)>,
 }
 
 impl LidarOdometry {
@@ -176,6 +196,7 @@ impl LidarOdometry {
             keyframe: (0, Pose2::default()),
             provisional: None,
             means: CellMeans::default(),
+            share: None,
         }
     }
 
@@ -285,6 +306,37 @@ impl LidarOdometry {
         }
         // Only the scan after the founding one can tell how the founding scan was smeared.
         self.provisional = None;
+        let points = refined.as_deref().unwrap_or(&source);
+        let share_of = |r: &Registration| r.correspondences as f64 / points.len().max(1) as f64;
+        let misfit = self.share.is_some_and(|(mean, variance)| {
+            let share = share_of(&registration);
+            share < self.config.misfit_share_ratio * mean
+                && share < mean - self.config.misfit_share_sigmas * variance.sqrt()
+        });
+        // Only a scan whose returns span time can have been smeared by its deskew; one taken
+        // all at once (a log's) that fits badly is seeing something new, not stuck.
+        let spans_time = cloud.points.iter().any(|p| p.t_s > 0.0);
+        if misfit && spans_time && self.config.wide_correspondence_factor > 1.0 {
+            let reach = max_correspondence_m * self.config.wide_correspondence_factor;
+            let start = registration.pose;
+            let wide = register(points, &self.map, &start, reach, kernel_m.max(reach / 3.0), &self.config.icp)
+                .and_then(|w| register(points, &self.map, &w.pose, max_correspondence_m, kernel_m, &self.config.icp));
+            if let Ok(fine) = wide {
+                let moved = se2::compose(&se2::inverse(&start), &fine.pose);
+                let near = moved.x.hypot(moved.y) <= max_correspondence_m && moved.theta.abs() <= 5f64.to_radians();
+                if near && share_of(&fine) > share_of(&registration) {
+                    registration = fine;
+                }
+            }
+        }
+        let share = share_of(&registration);
+        self.share = Some(match self.share {
+            None => (share, 0.0),
+            Some((mean, variance)) => {
+                let d = share - mean;
+                (mean + 0.1 * d, 0.9 * (variance + 0.1 * d * d))
+            }
+        });
         let pose = registration.pose;
         let motion = se2::compose(&se2::inverse(&last_pose), &pose);
         self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y), farthest);

@@ -94,6 +94,16 @@ pub struct OdometryStep {
     pub bridging: bool,
 }
 
+/// The readings a step starts from.
+#[derive(Debug, Clone)]
+struct Previous {
+    stamp: Stamp,
+    /// Each wheel's angle, none while it is not tracked.
+    angles: Vec<Option<WheelAngle>>,
+    /// Each wheel's present-speed register, rad/s, none where it said nothing.
+    registered: Vec<Option<f64>>,
+}
+
 /// Wheel odometry of one robot, in its own odometry frame (the pose at the first readings is
 /// the origin).
 #[derive(Debug, Clone)]
@@ -101,8 +111,8 @@ pub struct WheelOdometry {
     drive: Drive,
     config: WheelOdometryConfig,
     unwrappers: Vec<Ax12Unwrapper>,
-    /// The previous readings' time and each wheel's angle (none while it is not tracked).
-    last: Option<(Stamp, Vec<Option<WheelAngle>>)>,
+    /// The previous readings, as far as a step needs them.
+    last: Option<Previous>,
     origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
@@ -148,8 +158,8 @@ impl WheelOdometry {
     /// the motion (the first such readings only start the odometry and return `None`). A wheel
     /// whose encoder is not tracked yet (one parked in the blind zone when the agent starts) or
     /// any more is left out while the others still determine the twist. When they do not, a
-    /// wheel not tracked at both ends of the interval enters with its present-speed register's
-    /// speed, which stays valid in the blind zone: two wheels parked in the zone at start (one
+    /// wheel not tracked at both ends of the interval enters with the mean of its present-speed
+    /// register's speeds at both ends, which stay valid in the blind zone: two wheels parked in the zone at start (one
     /// time in eight for four wheels placed at random) would otherwise leave the robot with no
     /// odometry until it moves.
     pub fn update(&mut self, readings: &WheelReadings) -> Result<Option<OdometryStep>, WheelOdometryError> {
@@ -157,9 +167,9 @@ impl WheelOdometry {
         if readings.wheels.len() != expected {
             return Err(WheelOdometryError::WheelCount { expected, got: readings.wheels.len() });
         }
-        if let Some((previous, _)) = &self.last {
-            if readings.stamp <= *previous {
-                return Err(WheelOdometryError::OutOfOrder { previous: *previous, got: readings.stamp });
+        if let Some(previous) = &self.last {
+            if readings.stamp <= previous.stamp {
+                return Err(WheelOdometryError::OutOfOrder { previous: previous.stamp, got: readings.stamp });
             }
         }
         let angles: Vec<Option<WheelAngle>> = self
@@ -185,16 +195,24 @@ impl WheelOdometry {
         let Some(drive_now) = self.drive_of(&usable) else {
             return Ok(None);
         };
-        let Some((previous_stamp, previous)) = self.last.replace((readings.stamp, angles.clone())) else {
+        let now = Previous { stamp: readings.stamp, angles: angles.clone(), registered: registered.clone() };
+        let Some(Previous { stamp: previous_stamp, angles: previous, registered: previous_registered }) =
+            self.last.replace(now)
+        else {
             self.origin = Some(readings.stamp);
             return Ok(None);
         };
         // The wheels tracked at both readings make this step, with those the register speaks for.
         let both: Vec<usize> = tracked.iter().copied().filter(|&i| previous[i].is_some()).collect();
-        let by_register: Vec<usize> = if self.drive_of(&both).is_some() {
+        // Not at start-up either, when no wheel is tracked yet: the unwrappers track every wheel
+        // out of the zone within a few readings, and their angle increments are far surer than
+        // a register's speed of the moment.
+        let by_register: Vec<usize> = if both.is_empty() || self.drive_of(&both).is_some() {
             Vec::new()
         } else {
-            (0..expected).filter(|&i| !both.contains(&i) && registered[i].is_some()).collect()
+            (0..expected)
+                .filter(|&i| !both.contains(&i) && registered[i].is_some() && previous_registered[i].is_some())
+                .collect()
         };
         let mut used: Vec<usize> = both.iter().chain(&by_register).copied().collect();
         used.sort_unstable();
@@ -211,12 +229,15 @@ impl WheelOdometry {
         let dt = readings.stamp.seconds_since(previous_stamp);
         let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time; for a wheel
-        // not tracked, the register's speed at the interval's end.
+        // not tracked, the mean of its register's speeds at the interval's two ends (the register
+        // is the speed of the moment: its value at one end alone would be off by half the
+        // interval's change, which biases the first steps at start-up, when no wheel is tracked yet
+        // and the wheels accelerate hardest).
         let speeds: Vec<f64> = used
             .iter()
             .map(|&i| match pairs.iter().find(|(j, _, _)| *j == i) {
                 Some((_, a, b)) => direction(i) * (a.angle_rad - b.angle_rad) / dt,
-                None => direction(i) * registered[i].unwrap_or(0.0),
+                None => direction(i) * 0.5 * (registered[i].unwrap_or(0.0) + previous_registered[i].unwrap_or(0.0)),
             })
             .collect();
         let solution =
@@ -368,6 +389,78 @@ mod tests {
         // 90 steps of 20 ms at 0.15 m/s along x.
         assert!((last.pose.x - 0.15 * 1.8).abs() < 0.005 && last.pose.y.abs() < 0.005, "{:?}", last.pose);
         assert!(odometry.unwrappers()[0].state().is_some(), "wheel 0 tracked once it left the zone");
+    }
+
+    /// Wheels 0 and 1 parked in the blind zone (reading garbage), 2 and 3 out of it; at rest for
+    /// 10 readings, then the robot accelerates along x at `a` m/s², the parked wheels turning
+    /// towards the zone's far end so they stay in it: the steps from the start of the motion.
+    fn accelerating_with_two_parked(odometry: &mut WheelOdometry, drive: &Drive, a: f64) -> Vec<(f64, OdometryStep)> {
+        let per_m_s = drive.inverse(&BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 });
+        let start: Vec<f64> = per_m_s
+            .iter()
+            .enumerate()
+            .map(|(i, w)| match i {
+                0 | 1 if *w > 0.0 => 302f64.to_radians(),
+                0 | 1 => 358f64.to_radians(),
+                _ => 1.0 + i as f64,
+            })
+            .collect();
+        let (dt, mut garbage, mut steps) = (0.02, 12345u64, Vec::new());
+        for k in 0..18u64 {
+            let t = k.saturating_sub(10) as f64 * dt;
+            let angles: Vec<f64> = start.iter().zip(&per_m_s).map(|(s, w)| s + w * 0.5 * a * t * t).collect();
+            let speeds: Vec<f64> = per_m_s.iter().map(|w| w * a * t).collect();
+            let mut r = readings(Stamp(1_000_000_000 + k * 20_000_000), &angles, &speeds);
+            for wheel in &mut r.wheels[..2] {
+                garbage = garbage.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                wheel.position_raw = ((garbage >> 33) % 1024) as u16;
+            }
+            if let Some(step) = odometry.update(&r).expect("valid readings") {
+                if k > 10 {
+                    steps.push((t, step));
+                }
+            }
+        }
+        steps
+    }
+
+    #[test]
+    fn a_wheel_the_register_speaks_for_moves_by_the_mean_speed_of_the_interval_not_its_end() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let mut odometry = WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(4));
+        let a = 2.0;
+        let steps = accelerating_with_two_parked(&mut odometry, &drive, a);
+        assert_eq!(steps.len(), 7, "a step at every reading of the motion");
+        assert!(odometry.unwrappers()[0].state().is_none() && odometry.unwrappers()[1].state().is_none());
+        // Each interval's mean speed is a·(t − dt/2); its end's is a·t, 20 mm/s more, which the
+        // two register wheels would carry into the twist.
+        for (t, step) in &steps {
+            let mean = a * (t - 0.01);
+            assert!((step.twist.vx_m_s - mean).abs() < 4e-3, "at {t} s: {} against {mean}", step.twist.vx_m_s);
+        }
+    }
+
+    #[test]
+    fn at_start_up_the_registers_wait_for_the_unwrappers() {
+        // Every wheel out of the zone, accelerating from the first reading: the first steps come
+        // from tracked angles, not from the registers of wheels not yet tracked.
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let per_m_s = drive.inverse(&BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 });
+        let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
+        let a = 2.0;
+        for k in 0..10u64 {
+            let t = k as f64 * 0.02;
+            let angles: Vec<f64> =
+                per_m_s.iter().enumerate().map(|(i, w)| 0.5 + i as f64 * 0.5 + w * 0.5 * a * t * t).collect();
+            let speeds: Vec<f64> = per_m_s.iter().map(|w| w * a * t).collect();
+            let tracked_before = odometry.unwrappers().iter().filter(|u| u.state().is_some()).count();
+            let step = odometry.update(&readings(Stamp(1_000_000_000 + k * 20_000_000), &angles, &speeds));
+            if step.expect("valid readings").is_some() {
+                assert!(tracked_before >= 3, "a step at reading {k} with {tracked_before} wheels tracked before it");
+                return;
+            }
+        }
+        panic!("no step in 10 readings");
     }
 
     #[test]

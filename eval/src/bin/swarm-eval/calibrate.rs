@@ -50,7 +50,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let (factors, wheel_rms, wheel_windows) =
         wheel_radius_factors(&config.drive, &replay.fixes, &replay.wheel_intervals, &settings)?;
     let (mount, mount_rms, mount_windows) =
-        lidar_mount(&replay.fixes, &replay.lidar_poses, &config.lidar.base_from_laser, &settings)?;
+        lidar_mount(&replay.fixes, &replay.fused_lidar_poses(), &config.lidar.base_from_laser, &settings)?;
     let calibration = Calibration {
         radius_factors: factors,
         base_from_laser: mount,

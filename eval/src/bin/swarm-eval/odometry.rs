@@ -95,6 +95,37 @@ fn sigma_table(result: &swarm_eval::replay::Replay) -> String {
     out
 }
 
+/// Per scan: what LiDAR odometry registered (points, correspondences, iterations, the motion,
+/// the claimed σ) and whether the filter took it, refused it or took it with a prior widened.
+fn scan_table(result: &swarm_eval::replay::Replay) -> String {
+    let mut out = String::from(
+        "t_s\tfused\tgated\twidened\tpoints\tcorrespondences\titerations\tdegenerate\tkeyframe\t\
+         motion_x_m\tmotion_y_m\tmotion_deg\tsigma_x_m\tsigma_y_m\tsigma_deg\n",
+    );
+    for r in &result.scans {
+        let (m, c) = (&r.step.motion, &r.step.covariance);
+        out.push_str(&format!(
+            "{:.3}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{:.5}\t{:.5}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\n",
+            r.step.stamp.as_secs_f64(),
+            u8::from(r.fused),
+            u8::from(r.gated),
+            u8::from(r.widened),
+            r.step.points,
+            r.step.correspondences,
+            r.step.iterations,
+            r.step.degenerate_directions,
+            r.step.keyframe_id,
+            m.x,
+            m.y,
+            m.theta.to_degrees(),
+            c[(0, 0)].max(0.0).sqrt(),
+            c[(1, 1)].max(0.0).sqrt(),
+            c[(2, 2)].max(0.0).sqrt().to_degrees(),
+        ));
+    }
+    out
+}
+
 pub fn run(args: OdometryArgs) -> Result<()> {
     let robot = run_robot(&args.run, args.robot)?;
     let calibration = match &args.calibration {
@@ -131,6 +162,9 @@ pub fn run(args: OdometryArgs) -> Result<()> {
     let sigma_path = args.run.join("sigma.tsv");
     std::fs::write(&sigma_path, sigma_table(&result))
         .with_context(|| format!("cannot write {}", sigma_path.display()))?;
+    let scans_path = args.run.join("scans.tsv");
+    std::fs::write(&scans_path, scan_table(&result))
+        .with_context(|| format!("cannot write {}", scans_path.display()))?;
     let absolute = absolute_error(&result.fixed_lag, &result.truth);
     let relative = relative_error(&result.fixed_lag, &result.truth, 10.0, 0.05);
     let online_absolute = absolute_error(&result.estimate, &result.truth);

@@ -1,0 +1,74 @@
+//! LiDAR odometry through a few scans whose wheel prior is far off, as in a hard reversal on a
+//! slippery floor where the wheels spin (measured in the lab tour: the wheels reported 0.3 m/s
+//! backwards while the body was still, and turned 3.9° more than it did in one revolution). The
+//! smeared scan registers a few degrees off, and the next scans, starting from there, stay off:
+//! the map then takes them, and the error is there for good. With the second, wider search of a
+//! scan that fits badly, the pose comes back within a fraction of a degree; without it, it
+//! stays off.
+
+use swarm_agent::lidar::odometry::MotionPrior;
+use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
+use swarm_eval::true_motion_prior;
+use swarm_protocols::{Pose2, RobotId, Scan, Stamp};
+use swarm_robot::kinematics::BodyTwist;
+use swarm_robot::se2;
+use swarm_sim::engine::SimConfig;
+use swarm_sim::script::{scans_with_truth, ScriptConfig, Trajectory};
+use swarm_sim::world::World;
+
+/// Robot 1's scans over the first `seconds` of a 0.3 m/s figure eight in the lab world, with
+/// their true poses.
+fn scans(seconds: u64) -> Vec<(Scan, Pose2)> {
+    let world = World::load(std::path::Path::new("../sim/worlds/lab.toml")).expect("the lab world loads");
+    let script = ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() };
+    let until = Stamp(seconds * 1_000_000_000);
+    scans_with_truth(world, SimConfig::default(), Trajectory::FigureEight, script, until, RobotId(1))
+        .expect("the drive runs")
+}
+
+/// The worst heading error (degrees) over the scans from three after the bad ones, with
+/// `config`; the wheels' prior of scans `bad` is turned by `extra_rad` too much, and its twist
+/// by `extra_rad` per revolution too much (the smear).
+fn worst_heading_after(
+    scans: &[(Scan, Pose2)],
+    config: &LidarOdometryConfig,
+    bad: std::ops::Range<usize>,
+    extra_rad: f64,
+) -> f64 {
+    let start = scans[0].1;
+    let mut odometry = LidarOdometry::new(config.clone());
+    let mut worst = 0.0f64;
+    for k in 0..scans.len() - 1 {
+        let (scan, pose) = &scans[k];
+        let mut prior = if k == 0 { MotionPrior::default() } else { true_motion_prior(scans, k).expect("scan k") };
+        if bad.contains(&k) {
+            let dt = scans[k + 1].0.stamp.seconds_since(scan.stamp);
+            prior.motion = prior.motion.map(|m| Pose2::new(m.x, m.y, m.theta + extra_rad));
+            prior.twist = prior.twist.map(|t| BodyTwist { omega_rad_s: t.omega_rad_s + extra_rad / dt, ..t });
+        }
+        let cloud = Cloud::from_scan(scan, config.range_min_m, config.range_max_m);
+        let step = odometry.process(scan.stamp, &cloud, &prior).expect("registers");
+        if k >= bad.end + 3 {
+            let truth = se2::compose(&se2::inverse(&start), pose);
+            worst = worst.max(se2::compose(&se2::inverse(&truth), &step.pose).theta.to_degrees().abs());
+        }
+    }
+    worst
+}
+
+#[test]
+fn a_pose_carried_off_by_a_wrong_prior_comes_back() {
+    let scans = scans(8);
+    let extra = 12.0f64.to_radians();
+    let unguarded = LidarOdometryConfig { wide_correspondence_factor: 1.0, ..LidarOdometryConfig::default() };
+    // Two places of the figure eight, two scans each. 12° is what it takes to break the
+    // unguarded odometry at both (8° broke it at two of four places tried, 4° at none).
+    for bad in [20..22, 40..42] {
+        let guarded = worst_heading_after(&scans, &LidarOdometryConfig::default(), bad.clone(), extra);
+        let without = worst_heading_after(&scans, &unguarded, bad.clone(), extra);
+        eprintln!("scans {bad:?}: worst heading error after them {guarded:.3}° guarded, {without:.3}° unguarded");
+        // Measured 20.1–23.6° unguarded, 0.14–0.15° guarded (the ideal profile's own error).
+        assert!(without > 5.0, "the bad prior must break the unguarded odometry for this test to mean anything");
+        assert!(guarded < 0.4, "scans {bad:?}: {guarded:.3}°");
+    }
+}
