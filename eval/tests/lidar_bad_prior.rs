@@ -1,10 +1,10 @@
 //! LiDAR odometry through a few scans whose wheel prior is far off, as in a hard reversal on a
 //! slippery floor where the wheels spin (measured in the lab tour: the wheels reported 0.3 m/s
 //! backwards while the body was still, and turned 3.9° more than it did in one revolution). The
-//! smeared scan registers a few degrees off, and the next scans, starting from there, stay off:
+//! smeared scan registers some degrees off, and the next scans, starting from there, stay off:
 //! the map then takes them, and the error is there for good. With the second, wider search of a
-//! scan that fits badly, the pose comes back within a fraction of a degree; without it, it
-//! stays off.
+//! scan that fits badly, and such a scan kept out of the map, the pose comes back within a
+//! fraction of a degree; without them, it stays off.
 
 use swarm_agent::lidar::odometry::MotionPrior;
 use swarm_agent::lidar::{Cloud, LidarOdometry, LidarOdometryConfig};
@@ -12,18 +12,18 @@ use swarm_eval::true_motion_prior;
 use swarm_protocols::{Pose2, RobotId, Scan, Stamp};
 use swarm_robot::kinematics::BodyTwist;
 use swarm_robot::se2;
-use swarm_sim::engine::SimConfig;
+use swarm_sim::profile::Profile;
 use swarm_sim::script::{scans_with_truth, ScriptConfig, Trajectory};
 use swarm_sim::world::World;
 
-/// Robot 1's scans over the first `seconds` of a 0.3 m/s figure eight in the lab world, with
-/// their true poses.
-fn scans(seconds: u64) -> Vec<(Scan, Pose2)> {
+/// Robot 1's scans over the first `seconds` of a 0.3 m/s figure eight in the lab world on
+/// `profile`, with their true poses.
+fn scans(profile: &str, seconds: u64) -> Vec<(Scan, Pose2)> {
     let world = World::load(std::path::Path::new("../sim/worlds/lab.toml")).expect("the lab world loads");
+    let config = Profile::load(profile).expect("a built-in profile").sim_config(1);
     let script = ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() };
     let until = Stamp(seconds * 1_000_000_000);
-    scans_with_truth(world, SimConfig::default(), Trajectory::FigureEight, script, until, RobotId(1))
-        .expect("the drive runs")
+    scans_with_truth(world, config, Trajectory::FigureEight, script, until, RobotId(1)).expect("the drive runs")
 }
 
 /// The worst heading error (degrees) over the scans from three after the bad ones, with
@@ -56,19 +56,42 @@ fn worst_heading_after(
     worst
 }
 
+/// For six places of the figure eight, two scans each, with the wheels' prior 8° off: the
+/// worst heading error after them with the guard and without it (no second search, every scan
+/// into the map).
+fn guarded_and_not(profile: &str) -> Vec<(f64, f64)> {
+    let scans = scans(profile, 16);
+    let extra = 8f64.to_radians();
+    let unguarded =
+        LidarOdometryConfig { wide_correspondence_factor: 1.0, misfit_run_limit: 0, ..LidarOdometryConfig::default() };
+    [20..22, 40..42, 60..62, 80..82, 100..102, 120..122]
+        .into_iter()
+        .map(|bad| {
+            let guarded = worst_heading_after(&scans, &LidarOdometryConfig::default(), bad.clone(), extra);
+            let without = worst_heading_after(&scans, &unguarded, bad.clone(), extra);
+            eprintln!(
+                "{profile}, scans {bad:?}: worst heading error after them {guarded:.3}° guarded, {without:.3}° not"
+            );
+            (guarded, without)
+        })
+        .collect()
+}
+
 #[test]
-fn a_pose_carried_off_by_a_wrong_prior_comes_back() {
-    let scans = scans(8);
-    let extra = 12.0f64.to_radians();
-    let unguarded = LidarOdometryConfig { wide_correspondence_factor: 1.0, ..LidarOdometryConfig::default() };
-    // Two places of the figure eight, two scans each. 12° is what it takes to break the
-    // unguarded odometry at both (8° broke it at two of four places tried, 4° at none).
-    for bad in [20..22, 40..42] {
-        let guarded = worst_heading_after(&scans, &LidarOdometryConfig::default(), bad.clone(), extra);
-        let without = worst_heading_after(&scans, &unguarded, bad.clone(), extra);
-        eprintln!("scans {bad:?}: worst heading error after them {guarded:.3}° guarded, {without:.3}° unguarded");
-        // Measured 20.1–23.6° unguarded, 0.14–0.15° guarded (the ideal profile's own error).
-        assert!(without > 5.0, "the bad prior must break the unguarded odometry for this test to mean anything");
-        assert!(guarded < 0.4, "scans {bad:?}: {guarded:.3}°");
-    }
+fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_datasheet_profile() {
+    let results = guarded_and_not("datasheet");
+    // Measured: 6.0–16.2° without the guard at four places of six, 0.61–0.77° with it
+    // everywhere (the profile's own heading error).
+    let broken = results.iter().filter(|(_, without)| *without > 5.0).count();
+    assert!(broken >= 3, "the bad prior must break the unguarded odometry for this test to mean anything: {results:?}");
+    assert!(results.iter().all(|(guarded, _)| *guarded < 1.5), "{results:?}");
+}
+
+#[test]
+fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_ideal_profile() {
+    let results = guarded_and_not("ideal");
+    // Measured: 5.4–14.9° without the guard at three places of six, 0.149–0.160° with it.
+    let broken = results.iter().filter(|(_, without)| *without > 5.0).count();
+    assert!(broken >= 3, "the bad prior must break the unguarded odometry for this test to mean anything: {results:?}");
+    assert!(results.iter().all(|(guarded, _)| *guarded < 0.35), "{results:?}");
 }

@@ -64,8 +64,14 @@ pub struct LidarOdometryConfig {
     /// spin): it is registered again from there with the correspondence distance and the
     /// kernel this many times wider, then refined at the usual ones, and the result is kept
     /// when more points fit and it moved the pose by at most one usual correspondence distance
-    /// and 5° (a smear's error, not another place). 1: no second search.
+    /// and `wide_max_turn_rad` (a wrong prior's error, not another place). A scan that still
+    /// fits badly does not enter the map. 1: no second search.
     pub wide_correspondence_factor: f64,
+    /// The most the second search may turn the pose.
+    pub wide_max_turn_rad: f64,
+    /// Scans in a row that fit badly after which the bad fit is taken as the world's (a new
+    /// place, a lasting occlusion): they enter the map and the recent share follows them.
+    pub misfit_run_limit: u32,
     /// Normal estimation for map points.
     pub normals: NormalConfig,
     /// ICP limits.
@@ -94,6 +100,8 @@ impl Default for LidarOdometryConfig {
             misfit_share_ratio: 0.9,
             misfit_share_sigmas: 3.0,
             wide_correspondence_factor: 3.0,
+            wide_max_turn_rad: 20f64.to_radians(),
+            misfit_run_limit: 3,
             normals: NormalConfig::default(),
             icp: IcpConfig::default(),
         }
@@ -179,6 +187,8 @@ pub struct LidarOdometry {
     /// The recent scans' share of points with a correspondence: its running mean and variance
     /// (over about ten scans).
     share: Option<(f64, f64)>,
+    /// Scans in a row that fitted badly even after the second search.
+    misfits: u32,
 }
 
 impl LidarOdometry {
@@ -197,6 +207,7 @@ impl LidarOdometry {
             provisional: None,
             means: CellMeans::default(),
             share: None,
+            misfits: 0,
         }
     }
 
@@ -308,11 +319,13 @@ impl LidarOdometry {
         self.provisional = None;
         let points = refined.as_deref().unwrap_or(&source);
         let share_of = |r: &Registration| r.correspondences as f64 / points.len().max(1) as f64;
-        let misfit = self.share.is_some_and(|(mean, variance)| {
-            let share = share_of(&registration);
-            share < self.config.misfit_share_ratio * mean
-                && share < mean - self.config.misfit_share_sigmas * variance.sqrt()
-        });
+        let misfit_at = |share: f64| {
+            self.share.is_some_and(|(mean, variance): (f64, f64)| {
+                share < self.config.misfit_share_ratio * mean
+                    && share < mean - self.config.misfit_share_sigmas * variance.sqrt()
+            })
+        };
+        let misfit = misfit_at(share_of(&registration));
         // Only a scan whose returns span time can have been smeared by its deskew; one taken
         // all at once (a log's) that fits badly is seeing something new, not stuck.
         let spans_time = cloud.points.iter().any(|p| p.t_s > 0.0);
@@ -323,20 +336,28 @@ impl LidarOdometry {
                 .and_then(|w| register(points, &self.map, &w.pose, max_correspondence_m, kernel_m, &self.config.icp));
             if let Ok(fine) = wide {
                 let moved = se2::compose(&se2::inverse(&start), &fine.pose);
-                let near = moved.x.hypot(moved.y) <= max_correspondence_m && moved.theta.abs() <= 5f64.to_radians();
+                let near = moved.x.hypot(moved.y) <= max_correspondence_m
+                    && moved.theta.abs() <= self.config.wide_max_turn_rad;
                 if near && share_of(&fine) > share_of(&registration) {
                     registration = fine;
                 }
             }
         }
+        // A scan that still fits badly is kept out of the map and out of the recent share (it
+        // would lower the mean, widen the spread and hide the next bad one), unless bad fits
+        // have lasted long enough to be the world's.
         let share = share_of(&registration);
-        self.share = Some(match self.share {
-            None => (share, 0.0),
-            Some((mean, variance)) => {
-                let d = share - mean;
-                (mean + 0.1 * d, 0.9 * (variance + 0.1 * d * d))
-            }
-        });
+        let held_out = spans_time && misfit_at(share) && self.misfits < self.config.misfit_run_limit;
+        self.misfits = if held_out { self.misfits + 1 } else { 0 };
+        if !held_out {
+            self.share = Some(match self.share {
+                None => (share, 0.0),
+                Some((mean, variance)) => {
+                    let d = share - mean;
+                    (mean + 0.1 * d, 0.9 * (variance + 0.1 * d * d))
+                }
+            });
+        }
         let pose = registration.pose;
         let motion = se2::compose(&se2::inverse(&last_pose), &pose);
         self.threshold.update(&guess, &pose, guess_motion.x.hypot(guess_motion.y), farthest);
@@ -344,8 +365,9 @@ impl LidarOdometry {
         let (keyframe_id, lidar_odom_from_keyframe) = self.keyframe;
         let keyframe_from_base = se2::compose(&se2::inverse(&lidar_odom_from_keyframe), &pose);
 
-        let starts_new = keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
-            || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad;
+        let starts_new = !held_out
+            && (keyframe_from_base.x.hypot(keyframe_from_base.y) > self.config.keyframe_distance_m
+                || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad);
         let starts_keyframe = starts_new.then_some(keyframe_id + 1);
         if starts_new {
             self.insert(&deskewed, &pose);
