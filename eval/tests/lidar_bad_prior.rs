@@ -77,21 +77,25 @@ fn guarded_and_not(profile: &str) -> Vec<(f64, f64)> {
         .collect()
 }
 
-#[test]
-fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_datasheet_profile() {
-    let results = guarded_and_not("datasheet");
-    // Measured: 6.0–16.2° without the guard at four places of six, 0.61–0.77° with it
-    // everywhere (the profile's own heading error).
+/// Checks that the bad prior broke the unguarded odometry at three places at least (else the
+/// test means nothing) and that with the guard the heading error stays under `bound_deg`
+/// everywhere.
+fn assert_comes_back(profile: &str, bound_deg: f64) {
+    let results = guarded_and_not(profile);
     let broken = results.iter().filter(|(_, without)| *without > 5.0).count();
     assert!(broken >= 3, "the bad prior must break the unguarded odometry for this test to mean anything: {results:?}");
-    assert!(results.iter().all(|(guarded, _)| *guarded < 1.5), "{results:?}");
+    assert!(results.iter().all(|(guarded, _)| *guarded < bound_deg), "{results:?}");
+}
+
+#[test]
+fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_datasheet_profile() {
+    // Measured: 6.0–16.2° without the guard at four places of six, 0.61–0.77° with it
+    // everywhere (the profile's own heading error).
+    assert_comes_back("datasheet", 1.5);
 }
 
 #[test]
 fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_ideal_profile() {
-    let results = guarded_and_not("ideal");
     // Measured: 5.4–14.9° without the guard at three places of six, 0.149–0.160° with it.
-    let broken = results.iter().filter(|(_, without)| *without > 5.0).count();
-    assert!(broken >= 3, "the bad prior must break the unguarded odometry for this test to mean anything: {results:?}");
-    assert!(results.iter().all(|(guarded, _)| *guarded < 0.35), "{results:?}");
+    assert_comes_back("ideal", 0.35);
 }
