@@ -159,9 +159,9 @@ impl WheelOdometry {
     /// whose encoder is not tracked yet (one parked in the blind zone when the agent starts) or
     /// any more is left out while the others still determine the twist. When they do not, a
     /// wheel not tracked at both ends of the interval enters with the mean of its present-speed
-    /// register's speeds at both ends, which stay valid in the blind zone: two wheels parked in the zone at start (one
-    /// time in eight for four wheels placed at random) would otherwise leave the robot with no
-    /// odometry until it moves.
+    /// register's speeds at both ends, which stay valid in the blind zone: two wheels parked in
+    /// the zone at start (one time in eight for four wheels placed at random) would otherwise
+    /// leave the robot with no odometry until it moves.
     pub fn update(&mut self, readings: &WheelReadings) -> Result<Option<OdometryStep>, WheelOdometryError> {
         let expected = self.drive.wheel_count();
         if readings.wheels.len() != expected {
@@ -230,9 +230,8 @@ impl WheelOdometry {
         let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time; for a wheel
         // not tracked, the mean of its register's speeds at the interval's two ends (the register
-        // is the speed of the moment: its value at one end alone would be off by half the
-        // interval's change, which biases the first steps at start-up, when no wheel is tracked yet
-        // and the wheels accelerate hardest).
+        // is the speed of the moment: its value at one end alone is off by half the interval's
+        // change while the wheel accelerates).
         let speeds: Vec<f64> = used
             .iter()
             .map(|&i| match pairs.iter().find(|(j, _, _)| *j == i) {
