@@ -59,35 +59,58 @@ async fn release(bus: &ZenohBus, swarm: &SwarmName) {
     bus.publish(&key, SwarmMessage::from(estop).encode().expect("encodes")).await.expect("sent");
 }
 
+/// Robots 1 and 2's keys in a fresh key store under the temp directory (removed on drop).
+struct TwoRobots {
+    store: swarm_protocols::credentials::KeyStore,
+    dir: PathBuf,
+}
+
+impl TwoRobots {
+    fn new(name: &str) -> Self {
+        use swarm_protocols::credentials::{Holder, KeyStore};
+        let dir = std::env::temp_dir().join(format!("swarm-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut store = KeyStore::init(&dir, SwarmName::new(name).expect("valid")).expect("a CA");
+        for id in [1, 2] {
+            store.issue(Holder::Robot(RobotId(id)), 30).expect("issued");
+        }
+        TwoRobots { store, dir }
+    }
+
+    /// Robot `id`'s secure session on loopback, listening on `listen`, connected to `connect`.
+    async fn open(&self, listen: String, connect: Vec<String>, id: u32) -> Result<ZenohBus, swarm_protocols::BusError> {
+        let keys = self.store.holder_dir(&swarm_protocols::credentials::Holder::Robot(RobotId(id)));
+        let config = swarm_protocols::bus::zenoh::ZenohConfig {
+            keys: Some(keys),
+            ..swarm_protocols::bus::zenoh::ZenohConfig::loopback(&[listen], &connect)
+        };
+        ZenohBus::open(&config).await
+    }
+}
+
+impl Drop for TwoRobots {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 /// A secure session opens on `quic/` endpoints only: `tcp/` would be plain, and Zenoh's `tls/`
 /// link races its reader against its writer on one rustls connection (a crash now and then).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_secure_session_takes_quic_endpoints_and_refuses_tls_and_plain_ones() {
-    use swarm_protocols::bus::zenoh::ZenohConfig;
-    use swarm_protocols::credentials::{Holder, KeyStore};
-    let dir = std::env::temp_dir().join(format!("swarm-endpoints-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let mut store = KeyStore::init(&dir, SwarmName::new("endpoints").expect("valid")).expect("a CA");
-    for id in [1, 2] {
-        store.issue(Holder::Robot(RobotId(id)), 30).expect("issued");
-    }
-    let keys = |id: u32| Some(store.holder_dir(&Holder::Robot(RobotId(id))));
-    let open = |listen: String, connect: Vec<String>, id: u32| {
-        let config = ZenohConfig { keys: keys(id), ..ZenohConfig::loopback(&[listen], &connect) };
-        async move { ZenohBus::open(&config).await }
-    };
+    let robots = TwoRobots::new("endpoints");
     let port = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
     for refused in [port.replacen("quic/", "tls/", 1), port.replacen("quic/", "tcp/", 1)] {
-        let error = open(refused.clone(), vec![], 1).await.err().expect("refused").to_string();
+        let error = robots.open(refused.clone(), vec![], 1).await.err().expect("refused").to_string();
         assert!(error.contains("must be quic/"), "{refused}: {error}");
         if refused.starts_with("tls/") {
             assert!(error.contains("eclipse-zenoh/zenoh#2557"), "the reason is given: {error}");
         }
     }
     // The same holders on quic/ endpoints link up and see each other's tokens.
-    let listener = open(port.clone(), vec![], 1).await.expect("robot 1 listens on quic/");
+    let listener = robots.open(port.clone(), vec![], 1).await.expect("robot 1 listens on quic/");
     let other = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
-    let connector = open(other, vec![port], 2).await.expect("robot 2 connects over quic/");
+    let connector = robots.open(other, vec![port], 2).await.expect("robot 2 connects over quic/");
     let swarm = SwarmName::new("endpoints").expect("valid");
     let _token = listener.declare_liveliness(&Topic::Alive(RobotId(1)).key(&swarm)).await.expect("token");
     let mut watch = connector.watch_liveliness(&Pattern::AllAlive.key_expr(&swarm)).await.expect("watch");
@@ -96,7 +119,31 @@ async fn a_secure_session_takes_quic_endpoints_and_refuses_tls_and_plain_ones() 
         .expect("robot 1's token within 10 s");
     assert_eq!(seen, Some(swarm_protocols::Liveliness::Alive(Topic::Alive(RobotId(1)).key(&swarm))));
     assert_eq!(connector.peer_count().await, 1);
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A secure session whose peer has just left closes cleanly. Zenoh reconnects to the peer at
+/// once, a QUIC connect to a closed port waits out the open timeout, and the close waits for it:
+/// at Zenoh's 10 s open timeout the close hit its own 10 s limit and failed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_secure_session_closes_cleanly_right_after_its_peer_left() {
+    let robots = TwoRobots::new("close");
+    let first = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
+    let leaver = robots.open(first.clone(), vec![], 1).await.expect("robot 1 listens");
+    let second = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
+    let stayer = robots.open(second, vec![first], 2).await.expect("robot 2 connects");
+    assert_eq!(stayer.peer_count().await, 1, "linked");
+    leaver.close().await.expect("robot 1 closes");
+    // Robot 2 sees the link go and starts reconnecting; it stops while that attempt runs.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let asked = std::time::Instant::now();
+    let closed = stayer.close().await;
+    let took = asked.elapsed();
+    eprintln!("robot 2 closed in {:.2} s: {closed:?}", took.as_secs_f64());
+    assert!(closed.is_ok(), "robot 2's close failed after {took:?}: {closed:?}");
+    // The close waits for the reconnection, which the open timeout ends: measured 4.7 s with
+    // 5 s, 9.7 s or a failure with Zenoh's 10 s. The bound: Zenoh's close limit less 3 s.
+    let bound = Duration::from_secs(7);
+    assert!(took <= bound, "robot 2's close took {took:?}, more than {bound:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

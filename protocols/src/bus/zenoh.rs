@@ -15,6 +15,15 @@ use super::{Bus, BusError, Liveliness, LivelinessWatcher, Sample, Subscriber};
 /// Zenoh's own default link lease, in milliseconds.
 pub const ZENOH_DEFAULT_LEASE_MS: u64 = 10_000;
 
+/// How long a secure session gives one attempt to open a link, in milliseconds (Zenoh's
+/// default is 10 s). A QUIC connect to a peer that has gone gets no refusal (UDP has no reset),
+/// so Zenoh's reconnection to it runs the whole open timeout, and closing the session waits for
+/// that attempt; Zenoh also gives up a close after 10 s, so a process stopping right after a
+/// peer left failed its close. Five seconds keeps a close within half of Zenoh's limit and still
+/// covers a mutual TLS handshake whose first packets are lost (QUIC retransmits after about
+/// 1 s, then 2 s); a failed attempt is retried.
+pub const SECURE_OPEN_TIMEOUT_MS: u64 = 5_000;
+
 /// How to open a Zenoh session.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ZenohConfig {
@@ -35,6 +44,7 @@ pub struct ZenohConfig {
     /// A holder's folder from `swarm-ctl keys issue`: the session then starts from its
     /// `zenoh.json5` and is refused unless every link is mutual TLS under an access-control
     /// policy that denies by default, and every endpoint is `quic/` (see [`SECURE_PREFIX`]).
+    /// A link's open then times out after [`SECURE_OPEN_TIMEOUT_MS`].
     pub keys: Option<PathBuf>,
 }
 
@@ -92,6 +102,7 @@ impl ZenohConfig {
             {
                 insert(&mut config, "listen/endpoints", "[]")?;
             }
+            insert(&mut config, "transport/unicast/open_timeout", &SECURE_OPEN_TIMEOUT_MS.to_string())?;
             self.check_secure(&config, keys)?;
         }
         Ok(config)
