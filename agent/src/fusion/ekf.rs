@@ -7,6 +7,13 @@
 //! and their errors do not chain from scan to scan. The anchor state turns such a pose into a
 //! measurement of the map pose; it is found at the first scan and may wander slowly (process
 //! noise) as the LiDAR's map drifts over long distances.
+//!
+//! Only absolute poses observe the anchor. Without one holding it, a LiDAR pose (or the wheels'
+//! twist) that disagrees with the prediction says the wheels erred, not that the LiDAR's map
+//! moved, and the anchor is a consider state (Schmidt): its uncertainty and correlations are
+//! carried, so the pose's covariance includes the map's drift, but the update does not move
+//! it. Estimated instead, it took in the wheels' systematic errors in the turns, amplified by
+//! the lever arm between the robot and the LiDAR frame's origin.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use swarm_protocols::{Pose2, Stamp};
@@ -50,6 +57,10 @@ pub struct Ekf {
     pub p: Cov,
     /// Whether the LiDAR anchor has been set.
     pub anchored: bool,
+    /// Whether absolute poses hold the anchor now, set by the caller (the timeline: a ground
+    /// truth within its history). While false a LiDAR or velocity update leaves the anchor
+    /// where it is.
+    pub anchor_held: bool,
 }
 
 /// Noise the models leave out.
@@ -90,7 +101,7 @@ impl Ekf {
         let mut p = Cov::zeros();
         p.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(covariance);
         p.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.01)));
-        Self { stamp, x, p, anchored: false }
+        Self { stamp, x, p, anchored: false, anchor_held: false }
     }
 
     /// The pose.
@@ -231,7 +242,7 @@ impl Ekf {
         let mut h = SMatrix::<f64, 3, N>::zeros();
         h.fixed_view_mut::<3, 3>(0, VEL).copy_from(&Matrix3::identity());
         let y = z - self.x.fixed_rows::<3>(VEL).into_owned();
-        self.update(&y, &h, r, f64::INFINITY).map(|_| ())
+        self.update(&y, &h, r, f64::INFINITY, !self.anchor_held).map(|_| ())
     }
 
     /// Updates with an absolute pose `map_from_base` (overhead ground truth). Returns the
@@ -249,7 +260,7 @@ impl Ekf {
         let predicted = self.x.fixed_rows::<3>(POSE).into_owned();
         let mut y = zv - predicted;
         y[2] = se2::wrap_angle(y[2]);
-        self.update(&y, &h, r, gate)
+        self.update(&y, &h, r, gate, false)
     }
 
     /// Updates with `lidar_from_base` measured by LiDAR odometry (its pose in its own frame).
@@ -284,15 +295,18 @@ impl Ekf {
         h[(2, 8)] = -1.0;
         let mut y = zv - predicted;
         y[2] = se2::wrap_angle(y[2]);
-        self.update(&y, &h, r, gate)
+        self.update(&y, &h, r, gate, !self.anchor_held)
     }
 
+    /// The Kalman update with innovation `y`; with `consider_anchor` the anchor's rows of the
+    /// gain are zero (a Schmidt update: the anchor stays, its covariance and correlations follow).
     fn update(
         &mut self,
         y: &Vector3<f64>,
         h: &SMatrix<f64, 3, N>,
         r: &Matrix3<f64>,
         gate: f64,
+        consider_anchor: bool,
     ) -> Result<f64, Rejection> {
         let s = h * self.p * h.transpose() + r;
         let s_inv = s.try_inverse().ok_or(Rejection::NegativeCovariance)?;
@@ -303,11 +317,14 @@ impl Ekf {
         if d2 > gate {
             return Err(Rejection::Gated);
         }
-        let k = self.p * h.transpose() * s_inv;
+        let mut k = self.p * h.transpose() * s_inv;
+        if consider_anchor {
+            k.fixed_rows_mut::<3>(CLONE).fill(0.0);
+        }
         self.x += k * y;
         self.x[2] = se2::wrap_angle(self.x[2]);
         self.x[8] = se2::wrap_angle(self.x[8]);
-        // Joseph form: stays symmetric and positive semi-definite.
+        // Joseph form: stays symmetric and positive semi-definite, and holds for any gain.
         let i_kh = Cov::identity() - k * h;
         self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
         self.symmetrize();
@@ -378,6 +395,42 @@ mod tests {
         // The same measurement again is no news.
         let d2 = ekf.update_lidar(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-6), 16.0).expect("fits");
         assert!(d2 < 1e-9, "{d2}");
+    }
+
+    /// Drives 10 m along x in 100 steps on wheels that slip 2 cm/s to the left, a LiDAR pose
+    /// at each step saying the truth (y = 0), with the anchor held by a camera or not; returns
+    /// the state.
+    fn lidar_correcting_slipping_wheels(camera: bool) -> Ekf {
+        let small = Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-6));
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &small);
+        ekf.anchor(&Pose2::default());
+        ekf.anchor_held = camera;
+        let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.02, omega_rad_s: 0.0 };
+        let wheels = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
+        for k in 1..=100 {
+            ekf.predict_with_twist(&twist, &wheels, 0.1, &noise());
+            ekf.update_lidar(&Pose2::new(0.1 * f64::from(k), 0.0, 0.0), &small, 1e9).expect("accepted");
+        }
+        ekf
+    }
+
+    #[test]
+    fn unless_a_camera_holds_it_the_lidar_moves_the_pose_and_not_the_anchor() {
+        let ekf = lidar_correcting_slipping_wheels(false);
+        assert_eq!(ekf.x.fixed_rows::<3>(CLONE).into_owned(), Vector3::zeros(), "the anchor moved");
+        // The wheels alone end 0.2 m left; each step's 2 mm slip is split with the LiDAR, which
+        // leaves the pose about 1.25 mm left of it.
+        assert!(ekf.pose().y.abs() < 3e-3, "the pose follows the LiDAR: {:?}", ekf.pose());
+        // The anchor's walk is still in the pose's covariance.
+        let walk = noise().anchor_position_m2_per_s * 10.0;
+        assert!(ekf.p[(0, 0)] > walk && ekf.p[(1, 1)] > walk, "{}", ekf.p);
+    }
+
+    #[test]
+    fn with_a_camera_holding_it_the_lidar_estimates_the_anchor() {
+        let ekf = lidar_correcting_slipping_wheels(true);
+        let anchor = ekf.x.fixed_rows::<3>(CLONE).into_owned();
+        assert!(anchor.norm() > 1e-6, "the anchor took part of the wheels' slip: {anchor}");
     }
 
     #[test]

@@ -242,7 +242,7 @@ impl Fusion {
                 // estimate follow the scan only in part and leave it lagging) until the scan
                 // fits: with a ground truth taken within the history the camera holds the
                 // pose, so the LiDAR's frame moved; without, the wheels carried the pose off.
-                let held = self.events.iter().any(|e| matches!(e, Event::Truth { stamp, .. } if *stamp <= step.stamp));
+                let held = self.truth_by(step.stamp);
                 let mut factor = 1.0;
                 for _ in 0..8 {
                     factor *= 4.0;
@@ -389,6 +389,12 @@ impl Fusion {
     /// Applies one event to `state`; `next` is the event after it, whose motion (if it covers
     /// the event's time) carries the state there.
     /// Returns whether a measurement update was made.
+    /// Whether a ground truth taken at or before `stamp` lies within the history: the camera
+    /// then holds the pose, and with it the LiDAR's anchor.
+    fn truth_by(&self, stamp: Stamp) -> bool {
+        self.events.iter().any(|e| matches!(e, Event::Truth { stamp: at, .. } if *at <= stamp))
+    }
+
     fn apply(&self, state: &mut Ekf, event: &Event, next: Option<&Event>, gated: bool) -> Result<bool, Rejection> {
         let gate = if gated { self.gate } else { f64::INFINITY };
         let q = &self.config.process;
@@ -413,6 +419,7 @@ impl Fusion {
                         state.predict_constant_velocity(end.seconds_since(state.stamp), q);
                         state.stamp = *end;
                     }
+                    state.anchor_held = self.truth_by(*end);
                     let slip = Matrix3::from_diagonal(&Vector3::from(self.config.wheel_slip_variance));
                     state.update_velocity_valid(twist, &(covariance + slip))?;
                     Ok(false)
@@ -422,6 +429,7 @@ impl Fusion {
                 let mut moved = state.clone();
                 advance(&mut moved, *stamp, next, self.config.wheel_model, q);
                 let updated = moved.anchored;
+                moved.anchor_held = self.truth_by(*stamp);
                 if updated {
                     match widen {
                         Widen::Nothing => {}
