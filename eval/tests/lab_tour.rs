@@ -1,0 +1,54 @@
+//! The lab tour without the camera on `datasheet`, its first two laps: the fused estimate is
+//! no worse than LiDAR odometry alone. The anchor of the LiDAR's frame, when the filter
+//! estimated it from the disagreements between wheels and LiDAR, took in the wheels' errors in
+//! the turns and turned the whole estimate: the fused heading drifted about 0.2° a lap while
+//! the LiDAR's stayed within a few hundredths, and the fused error reached tens of millimetres
+//! at the far end of the lab. Only the camera observes the anchor now.
+
+use std::path::Path;
+
+use swarm_eval::replay::replay;
+use swarm_protocols::{RobotId, SwarmName};
+use swarm_sim::metrics::absolute_error;
+use swarm_sim::profile::Profile;
+use swarm_sim::record::{record, Format, RecordOptions};
+use swarm_sim::script::{ScriptConfig, Trajectory};
+use swarm_sim::world::World;
+
+#[test]
+fn without_the_camera_the_fused_tour_is_no_worse_than_the_lidar_alone() {
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("lab-tour");
+    let _ = std::fs::remove_dir_all(&out);
+    let world_path = Path::new("../sim/worlds/lab.toml");
+    let options = RecordOptions {
+        world: World::load(world_path).expect("the lab world loads"),
+        world_source: world_path.display().to_string(),
+        seconds: 200.0,
+        trajectory: Trajectory::Tour,
+        out: out.clone(),
+        sim: Profile::load("datasheet").expect("built in").sim_config(1),
+        robot: None,
+        relation_gap_s: 10.0,
+        script: ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() },
+        format: Format::Mcap,
+        swarm: SwarmName::new("swarm").expect("valid"),
+    };
+    record(&options).expect("recording works");
+    let run = replay(&out, RobotId(1), None, 1).expect("replays");
+    let fused = absolute_error(&run.fixed_lag, &run.truth).expect("samples");
+    let lidar = absolute_error(&run.lidar_only, &run.truth).expect("samples");
+    eprintln!(
+        "fused: ATE {:.1} mm, max {:.1} mm, end heading {:.3}°; LiDAR alone: ATE {:.1} mm, end heading {:.3}°",
+        fused.ate_rmse_m * 1e3,
+        fused.max_error_m * 1e3,
+        fused.final_heading_error_deg,
+        lidar.ate_rmse_m * 1e3,
+        lidar.final_heading_error_deg
+    );
+    // Measured (docs/ACCURACY.md): fused ATE 4.9 mm and end heading 0.038°, the LiDAR alone
+    // 4.9 mm; with the anchor estimated the fused ATE was 29.5 mm and its heading 0.334°.
+    assert!(fused.ate_rmse_m <= 1.5 * lidar.ate_rmse_m, "fused {fused:?}, LiDAR alone {lidar:?}");
+    assert!(fused.ate_rmse_m <= 0.012, "{fused:?}");
+    assert!(fused.final_heading_error_deg <= 0.1, "{fused:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
