@@ -22,6 +22,10 @@ use swarm_tests::witness::Witness;
 const FORGER: &str = env!("CARGO_BIN_EXE_forger");
 /// The incarnation every forged message carries.
 const FORGED: u64 = 4_242_424_242;
+/// The tests that run a swarm of processes take turns: the demo's accuracy bound is its own
+/// (measured alone), and beside another swarm on two cores its agents' inputs came late
+/// enough to miss it (robot 1's ATE 2.6 and 3.2 mm, errors of 5-15 mm on all three robots).
+static ONE_SWARM: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// Runs the forger as robot `victim`'s impersonator with `flags`, connected to `endpoints` and
 /// waiting for the tokens of `robots`, off the async runtime; returns its last line.
@@ -148,6 +152,7 @@ async fn a_secure_session_closes_cleanly_right_after_its_peer_left() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
+    let _one = ONE_SWARM.lock().await;
     let name = format!("secure{}", std::process::id());
     let mut swarm = Swarm::beside_secure(FORGER, &name).expect("the binaries are built and the keys made");
     let key_swarm = SwarmName::new(&name).expect("valid");
@@ -235,6 +240,7 @@ async fn only_the_swarms_certificates_get_in_and_each_puts_only_its_own_keys() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_revoked_robot_is_shut_out_once_the_peers_run_the_new_policy() {
+    let _one = ONE_SWARM.lock().await;
     let name = format!("revoke{}", std::process::id());
     let mut swarm = Swarm::beside_secure(FORGER, &name).expect("the binaries are built and the keys made");
     let key_swarm = SwarmName::new(&name).expect("valid");
@@ -299,6 +305,7 @@ async fn a_revoked_robot_is_shut_out_once_the_peers_run_the_new_policy() {
 
 #[test]
 fn the_secure_demo_completes_its_task() {
+    let _one = ONE_SWARM.blocking_lock();
     let swarm_sim = PathBuf::from(FORGER).with_file_name("swarm-sim");
     let out = std::env::temp_dir().join(format!("swarm-secure-demo-{}", std::process::id()));
     let swarm = format!("securedemo{}", std::process::id());
