@@ -57,10 +57,6 @@ pub struct Ekf {
     pub p: Cov,
     /// Whether the LiDAR anchor has been set.
     pub anchored: bool,
-    /// Whether absolute poses hold the anchor now, set by the caller (the timeline: a ground
-    /// truth within its history). While false a LiDAR or velocity update leaves the anchor
-    /// where it is.
-    pub anchor_held: bool,
 }
 
 /// Noise the models leave out.
@@ -101,7 +97,7 @@ impl Ekf {
         let mut p = Cov::zeros();
         p.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(covariance);
         p.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.01)));
-        Self { stamp, x, p, anchored: false, anchor_held: false }
+        Self { stamp, x, p, anchored: false }
     }
 
     /// The pose.
@@ -228,21 +224,32 @@ impl Ekf {
     }
 
     /// Updates the body velocity with the wheels' twist (a measurement of (vx, vy, ω)), ungated:
-    /// slip shows in the residual but the wheels are the only velocity sensor.
-    pub fn update_velocity(&mut self, twist: &BodyTwist, covariance: &Matrix3<f64>) -> Result<(), Rejection> {
+    /// slip shows in the residual but the wheels are the only velocity sensor. With
+    /// `anchor_held` false (no absolute pose holds the anchor) the anchor is left where it is.
+    pub fn update_velocity(
+        &mut self,
+        twist: &BodyTwist,
+        covariance: &Matrix3<f64>,
+        anchor_held: bool,
+    ) -> Result<(), Rejection> {
         let z = Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s);
         let r = check_measurement(&z, covariance)?;
-        self.update_velocity_valid(twist, &r)
+        self.update_velocity_valid(twist, &r, anchor_held)
     }
 
     /// [`Self::update_velocity`] for a covariance already through `check_measurement` (the
     /// timeline checks each input once, not at every replay).
-    pub(crate) fn update_velocity_valid(&mut self, twist: &BodyTwist, r: &Matrix3<f64>) -> Result<(), Rejection> {
+    pub(crate) fn update_velocity_valid(
+        &mut self,
+        twist: &BodyTwist,
+        r: &Matrix3<f64>,
+        anchor_held: bool,
+    ) -> Result<(), Rejection> {
         let z = Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s);
         let mut h = SMatrix::<f64, 3, N>::zeros();
         h.fixed_view_mut::<3, 3>(0, VEL).copy_from(&Matrix3::identity());
         let y = z - self.x.fixed_rows::<3>(VEL).into_owned();
-        self.update(&y, &h, r, f64::INFINITY, !self.anchor_held).map(|_| ())
+        self.update(&y, &h, r, f64::INFINITY, !anchor_held).map(|_| ())
     }
 
     /// Updates with an absolute pose `map_from_base` (overhead ground truth). Returns the
@@ -264,14 +271,27 @@ impl Ekf {
     }
 
     /// Updates with `lidar_from_base` measured by LiDAR odometry (its pose in its own frame).
-    /// Returns the squared Mahalanobis distance of the innovation.
-    pub fn update_lidar(&mut self, z: &Pose2, covariance: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+    /// Returns the squared Mahalanobis distance of the innovation. With `anchor_held` false (no
+    /// absolute pose holds the anchor) the anchor is left where it is.
+    pub fn update_lidar(
+        &mut self,
+        z: &Pose2,
+        covariance: &Matrix3<f64>,
+        gate: f64,
+        anchor_held: bool,
+    ) -> Result<f64, Rejection> {
         let r = check_measurement(&se2::to_vector(z), covariance)?;
-        self.update_lidar_valid(z, &r, gate)
+        self.update_lidar_valid(z, &r, gate, anchor_held)
     }
 
     /// [`Self::update_lidar`] for a checked covariance.
-    pub(crate) fn update_lidar_valid(&mut self, z: &Pose2, r: &Matrix3<f64>, gate: f64) -> Result<f64, Rejection> {
+    pub(crate) fn update_lidar_valid(
+        &mut self,
+        z: &Pose2,
+        r: &Matrix3<f64>,
+        gate: f64,
+        anchor_held: bool,
+    ) -> Result<f64, Rejection> {
         let zv = se2::to_vector(z);
         let (px, py, pt) = (self.x[0], self.x[1], self.x[2]);
         let (cx, cy, ct) = (self.x[6], self.x[7], self.x[8]);
@@ -295,7 +315,7 @@ impl Ekf {
         h[(2, 8)] = -1.0;
         let mut y = zv - predicted;
         y[2] = se2::wrap_angle(y[2]);
-        self.update(&y, &h, r, gate, !self.anchor_held)
+        self.update(&y, &h, r, gate, !anchor_held)
     }
 
     /// The Kalman update with innovation `y`; with `consider_anchor` the anchor's rows of the
@@ -377,7 +397,7 @@ mod tests {
         let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 };
         ekf.predict_with_twist(&twist, &Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2)), 1.0, &noise());
         let r = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
-        ekf.update_lidar(&Pose2::new(0.95, 0.0, 0.0), &r, 1e9).expect("accepted");
+        ekf.update_lidar(&Pose2::new(0.95, 0.0, 0.0), &r, 1e9, false).expect("accepted");
         // The relative motion now matches, and the absolute pose keeps the clone's uncertainty.
         let motion = se2::compose(&se2::inverse(&Pose2::new(ekf.x[6], ekf.x[7], ekf.x[8])), &ekf.pose());
         assert!((motion.x - 0.95).abs() < 1e-4, "{motion:?}");
@@ -393,7 +413,8 @@ mod tests {
         assert!((ekf.x[6] - 1.0).abs() < 1e-12 && (ekf.x[7] - 1.5).abs() < 1e-12);
         assert!((ekf.x[8] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         // The same measurement again is no news.
-        let d2 = ekf.update_lidar(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-6), 16.0).expect("fits");
+        let d2 =
+            ekf.update_lidar(&Pose2::new(0.5, 0.0, 0.0), &(Matrix3::identity() * 1e-6), 16.0, false).expect("fits");
         assert!(d2 < 1e-9, "{d2}");
     }
 
@@ -404,12 +425,11 @@ mod tests {
         let small = Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-6));
         let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &small);
         ekf.anchor(&Pose2::default());
-        ekf.anchor_held = camera;
         let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.02, omega_rad_s: 0.0 };
         let wheels = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
         for k in 1..=100 {
             ekf.predict_with_twist(&twist, &wheels, 0.1, &noise());
-            ekf.update_lidar(&Pose2::new(0.1 * f64::from(k), 0.0, 0.0), &small, 1e9).expect("accepted");
+            ekf.update_lidar(&Pose2::new(0.1 * f64::from(k), 0.0, 0.0), &small, 1e9, camera).expect("accepted");
         }
         ekf
     }

@@ -386,15 +386,15 @@ impl Fusion {
         }
     }
 
-    /// Applies one event to `state`; `next` is the event after it, whose motion (if it covers
-    /// the event's time) carries the state there.
-    /// Returns whether a measurement update was made.
     /// Whether a ground truth taken at or before `stamp` lies within the history: the camera
     /// then holds the pose, and with it the LiDAR's anchor.
     fn truth_by(&self, stamp: Stamp) -> bool {
         self.events.iter().any(|e| matches!(e, Event::Truth { stamp: at, .. } if *at <= stamp))
     }
 
+    /// Applies one event to `state`; `next` is the event after it, whose motion (if it covers
+    /// the event's time) carries the state there.
+    /// Returns whether a measurement update was made.
     fn apply(&self, state: &mut Ekf, event: &Event, next: Option<&Event>, gated: bool) -> Result<bool, Rejection> {
         let gate = if gated { self.gate } else { f64::INFINITY };
         let q = &self.config.process;
@@ -419,9 +419,8 @@ impl Fusion {
                         state.predict_constant_velocity(end.seconds_since(state.stamp), q);
                         state.stamp = *end;
                     }
-                    state.anchor_held = self.truth_by(*end);
                     let slip = Matrix3::from_diagonal(&Vector3::from(self.config.wheel_slip_variance));
-                    state.update_velocity_valid(twist, &(covariance + slip))?;
+                    state.update_velocity_valid(twist, &(covariance + slip), self.truth_by(*end))?;
                     Ok(false)
                 }
             },
@@ -429,14 +428,13 @@ impl Fusion {
                 let mut moved = state.clone();
                 advance(&mut moved, *stamp, next, self.config.wheel_model, q);
                 let updated = moved.anchored;
-                moved.anchor_held = self.truth_by(*stamp);
                 if updated {
                     match widen {
                         Widen::Nothing => {}
                         Widen::Pose(factor) => moved.widen_pose(*factor),
                         Widen::Anchor(factor) => moved.widen_anchor(*factor),
                     }
-                    moved.update_lidar_valid(z, covariance, gate)?;
+                    moved.update_lidar_valid(z, covariance, gate, self.truth_by(*stamp))?;
                 } else {
                     moved.anchor(z);
                 }
