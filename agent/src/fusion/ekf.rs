@@ -57,6 +57,8 @@ pub struct Ekf {
     pub p: Cov,
     /// Whether the LiDAR anchor has been set.
     pub anchored: bool,
+    /// Whether the anchor still awaits the first registration against the LiDAR's map.
+    pub awaits_registration: bool,
 }
 
 /// Noise the models leave out.
@@ -97,7 +99,17 @@ impl Ekf {
         let mut p = Cov::zeros();
         p.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(covariance);
         p.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 0.01)));
-        Self { stamp, x, p, anchored: false }
+        Self { stamp, x, p, anchored: false, awaits_registration: false }
+    }
+
+    /// A filter at `pose` with `covariance`, standing: its velocity is zero to within a
+    /// millimetre per second (a robot placed at its start pose), not merely unknown around zero
+    /// as for a robot a fix finds. Until the wheels' first step the filter predicts at constant
+    /// velocity, and an unknown velocity would let the first scans move it.
+    pub fn standing(stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Self {
+        let mut ekf = Self::new(stamp, pose, covariance);
+        ekf.p.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-6)));
+        ekf
     }
 
     /// The pose.
@@ -220,6 +232,7 @@ impl Ekf {
         self.p = t * self.p * t.transpose();
         self.x.fixed_rows_mut::<3>(CLONE).copy_from(&se2::to_vector(&anchor));
         self.anchored = true;
+        self.awaits_registration = true;
         self.symmetrize();
     }
 
@@ -313,9 +326,28 @@ impl Ekf {
         h[(1, 7)] = -c;
         h[(1, 8)] = -c * dx - s * dy;
         h[(2, 8)] = -1.0;
+        if self.awaits_registration {
+            self.found_map_error(&h, r);
+        }
         let mut y = zv - predicted;
         y[2] = se2::wrap_angle(y[2]);
         self.update(&y, &h, r, gate, !anchor_held)
+    }
+
+    /// Adds to the anchor's covariance the error of the LiDAR's map, set at its first
+    /// registration. The map is the founding scan, whose noise shifts every registration
+    /// against it alike: the poses that follow share that error, which therefore belongs to
+    /// the frame (the anchor), not to each scan. Its size is the first registration's
+    /// covariance `r`, carried into the anchor through the measurement's Jacobian `h`.
+    fn found_map_error(&mut self, h: &SMatrix<f64, 3, N>, r: &Matrix3<f64>) {
+        self.awaits_registration = false;
+        let Some(inverse) = h.fixed_view::<3, 3>(0, CLONE).try_inverse() else {
+            return;
+        };
+        let added = inverse * r * inverse.transpose();
+        let block = self.p.fixed_view::<3, 3>(CLONE, CLONE) + added;
+        self.p.fixed_view_mut::<3, 3>(CLONE, CLONE).copy_from(&block);
+        self.symmetrize();
     }
 
     /// The Kalman update with innovation `y`; with `consider_anchor` the anchor's rows of the
@@ -451,6 +483,33 @@ mod tests {
         let ekf = lidar_correcting_slipping_wheels(true);
         let anchor = ekf.x.fixed_rows::<3>(CLONE).into_owned();
         assert!(anchor.norm() > 1e-6, "the anchor took part of the wheels' slip: {anchor}");
+    }
+
+    #[test]
+    fn a_lidar_map_founded_off_does_not_pull_a_robot_its_wheels_hold_still() {
+        // The founding scan's noise shifted the map: every registration says 2 mm along x. The
+        // pose has no walk of its own here, so that only the wheels and the LiDAR move it.
+        let still = ProcessNoise { position_m2_per_s: 0.0, heading_rad2_per_s: 0.0, ..noise() };
+        let run = |founding_error: bool| {
+            let mut ekf =
+                Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8)));
+            ekf.anchor(&Pose2::default());
+            ekf.awaits_registration = founding_error;
+            let r = Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-6));
+            let wheels = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
+            for _ in 0..100 {
+                ekf.predict_with_twist(&BodyTwist::default(), &wheels, 0.1, &still);
+                ekf.update_lidar(&Pose2::new(0.002, 0.0, 0.0), &r, 1e9, false).expect("accepted");
+            }
+            ekf
+        };
+        let held = run(true);
+        assert!(held.pose().x.abs() < 0.06e-3, "{:?}", held.pose());
+        // The anchor's covariance keeps the map's error, the pose's stays the wheels'.
+        assert!(held.p[(6, 6)] > 0.5e-6 && held.p[(0, 0)] < 0.1e-6, "{}", held.p);
+        // Each scan's error taken as its own, the hundred scans pull the pose a fifth of the way.
+        let pulled = run(false);
+        assert!(pulled.pose().x > 0.25e-3, "{:?}", pulled.pose());
     }
 
     #[test]

@@ -34,7 +34,8 @@ pub struct FusionConfig {
     pub gate_probability: f64,
     /// Noise the models leave out.
     pub process: ProcessNoise,
-    /// Where the robot starts, with its covariance; `None` waits for the first ground truth.
+    /// Where the robot stands when the filter starts, with its covariance; `None` waits for
+    /// the first ground truth.
     pub initial_pose: Option<(Pose2, Matrix3<f64>)>,
     /// Factor on the LiDAR measurement covariance. With the odometry's own factor of 4 the
     /// claimed spread sits near the measured one; chosen with the anchor walk and the wheel slip
@@ -140,6 +141,9 @@ pub struct Fusion {
     gated_fixes: u32,
     /// LiDAR scans gated in a row.
     gated_scans: u32,
+    /// Whether the filter started at the configured initial pose and has taken only motion
+    /// since: an input older than its start then moves the start back.
+    at_initial_pose: bool,
 }
 
 impl Fusion {
@@ -156,6 +160,7 @@ impl Fusion {
             accepted: Accepted::default(),
             gated_fixes: 0,
             gated_scans: 0,
+            at_initial_pose: false,
         }
     }
 
@@ -317,6 +322,7 @@ impl Fusion {
         self.events.clear();
         self.states.clear();
         self.gated_fixes = 0;
+        self.at_initial_pose = false;
     }
 
     fn initialise_at(&mut self, stamp: Stamp) -> Result<(), Rejection> {
@@ -325,7 +331,8 @@ impl Fusion {
         }
         match &self.config.initial_pose {
             Some((pose, covariance)) => {
-                self.base = Some(Ekf::new(stamp, pose, covariance));
+                self.base = Some(Ekf::standing(stamp, pose, covariance));
+                self.at_initial_pose = true;
                 Ok(())
             }
             None => {
@@ -343,10 +350,11 @@ impl Fusion {
 
     /// [`Fusion::insert`] without counting a refusal.
     fn try_insert(&mut self, event: Event) -> Result<(), Rejection> {
+        let key = event.key();
+        self.start_back_at(key);
         let Some(base) = &self.base else {
             return Err(Rejection::Uninitialised);
         };
-        let key = event.key();
         if key < base.stamp {
             return Err(Rejection::TooOld);
         }
@@ -365,9 +373,35 @@ impl Fusion {
         Ok(())
     }
 
+    /// Moves the start at the configured initial pose back to `stamp` when the filter has
+    /// taken only motion since it started (within the history) and `stamp` is earlier: the
+    /// initial pose is where the robot stood before any input, and a measurement captured
+    /// before the first wheel step arrives after it (a scan is sent when its revolution ends,
+    /// the wheels' first step once their tracks have started).
+    fn start_back_at(&mut self, stamp: Stamp) {
+        let Some(base) = &self.base else { return };
+        let only_motion = self.events.iter().all(|e| matches!(e, Event::Motion { .. }));
+        let within = self.events.back().is_none_or(|e| e.key().seconds_since(stamp) <= self.config.history_s);
+        if !(self.at_initial_pose && only_motion && within && stamp < base.stamp) {
+            return;
+        }
+        let Some((pose, covariance)) = &self.config.initial_pose else { return };
+        self.base = Some(Ekf::standing(stamp, pose, covariance));
+        let mut state = Ekf::standing(stamp, pose, covariance);
+        for i in 0..self.events.len() {
+            let following = self.events.get(i + 1).cloned();
+            let event = self.events[i].clone();
+            let _ = self.apply(&mut state, &event, following.as_ref(), false);
+            self.states[i] = state.clone();
+        }
+    }
+
     /// Stores an applied event and its state at `at`, replays the events after it, and trims
     /// the history.
     fn commit(&mut self, at: usize, event: Event, state: Ekf) {
+        if !matches!(event, Event::Motion { .. }) {
+            self.at_initial_pose = false;
+        }
         self.events.insert(at, event);
         self.states.insert(at, state);
         for i in at + 1..self.events.len() {
@@ -383,6 +417,7 @@ impl Fusion {
         while self.events.len() > 1 && self.events.front().is_some_and(|e| e.key().as_nanos() < horizon) {
             self.events.pop_front();
             self.base = self.states.pop_front();
+            self.at_initial_pose = false;
         }
     }
 
@@ -622,6 +657,35 @@ mod tests {
             results.push(f.lidar(&scan(stamp, x)));
         }
         (f, results)
+    }
+
+    #[test]
+    fn a_founding_scan_older_than_the_first_wheel_step_still_founds_the_anchor() {
+        // The wheels' first step (120-180 ms) arrives before the scan that began at 100 ms and
+        // ended at 200 ms: the filter's start at the initial pose moves back to the scan.
+        let mut f = started();
+        let first = OdometryStep { previous_stamp: Stamp(120_000_000), stamp: Stamp(180_000_000), ..step(0, 0.0) };
+        f.wheel(&first).expect("first step");
+        f.lidar(&scan(Stamp(100_000_000), 0.0)).expect("the founding scan is not too old");
+        assert!(f.state().expect("state").anchored);
+        assert_eq!(f.rejections().too_old, 0);
+        // Once a measurement is in, the start stays: an older input is too old.
+        f.lidar(&scan(Stamp(200_000_000), 0.0)).expect("a registered scan");
+        assert_eq!(f.lidar(&scan(Stamp(50_000_000), 0.0)), Err(Rejection::TooOld));
+    }
+
+    #[test]
+    fn a_robot_standing_at_its_start_pose_is_not_moved_by_the_first_registration() {
+        // The wheels say it stands from 20 ms on; the scan registered at 100 ms against the map
+        // the founding scan at 0 made says 2 mm along x (that map's own error). Only the 20 ms
+        // before the wheels' first step are unobserved, and a robot at its start pose stands.
+        let mut f = started();
+        f.lidar(&scan(Stamp(0), 0.0)).expect("founding scan");
+        let first = OdometryStep { previous_stamp: Stamp(20_000_000), stamp: Stamp(100_000_000), ..step(0, 0.0) };
+        f.wheel(&first).expect("first step");
+        f.lidar(&scan(Stamp(100_000_000), 0.002)).expect("first registration");
+        let x = f.estimate().expect("estimate").pose.x;
+        assert!(x.abs() < 0.8e-3, "moved {x} m");
     }
 
     #[test]

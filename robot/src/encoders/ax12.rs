@@ -191,13 +191,38 @@ pub struct Ax12Unwrapper {
     /// While bridging or near the zone: in-gate readings waiting for confirmation, each with
     /// whether the wheel may still have been inside the zone when it was taken.
     pending: Vec<(Stamp, f64, bool)>,
+    /// The readings that started the track, each with its stamp and its angle in the track's
+    /// unwrapped sense (the last one is where the track began).
+    start_run: Vec<(Stamp, f64)>,
     counters: Ax12Counters,
 }
 
 impl Ax12Unwrapper {
     /// An unwrapper with this tuning.
     pub fn new(config: Ax12Config) -> Self {
-        Self { config, track: None, rejected: Vec::new(), pending: Vec::new(), counters: Ax12Counters::default() }
+        Self {
+            config,
+            track: None,
+            rejected: Vec::new(),
+            pending: Vec::new(),
+            start_run: Vec::new(),
+            counters: Ax12Counters::default(),
+        }
+    }
+
+    /// The wheel's angle at the reading stamped `stamp`, when that reading was one of those that
+    /// started the track: the track starts only once several readings agree, and the angles
+    /// before it are known as well as the one it starts from. Its variance is the track's
+    /// present one plus twice a reading's, so that an increment from it to the track carries
+    /// the variance of two independent readings.
+    pub fn angle_at_start(&self, stamp: Stamp) -> Option<WheelAngle> {
+        let track = self.track?;
+        let &(_, angle) = self.start_run.iter().find(|(at, _)| *at == stamp)?;
+        let mut report = track.report();
+        report.angle_rad = angle;
+        report.angle_variance_rad2 += 2.0 * self.config.position_sigma_rad.powi(2);
+        report.bridging = false;
+        Some(report)
     }
 
     /// What happened to the readings so far.
@@ -254,6 +279,14 @@ impl Ax12Unwrapper {
         let Some(steps) = fitted else {
             return ReadingOutcome::Waiting;
         };
+        // The run's angles, unwrapped back from this reading's by the fitted steps.
+        let mut angle = measured;
+        self.start_run = vec![(reading.stamp, angle)];
+        for (r, &(_, step)) in self.rejected.iter().rev().skip(1).zip(steps.iter().rev()) {
+            angle -= step;
+            self.start_run.push((r.stamp, angle));
+        }
+        self.start_run.reverse();
         self.rejected.clear();
         let (speed, speed_variance) = match (register, steps.last()) {
             (Register::Speed(speed), _) => (speed, self.config.speed_sigma_rad_s.powi(2)),
@@ -390,6 +423,7 @@ impl Ax12Unwrapper {
             if let Some(restarted) = self.try_reacquire(&track) {
                 self.rejected.clear();
                 self.pending.clear();
+                self.start_run.clear();
                 self.counters.reacquired += 1;
                 self.track = Some(restarted);
                 return ReadingOutcome::Reacquired(restarted.report());

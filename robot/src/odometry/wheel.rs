@@ -94,6 +94,9 @@ pub struct OdometryStep {
     pub bridging: bool,
 }
 
+/// Readings kept before the odometry starts: more than any track needs to start.
+const START_READINGS_KEPT: usize = 8;
+
 /// The readings a step starts from.
 #[derive(Debug, Clone)]
 struct Previous {
@@ -113,6 +116,10 @@ pub struct WheelOdometry {
     unwrappers: Vec<Ax12Unwrapper>,
     /// The previous readings, as far as a step needs them.
     last: Option<Previous>,
+    /// Until the first step: the recent readings' stamps, the sweep's and each servo's.
+    before_start: Vec<(Stamp, Vec<Stamp>)>,
+    /// Whether a step has been made.
+    stepped: bool,
     origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
@@ -128,6 +135,8 @@ impl WheelOdometry {
             config,
             unwrappers,
             last: None,
+            before_start: Vec::new(),
+            stepped: false,
             origin: None,
             pose: Pose2::default(),
             covariance: Matrix3::zeros(),
@@ -155,7 +164,8 @@ impl WheelOdometry {
     }
 
     /// Takes one set of readings. Returns the step once enough wheels are tracked to determine
-    /// the motion (the first such readings only start the odometry and return `None`). A wheel
+    /// the motion; the first step reaches back to the first of the readings that started their
+    /// tracks (or, when it cannot, those readings only start the odometry and give `None`). A wheel
     /// whose encoder is not tracked yet (one parked in the blind zone when the agent starts) or
     /// any more is left out while the others still determine the twist. When they do not, a
     /// wheel not tracked at both ends of the interval enters with the mean of its present-speed
@@ -170,6 +180,12 @@ impl WheelOdometry {
         if let Some(previous) = &self.last {
             if readings.stamp <= previous.stamp {
                 return Err(WheelOdometryError::OutOfOrder { previous: previous.stamp, got: readings.stamp });
+            }
+        }
+        if !self.stepped {
+            self.before_start.push((readings.stamp, readings.wheels.iter().map(|w| w.stamp).collect()));
+            if self.before_start.len() > START_READINGS_KEPT {
+                self.before_start.remove(0);
             }
         }
         let angles: Vec<Option<WheelAngle>> = self
@@ -196,12 +212,21 @@ impl WheelOdometry {
             return Ok(None);
         };
         let now = Previous { stamp: readings.stamp, angles: angles.clone(), registered: registered.clone() };
-        let Some(Previous { stamp: previous_stamp, angles: previous, registered: previous_registered }) =
-            self.last.replace(now)
-        else {
-            self.origin = Some(readings.stamp);
-            return Ok(None);
+        let replaced = self.last.replace(now);
+        // The first step covers the readings that started the tracks.
+        let start = if self.stepped { None } else { self.start_of_tracks(&usable, &tracked) };
+        let previous = match (start, replaced) {
+            (Some(start), _) => {
+                self.origin = Some(start.stamp);
+                start
+            }
+            (None, Some(previous)) => previous,
+            (None, None) => {
+                self.origin = Some(readings.stamp);
+                return Ok(None);
+            }
         };
+        let Previous { stamp: previous_stamp, angles: previous, registered: previous_registered } = previous;
         // The wheels tracked at both readings make this step, with those the register speaks for.
         let both: Vec<usize> = tracked.iter().copied().filter(|&i| previous[i].is_some()).collect();
         // Not at start-up either, when no wheel is tracked yet: the unwrappers track every wheel
@@ -270,6 +295,8 @@ impl WheelOdometry {
         self.pose = Pose2::new(step.pose.x, step.pose.y, se2::wrap_angle(step.pose.theta));
         // A wheel left out gets the speed the twist gives it.
         let implied = self.drive.inverse(&solution.twist);
+        self.stepped = true;
+        self.before_start.clear();
         Ok(Some(OdometryStep {
             previous_stamp,
             stamp: readings.stamp,
@@ -283,6 +310,27 @@ impl WheelOdometry {
             slip_statistic: solution.slip_statistic(wheel_variance.sqrt()),
             bridging: pairs.len() < expected || angles.iter().flatten().any(|a| a.bridging),
         }))
+    }
+
+    /// The earliest recent readings at which every wheel in `usable` was among the readings
+    /// that started its track, with those wheels' angles then: where the odometry can start
+    /// rather than at the readings it first determines the motion at (a track starts only
+    /// once several readings agree, and the robot may move in the meantime). `None` when a
+    /// usable wheel is not tracked (its register speaks for it) or its track began later.
+    fn start_of_tracks(&self, usable: &[usize], tracked: &[usize]) -> Option<Previous> {
+        if usable.iter().any(|i| !tracked.contains(i)) {
+            return None;
+        }
+        let expected = self.drive.wheel_count();
+        // The newest entry is the present readings: a start there is no earlier than today's.
+        let earlier = &self.before_start[..self.before_start.len().saturating_sub(1)];
+        earlier.iter().find_map(|(stamp, wheel_stamps)| {
+            let mut angles = vec![None; expected];
+            for &i in usable {
+                angles[i] = Some(self.unwrappers[i].angle_at_start(*wheel_stamps.get(i)?)?);
+            }
+            Some(Previous { stamp: *stamp, angles, registered: vec![None; expected] })
+        })
     }
 
     /// The drive made of the wheels `tracked`: the whole drive when all are, a reduced one when
@@ -319,6 +367,34 @@ mod tests {
     }
 
     #[test]
+    fn the_first_step_covers_the_readings_that_started_the_tracks() {
+        // A robot driving off from its first reading: the tracks start only once four readings
+        // agree, and the motion before that is in the first step, not lost.
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let twist = BodyTwist { vx_m_s: 0.2, vy_m_s: 0.0, omega_rad_s: 0.5 };
+        let speeds = drive.inverse(&twist);
+        let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
+        let mut angles = vec![0.5, 1.0, 1.5, 2.0];
+        let mut first = None;
+        for k in 0..10u64 {
+            if k > 0 {
+                angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * 0.02);
+            }
+            let stamp = Stamp(1_000_000_000 + k * 20_000_000);
+            if let Some(step) = odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings") {
+                first.get_or_insert((k, step));
+            }
+        }
+        let (k, step) = first.expect("odometry ran");
+        assert!(k <= 4, "the first step came at reading {k}");
+        assert_eq!(step.previous_stamp, Stamp(1_000_000_000), "it starts at the first reading");
+        assert_eq!(odometry.origin(), Some(Stamp(1_000_000_000)));
+        let expected = se2::integrate(&Pose2::default(), &twist, step.stamp.seconds_since(step.previous_stamp)).pose;
+        assert!((step.pose.x - expected.x).hypot(step.pose.y - expected.y) < 1e-3, "{:?} vs {expected:?}", step.pose);
+        assert!((step.pose.theta - expected.theta).abs() < 0.01, "{:?} vs {expected:?}", step.pose);
+    }
+
+    #[test]
     fn a_constant_twist_integrates_to_its_arc() {
         let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
         let twist = BodyTwist { vx_m_s: 0.1, vy_m_s: 0.05, omega_rad_s: 0.3 };
@@ -326,19 +402,18 @@ mod tests {
         let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
         let mut angles = vec![0.5, 1.0, 1.5, 2.0];
         let (dt, steps) = (0.02, 250);
-        let (mut last, mut origin) = (None, Stamp(0));
+        let mut last = None;
         for k in 0..=steps {
             if k > 0 {
                 angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * dt);
             }
             let stamp = Stamp(1_000_000_000 + k * 20_000_000);
-            match odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings") {
-                Some(step) => last = Some(step),
-                None => origin = stamp,
-            }
+            last = odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings").or(last);
         }
         let last = last.expect("odometry ran");
-        // The odometry frame starts where every wheel was first tracked.
+        // The odometry frame starts at the first of the readings that started the tracks.
+        let origin = odometry.origin().expect("started");
+        assert_eq!(origin, Stamp(1_000_000_000));
         let expected = se2::integrate(&Pose2::default(), &twist, last.stamp.seconds_since(origin)).pose;
         let error = (last.pose.x - expected.x).hypot(last.pose.y - expected.y);
         assert!(error < 0.01, "{:?} vs {expected:?}", last.pose);
@@ -442,7 +517,8 @@ mod tests {
     #[test]
     fn at_start_up_the_registers_wait_for_the_unwrappers() {
         // Every wheel out of the zone, accelerating from the first reading: the first steps come
-        // from tracked angles, not from the registers of wheels not yet tracked.
+        // from tracked angles (those that started the tracks), not from the registers of wheels
+        // not yet tracked, which give the speed at the interval's end.
         let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
         let per_m_s = drive.inverse(&BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 });
         let mut odometry = WheelOdometry::new(drive, WheelOdometryConfig::new(4));
@@ -452,10 +528,13 @@ mod tests {
             let angles: Vec<f64> =
                 per_m_s.iter().enumerate().map(|(i, w)| 0.5 + i as f64 * 0.5 + w * 0.5 * a * t * t).collect();
             let speeds: Vec<f64> = per_m_s.iter().map(|w| w * a * t).collect();
-            let tracked_before = odometry.unwrappers().iter().filter(|u| u.state().is_some()).count();
             let step = odometry.update(&readings(Stamp(1_000_000_000 + k * 20_000_000), &angles, &speeds));
-            if step.expect("valid readings").is_some() {
-                assert!(tracked_before >= 3, "a step at reading {k} with {tracked_before} wheels tracked before it");
+            if let Some(step) = step.expect("valid readings") {
+                let tracked = odometry.unwrappers().iter().filter(|u| u.state().is_some()).count();
+                assert!(tracked >= 3, "a step at reading {k} with {tracked} wheels tracked");
+                let ends = [step.previous_stamp, step.stamp].map(|s| s.seconds_since(Stamp(1_000_000_000)));
+                let mean = a * 0.5 * (ends[0] + ends[1]);
+                assert!((step.twist.vx_m_s - mean).abs() < 5e-3, "{} m/s against the mean {mean}", step.twist.vx_m_s);
                 return;
             }
         }
