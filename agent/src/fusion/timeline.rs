@@ -387,13 +387,7 @@ impl Fusion {
         }
         let Some((pose, covariance)) = &self.config.initial_pose else { return };
         self.base = Some(Ekf::standing(stamp, pose, covariance));
-        let mut state = Ekf::standing(stamp, pose, covariance);
-        for i in 0..self.events.len() {
-            let following = self.events.get(i + 1).cloned();
-            let event = self.events[i].clone();
-            let _ = self.apply(&mut state, &event, following.as_ref(), false);
-            self.states[i] = state.clone();
-        }
+        self.replay_from(0);
     }
 
     /// Stores an applied event and its state at `at`, replays the events after it, and trims
@@ -404,20 +398,27 @@ impl Fusion {
         }
         self.events.insert(at, event);
         self.states.insert(at, state);
-        for i in at + 1..self.events.len() {
-            let mut next = self.states[i - 1].clone();
-            let following = self.events.get(i + 1).cloned();
-            let event = self.events[i].clone();
-            // Re-applied as accepted before: no gating now.
-            let _ = self.apply(&mut next, &event, following.as_ref(), false);
-            self.states[i] = next;
-        }
+        self.replay_from(at + 1);
         let latest = self.events.back().map(Event::key).unwrap_or_default();
         let horizon = latest.as_nanos().saturating_sub((self.config.history_s * 1e9) as u64);
         while self.events.len() > 1 && self.events.front().is_some_and(|e| e.key().as_nanos() < horizon) {
             self.events.pop_front();
             self.base = self.states.pop_front();
             self.at_initial_pose = false;
+        }
+    }
+
+    /// Re-applies the events from `from` on, each to the state before it (the base for the
+    /// first), without gating: they were accepted before.
+    fn replay_from(&mut self, from: usize) {
+        for i in from..self.events.len() {
+            let Some(mut state) = (if i == 0 { self.base.clone() } else { self.states.get(i - 1).cloned() }) else {
+                return;
+            };
+            let following = self.events.get(i + 1).cloned();
+            let event = self.events[i].clone();
+            let _ = self.apply(&mut state, &event, following.as_ref(), false);
+            self.states[i] = state;
         }
     }
 

@@ -116,10 +116,9 @@ pub struct WheelOdometry {
     unwrappers: Vec<Ax12Unwrapper>,
     /// The previous readings, as far as a step needs them.
     last: Option<Previous>,
-    /// Until the first step: the recent readings' stamps, the sweep's and each servo's.
-    before_start: Vec<(Stamp, Vec<Stamp>)>,
-    /// Whether a step has been made.
-    stepped: bool,
+    /// Until the first step (`None` after it): the recent readings' stamps, the sweep's and
+    /// each servo's.
+    before_start: Option<Vec<(Stamp, Vec<Stamp>)>>,
     origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
@@ -135,8 +134,7 @@ impl WheelOdometry {
             config,
             unwrappers,
             last: None,
-            before_start: Vec::new(),
-            stepped: false,
+            before_start: Some(Vec::new()),
             origin: None,
             pose: Pose2::default(),
             covariance: Matrix3::zeros(),
@@ -182,10 +180,10 @@ impl WheelOdometry {
                 return Err(WheelOdometryError::OutOfOrder { previous: previous.stamp, got: readings.stamp });
             }
         }
-        if !self.stepped {
-            self.before_start.push((readings.stamp, readings.wheels.iter().map(|w| w.stamp).collect()));
-            if self.before_start.len() > START_READINGS_KEPT {
-                self.before_start.remove(0);
+        if let Some(kept) = &mut self.before_start {
+            kept.push((readings.stamp, readings.wheels.iter().map(|w| w.stamp).collect()));
+            if kept.len() > START_READINGS_KEPT {
+                kept.remove(0);
             }
         }
         let angles: Vec<Option<WheelAngle>> = self
@@ -214,7 +212,7 @@ impl WheelOdometry {
         let now = Previous { stamp: readings.stamp, angles: angles.clone(), registered: registered.clone() };
         let replaced = self.last.replace(now);
         // The first step covers the readings that started the tracks.
-        let start = if self.stepped { None } else { self.start_of_tracks(&usable, &tracked) };
+        let start = self.start_of_tracks(&usable, &tracked);
         let previous = match (start, replaced) {
             (Some(start), _) => {
                 self.origin = Some(start.stamp);
@@ -295,8 +293,7 @@ impl WheelOdometry {
         self.pose = Pose2::new(step.pose.x, step.pose.y, se2::wrap_angle(step.pose.theta));
         // A wheel left out gets the speed the twist gives it.
         let implied = self.drive.inverse(&solution.twist);
-        self.stepped = true;
-        self.before_start.clear();
+        self.before_start = None;
         Ok(Some(OdometryStep {
             previous_stamp,
             stamp: readings.stamp,
@@ -316,14 +313,16 @@ impl WheelOdometry {
     /// that started its track, with those wheels' angles then: where the odometry can start
     /// rather than at the readings it first determines the motion at (a track starts only
     /// once several readings agree, and the robot may move in the meantime). `None` when a
-    /// usable wheel is not tracked (its register speaks for it) or its track began later.
+    /// usable wheel is not tracked (its register speaks for it) or its track began later,
+    /// and after the first step.
     fn start_of_tracks(&self, usable: &[usize], tracked: &[usize]) -> Option<Previous> {
+        let kept = self.before_start.as_ref()?;
         if usable.iter().any(|i| !tracked.contains(i)) {
             return None;
         }
         let expected = self.drive.wheel_count();
         // The newest entry is the present readings: a start there is no earlier than today's.
-        let earlier = &self.before_start[..self.before_start.len().saturating_sub(1)];
+        let earlier = &kept[..kept.len().saturating_sub(1)];
         earlier.iter().find_map(|(stamp, wheel_stamps)| {
             let mut angles = vec![None; expected];
             for &i in usable {
