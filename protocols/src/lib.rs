@@ -34,6 +34,7 @@ pub mod examples;
 pub mod keys;
 #[cfg(feature = "cli")]
 pub mod logging;
+pub mod loopback;
 #[cfg(feature = "nalgebra")]
 mod matrix;
 pub mod messages;

@@ -2,15 +2,13 @@
 //! in the tests crate): pattern subscriptions, and liveliness that reports existing, new and
 //! undeclared tokens.
 
-use std::net::TcpListener;
 use std::time::Duration;
 
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::{Bus, Liveliness, LivelinessWatcher, Pattern, RobotId, Subscriber, SwarmName, Topic};
 
 fn free_endpoint() -> String {
-    let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
-    format!("tcp/127.0.0.1:{}", listener.local_addr().expect("addr").port())
+    swarm_protocols::loopback::free_loopback_endpoint().expect("a free loopback port")
 }
 
 async fn pair() -> (ZenohBus, ZenohBus) {

@@ -11,12 +11,12 @@ use std::time::Duration;
 
 use serde_json::Value;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::loopback::free_loopback_endpoint;
 use swarm_protocols::{
     decode_on_key, Bus, Pose2, Received, RobotId, SimMessage, Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
 };
 use swarm_robot::se2;
 use swarm_tests::liveliness::wait_for;
-use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
 const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");

@@ -7,11 +7,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::loopback::free_loopback_endpoint;
 use swarm_protocols::{
     decode_on_key, Bus, Received, RobotId, SimMessage, Stamp, Subscriber, SwarmName, Topic, WheelCommands,
 };
 use swarm_robot::control::wheel_speed::moving_speed_word;
-use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
 const SWARM_SIM: &str = env!("CARGO_BIN_EXE_swarm-sim");

@@ -9,9 +9,9 @@ use std::time::Duration;
 
 use serde_json::Value;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
+use swarm_protocols::loopback::free_loopback_endpoint;
 use swarm_protocols::{decode_on_key, Bus, Received, RobotId, SimMessage, Subscriber, SwarmName, Topic};
 use swarm_sim::world::World;
-use swarm_tests::net::free_loopback_endpoint;
 
 mod support;
 

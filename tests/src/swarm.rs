@@ -11,8 +11,8 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use crate::net::{free_loopback_endpoint, free_loopback_quic_endpoint};
 use crate::process::TestChild;
+use swarm_protocols::loopback::{free_loopback_endpoint, free_loopback_quic_endpoint};
 
 /// One process of the swarm.
 struct Member {

@@ -20,7 +20,7 @@ fn the_demo_completes_within_3_cm_and_leaves_its_report() {
     assert!(swarm_sim.exists(), "{} is missing: build the workspace first", swarm_sim.display());
     let out = std::env::temp_dir().join(format!("swarm-demo-{}", std::process::id()));
     let swarm = format!("demotest{}", std::process::id());
-    let port = std::net::TcpListener::bind("127.0.0.1:0").expect("a port").local_addr().expect("addr").port();
+    let port = swarm_protocols::loopback::free_loopback_tcp_port().expect("a port");
     let demo = Command::new(&swarm_sim)
         .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .args(["demo", "--swarm", &swarm, "--timeout-s", "80", "--live", "--live-port", &port.to_string(), "--out"])

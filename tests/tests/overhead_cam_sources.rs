@@ -9,8 +9,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use serde_json::Value;
+use swarm_protocols::loopback::free_loopback_endpoint;
 use swarm_protocols::{decode_on_key, Received, SwarmMessage, SwarmName};
-use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
 const BUS_PEER: &str = env!("CARGO_BIN_EXE_bus-peer");

@@ -103,7 +103,7 @@ impl Drop for TwoRobots {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_secure_session_takes_quic_endpoints_and_refuses_tls_and_plain_ones() {
     let robots = TwoRobots::new("endpoints");
-    let port = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
+    let port = swarm_protocols::loopback::free_loopback_quic_endpoint().expect("a port");
     for refused in [port.replacen("quic/", "tls/", 1), port.replacen("quic/", "tcp/", 1)] {
         let error = robots.open(refused.clone(), vec![], 1).await.err().expect("refused").to_string();
         assert!(error.contains("must be quic/"), "{refused}: {error}");
@@ -113,7 +113,7 @@ async fn a_secure_session_takes_quic_endpoints_and_refuses_tls_and_plain_ones() 
     }
     // The same holders on quic/ endpoints link up and see each other's tokens.
     let listener = robots.open(port.clone(), vec![], 1).await.expect("robot 1 listens on quic/");
-    let other = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
+    let other = swarm_protocols::loopback::free_loopback_quic_endpoint().expect("a port");
     let connector = robots.open(other, vec![port], 2).await.expect("robot 2 connects over quic/");
     let swarm = SwarmName::new("endpoints").expect("valid");
     let _token = listener.declare_liveliness(&Topic::Alive(RobotId(1)).key(&swarm)).await.expect("token");
@@ -131,9 +131,9 @@ async fn a_secure_session_takes_quic_endpoints_and_refuses_tls_and_plain_ones() 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_secure_session_closes_cleanly_right_after_its_peer_left() {
     let robots = TwoRobots::new("close");
-    let first = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
+    let first = swarm_protocols::loopback::free_loopback_quic_endpoint().expect("a port");
     let leaver = robots.open(first.clone(), vec![], 1).await.expect("robot 1 listens");
-    let second = swarm_tests::net::free_loopback_quic_endpoint().expect("a port");
+    let second = swarm_protocols::loopback::free_loopback_quic_endpoint().expect("a port");
     let stayer = robots.open(second, vec![first], 2).await.expect("robot 2 connects");
     assert_eq!(stayer.peer_count().await, 1, "linked");
     leaver.close().await.expect("robot 1 closes");

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
+use swarm_protocols::loopback::free_loopback_endpoint;
 use swarm_sim::world::World;
-use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
 /// The swarm-agent binary next to swarm-sim.

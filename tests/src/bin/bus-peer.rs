@@ -12,12 +12,12 @@ use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig, ZENOH_DEFAULT_LEASE_MS};
 use swarm_protocols::bus::zenoh_args::ZenohArgs;
+use swarm_protocols::loopback::free_loopback_endpoint;
 use swarm_protocols::{
     decode_on_key, Arrival, Bus, Covariance3, Pattern, Pose2, PoseSource, Probe, Received, RobotId, SequenceTracker,
     Stamp, Subscriber, SwarmMessage, SwarmName, Topic,
 };
 use swarm_tests::liveliness;
-use swarm_tests::net::free_loopback_endpoint;
 use swarm_tests::process::TestChild;
 
 #[derive(Parser)]

@@ -14,12 +14,12 @@ use clap::Parser;
 use serde_json::json;
 use swarm_protocols::bus::zenoh::{ZenohBus, ZenohConfig};
 use swarm_protocols::credentials::{Holder, KeyStore};
+use swarm_protocols::loopback::{free_loopback_endpoint, free_loopback_quic_endpoint};
 use swarm_protocols::{
     decode_on_key, Bus, Covariance3, Pose2, PoseSource, Probe, Received, RobotId, Stamp, Subscriber, SwarmMessage,
     SwarmName, Topic,
 };
 use swarm_tests::liveliness;
-use swarm_tests::net::{free_loopback_endpoint, free_loopback_quic_endpoint};
 use swarm_tests::process::TestChild;
 
 const PING: RobotId = RobotId(1);

@@ -67,16 +67,15 @@ impl Drop for Processes {
     }
 }
 
-/// A loopback endpoint on a port that was free a moment ago.
+/// A loopback endpoint on a port that was free a moment ago (below the ephemeral range, so no
+/// outgoing connection takes it before the process it is for binds it).
 pub fn free_endpoint() -> Result<String> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
+    swarm_protocols::loopback::free_loopback_endpoint().context("finding a free loopback port")
 }
 
 /// A free loopback UDP port as a `quic/` endpoint: a secure swarm's links.
 pub fn free_quic_endpoint() -> Result<String> {
-    let socket = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(format!("quic/127.0.0.1:{}", socket.local_addr()?.port()))
+    swarm_protocols::loopback::free_loopback_quic_endpoint().context("finding a free loopback port")
 }
 
 /// Makes a fresh key store for `swarm` in `dir` with `swarm-ctl keys` and issues a certificate

@@ -1,10 +1,11 @@
-//! Loopback endpoints for tests: a free TCP or UDP port on 127.0.0.1, as a Zenoh endpoint.
+//! Loopback endpoints for processes started together (the simulator's demo, the tests): a free
+//! TCP or UDP port on 127.0.0.1, as a Zenoh endpoint.
 //!
 //! The ports lie below the kernel's ephemeral range, from which it picks the source port of
-//! every outgoing connection: a port freed there a moment ago can be taken by one of the
-//! parallel tests' connections before the process it was meant for binds it ("address already
-//! in use"). Below the range only another test picking the same port can take it, and each
-//! pick is checked by binding it.
+//! every outgoing connection: a port freed there a moment ago can be taken by any process's
+//! connection before the process it was meant for binds it ("address already in use"). Below
+//! the range only another caller picking the same port can take it, and each pick is checked
+//! by binding it.
 
 use std::net::{TcpListener, UdpSocket};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -18,10 +19,14 @@ const SPAN: u16 = 12_000;
 /// Draws before giving up.
 const ATTEMPTS: usize = 500;
 
+/// A loopback TCP port that was free a moment ago.
+pub fn free_loopback_tcp_port() -> std::io::Result<u16> {
+    free_port(|port| TcpListener::bind(("127.0.0.1", port)).is_ok())
+}
+
 /// A `tcp/127.0.0.1:PORT` endpoint on a port that was free a moment ago.
 pub fn free_loopback_endpoint() -> std::io::Result<String> {
-    let port = free_port(|port| TcpListener::bind(("127.0.0.1", port)).is_ok())?;
-    Ok(format!("tcp/127.0.0.1:{port}"))
+    Ok(format!("tcp/127.0.0.1:{}", free_loopback_tcp_port()?))
 }
 
 /// A `quic/127.0.0.1:PORT` endpoint (a secure swarm's links) on a UDP port that was free a
