@@ -3,36 +3,19 @@
 //! profile's mean slip, its LiDAR mount near the drawn one, and the calibrated localizer keeps
 //! the figure eight's drift without the camera where the campaign measured it.
 
-use std::path::Path;
+mod common;
 
 use swarm_agent::calibration::{lidar_mount, wheel_radius_factors, Calibration, CalibrationConfig};
 use swarm_eval::replay::{localizer_config, replay_calibrated, CameraModel};
-use swarm_protocols::{RobotId, SwarmName};
+use swarm_protocols::RobotId;
 use swarm_sim::metrics::relative_error;
-use swarm_sim::profile::Profile;
-use swarm_sim::record::{record, Format, RecordOptions};
-use swarm_sim::script::{ScriptConfig, Trajectory};
+use swarm_sim::script::Trajectory;
 use swarm_sim::world::World;
 
 #[test]
 fn a_calibration_from_the_camera_finds_the_build() {
-    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("calibration-run");
-    let _ = std::fs::remove_dir_all(&out);
-    let profile = Profile::load("datasheet").expect("built in");
-    let options = RecordOptions {
-        world: World::default_arena().expect("valid"),
-        world_source: "<default arena>".into(),
-        seconds: 180.0,
-        trajectory: Trajectory::FigureEight,
-        out: out.clone(),
-        sim: profile.sim_config(1),
-        robot: None,
-        relation_gap_s: 10.0,
-        script: ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() },
-        format: Format::Mcap,
-        swarm: SwarmName::new("swarm").expect("valid"),
-    };
-    record(&options).expect("recording works");
+    let world = World::default_arena().expect("valid");
+    let out = common::record_in("calibration-run", world, "<default arena>", 180.0, Trajectory::FigureEight, 1);
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).expect("run.json")).expect("JSON");
     let drawn: Vec<f64> = meta["true_build"]["wheel_radius_factors"]

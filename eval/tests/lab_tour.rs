@@ -5,35 +5,16 @@
 //! the LiDAR's stayed within a few hundredths, and the fused error reached tens of millimetres
 //! at the far end of the lab. Only the camera observes the anchor now.
 
-use std::path::Path;
+mod common;
 
 use swarm_eval::replay::replay;
-use swarm_protocols::{RobotId, SwarmName};
+use swarm_protocols::RobotId;
 use swarm_sim::metrics::absolute_error;
-use swarm_sim::profile::Profile;
-use swarm_sim::record::{record, Format, RecordOptions};
-use swarm_sim::script::{ScriptConfig, Trajectory};
-use swarm_sim::world::World;
+use swarm_sim::script::Trajectory;
 
 #[test]
 fn without_the_camera_the_fused_tour_is_no_worse_than_the_lidar_alone() {
-    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("lab-tour");
-    let _ = std::fs::remove_dir_all(&out);
-    let world_path = Path::new("../sim/worlds/lab.toml");
-    let options = RecordOptions {
-        world: World::load(world_path).expect("the lab world loads"),
-        world_source: world_path.display().to_string(),
-        seconds: 200.0,
-        trajectory: Trajectory::Tour,
-        out: out.clone(),
-        sim: Profile::load("datasheet").expect("built in").sim_config(1),
-        robot: None,
-        relation_gap_s: 10.0,
-        script: ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() },
-        format: Format::Mcap,
-        swarm: SwarmName::new("swarm").expect("valid"),
-    };
-    record(&options).expect("recording works");
+    let out = common::record_lab("lab-tour", 200.0, Trajectory::Tour, 1);
     let run = replay(&out, RobotId(1), None, 1).expect("replays");
     let fused = absolute_error(&run.fixed_lag, &run.truth).expect("samples");
     let lidar = absolute_error(&run.lidar_only, &run.truth).expect("samples");

@@ -91,6 +91,18 @@ impl Default for ProcessNoise {
     }
 }
 
+impl ProcessNoise {
+    /// The noise of a step the wheels say was `standing`: no pose walk then (the anchor's
+    /// walk, the LiDAR map's, goes on).
+    pub fn during(&self, standing: bool) -> ProcessNoise {
+        if standing {
+            ProcessNoise { position_m2_per_s: 0.0, heading_rad2_per_s: 0.0, ..*self }
+        } else {
+            *self
+        }
+    }
+}
+
 impl Ekf {
     /// A filter at `pose` with `covariance`, at rest.
     pub fn new(stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) -> Self {

@@ -97,8 +97,10 @@ pub struct Accepted {
 
 #[derive(Debug, Clone, PartialEq)]
 enum Event {
-    /// The wheels' twist over `start..end`.
-    Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64> },
+    /// The wheels' twist over `start..end`; `standing` when the wheels say the robot stands
+    /// (the pose then takes no random walk: what the walk stands for, unseen motion, does not
+    /// happen to a base whose wheels hold still).
+    Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64>, standing: bool },
     /// A LiDAR pose in the LiDAR's own frame (the first one anchors that frame), and what to
     /// widen before it is applied (after a run of refused scans).
     Lidar { stamp: Stamp, z: Pose2, covariance: Matrix3<f64>, widen: Widen },
@@ -224,7 +226,13 @@ impl Fusion {
             return Err(Rejection::OutOfOrder);
         }
         self.initialise_at(step.previous_stamp)?;
-        let event = Event::Motion { start: step.previous_stamp, end: step.stamp, twist: step.twist, covariance };
+        let event = Event::Motion {
+            start: step.previous_stamp,
+            end: step.stamp,
+            twist: step.twist,
+            covariance,
+            standing: step.standing,
+        };
         self.insert(event)?;
         self.accepted.wheel += 1;
         Ok(())
@@ -435,7 +443,7 @@ impl Fusion {
         let gate = if gated { self.gate } else { f64::INFINITY };
         let q = &self.config.process;
         match event {
-            Event::Motion { start, end, twist, covariance } => match self.config.wheel_model {
+            Event::Motion { start, end, twist, covariance, standing } => match self.config.wheel_model {
                 WheelModel::Input => {
                     if state.stamp < *start {
                         state.predict_constant_velocity(start.seconds_since(state.stamp), q);
@@ -445,7 +453,7 @@ impl Fusion {
                         let full = end.seconds_since(*start);
                         let part = end.seconds_since(state.stamp);
                         let f = (part / full).clamp(1e-9, 1.0);
-                        state.predict_with_twist(twist, &(covariance / f), part, q);
+                        state.predict_with_twist(twist, &(covariance / f), part, &q.during(*standing));
                         state.stamp = *end;
                     }
                     Ok(false)
@@ -495,13 +503,13 @@ fn advance(state: &mut Ekf, stamp: Stamp, next: Option<&Event>, model: WheelMode
         return;
     }
     match next {
-        Some(Event::Motion { start, end, twist, covariance })
+        Some(Event::Motion { start, end, twist, covariance, standing })
             if model == WheelModel::Input && *start <= state.stamp && stamp <= *end =>
         {
             let full = end.seconds_since(*start);
             let part = stamp.seconds_since(state.stamp);
             let f = (part / full).clamp(1e-9, 1.0);
-            state.predict_with_twist(twist, &(covariance / f), part, q);
+            state.predict_with_twist(twist, &(covariance / f), part, &q.during(*standing));
         }
         _ => state.predict_constant_velocity(stamp.seconds_since(state.stamp), q),
     }
@@ -523,6 +531,7 @@ mod tests {
             wheel_speeds_rad_s: vec![],
             slip_statistic: 0.0,
             bridging: false,
+            standing: false,
         }
     }
 
@@ -559,6 +568,30 @@ mod tests {
         // A fix captured mid-step splits the step: 90 ms lies inside 80..100 ms.
         late.ground_truth(Stamp(90_000_000), &truth, &r).expect("mid-step fix");
         assert_eq!(late.accepted().ground_truth, 2);
+    }
+
+    #[test]
+    fn a_robot_whose_wheels_stand_takes_no_pose_walk() {
+        // Ten seconds at rest with wheels that say nothing of the variance (zero twist
+        // covariance): the pose walk is all that grows the pose's variance, 1e-6 m²/s and
+        // 1e-6 rad²/s, unless the wheels say the robot stands.
+        let still =
+            |k: u64, standing: bool| OdometryStep { twist_covariance: Matrix3::zeros(), standing, ..step(k, 0.0) };
+        let grown = |standing: bool| {
+            let mut f = started();
+            for k in 0..500 {
+                f.wheel(&still(k, standing)).expect("step");
+            }
+            let p = f.estimate().expect("estimate").covariance;
+            (p[(0, 0)] - 1e-4, p[(2, 2)] - 1e-4)
+        };
+        let (moving_xy, moving_heading) = grown(false);
+        assert!(
+            (moving_xy - 1e-5).abs() < 1e-7 && (moving_heading - 1e-5).abs() < 1e-7,
+            "{moving_xy} {moving_heading}"
+        );
+        let (standing_xy, standing_heading) = grown(true);
+        assert!(standing_xy.abs() < 1e-12 && standing_heading.abs() < 1e-12, "{standing_xy} {standing_heading}");
     }
 
     #[test]

@@ -35,6 +35,13 @@ pub struct WheelOdometryConfig {
     /// creep), and a floor alone makes a fast robot's wheels look surer than they are. Zero at
     /// rest.
     pub speed_slip_fraction: f64,
+    /// The robot stands when, over this long, every wheel's tracked angle stayed within
+    /// `standing_span_rad`; a standing step has no slip floor (seconds).
+    pub standing_window_s: f64,
+    /// How far a standing wheel's tracked angle may move over the window, radians: the read
+    /// noise at rest moves the tracked angle by a fraction of the AX-12W's 0.29° step, a wheel
+    /// turning at 0.01 rad/s (0.25 mm/s on a 25 mm wheel) crosses two steps in a second.
+    pub standing_span_rad: f64,
 }
 
 impl WheelOdometryConfig {
@@ -46,6 +53,8 @@ impl WheelOdometryConfig {
             slip_variance_rad2_per_s: 0.002,
             reduced_drive_slip_fraction: 0.15,
             speed_slip_fraction: 0.05,
+            standing_window_s: 1.0,
+            standing_span_rad: 2.0 * crate::ax12w::position_angle_rad(1),
         }
     }
 }
@@ -92,6 +101,9 @@ pub struct OdometryStep {
     pub slip_statistic: f64,
     /// Whether any wheel was bridging its blind zone.
     pub bridging: bool,
+    /// Whether the robot stands: every wheel tracked and still over the standing window up to
+    /// this step. The wheels' absolute encoders then hold the pose; nothing slips.
+    pub standing: bool,
 }
 
 /// Readings kept before the odometry starts: more than any track needs to start.
@@ -119,6 +131,11 @@ pub struct WheelOdometry {
     /// Until the first step (`None` after it): the recent readings' stamps, the sweep's and
     /// each servo's.
     before_start: Option<Vec<(Stamp, Vec<Stamp>)>>,
+    /// The tracked angles at the steps' ends over the standing window (and the entry just
+    /// before it).
+    recent: std::collections::VecDeque<(Stamp, Vec<Option<f64>>)>,
+    /// Whether `recent` holds every step since the odometry started.
+    recent_since_start: bool,
     origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
@@ -135,6 +152,8 @@ impl WheelOdometry {
             unwrappers,
             last: None,
             before_start: Some(Vec::new()),
+            recent: std::collections::VecDeque::new(),
+            recent_since_start: true,
             origin: None,
             pose: Pose2::default(),
             covariance: Matrix3::zeros(),
@@ -249,6 +268,12 @@ impl WheelOdometry {
         };
         let pairs: Vec<(usize, WheelAngle, WheelAngle)> =
             both.iter().filter_map(|&i| Some((i, angles[i]?, previous[i]?))).collect();
+        // Standing wheels do not slip: their absolute encoders hold the pose. The step's own
+        // increments count too (the first step reaches back past the kept angles), and a wheel
+        // the register speaks for is not known to stand.
+        let standing = self.stands(readings.stamp, &angles)
+            && by_register.is_empty()
+            && pairs.iter().all(|(_, a, b)| (a.angle_rad - b.angle_rad).abs() <= self.config.standing_span_rad);
         let dt = readings.stamp.seconds_since(previous_stamp);
         let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time; for a wheel
@@ -268,16 +293,14 @@ impl WheelOdometry {
         // gained or lost over it (the tracker's errors at consecutive readings are all but the
         // same, so a steady variance adds nothing, while the growth over a blind-zone bridge and
         // the correction that ends it do), and the slip floor.
+        let slip_floor = if standing { 0.0 } else { self.config.slip_variance_rad2_per_s / dt };
         let wheel_variance = pairs
             .iter()
-            .map(|(_, a, b)| {
-                (a.angle_variance_rad2 - b.angle_variance_rad2).abs() / (dt * dt)
-                    + self.config.slip_variance_rad2_per_s / dt
-            })
+            .map(|(_, a, b)| (a.angle_variance_rad2 - b.angle_variance_rad2).abs() / (dt * dt) + slip_floor)
             .fold(0.0, f64::max);
         let register_variance = by_register
             .iter()
-            .map(|&i| self.unwrappers[i].register_sigma_rad_s().powi(2) + self.config.slip_variance_rad2_per_s / dt)
+            .map(|&i| self.unwrappers[i].register_sigma_rad_s().powi(2) + slip_floor)
             .fold(0.0, f64::max);
         let wheel_variance = wheel_variance.max(register_variance);
         let fastest = speeds.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -306,7 +329,39 @@ impl WheelOdometry {
                 .collect(),
             slip_statistic: solution.slip_statistic(wheel_variance.sqrt()),
             bridging: pairs.len() < expected || angles.iter().flatten().any(|a| a.bridging),
+            standing,
         }))
+    }
+
+    /// Keeps `angles` (the tracked angles at `stamp`, a step's end) and says whether the robot
+    /// stands: every wheel moved less than the standing span over the standing window, or,
+    /// before the window has filled, since the odometry started (the robot stands when it
+    /// starts, and shows it moves within a reading or two when it does not). A wheel must be
+    /// tracked throughout, save before its track started at start-up.
+    fn stands(&mut self, stamp: Stamp, angles: &[Option<WheelAngle>]) -> bool {
+        let window_ns = (self.config.standing_window_s * 1e9) as u64;
+        let window_start = stamp.as_nanos().saturating_sub(window_ns);
+        self.recent.push_back((stamp, angles.iter().map(|a| a.map(|a| a.angle_rad)).collect()));
+        while self.recent.get(1).is_some_and(|(at, _)| at.as_nanos() <= window_start) {
+            self.recent.pop_front();
+            self.recent_since_start = false;
+        }
+        let full = self.recent.front().is_some_and(|(at, _)| at.as_nanos() <= window_start);
+        if window_ns == 0 || !(full || self.recent_since_start) {
+            return false;
+        }
+        (0..angles.len()).all(|i| {
+            let mut span = (f64::INFINITY, f64::NEG_INFINITY);
+            for (_, kept) in &self.recent {
+                match kept.get(i).copied().flatten() {
+                    Some(angle) => span = (span.0.min(angle), span.1.max(angle)),
+                    // Untracked after it was tracked, or in a full window: not known to stand.
+                    None if full || span.0.is_finite() => return false,
+                    None => {}
+                }
+            }
+            span.0.is_finite() && span.1 - span.0 <= self.config.standing_span_rad
+        })
     }
 
     /// The earliest recent readings at which every wheel in `usable` was among the readings
@@ -623,5 +678,81 @@ mod tests {
             Err(WheelOdometryError::OutOfOrder { .. })
         ));
         assert_eq!(odometry.pose(), Pose2::default());
+    }
+
+    /// Readings of wheels at `ticks` (raw positions), the register reading `speed_units`.
+    fn raw_readings(stamp: Stamp, ticks: &[u16], speed_units: i32) -> WheelReadings {
+        let wheels = ticks
+            .iter()
+            .map(|&position_raw| WheelReading { stamp, position_raw, speed_raw: signed_word(speed_units), load_raw: 0 })
+            .collect();
+        WheelReadings { robot_id: RobotId(1), incarnation: 1, message_id: 0, stamp, wheels }
+    }
+
+    /// Ten seconds of a robot at rest whose position readings hop between neighbouring steps
+    /// (and its speed registers by a unit), under `config`; each step's `standing` and the
+    /// pose covariance at the end.
+    fn at_rest(config: WheelOdometryConfig) -> (Vec<bool>, Matrix3<f64>) {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let mut odometry = WheelOdometry::new(drive, config);
+        let mut standing = Vec::new();
+        for k in 0..500u64 {
+            let hop = [(k % 3 == 0) as u16, (k % 5 == 0) as u16, (k % 2) as u16, (k % 7 == 1) as u16];
+            let ticks: Vec<u16> = [200, 400, 600, 800].iter().zip(hop).map(|(t, h)| t + h).collect();
+            let units = [0, 1, -1][(k % 3) as usize];
+            let stamp = Stamp(1_000_000_000 + k * 20_000_000);
+            if let Some(step) = odometry.update(&raw_readings(stamp, &ticks, units)).expect("valid readings") {
+                standing.push(step.standing);
+            }
+        }
+        (standing, odometry.covariance())
+    }
+
+    #[test]
+    fn wheels_that_hold_still_stand_and_their_pose_does_not_grow_uncertain() {
+        let (standing, held) = at_rest(WheelOdometryConfig::new(4));
+        assert!(
+            standing.len() > 450 && standing.iter().all(|s| *s),
+            "{} of {} steps standing",
+            standing.iter().filter(|s| **s).count(),
+            standing.len()
+        );
+        let (_, floored) = at_rest(WheelOdometryConfig { standing_window_s: 0.0, ..WheelOdometryConfig::new(4) });
+        // Ten seconds of the slip floor: 8.4e-6 m² and 7.5e-4 rad²; standing, what the trackers'
+        // variances do: 3.2e-8 m² and 2.8e-6 rad².
+        assert!(floored[(0, 0)] > 4e-6 && floored[(2, 2)] > 4e-4, "{floored}");
+        assert!(held[(0, 0)] < 1e-7 && held[(2, 2)] < 1e-5, "{held}");
+    }
+
+    #[test]
+    fn a_robot_creeping_or_driving_off_does_not_stand() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        for twist in [
+            // 1.5 mm/s: two position steps in a fifth of a second.
+            BodyTwist { vx_m_s: 0.0015, vy_m_s: 0.0, omega_rad_s: 0.0 },
+            // A fast turn from the first reading, as the demo's robots start.
+            BodyTwist { vx_m_s: 0.0, vy_m_s: 0.0, omega_rad_s: 1.45 },
+        ] {
+            let speeds = drive.inverse(&twist);
+            let mut odometry = WheelOdometry::new(drive.clone(), WheelOdometryConfig::new(4));
+            let mut angles = vec![0.5, 1.0, 1.5, 2.0];
+            let mut standing_at = Vec::new();
+            for k in 0..150u64 {
+                if k > 0 {
+                    angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * 0.02);
+                }
+                let stamp = Stamp(1_000_000_000 + k * 20_000_000);
+                if let Some(step) = odometry.update(&readings(stamp, &angles, &speeds)).expect("valid readings") {
+                    if step.standing {
+                        standing_at.push(k);
+                    }
+                }
+            }
+            let last = standing_at.last().copied().unwrap_or(0);
+            assert!(last <= 15, "{twist:?}: standing at readings {standing_at:?}");
+            if twist.omega_rad_s != 0.0 {
+                assert!(standing_at.is_empty(), "a fast start stands at readings {standing_at:?}");
+            }
+        }
     }
 }
