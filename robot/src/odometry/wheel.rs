@@ -109,6 +109,15 @@ pub struct OdometryStep {
 /// Readings kept before the odometry starts: more than any track needs to start.
 const START_READINGS_KEPT: usize = 8;
 
+/// What the standing test keeps of one wheel at a step's end.
+#[derive(Debug, Clone, Copy)]
+struct Kept {
+    /// The tracked angle, when tracked out of the blind zone (not bridged).
+    angle: Option<f64>,
+    /// The present-speed register's speed.
+    register: Option<f64>,
+}
+
 /// The readings a step starts from.
 #[derive(Debug, Clone)]
 struct Previous {
@@ -131,9 +140,9 @@ pub struct WheelOdometry {
     /// Until the first step (`None` after it): the recent readings' stamps, the sweep's and
     /// each servo's.
     before_start: Option<Vec<(Stamp, Vec<Stamp>)>>,
-    /// The tracked angles at the steps' ends over the standing window (and the entry just
-    /// before it).
-    recent: std::collections::VecDeque<(Stamp, Vec<Option<f64>>)>,
+    /// The wheels' tracked angles and registers at the steps' ends over the standing window
+    /// (and the entry just before it).
+    recent: std::collections::VecDeque<(Stamp, Vec<Kept>)>,
     /// Whether `recent` holds every step since the odometry started.
     recent_since_start: bool,
     origin: Option<Stamp>,
@@ -268,12 +277,26 @@ impl WheelOdometry {
         };
         let pairs: Vec<(usize, WheelAngle, WheelAngle)> =
             both.iter().filter_map(|&i| Some((i, angles[i]?, previous[i]?))).collect();
-        // Standing wheels do not slip: their absolute encoders hold the pose. The step's own
-        // increments count too (the first step reaches back past the kept angles), and a wheel
-        // the register speaks for is not known to stand.
-        let standing = self.stands(readings.stamp, &angles)
-            && by_register.is_empty()
-            && pairs.iter().all(|(_, a, b)| (a.angle_rad - b.angle_rad).abs() <= self.config.standing_span_rad);
+        // Standing wheels do not slip: their absolute encoders hold the pose, and they alone
+        // make a standing step (a wheel parked in the blind zone adds only its bridge's
+        // wander). The step's own increments count too: the first step reaches back past the
+        // kept angles.
+        let still = self.still_wheels(readings.stamp, &angles, &registered).filter(|still| {
+            still.iter().all(|i| {
+                pairs
+                    .iter()
+                    .any(|(j, a, b)| j == i && (a.angle_rad - b.angle_rad).abs() <= self.config.standing_span_rad)
+            })
+        });
+        let standing = still.is_some();
+        let still_drive = still.filter(|still| *still != used).and_then(|still| Some((self.drive_of(&still)?, still)));
+        let (used, drive, pairs, by_register) = match still_drive {
+            Some((still_drive, still)) => {
+                let pairs = pairs.into_iter().filter(|(i, _, _)| still.contains(i)).collect();
+                (still, still_drive, pairs, Vec::new())
+            }
+            None => (used, drive, pairs, by_register),
+        };
         let dt = readings.stamp.seconds_since(previous_stamp);
         let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time; for a wheel
@@ -333,27 +356,39 @@ impl WheelOdometry {
         }))
     }
 
-    /// Keeps `angles` (the tracked angles at `stamp`, a step's end) and says whether the robot
-    /// stands: every wheel moved less than the standing span over the standing window, or,
-    /// before the window has filled, since the odometry started (the robot stands when it
-    /// starts, and shows it moves within a reading or two when it does not). A wheel must be
-    /// tracked throughout, save before its track started at start-up.
-    fn stands(&mut self, stamp: Stamp, angles: &[Option<WheelAngle>]) -> bool {
+    /// Keeps the wheels' state at `stamp` (a step's end) and, when the robot stands, says which
+    /// wheels hold it: those out of the blind zone that moved less than the standing span over
+    /// the standing window, or, before the window has filled, since the odometry started (the
+    /// robot stands when it starts, and shows it moves within a reading or two when it does
+    /// not). They must determine the motion, and every other wheel (parked in the blind zone,
+    /// its angle bridged on the speed register, or never tracked) must have its register read
+    /// zero within three standard errors over the same time. A still wheel must be tracked
+    /// throughout, save before its track started at start-up.
+    fn still_wheels(
+        &mut self,
+        stamp: Stamp,
+        angles: &[Option<WheelAngle>],
+        registered: &[Option<f64>],
+    ) -> Option<Vec<usize>> {
         let window_ns = (self.config.standing_window_s * 1e9) as u64;
         let window_start = stamp.as_nanos().saturating_sub(window_ns);
-        self.recent.push_back((stamp, angles.iter().map(|a| a.map(|a| a.angle_rad)).collect()));
+        let state = angles
+            .iter()
+            .zip(registered)
+            .map(|(a, r)| Kept { angle: a.filter(|a| !a.bridging).map(|a| a.angle_rad), register: *r });
+        self.recent.push_back((stamp, state.collect()));
         while self.recent.get(1).is_some_and(|(at, _)| at.as_nanos() <= window_start) {
             self.recent.pop_front();
             self.recent_since_start = false;
         }
         let full = self.recent.front().is_some_and(|(at, _)| at.as_nanos() <= window_start);
         if window_ns == 0 || !(full || self.recent_since_start) {
-            return false;
+            return None;
         }
-        (0..angles.len()).all(|i| {
+        let still_wheel = |i: usize| {
             let mut span = (f64::INFINITY, f64::NEG_INFINITY);
             for (_, kept) in &self.recent {
-                match kept.get(i).copied().flatten() {
+                match kept.get(i).and_then(|k| k.angle) {
                     Some(angle) => span = (span.0.min(angle), span.1.max(angle)),
                     // Untracked after it was tracked, or in a full window: not known to stand.
                     None if full || span.0.is_finite() => return false,
@@ -361,7 +396,18 @@ impl WheelOdometry {
                 }
             }
             span.0.is_finite() && span.1 - span.0 <= self.config.standing_span_rad
-        })
+        };
+        let register_reads_zero = |i: usize| {
+            let speeds: Option<Vec<f64>> = self.recent.iter().map(|(_, kept)| kept.get(i)?.register).collect();
+            let speeds = speeds.filter(|v| !v.is_empty())?;
+            let mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
+            let standard_error = self.unwrappers.get(i)?.register_sigma_rad_s() / (speeds.len() as f64).sqrt();
+            Some(mean.abs() <= 3.0 * standard_error)
+        };
+        let still: Vec<usize> = (0..angles.len()).filter(|&i| still_wheel(i)).collect();
+        let others_read_zero =
+            (0..angles.len()).filter(|i| !still.contains(i)).all(|i| register_reads_zero(i) == Some(true));
+        (others_read_zero && self.drive_of(&still).is_some()).then_some(still)
     }
 
     /// The earliest recent readings at which every wheel in `usable` was among the readings
@@ -693,12 +739,21 @@ mod tests {
     /// (and its speed registers by a unit), under `config`; each step's `standing` and the
     /// pose covariance at the end.
     fn at_rest(config: WheelOdometryConfig) -> (Vec<bool>, Matrix3<f64>) {
+        at_rest_parked(config, false)
+    }
+
+    /// [`at_rest`], with wheel 0 parked in the blind zone when `parked` (its position reads
+    /// anything).
+    fn at_rest_parked(config: WheelOdometryConfig, parked: bool) -> (Vec<bool>, Matrix3<f64>) {
         let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
         let mut odometry = WheelOdometry::new(drive, config);
         let mut standing = Vec::new();
         for k in 0..500u64 {
             let hop = [(k % 3 == 0) as u16, (k % 5 == 0) as u16, (k % 2) as u16, (k % 7 == 1) as u16];
-            let ticks: Vec<u16> = [200, 400, 600, 800].iter().zip(hop).map(|(t, h)| t + h).collect();
+            let mut ticks: Vec<u16> = [200, 400, 600, 800].iter().zip(hop).map(|(t, h)| t + h).collect();
+            if parked {
+                ticks[0] = ((k * 337 + 91) % 1024) as u16;
+            }
             let units = [0, 1, -1][(k % 3) as usize];
             let stamp = Stamp(1_000_000_000 + k * 20_000_000);
             if let Some(step) = odometry.update(&raw_readings(stamp, &ticks, units)).expect("valid readings") {
@@ -722,6 +777,18 @@ mod tests {
         // variances do: 3.2e-8 m² and 2.8e-6 rad².
         assert!(floored[(0, 0)] > 4e-6 && floored[(2, 2)] > 4e-4, "{floored}");
         assert!(held[(0, 0)] < 1e-7 && held[(2, 2)] < 1e-5, "{held}");
+    }
+
+    #[test]
+    fn a_wheel_parked_in_the_blind_zone_does_not_keep_the_others_from_standing() {
+        let (standing, held) = at_rest_parked(WheelOdometryConfig::new(4), true);
+        let count = standing.iter().filter(|s| **s).count();
+        assert!(standing.len() > 450 && count == standing.len(), "{count} of {} steps standing", standing.len());
+        let (_, floored) =
+            at_rest_parked(WheelOdometryConfig { standing_window_s: 0.0, ..WheelOdometryConfig::new(4) }, true);
+        eprintln!("parked: held {} {}, floored {} {}", held[(0, 0)], held[(2, 2)], floored[(0, 0)], floored[(2, 2)]);
+        assert!(held[(0, 0)] < 1e-7 && held[(2, 2)] < 1e-5, "{held}");
+        assert!(floored[(0, 0)] > 4e-6, "{floored}");
     }
 
     #[test]
