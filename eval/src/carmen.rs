@@ -150,17 +150,88 @@ pub struct LogRun {
     pub failures: Vec<(usize, String)>,
     /// Scans whose timestamp was not later than the previous one.
     pub stamps_backwards: usize,
+    /// What each scan's registration did.
+    pub diagnoses: Vec<ScanDiagnosis>,
+    /// The scans asked for by [`run_with_progress`]'s `snapshot`, as registered.
+    pub snapshots: Vec<Snapshot>,
+}
+
+/// What one scan's registration did, for finding out why a scan went wrong.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct ScanDiagnosis {
+    /// Index of the scan in the log.
+    pub scan: usize,
+    /// Its timestamp, seconds.
+    pub t_s: f64,
+    /// Seconds since the previous scan.
+    pub dt_s: f64,
+    /// Returns in range.
+    pub returns: usize,
+    /// Points registered (after downsampling).
+    pub points: usize,
+    /// Points with a correspondence at the end.
+    pub correspondences: usize,
+    /// ICP steps.
+    pub iterations: usize,
+    /// Whether ICP converged.
+    pub converged: bool,
+    /// Robust RMS of the residuals, metres.
+    pub residual_rms_m: f64,
+    /// Correspondence distance used, metres.
+    pub max_correspondence_m: f64,
+    /// Directions the geometry left unconstrained.
+    pub degenerate_directions: usize,
+    /// Kept out of the map as a bad fit.
+    pub held_out: bool,
+    /// Whether this scan's points joined the map.
+    pub keyframe: bool,
+    /// Standard deviations of the registration (x, y metres; heading degrees).
+    pub sigma: [f64; 3],
+    /// The wheel prior's motion since the previous scan (x, y metres; heading degrees).
+    pub prior: [f64; 3],
+    /// How far the registration moved the pose from the prior's guess: metres and degrees.
+    pub correction_m: f64,
+    /// See `correction_m`.
+    pub correction_deg: f64,
+    /// The error of the motion since the previous scan against the reference: metres, degrees
+    /// (filled by [`diagnose`]).
+    pub error_m: f64,
+    /// See `error_m`.
+    pub error_deg: f64,
+    /// Why the scan was not registered, if it was not.
+    pub failure: Option<String>,
+}
+
+/// One scan as registered, with the map it met: for pictures of the worst scans.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Snapshot {
+    /// Index of the scan in the log.
+    pub scan: usize,
+    /// The estimated pose.
+    pub pose: [f64; 3],
+    /// The pose the reference's motion since the previous scan gives, from the previous estimate.
+    pub reference_pose: [f64; 3],
+    /// The scan's returns in the odometry frame at the estimated pose.
+    pub source: Vec<[f64; 2]>,
+    /// The same returns at `reference_pose`.
+    pub source_at_reference: Vec<[f64; 2]>,
+    /// The map points within the scan's reach before it was registered.
+    pub map: Vec<[f64; 2]>,
+    /// Each source point's correspondence at the estimate: `[source, map]` pairs.
+    pub matches: Vec<[[f64; 2]; 2]>,
 }
 
 /// Runs LiDAR odometry over the scans with the wheel prior.
 pub fn run(streams: &LogStreams, config: &LidarOdometryConfig) -> LogRun {
-    run_with_progress(streams, config, &mut |_, _| {})
+    run_with_progress(streams, config, &[], &mut |_, _| {})
 }
 
-/// [`run`], telling `progress` the scans registered so far and their number.
+/// [`run`], keeping a [`Snapshot`] of each scan in `snapshot` (indices into the scans), and
+/// telling `progress` the scans registered so far and their number.
 pub fn run_with_progress(
     streams: &LogStreams,
     config: &LidarOdometryConfig,
+    snapshot: &[usize],
     progress: &mut dyn FnMut(usize, usize),
 ) -> LogRun {
     let mut odometry = LidarOdometry::new(config.clone());
@@ -183,25 +254,157 @@ pub fn run_with_progress(
             .unwrap_or_default();
         let prior = MotionPrior { motion: (k > 0).then_some(motion), twist: None };
         let cloud = scan.cloud(config.range_min_m, config.range_max_m);
+        let map_before = snapshot.contains(&k).then(|| odometry.map().clone());
         let started = Instant::now();
         let result = odometry.process(stamp, &cloud, &prior);
         out.ms_per_scan.push(started.elapsed().as_secs_f64() * 1e3);
+        let guess = se2::compose(&last_pose, &motion);
+        let mut diagnosis = ScanDiagnosis {
+            scan: k,
+            t_s: scan.timestamp_s,
+            dt_s: last_stamp.map_or(0.0, |previous| stamp.seconds_since(previous)),
+            returns: cloud.len(),
+            prior: [motion.x, motion.y, motion.theta.to_degrees()],
+            ..ScanDiagnosis::default()
+        };
         let pose = match result {
-            Ok(step) => step.pose,
+            Ok(step) => {
+                let correction = se2::compose(&se2::inverse(&guess), &step.pose);
+                let sigma = |i: usize| step.covariance[(i, i)].max(0.0).sqrt();
+                diagnosis = ScanDiagnosis {
+                    points: step.points,
+                    correspondences: step.correspondences,
+                    iterations: step.iterations,
+                    converged: step.converged,
+                    residual_rms_m: step.residual_rms_m,
+                    max_correspondence_m: step.max_correspondence_m,
+                    degenerate_directions: step.degenerate_directions,
+                    held_out: step.held_out,
+                    keyframe: step.starts_keyframe.is_some(),
+                    sigma: [sigma(0), sigma(1), sigma(2).to_degrees()],
+                    correction_m: correction.x.hypot(correction.y),
+                    correction_deg: correction.theta.abs().to_degrees(),
+                    ..diagnosis
+                };
+                step.pose
+            }
             Err(e) => {
                 out.failures.push((k, e.to_string()));
+                diagnosis.failure = Some(e.to_string());
                 if matches!(e, LidarError::OutOfOrder { .. }) {
                     last_pose
                 } else {
-                    se2::compose(&last_pose, &motion)
+                    guess
                 }
             }
         };
+        if let Some(map) = map_before {
+            let reference_pose = k.checked_sub(1).map_or(pose, |j| {
+                se2::compose(&last_pose, &se2::compose(&se2::inverse(&streams.reference[j]), &streams.reference[k]))
+            });
+            out.snapshots.push(snapshot_of(
+                &map,
+                &cloud,
+                config,
+                &pose,
+                &reference_pose,
+                k,
+                diagnosis.max_correspondence_m,
+            ));
+        }
         last_stamp = Some(stamp);
         last_pose = pose;
         out.estimate.push(pose);
+        out.diagnoses.push(diagnosis);
+    }
+    let errors = consecutive_errors(&out.estimate, &streams.reference);
+    for (diagnosis, (m, deg)) in out.diagnoses.iter_mut().skip(1).zip(errors) {
+        diagnosis.error_m = m;
+        diagnosis.error_deg = deg;
     }
     out
+}
+
+/// The [`Snapshot`] of scan `k` registered at `pose` against `map`, the map before it.
+fn snapshot_of(
+    map: &swarm_agent::lidar::VoxelMap,
+    cloud: &Cloud,
+    config: &LidarOdometryConfig,
+    pose: &Pose2,
+    reference_pose: &Pose2,
+    k: usize,
+    reach_m: f64,
+) -> Snapshot {
+    let place = |at: &Pose2| -> Vec<[f64; 2]> {
+        let world_from_laser = se2::compose(at, &config.base_from_laser);
+        cloud.points.iter().map(|p| swarm_agent::lidar::cloud::transform(&world_from_laser, p.xy)).collect()
+    };
+    let source = place(pose);
+    let reach = 2.0 * config.range_max_m;
+    let matches = source.iter().filter_map(|&p| Some([p, map.nearest(p, reach_m.max(1e-3))?.0.xy])).collect();
+    Snapshot {
+        scan: k,
+        pose: [pose.x, pose.y, pose.theta],
+        reference_pose: [reference_pose.x, reference_pose.y, reference_pose.theta],
+        source_at_reference: place(reference_pose),
+        source,
+        map: map.points().map(|q| q.xy).filter(|q| (q[0] - pose.x).hypot(q[1] - pose.y) <= reach).collect(),
+        matches,
+    }
+}
+
+/// The conditions a scan may have been registered under, each a reason it may have gone wrong.
+pub const FLAGS: [&str; 8] =
+    ["fast_turn", "long_gap", "few_returns", "low_share", "degenerate", "not_converged", "held_out", "failed"];
+
+/// A turn between scans beyond this is fast: past the angle the map's points can be paired over
+/// at a few metres without the prior (one correspondence distance at 3 m is a few degrees).
+const FAST_TURN_DEG: f64 = 10.0;
+
+/// The [`FLAGS`] that hold for `d`, judged against the log's typical scan (medians over all).
+pub fn flags(d: &ScanDiagnosis, typical: &ScanDiagnosis) -> Vec<&'static str> {
+    let share = |x: &ScanDiagnosis| x.correspondences as f64 / x.points.max(1) as f64;
+    let worst_sigma = |x: &ScanDiagnosis| x.sigma[0].max(x.sigma[1]);
+    let held = [
+        d.prior[2].abs() > FAST_TURN_DEG,
+        d.dt_s > 2.0 * typical.dt_s,
+        (d.returns as f64) < 0.5 * typical.returns as f64,
+        d.failure.is_none() && share(d) < 0.6 * share(typical),
+        d.degenerate_directions > 0 || worst_sigma(d) > 5.0 * worst_sigma(typical),
+        d.failure.is_none() && !d.converged,
+        d.held_out,
+        d.failure.is_some(),
+    ];
+    FLAGS.iter().zip(held).filter(|(_, h)| *h).map(|(f, _)| *f).collect()
+}
+
+/// The median scan of a log, field by field (for [`flags`]).
+pub fn typical(diagnoses: &[ScanDiagnosis]) -> ScanDiagnosis {
+    let ok: Vec<&ScanDiagnosis> = diagnoses.iter().filter(|d| d.failure.is_none() && d.scan > 0).collect();
+    let m =
+        |f: &dyn Fn(&ScanDiagnosis) -> f64| crate::median(&ok.iter().map(|d| f(d)).collect::<Vec<_>>()).unwrap_or(0.0);
+    let share = m(&|d| d.correspondences as f64 / d.points.max(1) as f64);
+    ScanDiagnosis {
+        dt_s: m(&|d| d.dt_s),
+        returns: m(&|d| d.returns as f64).round() as usize,
+        points: 1000,
+        correspondences: (share * 1000.0).round() as usize,
+        sigma: [m(&|d| d.sigma[0]), m(&|d| d.sigma[1]), m(&|d| d.sigma[2])],
+        ..ScanDiagnosis::default()
+    }
+}
+
+/// How bad a scan's error is, in metres: translation plus 5 cm per degree (a degree turns a
+/// point 3 m away by about 5 cm), so a scan can be worst by either.
+pub fn badness(d: &ScanDiagnosis) -> f64 {
+    d.error_m + 0.05 * d.error_deg
+}
+
+/// The `n` scans of largest [`badness`], worst first.
+pub fn worst(diagnoses: &[ScanDiagnosis], n: usize) -> Vec<usize> {
+    let mut order: Vec<&ScanDiagnosis> = diagnoses.iter().filter(|d| d.scan > 0).collect();
+    order.sort_by(|a, b| badness(b).total_cmp(&badness(a)));
+    order.iter().take(n).map(|d| d.scan).collect()
 }
 
 /// Translational (m) and rotational (degrees) error of each motion between consecutive scans of

@@ -5,6 +5,7 @@
 //! It may import the simulator and the agent; nothing imports it.
 #![warn(missing_docs)]
 
+pub mod banded;
 pub mod carmen;
 pub mod replay;
 

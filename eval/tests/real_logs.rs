@@ -1,41 +1,78 @@
-//! The real laser logs of ../shared/data as a regression guard: `swarm-eval carmen` on each,
-//! its consecutive-scan error against the log's corrected poses kept within 1.2 times the
-//! figure docs/ACCURACY.md records (Intel 0.060 m / 1.31°, ACES 0.070 m / 0.90°, Freiburg 079
-//! 0.028 m / 0.60°), so real-data accuracy cannot silently get worse.
+//! The real laser logs of ../shared/data as a regression guard: `swarm-eval carmen` on each, the
+//! relation metric (Kümmerle et al. 2009) against relations built from the log's corrected
+//! poses, in each band of time apart, kept within 1.1 times the figures docs/ACCURACY.md records,
+//! so that no real-data figure can get 10 % worse unnoticed.
 
 use std::path::Path;
 use std::process::Command;
 
-/// (log, scans, translation m, rotation °) as measured on the current code.
-const LOGS: [(&str, u64, f64, f64); 3] = [
-    ("intel-corrected.log.gz", 910, 0.060, 1.31),
-    ("aces-corrected.log.gz", 440, 0.070, 0.90),
-    ("freiburg-079-corrected.log.gz", 4_791, 0.028, 0.60),
+/// A log, its scans, and per band (under 1 s, 1-5 s, over 5 s) the relations it holds and the
+/// translation (m) and rotation (°) means measured on the current code.
+struct Figures {
+    log: &'static str,
+    scans: u64,
+    bands: [(&'static str, u64, f64, f64); 3],
+}
+
+const LOGS: [Figures; 3] = [
+    Figures {
+        log: "intel-corrected.log.gz",
+        scans: 910,
+        bands: [("under_1s", 55, 0.0267, 0.605), ("1_to_5s", 865, 0.0317, 0.528), ("over_5s", 904, 0.0400, 0.640)],
+    },
+    Figures {
+        log: "aces-corrected.log.gz",
+        scans: 440,
+        bands: [("under_1s", 78, 0.0395, 0.539), ("1_to_5s", 396, 0.0481, 0.398), ("over_5s", 437, 0.0563, 0.455)],
+    },
+    Figures {
+        log: "freiburg-079-corrected.log.gz",
+        scans: 4_791,
+        bands: [
+            ("under_1s", 4_781, 0.0250, 0.514),
+            ("1_to_5s", 4_787, 0.0314, 0.638),
+            ("over_5s", 4_778, 0.0399, 0.859),
+        ],
+    },
 ];
 
+/// How much worse than the recorded figure a run may be.
+const SLACK: f64 = 1.1;
+
 #[test]
-fn lidar_odometry_on_the_real_logs_stays_within_a_fifth_of_todays_error() {
+fn lidar_odometry_on_the_real_logs_gets_no_figure_a_tenth_worse() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
     let out = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    for (log, scans, translation_m, rotation_deg) in LOGS {
-        let path = data.join(log);
+    let mut worse = Vec::new();
+    for figures in LOGS {
+        let path = data.join(figures.log);
         assert!(path.is_file(), "{} is part of the shared data this test needs", path.display());
         let output = Command::new(env!("CARGO_BIN_EXE_swarm-eval"))
             .args(["carmen", "--log"])
             .arg(&path)
             .arg("--traj-out")
-            .arg(out.join(format!("{log}.traj")))
+            .arg(out.join(format!("{}.traj", figures.log)))
             .output()
             .expect("swarm-eval runs");
-        assert!(output.status.success(), "{log}: {}", String::from_utf8_lossy(&output.stderr));
+        assert!(output.status.success(), "{}: {}", figures.log, String::from_utf8_lossy(&output.stderr));
         let stdout = String::from_utf8_lossy(&output.stdout);
         let report: serde_json::Value =
             serde_json::from_str(stdout.lines().last().expect("a line")).expect("one JSON line");
-        let lidar = &report["consecutive"]["lidar"];
-        let (t, r) = (lidar["trans_mean_m"].as_f64().expect("m"), lidar["rot_mean_deg"].as_f64().expect("°"));
-        eprintln!("{log}: {} scans, {t:.4} m, {r:.3}° (today {translation_m} m, {rotation_deg}°)", report["scans"]);
-        assert_eq!(report["scans"], scans, "{log}: every scan read");
-        assert!(t <= 1.2 * translation_m, "{log}: translation {t} m against {translation_m} m");
-        assert!(r <= 1.2 * rotation_deg, "{log}: rotation {r}° against {rotation_deg}°");
+        assert_eq!(report["scans"], figures.scans, "{}: every scan read", figures.log);
+        for (band, given, translation_m, rotation_deg) in figures.bands {
+            let entry = &report["relations"][band];
+            assert_eq!(entry["given"], given, "{} {band}: the relations built", figures.log);
+            let lidar = &entry["lidar"];
+            let t = lidar["trans_mean_m"].as_f64().expect("m");
+            let r = lidar["rot_mean_deg"].as_f64().expect("°");
+            eprintln!("{} {band}: {t:.4} m, {r:.3}° (recorded {translation_m} m, {rotation_deg}°)", figures.log);
+            if t > SLACK * translation_m || r > SLACK * rotation_deg {
+                worse.push(format!(
+                    "{} {band}: {t:.4} m {r:.3}° against {translation_m} m {rotation_deg}°",
+                    figures.log
+                ));
+            }
+        }
     }
+    assert!(worse.is_empty(), "worse than recorded by more than a tenth: {worse:#?}");
 }

@@ -290,10 +290,8 @@ pub fn record_with_progress(
         }
     }
     writer.finish()?;
+    // The published format has eight numbers a line and nothing else: no header line.
     let mut relations = LineFile::create(&options.out.join("run.relations"))?;
-    relations.line(
-        b"# t1 t2 x y z roll pitch yaw: true motion from t1 to t2 in the robot's frame at t1 (Kummerle et al. 2009)",
-    )?;
     let relation = |t1: Stamp, t2: Stamp| -> Option<Relation> {
         let a = pose_at(&truth_history, t1)?;
         let b = pose_at(&truth_history, t2)?;

@@ -129,8 +129,14 @@ fn clf_and_relations_agree_with_the_recorded_truth() {
     );
 
     // run.relations: every consecutive pair, then every pair 10 s apart, each the true motion.
-    let relations = parse_relations(&std::fs::read_to_string(out.join("run.relations")).expect("relations"))
-        .expect("run.relations parses");
+    let text = std::fs::read_to_string(out.join("run.relations")).expect("relations");
+    // The published format: eight numbers on every line, no comment or header lines (other
+    // tools' readers take every line as a relation).
+    for (i, line) in text.lines().enumerate() {
+        let numbers = line.split_whitespace().filter(|w| w.parse::<f64>().is_ok_and(f64::is_finite)).count();
+        assert!(numbers == 8 && line.split_whitespace().count() == 8, "run.relations line {}: {line:?}", i + 1);
+    }
+    let relations = parse_relations(&text).expect("run.relations parses");
     // Logged scans at t and t + 10 s.
     let long_pairs = records.len() - 100;
     assert_eq!(relations.len(), records.len() - 1 + long_pairs);

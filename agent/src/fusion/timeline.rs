@@ -669,6 +669,9 @@ mod tests {
             iterations: 3,
             max_correspondence_m: 0.05,
             degenerate_directions: 0,
+            residual_rms_m: 0.01,
+            converged: true,
+            held_out: false,
         }
     }
 

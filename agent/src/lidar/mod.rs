@@ -4,7 +4,7 @@
 //!
 //! The pieces, each sans-IO: [`cloud`] (polar returns → timed points, deskew), [`cell_means`]
 //! (downsampling to cell means), [`voxel`] (hashing and the local map), [`normals`] (line
-//! directions from a scan's neighbours), [`icp`] (one registration), [`threshold`] (the adaptive
+//! directions from a scan's neighbours), [`icp`] (one registration), [`search`] (a heading search for priors far off), [`threshold`] (the adaptive
 //! threshold) and [`odometry`] (the per-scan pipeline).
 
 pub mod cell_means;
@@ -13,6 +13,7 @@ pub mod cylinders;
 pub mod icp;
 pub mod normals;
 pub mod odometry;
+pub mod search;
 pub mod threshold;
 pub mod voxel;
 

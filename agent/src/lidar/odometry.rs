@@ -10,10 +10,14 @@ use crate::lidar::cell_means::CellMeans;
 use crate::lidar::cloud::{transformer, Cloud};
 use crate::lidar::icp::{register, IcpConfig, IcpError, Registration};
 use crate::lidar::normals::{normal_at, NormalConfig};
+use crate::lidar::search::{best_headings, HeadingSearch};
 use crate::lidar::threshold::AdaptiveThreshold;
 use crate::lidar::voxel::VoxelMap;
 use swarm_robot::kinematics::BodyTwist;
 use swarm_robot::se2;
+
+/// Headings of the heading search that ICP starts from.
+const HEADING_STARTS: usize = 3;
 
 /// Tuning of LiDAR odometry. The defaults suit the RPLidar S3 in a small arena.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,6 +38,10 @@ pub struct LidarOdometryConfig {
     pub source_spacing_m: f64,
     /// Map cells farther than this from the robot are dropped at each keyframe, metres.
     pub map_radius_m: f64,
+    /// Map cells no keyframe's point has fallen in over this many keyframes are dropped (a
+    /// place left long ago was mapped from poses that have drifted since; met again after a
+    /// loop, it would pull the scan out of place). `None`: cells are kept while in the radius.
+    pub map_memory_keyframes: Option<u64>,
     /// Prediction error assumed before any motion has been seen, metres.
     pub initial_threshold_m: f64,
     /// Motions shorter than this teach the threshold nothing, metres.
@@ -69,6 +77,14 @@ pub struct LidarOdometryConfig {
     pub wide_correspondence_factor: f64,
     /// The most the second search may turn the pose.
     pub wide_max_turn_rad: f64,
+    /// A scan that fits badly is also searched for its heading, up to this far either side of
+    /// the prior's (its best few headings by how many points then find a map point are starts
+    /// for ICP, and the result that fits most points is kept if it fits more): a prior whose
+    /// heading is off by more than ICP pulls in (a fast turn, wheels that slipped in one) is
+    /// recovered. 0: no heading search.
+    pub heading_search_rad: f64,
+    /// The step of the heading search.
+    pub heading_step_rad: f64,
     /// Scans in a row that fit badly after which the bad fit is taken as the world's (a new
     /// place, a lasting occlusion): they enter the map and the recent share follows them.
     pub misfit_run_limit: u32,
@@ -89,6 +105,7 @@ impl Default for LidarOdometryConfig {
             map_spacing_m: 0.02,
             source_spacing_m: 0.03,
             map_radius_m: 12.0,
+            map_memory_keyframes: None,
             initial_threshold_m: 0.1,
             min_motion_m: 0.005,
             min_correspondence_m: 0.05,
@@ -101,6 +118,8 @@ impl Default for LidarOdometryConfig {
             misfit_share_sigmas: 3.0,
             wide_correspondence_factor: 3.0,
             wide_max_turn_rad: 20f64.to_radians(),
+            heading_search_rad: 0.0,
+            heading_step_rad: 1f64.to_radians(),
             misfit_run_limit: 3,
             normals: NormalConfig::default(),
             icp: IcpConfig::default(),
@@ -167,6 +186,12 @@ pub struct LidarStep {
     pub max_correspondence_m: f64,
     /// Directions the geometry left unconstrained.
     pub degenerate_directions: usize,
+    /// Robust RMS of the final residuals, metres.
+    pub residual_rms_m: f64,
+    /// Whether the registration converged within its iteration limit.
+    pub converged: bool,
+    /// Whether the scan fitted so badly that it was kept out of the map.
+    pub held_out: bool,
 }
 
 /// LiDAR odometry of one robot, in its own odometry frame (the first scan's pose is the origin).
@@ -274,6 +299,9 @@ impl LidarOdometry {
                 iterations: 0,
                 max_correspondence_m: 0.0,
                 degenerate_directions: 0,
+                residual_rms_m: 0.0,
+                converged: true,
+                held_out: false,
             });
         };
 
@@ -283,12 +311,27 @@ impl LidarOdometry {
         let max_correspondence_m =
             (3.0 * sigma).max(self.config.min_correspondence_m).min(self.config.max_correspondence_m);
         let kernel_m = (sigma / 3.0).max(self.config.min_kernel_m);
-        let mut registration = register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp)?;
+        // A prior far enough off that too few points find a map point near them gets the
+        // heading search before the scan is refused.
+        let mut registration =
+            match register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp) {
+                Err(IcpError::TooFewCorrespondences { .. }) if self.config.heading_search_rad > 0.0 => {
+                    let found = self.search_heading(&source, &guess, max_correspondence_m, kernel_m);
+                    found.map_or_else(
+                        || register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp),
+                        Ok,
+                    )?
+                }
+                other => other?,
+            };
         let farthest = farthest_range(&source);
+        // Only a scan whose returns span time can have been smeared by its deskew; one taken
+        // all at once (a log's) that fits badly is seeing something new, not stuck.
+        let spans_time = cloud.points.iter().any(|p| p.t_s > 0.0);
         let mut deskewed = deskewed;
         // The points last registered: the first pass's, or the second deskew's.
         let mut refined = None;
-        if prior.twist.is_none() && dt_s > 0.0 {
+        if prior.twist.is_none() && dt_s > 0.0 && spans_time {
             // No measured twist: deskew again with the motion just registered, and refine.
             let motion = se2::compose(&se2::inverse(&last_pose), &registration.pose);
             deskewed = cloud.deskewed(&self.config.base_from_laser, &BodyTwist::covering(&motion, dt_s));
@@ -326,9 +369,6 @@ impl LidarOdometry {
             })
         };
         let misfit = misfit_at(share_of(&registration));
-        // Only a scan whose returns span time can have been smeared by its deskew; one taken
-        // all at once (a log's) that fits badly is seeing something new, not stuck.
-        let spans_time = cloud.points.iter().any(|p| p.t_s > 0.0);
         if misfit && spans_time && self.config.wide_correspondence_factor > 1.0 {
             let reach = max_correspondence_m * self.config.wide_correspondence_factor;
             let start = registration.pose;
@@ -340,6 +380,13 @@ impl LidarOdometry {
                     && moved.theta.abs() <= self.config.wide_max_turn_rad;
                 if near && share_of(&fine) > share_of(&registration) {
                     registration = fine;
+                }
+            }
+        }
+        if misfit_at(share_of(&registration)) && self.config.heading_search_rad > 0.0 {
+            if let Some(found) = self.search_heading(points, &guess, max_correspondence_m, kernel_m) {
+                if share_of(&found) > share_of(&registration) {
+                    registration = found;
                 }
             }
         }
@@ -370,8 +417,12 @@ impl LidarOdometry {
                 || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad);
         let starts_keyframe = starts_new.then_some(keyframe_id + 1);
         if starts_new {
+            self.map.set_epoch(keyframe_id + 1);
             self.insert(&deskewed, &pose);
             self.map.trim([pose.x, pose.y], self.config.map_radius_m);
+            if let Some(memory) = self.config.map_memory_keyframes {
+                self.map.forget_before((keyframe_id + 1).saturating_sub(memory));
+            }
             self.keyframe = (keyframe_id + 1, pose);
         }
         self.last = Some((stamp, pose));
@@ -389,7 +440,25 @@ impl LidarOdometry {
             iterations: registration.iterations,
             max_correspondence_m,
             degenerate_directions: registration.degenerate_directions,
+            residual_rms_m: registration.residual_rms_m,
+            converged: registration.converged,
+            held_out,
         })
+    }
+
+    /// ICP from each of the best headings around `guess` ([`best_headings`]): the registration
+    /// that paired the most points, if any registered.
+    fn search_heading(&self, points: &[[f64; 2]], guess: &Pose2, reach_m: f64, kernel_m: f64) -> Option<Registration> {
+        let search = HeadingSearch {
+            span_rad: self.config.heading_search_rad,
+            step_rad: self.config.heading_step_rad,
+            reach_m,
+            starts: HEADING_STARTS,
+        };
+        best_headings(points, &self.map, guess, &search)
+            .into_iter()
+            .filter_map(|(start, _)| register(points, &self.map, &start, reach_m, kernel_m, &self.config.icp).ok())
+            .max_by_key(|r| r.correspondences)
     }
 
     /// Adds a deskewed scan seen from `lidar_odom_from_base` to the map.

@@ -106,6 +106,8 @@ pub struct VoxelMap {
     /// Whether a point with a non-finite coordinate was ever added (trim then visits every
     /// cell: such a point is in no box).
     non_finite: bool,
+    /// The count the points added now are seen at (the odometry counts keyframes).
+    epoch: u64,
 }
 
 /// One cell: its points' positions, their normals and their weights, side by side (the search
@@ -115,6 +117,8 @@ struct Cell {
     xy: Vec<[f64; 2]>,
     normals: Vec<Option<[f64; 2]>>,
     weights: Vec<f64>,
+    /// The epoch a point last fell in the cell (taken or not).
+    seen: u64,
 }
 
 impl Cell {
@@ -124,6 +128,7 @@ impl Cell {
             xy: Vec::with_capacity(capacity),
             normals: Vec::with_capacity(capacity),
             weights: Vec::with_capacity(capacity),
+            seen: 0,
         }
     }
 
@@ -314,6 +319,24 @@ impl VoxelMap {
             cells: VoxelHashMap::default(),
             index: None,
             non_finite: false,
+            epoch: 0,
+        }
+    }
+
+    /// Sets the epoch the points added from now on are seen at (a cell remembers the last epoch
+    /// a point fell in it, for [`Self::forget_before`]).
+    pub fn set_epoch(&mut self, epoch: u64) {
+        self.epoch = epoch;
+    }
+
+    /// Drops the cells no point has fallen in since `epoch`: a place not seen for a while,
+    /// whose points were placed by a pose estimate that has drifted since, is forgotten rather
+    /// than met again out of place after a loop.
+    pub fn forget_before(&mut self, epoch: u64) {
+        let before = self.cells.len();
+        self.cells.retain(|_, cell| cell.seen >= epoch);
+        if self.cells.len() != before {
+            self.index = GridIndex::build(&self.cells, self.index.take());
         }
     }
 
@@ -367,10 +390,12 @@ impl VoxelMap {
                 let range = index.range(key);
                 if range.len() >= self.max_points_per_voxel {
                     let lighter = index.weights.get(range).and_then(lightest);
-                    if let Some((i, _)) = lighter.filter(|&(_, w)| weight >= REPLACE_RATIO * w) {
-                        let n = normal(source);
-                        index.replace(key, i, xy, n, weight);
-                        if let Some(cell) = self.cells.get_mut(&key) {
+                    let cell = self.cells.get_mut(&key);
+                    if let Some(cell) = cell {
+                        cell.seen = self.epoch;
+                        if let Some((i, _)) = lighter.filter(|&(_, w)| weight >= REPLACE_RATIO * w) {
+                            let n = normal(source);
+                            index.replace(key, i, xy, n, weight);
                             cell.set(i, xy, n, weight);
                         }
                     }
@@ -379,6 +404,7 @@ impl VoxelMap {
             }
             let capacity = self.max_points_per_voxel;
             let cell = self.cells.entry(key).or_insert_with(|| Cell::with_capacity(capacity));
+            cell.seen = self.epoch;
             if cell.len() < self.max_points_per_voxel {
                 cell.xy.push(xy);
                 cell.normals.push(normal(source));

@@ -6,11 +6,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde_json::json;
 use swarm_agent::lidar::LidarOdometryConfig;
-use swarm_eval::carmen::{consecutive_errors, run_with_progress, split};
+use swarm_eval::banded::{banded, traj_text};
+use swarm_eval::carmen::{consecutive_errors, flags, run_with_progress, split, typical, worst, LogStreams, FLAGS};
 use swarm_eval::median;
 use swarm_sim::logs::carmen::parse_entries;
-use swarm_sim::logs::relations::parse_relations;
-use swarm_sim::metrics::{relation_errors, summarize_relations, Trajectory};
+use swarm_sim::logs::relations::{parse_relations, relations_from, Relation};
+use swarm_sim::metrics::{summarize_relations, Trajectory};
 
 /// Options of `carmen`.
 #[derive(Debug, clap::Args)]
@@ -18,19 +19,59 @@ pub struct CarmenArgs {
     /// The log (`.gz` is decompressed).
     #[arg(long)]
     log: PathBuf,
-    /// Relations in the format of Kümmerle et al. 2009 (`t1 t2 x y z roll pitch yaw`): prints
-    /// their metric, over all relations and over those less than 1 s apart.
+    /// Relations in the format of Kümmerle et al. 2009 (`t1 t2 x y z roll pitch yaw`), scored
+    /// in the bands under 1 s, 1 to 5 s and over 5 s apart. Without it the relations are built
+    /// from the log's own corrected poses (as `swarm-eval relations` writes them).
     #[arg(long)]
     relations: Option<PathBuf>,
     /// Where to write the estimate, one `t x y theta` line per scan.
     #[arg(long)]
     traj_out: PathBuf,
+    /// Where to write the wheel prior: the log's odometry at each scan, one `t x y theta` line
+    /// per scan (what a peer needs to be given the same prior).
+    #[arg(long)]
+    wheel_out: Option<PathBuf>,
+    /// Where to write what each scan's registration did, one JSON object a line (residual,
+    /// correspondences, iterations, correction to the prior, sigmas, error, flags).
+    #[arg(long)]
+    scans_out: Option<PathBuf>,
+    /// How many of the worst scans (by consecutive error) the report's flag table covers.
+    #[arg(long, default_value_t = 100)]
+    worst: usize,
+    /// Where to write the worst scans as registered (`scan-K.json`: the scan at the estimate and
+    /// at the reference, the map it met, its correspondences), for `eval/scan_pictures.py`.
+    #[arg(long)]
+    worst_out: Option<PathBuf>,
     /// Map cell size, metres.
     #[arg(long, default_value_t = 0.1)]
     voxel_m: f64,
     /// Returns at or beyond this range are dropped, metres.
     #[arg(long, default_value_t = 30.0)]
     max_range_m: f64,
+    /// Map cells farther than this from the robot are forgotten, metres (default: the range).
+    #[arg(long)]
+    map_radius_m: Option<f64>,
+    /// Map cells no keyframe has seen over this many keyframes are forgotten (0: kept while
+    /// within the radius).
+    #[arg(long, default_value_t = 20)]
+    map_memory_keyframes: u64,
+    /// A scan that fits badly is searched for its heading this far either side of the
+    /// prior's, degrees (0: no search).
+    #[arg(long, default_value_t = 30.0)]
+    heading_search_deg: f64,
+    /// Pair a point whose map neighbour has no normal (clutter, a corner) point to point.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    point_to_point: bool,
+    /// A keyframe once this far from the last, metres.
+    #[arg(long, default_value_t = 0.3)]
+    keyframe_m: f64,
+    /// A keyframe once turned this much from the last, degrees.
+    #[arg(long, default_value_t = 10.0)]
+    keyframe_deg: f64,
+    /// Diagnostic: the prior is the reference's own motion (what a perfect prior would give),
+    /// not the log's wheel odometry.
+    #[arg(long)]
+    prior_from_reference: bool,
 }
 
 /// The LiDAR settings for a building-sized log with a 1° scanner.
@@ -41,9 +82,17 @@ fn config(args: &CarmenArgs) -> Result<LidarOdometryConfig> {
     if !(args.max_range_m > 0.0 && args.max_range_m.is_finite()) {
         bail!("--max-range-m must be a positive number of metres, got {}", args.max_range_m);
     }
+    if !(args.heading_search_deg >= 0.0 && args.heading_search_deg <= 180.0) {
+        bail!("--heading-search-deg must lie in 0..=180, got {}", args.heading_search_deg);
+    }
+    if !(args.keyframe_m >= 0.0 && args.keyframe_deg >= 0.0) {
+        bail!("--keyframe-m and --keyframe-deg must not be negative");
+    }
     let mut c = LidarOdometryConfig {
         range_max_m: args.max_range_m,
-        map_radius_m: args.max_range_m,
+        map_radius_m: args.map_radius_m.unwrap_or(args.max_range_m),
+        map_memory_keyframes: (args.map_memory_keyframes > 0).then_some(args.map_memory_keyframes),
+        heading_search_rad: args.heading_search_deg.to_radians(),
         voxel_m: args.voxel_m,
         map_spacing_m: args.voxel_m * 0.5,
         source_spacing_m: args.voxel_m * 0.5,
@@ -52,10 +101,11 @@ fn config(args: &CarmenArgs) -> Result<LidarOdometryConfig> {
         min_correspondence_m: args.voxel_m,
         max_correspondence_m: args.voxel_m * 3.0,
         min_kernel_m: 0.03,
-        keyframe_distance_m: 0.3,
-        keyframe_angle_rad: 10f64.to_radians(),
+        keyframe_distance_m: args.keyframe_m,
+        keyframe_angle_rad: args.keyframe_deg.to_radians(),
         ..LidarOdometryConfig::default()
     };
+    c.icp.point_to_point = args.point_to_point;
     c.normals.radius_m = 0.5;
     c.normals.half_window = 3;
     c.normals.max_flatness = 0.1;
@@ -85,9 +135,13 @@ pub fn run(args: CarmenArgs) -> Result<()> {
     let config = config(&args)?;
     let text = read_text(&args.log)?;
     let entries = parse_entries(&text).with_context(|| format!("{} is not a CARMEN log", args.log.display()))?;
-    let streams = split(&entries);
+    let mut streams = split(&entries);
     if streams.scans.is_empty() {
         bail!("{} holds no FLASER or ROBOTLASER1 line", args.log.display());
+    }
+    let log_wheel = streams.wheel.clone();
+    if args.prior_from_reference {
+        streams.wheel = streams.reference.clone();
     }
     tracing::info!(
         scans = streams.scans.len(),
@@ -97,20 +151,81 @@ pub fn run(args: CarmenArgs) -> Result<()> {
         prior_from_scan_lines = streams.prior_from_scan_lines,
         "log read"
     );
+    let relations = match &args.relations {
+        Some(path) => parse_relations(&read_text(path)?).with_context(|| format!("in {}", path.display()))?,
+        None => relations_from(&reference_samples(&streams)),
+    };
     let bar = swarm_protocols::logging::progress(streams.scans.len() as u64, "scans registered");
-    let result = run_with_progress(&streams, &config, &mut |done, _| bar.set_position(done as u64));
+    let result = run_with_progress(&streams, &config, &[], &mut |done, _| bar.set_position(done as u64));
     bar.finish_and_clear();
     for (k, reason) in result.failures.iter().take(5) {
         tracing::warn!(scan = k, %reason, "scan not registered (wheel prior used)");
     }
-
-    let mut text = String::with_capacity(result.estimate.len() * 48);
-    for (scan, pose) in streams.scans.iter().zip(&result.estimate) {
-        text.push_str(&format!("{:.6} {:.6} {:.6} {:.6}\n", scan.timestamp_s, pose.x, pose.y, pose.theta));
-    }
+    let samples = |poses: &[swarm_protocols::Pose2]| -> Trajectory {
+        let mut t = Trajectory::new();
+        for (scan, pose) in streams.scans.iter().zip(poses) {
+            t.push(scan.timestamp_s, *pose);
+        }
+        t
+    };
+    let estimate = samples(&result.estimate);
+    let wheel = samples(&log_wheel);
+    let text = traj_text(streams.scans.iter().map(|s| s.timestamp_s).zip(&result.estimate));
     std::fs::write(&args.traj_out, text).with_context(|| format!("cannot write {}", args.traj_out.display()))?;
+    if let Some(path) = &args.wheel_out {
+        let text = traj_text(streams.scans.iter().map(|s| s.timestamp_s).zip(&log_wheel));
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
 
-    let mut report = json!({
+    let usual = typical(&result.diagnoses);
+    let flagged: Vec<Vec<&str>> = result.diagnoses.iter().map(|d| flags(d, &usual)).collect();
+    if let Some(path) = &args.scans_out {
+        let mut text = String::new();
+        for (d, f) in result.diagnoses.iter().zip(&flagged) {
+            let mut line = serde_json::to_value(d)?;
+            line["flags"] = json!(f);
+            text.push_str(&line.to_string());
+            text.push('\n');
+        }
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let worst_scans = worst(&result.diagnoses, args.worst);
+    let share = |scans: &mut dyn Iterator<Item = usize>, flag: &str| -> f64 {
+        let (mut n, mut with) = (0usize, 0usize);
+        for k in scans {
+            n += 1;
+            with += usize::from(flagged[k].contains(&flag));
+        }
+        with as f64 / n.max(1) as f64
+    };
+    let mut table = serde_json::Map::new();
+    for flag in FLAGS {
+        table.insert(
+            flag.into(),
+            json!({
+                "worst": share(&mut worst_scans.iter().copied(), flag),
+                "all": share(&mut (1..flagged.len()), flag),
+            }),
+        );
+    }
+    if let Some(dir) = &args.worst_out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        // The run is deterministic: run again, keeping the worst scans as registered.
+        let again = run_with_progress(&streams, &config, &worst_scans, &mut |_, _| {});
+        for (rank, snapshot) in
+            worst_scans.iter().filter_map(|k| again.snapshots.iter().find(|s| s.scan == *k)).enumerate()
+        {
+            let mut value = serde_json::to_value(snapshot)?;
+            value["rank"] = json!(rank + 1);
+            value["diagnosis"] = serde_json::to_value(&result.diagnoses[snapshot.scan])?;
+            value["flags"] = json!(flagged[snapshot.scan]);
+            let path = dir.join(format!("scan-{}.json", snapshot.scan));
+            std::fs::write(&path, value.to_string()).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        tracing::info!(scans = worst_scans.len(), dir = %dir.display(), "worst scans written");
+    }
+
+    let report = json!({
         "log": args.log.display().to_string(),
         "scans": streams.scans.len(),
         "failures": result.failures.len(),
@@ -118,29 +233,65 @@ pub fn run(args: CarmenArgs) -> Result<()> {
         "odom_lines": streams.odom_lines,
         "odom_echoes_dropped": streams.odom_echoes,
         "odom_stale_dropped": streams.odom_stale,
-        "prior": if streams.prior_from_scan_lines { "scan-line odometry" } else { "ODOM lines" },
+        "prior": if args.prior_from_reference { "the reference (diagnostic)" } else if streams.prior_from_scan_lines { "scan-line odometry" } else { "ODOM lines" },
         "ms_per_scan_median": median(&result.ms_per_scan),
         "consecutive": {
             "lidar": summary(&consecutive_errors(&result.estimate, &streams.reference)),
-            "wheel_odometry": summary(&consecutive_errors(&streams.wheel, &streams.reference)),
+            "wheel_odometry": summary(&consecutive_errors(&log_wheel, &streams.reference)),
         },
+        "relations_from": args.relations.as_ref().map_or("the log's corrected poses".to_owned(), |p| p.display().to_string()),
+        "relations": banded(&relations, &[("lidar", &estimate), ("wheel_odometry", &wheel)]),
+        "worst": {"scans": worst_scans.len(), "flags": table},
         "settings": {"voxel_m": config.voxel_m, "max_range_m": config.range_max_m},
     });
-    if let Some(path) = &args.relations {
-        let relations = parse_relations(&read_text(path)?).with_context(|| format!("in {}", path.display()))?;
-        let mut estimate = Trajectory::new();
-        for (scan, pose) in streams.scans.iter().zip(&result.estimate) {
-            estimate.push(scan.timestamp_s, *pose);
-        }
-        let all = relation_errors(&estimate, &relations);
-        let short: Vec<_> = relations.iter().filter(|r| (r.t2_s - r.t1_s).abs() < 1.0).copied().collect();
-        let under_1s = relation_errors(&estimate, &short);
-        report["relations"] = json!({
-            "given": relations.len(),
-            "all": summary(&all),
-            "under_1s": summary(&under_1s),
-        });
-    }
     println!("{report}");
+    Ok(())
+}
+
+/// The log's reference poses at its scans' times, in increasing time.
+pub fn reference_samples(streams: &LogStreams) -> Vec<(f64, swarm_protocols::Pose2)> {
+    let mut out: Vec<(f64, swarm_protocols::Pose2)> = Vec::new();
+    for (scan, pose) in streams.scans.iter().zip(&streams.reference) {
+        if out.last().is_none_or(|&(t, _)| scan.timestamp_s > t) {
+            out.push((scan.timestamp_s, *pose));
+        }
+    }
+    out
+}
+
+/// Options of `relations`.
+#[derive(Debug, clap::Args)]
+pub struct RelationsArgs {
+    /// The log whose corrected poses are the reference (`.gz` is decompressed).
+    #[arg(long)]
+    log: PathBuf,
+    /// Where to write the relations (eight numbers a line, no header).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// `swarm-eval relations`: relations from a log's corrected poses.
+pub fn relations(args: RelationsArgs) -> Result<()> {
+    let text = read_text(&args.log)?;
+    let entries = parse_entries(&text).with_context(|| format!("{} is not a CARMEN log", args.log.display()))?;
+    let streams = split(&entries);
+    if streams.scans.is_empty() {
+        bail!("{} holds no FLASER or ROBOTLASER1 line", args.log.display());
+    }
+    let relations: Vec<Relation> = relations_from(&reference_samples(&streams));
+    let mut text = String::with_capacity(relations.len() * 64);
+    for r in &relations {
+        text.push_str(&r.to_line());
+        text.push('\n');
+    }
+    std::fs::write(&args.out, text).with_context(|| format!("cannot write {}", args.out.display()))?;
+    let counts: serde_json::Map<String, serde_json::Value> = swarm_sim::logs::relations::BANDS
+        .iter()
+        .map(|b| (b.name.to_owned(), json!(relations.iter().filter(|r| b.holds(r)).count())))
+        .collect();
+    println!(
+        "{}",
+        json!({"log": args.log.display().to_string(), "out": args.out.display().to_string(), "relations": counts})
+    );
     Ok(())
 }

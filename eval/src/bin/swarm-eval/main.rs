@@ -4,6 +4,7 @@
 mod calibrate;
 mod carmen;
 mod odometry;
+mod score;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -20,6 +21,11 @@ enum Command {
     /// LiDAR odometry over a CARMEN log (FLASER and ROBOTLASER1 lines, plain or gzip), with the
     /// log's wheel odometry as the prior; compares with the log's reference poses.
     Carmen(carmen::CarmenArgs),
+    /// Relations (Kümmerle et al. 2009) from a CARMEN log's corrected poses: for each scan the
+    /// nearest later scan under 1 s, 1 to 5 s and over 5 s apart.
+    Relations(carmen::RelationsArgs),
+    /// Trajectories scored on the same relations, in the bands under 1 s, 1 to 5 s and over 5 s.
+    Score(score::ScoreArgs),
     /// Wheel and LiDAR odometry, and with --ground-truth the fusion with simulated overhead
     /// fixes, over a `swarm-sim record` folder; writes DIR/estimate.traj.
     Odometry(odometry::OdometryArgs),
@@ -32,6 +38,8 @@ fn main() -> Result<()> {
     swarm_protocols::logging::init("info");
     match Cli::parse().command {
         Command::Carmen(args) => carmen::run(args),
+        Command::Relations(args) => carmen::relations(args),
+        Command::Score(args) => score::run(args),
         Command::Odometry(args) => odometry::run(args),
         Command::Calibrate(args) => calibrate::run(args),
     }
