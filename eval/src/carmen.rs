@@ -200,6 +200,8 @@ pub struct ScanDiagnosis {
     pub error_deg: f64,
     /// Why the scan was not registered, if it was not.
     pub failure: Option<String>,
+    /// Milliseconds the registration took.
+    pub ms: f64,
 }
 
 /// One scan as registered, with the map it met: for pictures of the worst scans.
@@ -257,7 +259,8 @@ pub fn run_with_progress(
         let map_before = snapshot.contains(&k).then(|| odometry.map().clone());
         let started = Instant::now();
         let result = odometry.process(stamp, &cloud, &prior);
-        out.ms_per_scan.push(started.elapsed().as_secs_f64() * 1e3);
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        out.ms_per_scan.push(ms);
         let guess = se2::compose(&last_pose, &motion);
         let mut diagnosis = ScanDiagnosis {
             scan: k,
@@ -265,6 +268,7 @@ pub fn run_with_progress(
             dt_s: last_stamp.map_or(0.0, |previous| stamp.seconds_since(previous)),
             returns: cloud.len(),
             prior: [motion.x, motion.y, motion.theta.to_degrees()],
+            ms,
             ..ScanDiagnosis::default()
         };
         let pose = match result {

@@ -38,10 +38,12 @@ pub struct LidarOdometryConfig {
     pub source_spacing_m: f64,
     /// Map cells farther than this from the robot are dropped at each keyframe, metres.
     pub map_radius_m: f64,
-    /// Map cells no keyframe's point has fallen in over this many keyframes are dropped (a
-    /// place left long ago was mapped from poses that have drifted since; met again after a
-    /// loop, it would pull the scan out of place). `None`: cells are kept while in the radius.
-    pub map_memory_keyframes: Option<u64>,
+    /// Map cells no keyframe's point has fallen in over the last this many metres driven are
+    /// dropped (a place left long ago was mapped from poses that have drifted since; met again
+    /// after a loop, it would pull the scan out of place). `None`: cells are kept while in the
+    /// radius. The robot keeps them: its drift over a lab tour is millimetres, and the places
+    /// it comes back to hold it (measured: 3 m of memory doubles the tour's end-point error).
+    pub map_memory_m: Option<f64>,
     /// Prediction error assumed before any motion has been seen, metres.
     pub initial_threshold_m: f64,
     /// Motions shorter than this teach the threshold nothing, metres.
@@ -105,7 +107,7 @@ impl Default for LidarOdometryConfig {
             map_spacing_m: 0.02,
             source_spacing_m: 0.03,
             map_radius_m: 12.0,
-            map_memory_keyframes: None,
+            map_memory_m: None,
             initial_threshold_m: 0.1,
             min_motion_m: 0.005,
             min_correspondence_m: 0.05,
@@ -118,7 +120,7 @@ impl Default for LidarOdometryConfig {
             misfit_share_sigmas: 3.0,
             wide_correspondence_factor: 3.0,
             wide_max_turn_rad: 20f64.to_radians(),
-            heading_search_rad: 0.0,
+            heading_search_rad: 30f64.to_radians(),
             heading_step_rad: 1f64.to_radians(),
             misfit_run_limit: 3,
             normals: NormalConfig::default(),
@@ -204,6 +206,9 @@ pub struct LidarOdometry {
     last_motion: Pose2,
     last_dt_s: f64,
     keyframe: (u64, Pose2),
+    /// The recent keyframes' ids with the path driven up to each, metres, oldest first (those
+    /// within the map's memory, and the one before).
+    keyframe_path: std::collections::VecDeque<(u64, f64)>,
     /// The founding scan's cloud while the map rests on it undeskewed (it came without a
     /// twist): the next scan's registered motion deskews it and the map is founded again.
     provisional: Option<Cloud>,
@@ -229,6 +234,7 @@ impl LidarOdometry {
             last_motion: Pose2::default(),
             last_dt_s: 0.0,
             keyframe: (0, Pose2::default()),
+            keyframe_path: std::collections::VecDeque::new(),
             provisional: None,
             means: CellMeans::default(),
             share: None,
@@ -286,6 +292,8 @@ impl LidarOdometry {
             self.insert(&deskewed, &pose);
             self.last = Some((stamp, pose));
             self.keyframe = (0, pose);
+            self.keyframe_path.clear();
+            self.keyframe_path.push_back((0, 0.0));
             self.provisional = prior.twist.is_none().then(|| cloud.clone());
             return Ok(LidarStep {
                 stamp,
@@ -417,11 +425,24 @@ impl LidarOdometry {
                 || keyframe_from_base.theta.abs() > self.config.keyframe_angle_rad);
         let starts_keyframe = starts_new.then_some(keyframe_id + 1);
         if starts_new {
-            self.map.set_epoch(keyframe_id + 1);
+            if self.config.map_memory_m.is_some() {
+                self.map.set_epoch(keyframe_id + 1);
+            }
             self.insert(&deskewed, &pose);
             self.map.trim([pose.x, pose.y], self.config.map_radius_m);
-            if let Some(memory) = self.config.map_memory_keyframes {
-                self.map.forget_before((keyframe_id + 1).saturating_sub(memory));
+            if let Some(memory_m) = self.config.map_memory_m {
+                let driven = self.keyframe_path.back().map_or(0.0, |&(_, path)| path)
+                    + keyframe_from_base.x.hypot(keyframe_from_base.y);
+                self.keyframe_path.push_back((keyframe_id + 1, driven));
+                // The oldest keyframe still within the memory: cells last seen before it go.
+                while self.keyframe_path.get(1).is_some_and(|&(_, path)| driven - path >= memory_m) {
+                    self.keyframe_path.pop_front();
+                }
+                if let Some(&(oldest, path)) = self.keyframe_path.front() {
+                    if driven - path >= memory_m {
+                        self.map.forget_before(oldest + 1);
+                    }
+                }
             }
             self.keyframe = (keyframe_id + 1, pose);
         }
@@ -524,5 +545,123 @@ mod tests {
             assert_eq!(farthest_range(&points).to_bits(), every.to_bits(), "round {round}");
         }
         assert_eq!(farthest_range(&[]), 0.0);
+    }
+
+    /// Segments of a world, `[a, b]`.
+    type World = Vec<[[f64; 2]; 2]>;
+
+    /// The range along a ray from `origin` at `bearing` to the nearest segment, if any.
+    fn cast(world: &World, origin: [f64; 2], bearing: f64) -> Option<f64> {
+        let d = [bearing.cos(), bearing.sin()];
+        world
+            .iter()
+            .filter_map(|[a, b]| {
+                let e = [b[0] - a[0], b[1] - a[1]];
+                let denominator = d[0] * e[1] - d[1] * e[0];
+                if denominator.abs() < 1e-12 {
+                    return None;
+                }
+                let w = [a[0] - origin[0], a[1] - origin[1]];
+                let t = (w[0] * e[1] - w[1] * e[0]) / denominator;
+                let u = (w[0] * d[1] - w[1] * d[0]) / denominator;
+                (t > 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+            })
+            .min_by(f64::total_cmp)
+    }
+
+    /// A scan of 720 beams taken all at once from `pose` (laser at the base), returns within
+    /// `range_max_m`.
+    fn scan_within(world: &World, pose: &Pose2, range_max_m: f64) -> Cloud {
+        Cloud::from_polar(
+            (0..720).filter_map(|i| {
+                let bearing = i as f64 * std::f64::consts::TAU / 720.0;
+                cast(world, [pose.x, pose.y], pose.theta + bearing).map(|r| (bearing, r, 0.0))
+            }),
+            0.1,
+            range_max_m,
+        )
+    }
+
+    /// [`scan_within`] 100 m.
+    fn scan(world: &World, pose: &Pose2) -> Cloud {
+        scan_within(world, pose, 100.0)
+    }
+
+    /// A 20 m hall 2 m wide with a post every metre along each wall.
+    fn hall() -> World {
+        let mut world = vec![[[-2.0, -1.0], [18.0, -1.0]], [[-2.0, 1.0], [18.0, 1.0]]];
+        for i in -2..18 {
+            let x = f64::from(i);
+            world.push([[x, -1.0], [x, -0.8]]);
+            world.push([[x + 0.5, 1.0], [x + 0.5, 0.8]]);
+        }
+        world
+    }
+
+    /// Drives `steps` scans 0.1 m apart along the hall with the true motion as prior.
+    fn drive(config: LidarOdometryConfig, steps: u32) -> LidarOdometry {
+        let world = hall();
+        let mut odometry = LidarOdometry::new(config);
+        for k in 0..steps {
+            let pose = Pose2::new(0.1 * f64::from(k), 0.0, 0.0);
+            let prior = MotionPrior { motion: (k > 0).then(|| Pose2::new(0.1, 0.0, 0.0)), twist: None };
+            let cloud = scan_within(&world, &pose, odometry.config().range_max_m);
+            odometry.process(Stamp::from_nanos(u64::from(k + 1) * 100_000_000), &cloud, &prior).expect("registers");
+        }
+        odometry
+    }
+
+    #[test]
+    fn a_map_with_a_memory_forgets_the_places_left_behind_and_one_without_keeps_them() {
+        // Returns reach 3 m: after 6 m the first metres of the hall are out of sight.
+        let config = LidarOdometryConfig { range_max_m: 3.0, map_radius_m: 12.0, ..LidarOdometryConfig::default() };
+        let forgetful = drive(LidarOdometryConfig { map_memory_m: Some(2.0), ..config.clone() }, 61);
+        let keeping = drive(LidarOdometryConfig { map_memory_m: None, ..config }, 61);
+        let behind = |o: &LidarOdometry| o.map().points().filter(|p| p.xy[0] < 0.0).count();
+
+        assert!(behind(&keeping) > 50, "kept: {}", behind(&keeping));
+        assert_eq!(behind(&forgetful), 0);
+        // What is in sight stays: the walls around the robot at 6 m.
+        let around = |o: &LidarOdometry| o.map().points().filter(|p| (p.xy[0] - 6.0).abs() < 2.0).count();
+        assert!(around(&forgetful) > 50, "{}", around(&forgetful));
+        assert!((forgetful.pose().expect("a pose").x - 6.0).abs() < 0.01);
+    }
+
+    /// A room with posts, a robot standing in it for five scans and then turned 25° while its
+    /// prior says it did not turn: the pose registered at the turn.
+    fn turn_unseen_by_the_prior(heading_search_deg: f64) -> Result<LidarStep, LidarError> {
+        let mut world: World = vec![
+            [[-3.0, -2.0], [4.0, -2.0]],
+            [[4.0, -2.0], [4.0, 2.5]],
+            [[4.0, 2.5], [-3.0, 2.5]],
+            [[-3.0, 2.5], [-3.0, -2.0]],
+        ];
+        for post in [[1.5, 1.0], [-1.0, -1.2], [2.5, -0.5]] {
+            world.push([[post[0] - 0.1, post[1]], [post[0] + 0.1, post[1]]]);
+            world.push([[post[0], post[1] - 0.1], [post[0], post[1] + 0.1]]);
+        }
+        let config = LidarOdometryConfig {
+            heading_search_rad: heading_search_deg.to_radians(),
+            ..LidarOdometryConfig::default()
+        };
+        let mut odometry = LidarOdometry::new(config);
+        let still = MotionPrior { motion: Some(Pose2::default()), twist: None };
+        for k in 0..5 {
+            odometry.process(Stamp::from_nanos(k * 100_000_000 + 1), &scan(&world, &Pose2::default()), &still)?;
+        }
+        let turned = Pose2::new(0.0, 0.0, 25f64.to_radians());
+        odometry.process(Stamp::from_nanos(500_000_001), &scan(&world, &turned), &still)
+    }
+
+    #[test]
+    fn a_turn_the_prior_missed_is_found_by_the_heading_search() {
+        let found = turn_unseen_by_the_prior(30.0).expect("registers");
+        assert!((found.pose.theta.to_degrees() - 25.0).abs() < 0.1, "{:?}", found.pose);
+        assert!(found.pose.x.hypot(found.pose.y) < 0.005, "{:?}", found.pose);
+        // Without the search the scan stops near the prior or is refused.
+        match turn_unseen_by_the_prior(0.0) {
+            Ok(step) => assert!((step.pose.theta.to_degrees() - 25.0).abs() > 5.0, "{:?}", step.pose),
+            Err(e) => assert!(matches!(e, LidarError::Registration(_)), "{e}"),
+        }
     }
 }

@@ -106,8 +106,9 @@ pub struct VoxelMap {
     /// Whether a point with a non-finite coordinate was ever added (trim then visits every
     /// cell: such a point is in no box).
     non_finite: bool,
-    /// The count the points added now are seen at (the odometry counts keyframes).
-    epoch: u64,
+    /// The count the points added now are seen at (the odometry counts keyframes), once
+    /// [`Self::set_epoch`] has been called: until then no cell's epoch is kept up to date.
+    epoch: Option<u64>,
 }
 
 /// One cell: its points' positions, their normals and their weights, side by side (the search
@@ -319,14 +320,15 @@ impl VoxelMap {
             cells: VoxelHashMap::default(),
             index: None,
             non_finite: false,
-            epoch: 0,
+            epoch: None,
         }
     }
 
     /// Sets the epoch the points added from now on are seen at (a cell remembers the last epoch
-    /// a point fell in it, for [`Self::forget_before`]).
+    /// a point fell in it, for [`Self::forget_before`]). A map whose epoch is never set keeps
+    /// none (each point falling in a full cell would cost a lookup of the cell).
     pub fn set_epoch(&mut self, epoch: u64) {
-        self.epoch = epoch;
+        self.epoch = Some(epoch);
     }
 
     /// Drops the cells no point has fallen in since `epoch`: a place not seen for a while,
@@ -390,13 +392,16 @@ impl VoxelMap {
                 let range = index.range(key);
                 if range.len() >= self.max_points_per_voxel {
                     let lighter = index.weights.get(range).and_then(lightest);
-                    let cell = self.cells.get_mut(&key);
-                    if let Some(cell) = cell {
-                        cell.seen = self.epoch;
-                        if let Some((i, _)) = lighter.filter(|&(_, w)| weight >= REPLACE_RATIO * w) {
-                            let n = normal(source);
-                            index.replace(key, i, xy, n, weight);
-                            cell.set(i, xy, n, weight);
+                    let replaced = lighter.filter(|&(_, w)| weight >= REPLACE_RATIO * w);
+                    // The cell itself is looked up only when it changes or its epoch is kept.
+                    if replaced.is_some() || self.epoch.is_some() {
+                        if let Some(cell) = self.cells.get_mut(&key) {
+                            cell.seen = self.epoch.unwrap_or(0);
+                            if let Some((i, _)) = replaced {
+                                let n = normal(source);
+                                index.replace(key, i, xy, n, weight);
+                                cell.set(i, xy, n, weight);
+                            }
                         }
                     }
                     continue;
@@ -404,7 +409,7 @@ impl VoxelMap {
             }
             let capacity = self.max_points_per_voxel;
             let cell = self.cells.entry(key).or_insert_with(|| Cell::with_capacity(capacity));
-            cell.seen = self.epoch;
+            cell.seen = self.epoch.unwrap_or(0);
             if cell.len() < self.max_points_per_voxel {
                 cell.xy.push(xy);
                 cell.normals.push(normal(source));
@@ -549,6 +554,20 @@ mod tests {
     fn downsample_keeps_one_point_per_cell() {
         let points = [[0.01, 0.01], [0.02, 0.03], [0.11, 0.0], [-0.01, 0.0]];
         assert_eq!(downsample(&points, 0.1), vec![0, 2, 3]);
+    }
+
+    #[test]
+    fn cells_not_seen_since_an_epoch_are_forgotten_and_a_full_cell_seen_again_stays() {
+        let mut map = VoxelMap::new(0.1, 2);
+        map.add([point(0.01, 0.01), point(0.02, 0.02), point(1.01, 0.01)]);
+        map.set_epoch(5);
+        // The first cell is full: the point is not taken, yet the cell has been seen.
+        map.add([point(0.03, 0.03), point(2.01, 0.01)]);
+        map.forget_before(5);
+        let mut kept: Vec<[f64; 2]> = map.points().map(|p| p.xy).collect();
+        kept.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        assert_eq!(kept, vec![[0.01, 0.01], [0.02, 0.02], [2.01, 0.01]]);
+        assert!(map.nearest([1.0, 0.0], 0.2).is_none(), "the search forgets it too");
     }
 
     #[test]

@@ -51,10 +51,10 @@ pub struct CarmenArgs {
     /// Map cells farther than this from the robot are forgotten, metres (default: the range).
     #[arg(long)]
     map_radius_m: Option<f64>,
-    /// Map cells no keyframe has seen over this many keyframes are forgotten (0: kept while
-    /// within the radius).
-    #[arg(long, default_value_t = 20)]
-    map_memory_keyframes: u64,
+    /// Map cells no keyframe has seen over the last this many metres driven are forgotten (0:
+    /// kept while within the radius).
+    #[arg(long, default_value_t = 3.0)]
+    map_memory_m: f64,
     /// A scan that fits badly is searched for its heading this far either side of the
     /// prior's, degrees (0: no search).
     #[arg(long, default_value_t = 30.0)]
@@ -82,6 +82,9 @@ fn config(args: &CarmenArgs) -> Result<LidarOdometryConfig> {
     if !(args.max_range_m > 0.0 && args.max_range_m.is_finite()) {
         bail!("--max-range-m must be a positive number of metres, got {}", args.max_range_m);
     }
+    if !(args.map_memory_m >= 0.0 && args.map_memory_m.is_finite()) {
+        bail!("--map-memory-m must be a number of metres, 0 or more, got {}", args.map_memory_m);
+    }
     if !(args.heading_search_deg >= 0.0 && args.heading_search_deg <= 180.0) {
         bail!("--heading-search-deg must lie in 0..=180, got {}", args.heading_search_deg);
     }
@@ -91,7 +94,7 @@ fn config(args: &CarmenArgs) -> Result<LidarOdometryConfig> {
     let mut c = LidarOdometryConfig {
         range_max_m: args.max_range_m,
         map_radius_m: args.map_radius_m.unwrap_or(args.max_range_m),
-        map_memory_keyframes: (args.map_memory_keyframes > 0).then_some(args.map_memory_keyframes),
+        map_memory_m: (args.map_memory_m > 0.0).then_some(args.map_memory_m),
         heading_search_rad: args.heading_search_deg.to_radians(),
         voxel_m: args.voxel_m,
         map_spacing_m: args.voxel_m * 0.5,
