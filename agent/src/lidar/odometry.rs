@@ -41,8 +41,8 @@ pub struct LidarOdometryConfig {
     /// Map cells no keyframe's point has fallen in over the last this many metres driven are
     /// dropped (a place left long ago was mapped from poses that have drifted since; met again
     /// after a loop, it would pull the scan out of place). `None`: cells are kept while in the
-    /// radius. The robot keeps them: its drift over a lab tour is millimetres, and the places
-    /// it comes back to hold it (measured: 3 m of memory doubles the tour's end-point error).
+    /// radius, as the robot's are: its drift over a tour is small enough that the places it
+    /// comes back to still hold it (docs/ACCURACY.md has the measurement).
     pub map_memory_m: Option<f64>,
     /// Prediction error assumed before any motion has been seen, metres.
     pub initial_threshold_m: f64,
@@ -323,12 +323,8 @@ impl LidarOdometry {
         // heading search before the scan is refused.
         let mut registration =
             match register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp) {
-                Err(IcpError::TooFewCorrespondences { .. }) if self.config.heading_search_rad > 0.0 => {
-                    let found = self.search_heading(&source, &guess, max_correspondence_m, kernel_m);
-                    found.map_or_else(
-                        || register(&source, &self.map, &guess, max_correspondence_m, kernel_m, &self.config.icp),
-                        Ok,
-                    )?
+                Err(e @ IcpError::TooFewCorrespondences { .. }) if self.config.heading_search_rad > 0.0 => {
+                    self.search_heading(&source, &guess, max_correspondence_m, kernel_m).ok_or(e)?
                 }
                 other => other?,
             };
