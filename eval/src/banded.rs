@@ -3,6 +3,7 @@
 
 use serde_json::{json, Map, Value};
 use swarm_protocols::Pose2;
+use swarm_sim::logs::finite_numbers;
 use swarm_sim::logs::relations::{Relation, BANDS};
 use swarm_sim::metrics::{relation_errors, summarize_relations, Trajectory};
 
@@ -29,11 +30,7 @@ pub fn parse_traj(text: &str) -> Result<(Trajectory, usize), TrajError> {
             continue;
         }
         let malformed = || TrajError::Malformed { line: i + 1, text: line.to_owned() };
-        let values: Vec<f64> = line
-            .split_whitespace()
-            .map(|w| w.parse::<f64>().ok().filter(|v| v.is_finite()))
-            .collect::<Option<_>>()
-            .ok_or_else(malformed)?;
+        let values = finite_numbers(line).ok_or_else(malformed)?;
         let [t, x, y, theta] = values[..] else { return Err(malformed()) };
         if !out.push(t, Pose2::new(x, y, theta)) {
             dropped += 1;

@@ -46,11 +46,7 @@ pub fn parse_relations(text: &str) -> Result<Vec<Relation>, RelationsError> {
             continue;
         }
         let malformed = || RelationsError::Malformed { line: i + 1, text: line.to_owned() };
-        let values: Vec<f64> = trimmed
-            .split_whitespace()
-            .map(|w| w.parse::<f64>().ok().filter(|v| v.is_finite()))
-            .collect::<Option<_>>()
-            .ok_or_else(malformed)?;
+        let values = super::finite_numbers(trimmed).ok_or_else(malformed)?;
         if values.len() != 8 {
             return Err(malformed());
         }

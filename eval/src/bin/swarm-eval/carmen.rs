@@ -251,15 +251,14 @@ pub fn run(args: CarmenArgs) -> Result<()> {
     Ok(())
 }
 
-/// The log's reference poses at its scans' times, in increasing time.
+/// The log's reference poses at its scans' times, in increasing time (a scan stamped no later
+/// than the one before is left out, as a trajectory leaves it).
 pub fn reference_samples(streams: &LogStreams) -> Vec<(f64, swarm_protocols::Pose2)> {
-    let mut out: Vec<(f64, swarm_protocols::Pose2)> = Vec::new();
+    let mut reference = Trajectory::new();
     for (scan, pose) in streams.scans.iter().zip(&streams.reference) {
-        if out.last().is_none_or(|&(t, _)| scan.timestamp_s > t) {
-            out.push((scan.timestamp_s, *pose));
-        }
+        reference.push(scan.timestamp_s, *pose);
     }
-    out
+    reference.samples().to_vec()
 }
 
 /// Options of `relations`.
