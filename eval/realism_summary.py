@@ -47,7 +47,7 @@ def _corridor(paths):
             return 'room'
         z={}
         for r in rows:
-            t,x,y,ea,ec,ed,sa,sc,sd,n=r
+            t,x,y,ea,ec,ed,sa,sc,sd,n=r[:10]
             z.setdefault(zone(x,y),[]).append(r)
         out=[]
         for name in ['pen','room','corridor']:
@@ -56,6 +56,14 @@ def _corridor(paths):
             out.append(f"{name}: sigma_along med {st.median([r[6] for r in rs])*1e3:.1f} mm, sigma_across med {st.median([r[7] for r in rs])*1e3:.1f} mm, |err_along| med {st.median([abs(r[3]) for r in rs])*1e3:.1f} mm")
         ns=[r[9] for r in rows if not math.isnan(r[9])]
         lo,hi=wh(3*len(ns))
-        print(path.split('/')[-1], '|', ' | '.join(out), f"| NEES mean {st.mean(ns):.2f} over {len(ns)} s, 95% bounds [{lo/len(ns):.2f}, {hi/len(ns):.2f}]")
+        # The position's (2 dof) and the heading's (1 dof) shares, where the table has them.
+        parts=''
+        if rows and len(rows[0]) >= 12:
+            pos=[r[10] for r in rows if not math.isnan(r[10])]
+            head=[r[11] for r in rows if not math.isnan(r[11])]
+            plo,phi=wh(2*len(pos)); hlo,hhi=wh(len(head))
+            parts=(f" | position {st.mean(pos):.2f} [{plo/len(pos):.2f}, {phi/len(pos):.2f}],"
+                   f" heading {st.mean(head):.2f} [{hlo/len(head):.2f}, {hhi/len(head):.2f}]")
+        print(path.split('/')[-1], '|', ' | '.join(out), f"| NEES mean {st.mean(ns):.2f} over {len(ns)} s, 95% bounds [{lo/len(ns):.2f}, {hi/len(ns):.2f}]"+parts)
 
 _corridor(sys.argv[2:])

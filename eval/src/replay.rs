@@ -171,6 +171,20 @@ pub fn replay_calibrated(
     calibration: Option<&Calibration>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Replay, ReplayError> {
+    replay_configured(dir, robot, camera, seed, calibration, &|_| {}, progress)
+}
+
+/// [`replay_calibrated`] with `adjust` applied to the localizer's configuration last (a test's
+/// contrast: the same run with one part of the model left out).
+pub fn replay_configured(
+    dir: &Path,
+    robot: RobotId,
+    camera: Option<&CameraModel>,
+    seed: u64,
+    calibration: Option<&Calibration>,
+    adjust: &dyn Fn(&mut LocalizerConfig),
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Replay, ReplayError> {
     // Wheel readings first, then scans, each family in recorded order: equal times sort by kind.
     let messages = read_messages(dir)?;
     let mut inputs: Vec<(u64, u8, Input)> = Vec::new();
@@ -244,6 +258,7 @@ pub fn replay_calibrated(
     if let Some(calibration) = calibration {
         calibration.apply(&mut config).map_err(|e| ReplayError::Geometry(e.to_string()))?;
     }
+    adjust(&mut config);
     let mut localizer = Localizer::new(config);
     let mut out = Replay {
         estimate: Trajectory::new(),
@@ -342,9 +357,23 @@ pub fn replay_calibrated(
     Ok(out)
 }
 
-/// Normalised estimation error squared of each estimate sample against the truth, with its
-/// time: (x, y, θ), 3 degrees of freedom.
-pub fn nees(replay: &Replay) -> Vec<(f64, f64)> {
+/// The normalised estimation error squared of one estimate sample against the truth: of the
+/// whole pose (3 degrees of freedom) and of its position (2) and heading (1) alone, which tell
+/// which part the covariance understates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Nees {
+    /// The sample's time, seconds.
+    pub t_s: f64,
+    /// (x, y, θ).
+    pub pose: f64,
+    /// (x, y).
+    pub position: f64,
+    /// θ.
+    pub heading: f64,
+}
+
+/// The NEES of each estimate sample whose covariance can be inverted.
+pub fn nees(replay: &Replay) -> Vec<Nees> {
     replay
         .fixed_lag
         .samples()
@@ -353,9 +382,27 @@ pub fn nees(replay: &Replay) -> Vec<(f64, f64)> {
         .filter_map(|((t, p), c)| {
             let q = replay.truth.pose_at(*t)?;
             let e = Vector3::new(p.x - q.x, p.y - q.y, se2::wrap_angle(p.theta - q.theta));
-            let inverse = c.try_inverse()?;
-            Some((*t, (e.transpose() * inverse * e)[(0, 0)]))
+            let pose = (e.transpose() * c.try_inverse()? * e)[(0, 0)];
+            let exy = e.fixed_rows::<2>(0).into_owned();
+            let position = (exy.transpose() * c.fixed_view::<2, 2>(0, 0).try_inverse()? * exy)[(0, 0)];
+            let heading = if c[(2, 2)] > 0.0 { e[2] * e[2] / c[(2, 2)] } else { return None };
+            Some(Nees { t_s: *t, pose, position, heading })
         })
+        .collect()
+}
+
+/// The samples of `nees` at least `spacing_s` apart (neighbouring samples are not independent).
+pub fn nees_every(nees: &[Nees], spacing_s: f64) -> Vec<Nees> {
+    let mut last = f64::NEG_INFINITY;
+    nees.iter()
+        .filter(|n| {
+            let keep = n.t_s - last >= spacing_s;
+            if keep {
+                last = n.t_s;
+            }
+            keep
+        })
+        .copied()
         .collect()
 }
 

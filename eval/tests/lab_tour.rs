@@ -4,10 +4,14 @@
 //! the turns and turned the whole estimate: the fused heading drifted about 0.2° a lap while
 //! the LiDAR's stayed within a few hundredths, and the fused error reached tens of millimetres
 //! at the far end of the lab. Only the camera observes the anchor now.
+//!
+//! The same run's covariance: the position's NEES lies near its two degrees of freedom once
+//! the LiDAR's place-dependent error is carried in the LiDAR frame's uncertainty, and far above
+//! them without it.
 
 mod common;
 
-use swarm_eval::replay::replay;
+use swarm_eval::replay::{nees, nees_every, replay, replay_configured, Replay};
 use swarm_protocols::RobotId;
 use swarm_sim::metrics::absolute_error;
 use swarm_sim::script::Trajectory;
@@ -31,5 +35,31 @@ fn without_the_camera_the_fused_tour_is_no_worse_than_the_lidar_alone() {
     assert!(fused.ate_rmse_m <= 1.5 * lidar.ate_rmse_m, "fused {fused:?}, LiDAR alone {lidar:?}");
     assert!(fused.ate_rmse_m <= 0.012, "{fused:?}");
     assert!(fused.final_heading_error_deg <= 0.1, "{fused:?}");
+
+    let (position, heading) = mean_nees(&run);
+    let without = replay_configured(
+        &out,
+        RobotId(1),
+        None,
+        1,
+        None,
+        &|config| config.fusion.process.lidar_systematic_sigma_m = 0.0,
+        &mut |_, _| {},
+    )
+    .expect("replays");
+    let (position_without, _) = mean_nees(&without);
+    eprintln!("NEES once a second: position {position:.2} (without the place error {position_without:.2}), heading {heading:.2}");
+    // Measured (docs/ACCURACY.md): position 1.07, 2.70 without the place error; heading 0.21
+    // (conservative between scans: the wheels' claim grows faster than their error).
+    assert!(position > 0.5 && position < 2.5, "position NEES {position}");
+    assert!(position_without > 1.8 * position, "{position_without} against {position}");
+    assert!(heading < 0.6, "heading NEES {heading}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The mean NEES of the position (2 degrees of freedom) and of the heading (1), once a second.
+fn mean_nees(run: &Replay) -> (f64, f64) {
+    let samples = nees_every(&nees(run), 1.0);
+    let n = samples.len().max(1) as f64;
+    (samples.iter().map(|s| s.position).sum::<f64>() / n, samples.iter().map(|s| s.heading).sum::<f64>() / n)
 }

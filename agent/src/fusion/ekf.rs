@@ -76,6 +76,16 @@ pub struct ProcessNoise {
     pub anchor_position_m2_per_s: f64,
     /// Heading rad²/s.
     pub anchor_heading_rad2_per_s: f64,
+    /// The LiDAR position's error that belongs to the place rather than to the scan, per axis
+    /// (m): a surface's range bias shifts it along its normal by the bias times the cosine of
+    /// the incidence, so a map made from one place and a scan from another disagree by a
+    /// fraction of the bias that depends on where the robot stands. It is carried in the
+    /// anchor (the LiDAR frame's error in the map) as a first-order Gauss–Markov process over
+    /// the distance driven: bounded, unlike a walk, and the same everywhere a scan sees alike.
+    pub lidar_systematic_sigma_m: f64,
+    /// The distance driven over which that error decorrelates (m): about the range to the
+    /// surfaces, over which their incidence angles change by order one. Zero: none.
+    pub lidar_systematic_distance_m: f64,
 }
 
 impl Default for ProcessNoise {
@@ -87,6 +97,12 @@ impl Default for ProcessNoise {
             turn_rate_rad2_per_s3: 1.0,
             anchor_position_m2_per_s: 5e-9,
             anchor_heading_rad2_per_s: 5e-9,
+            // The S3's ranging accuracy of ±30 mm taken as a 3σ per-surface bias of 10 mm; a
+            // change of viewpoint changes a surface's projected offset by about half of it,
+            // and the pose averages the surfaces on either side: 10 × 0.5 / √2 ≈ 3.5 mm.
+            lidar_systematic_sigma_m: 0.0035,
+            // Indoor ranges of a few metres (a room, a corridor's walls and ends).
+            lidar_systematic_distance_m: 5.0,
         }
     }
 }
@@ -165,7 +181,7 @@ impl Ekf {
         g.fixed_view_mut::<3, 3>(POSE, 0).copy_from(&step.wrt_twist);
         g.fixed_view_mut::<3, 3>(VEL, 0).copy_from(&Matrix3::identity());
         self.p = f * self.p * f.transpose() + g * twist_covariance * g.transpose();
-        self.add_pose_noise(dt_s, q);
+        self.add_pose_noise(dt_s, twist.vx_m_s.hypot(twist.vy_m_s) * dt_s, q);
         self.x.fixed_rows_mut::<3>(POSE).copy_from(&Vector3::new(step.pose.x, step.pose.y, step.pose.theta));
         self.x.fixed_rows_mut::<3>(VEL).copy_from(&Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s));
         self.symmetrize();
@@ -185,12 +201,13 @@ impl Ekf {
         self.p[(3, 3)] += q.velocity_m2_per_s3 * dt_s;
         self.p[(4, 4)] += q.velocity_m2_per_s3 * dt_s;
         self.p[(5, 5)] += q.turn_rate_rad2_per_s3 * dt_s;
-        self.add_pose_noise(dt_s, q);
+        self.add_pose_noise(dt_s, twist.vx_m_s.hypot(twist.vy_m_s) * dt_s, q);
         self.x.fixed_rows_mut::<3>(POSE).copy_from(&Vector3::new(step.pose.x, step.pose.y, step.pose.theta));
         self.symmetrize();
     }
 
-    fn add_pose_noise(&mut self, dt_s: f64, q: &ProcessNoise) {
+    /// The walks of a step of `dt_s` over which the base drove `distance_m`.
+    fn add_pose_noise(&mut self, dt_s: f64, distance_m: f64, q: &ProcessNoise) {
         self.p[(0, 0)] += q.position_m2_per_s * dt_s;
         self.p[(1, 1)] += q.position_m2_per_s * dt_s;
         self.p[(2, 2)] += q.heading_rad2_per_s * dt_s;
@@ -198,6 +215,26 @@ impl Ekf {
             self.p[(6, 6)] += q.anchor_position_m2_per_s * dt_s;
             self.p[(7, 7)] += q.anchor_position_m2_per_s * dt_s;
             self.p[(8, 8)] += q.anchor_heading_rad2_per_s * dt_s;
+            self.add_place_error(distance_m, q);
+        }
+    }
+
+    /// The Gauss–Markov step of the LiDAR's place-dependent error over `distance_m`: the
+    /// anchor position's deviation keeps a fraction φ = exp(−d / L) of itself (its covariance
+    /// rows and columns scale by φ) and takes (1 − φ²) σ² new. The anchor's estimate is taken
+    /// as the process's mean, so only the covariance moves.
+    fn add_place_error(&mut self, distance_m: f64, q: &ProcessNoise) {
+        let (sigma, length) = (q.lidar_systematic_sigma_m, q.lidar_systematic_distance_m);
+        if !(sigma > 0.0 && length > 0.0 && distance_m.is_finite() && distance_m > 0.0) {
+            return;
+        }
+        let phi = (-distance_m / length).exp();
+        for i in [CLONE, CLONE + 1] {
+            for j in 0..N {
+                self.p[(i, j)] *= phi;
+                self.p[(j, i)] *= phi;
+            }
+            self.p[(i, i)] += (1.0 - phi * phi) * sigma * sigma;
         }
     }
 
@@ -522,6 +559,57 @@ mod tests {
         // Each scan's error taken as its own, the hundred scans pull the pose a fifth of the way.
         let pulled = run(false);
         assert!(pulled.pose().x > 0.25e-3, "{:?}", pulled.pose());
+    }
+
+    /// Drives `metres` along x at 0.3 m/s without a camera, a precise LiDAR pose every 0.1 s
+    /// saying the truth; returns the pose's position variance along x, m² (across the drive the
+    /// anchor's heading walk, times the lever arm, would dominate).
+    fn lidar_position_variance_after(metres: f64, q: &ProcessNoise) -> f64 {
+        let small = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &small);
+        ekf.anchor(&Pose2::default());
+        let twist = BodyTwist { vx_m_s: 0.3, vy_m_s: 0.0, omega_rad_s: 0.0 };
+        let wheels = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
+        let steps = (metres / 0.03).round() as u32;
+        for k in 1..=steps {
+            ekf.predict_with_twist(&twist, &wheels, 0.1, q);
+            ekf.update_lidar(&Pose2::new(0.03 * f64::from(k), 0.0, 0.0), &small, 1e9, false).expect("accepted");
+        }
+        ekf.p[(0, 0)]
+    }
+
+    #[test]
+    fn the_lidars_place_error_bounds_what_a_long_drive_claims_from_below_and_above() {
+        let q = noise();
+        let sigma2 = q.lidar_systematic_sigma_m.powi(2);
+        // Far beyond the correlation distance the pose claims the place error, and of the
+        // anchor's walk what the same decay leaves of it: q·L / 2v.
+        let walk = q.anchor_position_m2_per_s * q.lidar_systematic_distance_m / (2.0 * 0.3);
+        let far = lidar_position_variance_after(60.0, &q);
+        assert!((far - sigma2 - walk).abs() < 0.05 * sigma2, "{far} against {sigma2} + {walk}");
+        // Bounded, unlike a walk: twice the drive, the same claim.
+        let farther = lidar_position_variance_after(120.0, &q);
+        assert!((farther - far).abs() < 0.01 * sigma2, "{farther} {far}");
+        // A metre in, the error has had a fifth of its correlation distance to appear.
+        let near = lidar_position_variance_after(1.0, &q);
+        let expected = sigma2 * (1.0 - (-2.0 / q.lidar_systematic_distance_m).exp());
+        assert!((near - expected).abs() < 0.25 * expected, "{near} against {expected}");
+        // Without it the precise scans claim the pose to a fraction of a millimetre.
+        let without = ProcessNoise { lidar_systematic_sigma_m: 0.0, ..q };
+        assert!(lidar_position_variance_after(60.0, &without) < 0.2 * sigma2);
+    }
+
+    #[test]
+    fn a_robot_that_does_not_drive_takes_no_place_error() {
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::zeros());
+        ekf.anchor(&Pose2::default());
+        let spin = BodyTwist { vx_m_s: 0.0, vy_m_s: 0.0, omega_rad_s: 1.0 };
+        for _ in 0..100 {
+            ekf.predict_with_twist(&spin, &Matrix3::zeros(), 0.1, &noise());
+        }
+        // Turning on the spot changes no surface's incidence: only the anchor's walk.
+        let walk = noise().anchor_position_m2_per_s * 10.0;
+        assert!((ekf.p[(6, 6)] - walk).abs() < 1e-15, "{}", ekf.p[(6, 6)]);
     }
 
     #[test]

@@ -7,6 +7,7 @@ use swarm_protocols::{Pose2, Stamp, WheelReadings};
 
 use crate::encoders::{Ax12Config, Ax12Unwrapper, WheelAngle};
 use crate::kinematics::{BodyTwist, Drive};
+use crate::odometry::traction::Traction;
 use crate::se2;
 
 /// Tuning of wheel odometry.
@@ -42,6 +43,12 @@ pub struct WheelOdometryConfig {
     /// noise at rest moves the tracked angle by a fraction of the AX-12W's 0.29° step, a wheel
     /// turning at 0.01 rad/s (0.25 mm/s on a 25 mm wheel) crosses two steps in a second.
     pub standing_span_rad: f64,
+    /// The floor's friction coefficient, below which a wheel's rim cannot accelerate its
+    /// contact ([`crate::odometry::traction`]): a wheel that changes speed faster slips, and
+    /// its step's variance takes the slip. The default is a polished floor's 0.35, the low end
+    /// of rubber on indoor floors (0.35 polished to 0.6–0.85 dry concrete), so that no floor
+    /// makes the wheels look surer than they are; zero or less: no limit.
+    pub floor_friction: f64,
 }
 
 impl WheelOdometryConfig {
@@ -55,6 +62,7 @@ impl WheelOdometryConfig {
             speed_slip_fraction: 0.05,
             standing_window_s: 1.0,
             standing_span_rad: 2.0 * crate::ax12w::position_angle_rad(1),
+            floor_friction: 0.35,
         }
     }
 }
@@ -148,12 +156,14 @@ pub struct WheelOdometry {
     origin: Option<Stamp>,
     pose: Pose2,
     covariance: Matrix3<f64>,
+    traction: Traction,
 }
 
 impl WheelOdometry {
     /// Odometry for `drive`; `config.directions` must have one entry per wheel (missing ones
     /// count as +1).
     pub fn new(drive: Drive, config: WheelOdometryConfig) -> Self {
+        let traction = Traction::new(drive.wheel_count(), config.floor_friction);
         let unwrappers = (0..drive.wheel_count()).map(|_| Ax12Unwrapper::new(config.encoder.clone())).collect();
         Self {
             drive,
@@ -166,6 +176,7 @@ impl WheelOdometry {
             origin: None,
             pose: Pose2::default(),
             covariance: Matrix3::zeros(),
+            traction,
         }
     }
 
@@ -298,7 +309,8 @@ impl WheelOdometry {
             None => (used, drive, pairs, by_register),
         };
         let dt = readings.stamp.seconds_since(previous_stamp);
-        let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
+        let directions = self.config.directions.clone();
+        let direction = |i: usize| directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time; for a wheel
         // not tracked, the mean of its register's speeds at the interval's two ends (the register
         // is the speed of the moment: its value at one end alone is off by half the interval's
@@ -333,6 +345,7 @@ impl WheelOdometry {
         } else {
             wheel_variance
         };
+        let wheel_variance = wheel_variance + self.traction_slip(&used, &speeds, dt);
         let twist_covariance = drive.twist_covariance(wheel_variance.sqrt());
         let step = se2::integrate(&self.pose, &solution.twist, dt);
         self.covariance = se2::propagate_covariance(&self.covariance, &step, &twist_covariance);
@@ -354,6 +367,27 @@ impl WheelOdometry {
             bridging: pairs.len() < expected || angles.iter().flatten().any(|a| a.bridging),
             standing,
         }))
+    }
+
+    /// The variance of wheel speed (rad/s)² that slip against the floor's grip adds over a
+    /// step of `dt_s` in which the `used` wheels turned at `speeds`: the largest wheel's, as the
+    /// drive's covariance takes one spread for all wheels.
+    fn traction_slip(&mut self, used: &[usize], speeds: &[f64], dt_s: f64) -> f64 {
+        // A wheel's rim speed along its driven axis per rad/s: the length of its row's
+        // translation part is 1 / r.
+        let per_rad = |i: usize| self.drive.wheel_row(i).map(|row| row[0].hypot(row[1])).filter(|n| *n > 0.0);
+        let rims: Vec<Option<f64>> = (0..self.drive.wheel_count())
+            .map(|i| {
+                let k = used.iter().position(|&u| u == i)?;
+                Some(speeds[k] / per_rad(i)?)
+            })
+            .collect();
+        self.traction
+            .step(&rims, dt_s)
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v * per_rad(i).unwrap_or(0.0).powi(2))
+            .fold(0.0, f64::max)
     }
 
     /// Keeps the wheels' state at `stamp` (a step's end) and, when the robot stands, says which
@@ -519,6 +553,45 @@ mod tests {
         assert!(error < 0.01, "{:?} vs {expected:?}", last.pose);
         assert!(se2::wrap_angle(last.pose.theta - expected.theta).abs() < 0.01);
         assert!(last.covariance[(0, 0)] > 0.0 && last.covariance[(2, 2)] > 0.0);
+    }
+
+    /// Spins at +1 rad/s, reverses to −1 rad/s between two readings and holds it; the heading
+    /// variance the odometry claims over the 0.3 s from the reversal on.
+    fn heading_variance_over_a_reversal(floor_friction: f64) -> f64 {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("geometry");
+        let config = WheelOdometryConfig { floor_friction, ..WheelOdometryConfig::new(4) };
+        let mut odometry = WheelOdometry::new(drive.clone(), config);
+        let mut angles = vec![0.5, 1.0, 1.5, 2.0];
+        let (mut before, mut after) = (None, None);
+        for k in 0..=60u64 {
+            let omega = if k <= 40 { 1.0 } else { -1.0 };
+            let speeds = drive.inverse(&BodyTwist { vx_m_s: 0.0, vy_m_s: 0.0, omega_rad_s: omega });
+            if k > 0 {
+                angles.iter_mut().zip(&speeds).for_each(|(a, v)| *a += v * 0.02);
+            }
+            let step = odometry.update(&readings(Stamp(k * 20_000_000), &angles, &speeds)).expect("valid readings");
+            if let Some(step) = step {
+                if k == 40 {
+                    before = Some(step.covariance[(2, 2)]);
+                }
+                if k == 55 {
+                    after = Some(step.covariance[(2, 2)]);
+                }
+            }
+        }
+        after.expect("odometry ran") - before.expect("odometry ran")
+    }
+
+    #[test]
+    fn a_reversal_faster_than_the_floor_allows_claims_the_slip() {
+        // The rims reverse by 0.15 m/s, which the encoders' tracks show over two readings; a
+        // floor of μ 0.35 lets the contacts follow at 3.4 m/s², so the rims lead by about 1 mm:
+        // 0.43° of heading on this base, beside the 0.29° the wheels claim over 0.3 s anyway.
+        let with = heading_variance_over_a_reversal(0.35);
+        let without = heading_variance_over_a_reversal(0.0);
+        let slip = (with - without).sqrt().to_degrees();
+        assert!(slip > 0.3 && slip < 0.6, "{slip}°");
+        assert!(without.sqrt().to_degrees() < 0.4, "{without}");
     }
 
     /// Wheel 0 rests deep in the zone (330°) and reads garbage; the robot stands for 10 readings,

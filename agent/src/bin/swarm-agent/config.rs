@@ -105,6 +105,10 @@ pub struct RobotSection {
     /// The wheels' systematic speed error as a fraction of the fastest wheel's speed, added to
     /// the wheel odometry's covariance.
     pub speed_slip_fraction: Option<f64>,
+    /// The floor's friction coefficient: a wheel whose rim changes speed faster than μ·g
+    /// slips, and its motion's covariance takes the slip (default 0.35, a polished floor; 0:
+    /// no limit).
+    pub floor_friction: Option<f64>,
 }
 
 /// `[lidar]`.
@@ -135,6 +139,11 @@ pub struct FusionSection {
     /// Gated ground truths in a row after which the filter starts again from the camera (0:
     /// never).
     pub refound_after_gated_fixes: Option<u32>,
+    /// The LiDAR position's error that belongs to the place, per axis, metres (default 0.0035,
+    /// from the S3's ±30 mm accuracy; 0: none).
+    pub lidar_systematic_sigma_m: Option<f64>,
+    /// The distance driven over which that error changes, metres (default 5).
+    pub lidar_systematic_distance_m: Option<f64>,
 }
 
 /// `[task]`: the collaborative-transport task.
@@ -225,6 +234,12 @@ impl AgentFile {
             }
             config.wheel.speed_slip_fraction = f;
         }
+        if let Some(f) = self.robot.floor_friction {
+            if !(f.is_finite() && (0.0..=2.0).contains(&f)) {
+                bail!("robot.floor_friction must lie in [0, 2] (0: no limit), got {f}");
+            }
+            config.wheel.floor_friction = f;
+        }
         let lidar = &mut config.lidar;
         lidar.voxel_m = positive("lidar.voxel_m", self.lidar.voxel_m, lidar.voxel_m)?;
         lidar.range_max_m = positive("lidar.range_max_m", self.lidar.range_max_m, lidar.range_max_m)?;
@@ -255,6 +270,18 @@ impl AgentFile {
         if let Some(n) = self.fusion.refound_after_gated_fixes {
             fusion.refound_after_gated_fixes = n;
         }
+        let process = &mut fusion.process;
+        if let Some(sigma) = self.fusion.lidar_systematic_sigma_m {
+            if !(sigma.is_finite() && sigma >= 0.0) {
+                bail!("fusion.lidar_systematic_sigma_m must be a finite length >= 0 (0: none), got {sigma}");
+            }
+            process.lidar_systematic_sigma_m = sigma;
+        }
+        process.lidar_systematic_distance_m = positive(
+            "fusion.lidar_systematic_distance_m",
+            self.fusion.lidar_systematic_distance_m,
+            process.lidar_systematic_distance_m,
+        )?;
         Ok(config)
     }
 
@@ -454,6 +481,24 @@ mod tests {
         assert!(bad.probe_rate_hz().is_err());
         let nan: AgentFile = toml::from_str("start_pose = [0.0, nan, 0.0]").expect("parses");
         assert!(nan.localizer(None).is_err());
+
+        // The example shows the defaults of the wheels' grip and the LiDAR's place error.
+        let defaults = AgentFile::default().localizer(None).expect("a localizer");
+        assert_eq!(config.wheel.floor_friction, defaults.wheel.floor_friction);
+        assert_eq!(config.fusion.process, defaults.fusion.process);
+        for bad in [
+            "[robot]\nfloor_friction = -0.1",
+            "[robot]\nfloor_friction = nan",
+            "[fusion]\nlidar_systematic_sigma_m = -0.001",
+            "[fusion]\nlidar_systematic_distance_m = 0.0",
+        ] {
+            let file: AgentFile = toml::from_str(bad).expect("parses");
+            assert!(file.localizer(None).is_err(), "{bad} is refused");
+        }
+        let off: AgentFile =
+            toml::from_str("[robot]\nfloor_friction = 0.0\n[fusion]\nlidar_systematic_sigma_m = 0.0").expect("parses");
+        let off = off.localizer(None).expect("zero turns them off");
+        assert_eq!((off.wheel.floor_friction, off.fusion.process.lidar_systematic_sigma_m), (0.0, 0.0));
     }
 
     #[test]

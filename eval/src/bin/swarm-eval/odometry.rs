@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use swarm_agent::calibration::Calibration;
 use swarm_eval::median;
-use swarm_eval::replay::{mean_chi_square_bounds, nees, replay_calibrated, CameraModel};
+use swarm_eval::replay::{mean_chi_square_bounds, nees, nees_every, replay_calibrated, CameraModel};
 use swarm_protocols::RobotId;
 use swarm_sim::metrics::{absolute_error, relative_error, Trajectory};
 
@@ -61,10 +61,11 @@ pub fn run_robot(run: &std::path::Path, robot: Option<u32>) -> Result<RobotId> {
 /// Once a second: the estimate's error against the truth and its claimed σ, along and across
 /// the robot's heading (a corridor constrains only across it), and the NEES.
 fn sigma_table(result: &swarm_eval::replay::Replay) -> String {
-    let nees: std::collections::BTreeMap<u64, f64> =
-        nees(result).into_iter().map(|(t, n)| ((t * 1e3).round() as u64, n)).collect();
+    let nees: std::collections::BTreeMap<u64, swarm_eval::replay::Nees> =
+        nees(result).into_iter().map(|n| ((n.t_s * 1e3).round() as u64, n)).collect();
     let mut out = String::from(
-        "t_s\tx_m\ty_m\terror_along_m\terror_across_m\terror_deg\tsigma_along_m\tsigma_across_m\tsigma_deg\tnees\n",
+        "t_s\tx_m\ty_m\terror_along_m\terror_across_m\terror_deg\tsigma_along_m\tsigma_across_m\tsigma_deg\t\
+         nees\tnees_position\tnees_heading\n",
     );
     let mut last = f64::NEG_INFINITY;
     for ((t, p), c) in result.fixed_lag.samples().iter().zip(&result.fixed_lag_covariances) {
@@ -79,9 +80,10 @@ fn sigma_table(result: &swarm_eval::replay::Replay) -> String {
         let across = |a: f64, b: f64| -s * a + co * b;
         let var_along = co * co * c[(0, 0)] + 2.0 * s * co * c[(0, 1)] + s * s * c[(1, 1)];
         let var_across = s * s * c[(0, 0)] - 2.0 * s * co * c[(0, 1)] + co * co * c[(1, 1)];
-        let n = nees.get(&((t * 1e3).round() as u64)).copied().unwrap_or(f64::NAN);
+        let n = nees.get(&((t * 1e3).round() as u64));
+        let part = |f: fn(&swarm_eval::replay::Nees) -> f64| n.map_or(f64::NAN, f);
         out.push_str(&format!(
-            "{t:.2}\t{:.4}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\t{n:.3}\n",
+            "{t:.2}\t{:.4}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\t{:.3}\t{:.3}\t{:.3}\n",
             q.x,
             q.y,
             along(ex, ey),
@@ -90,6 +92,9 @@ fn sigma_table(result: &swarm_eval::replay::Replay) -> String {
             var_along.max(0.0).sqrt(),
             var_across.max(0.0).sqrt(),
             c[(2, 2)].max(0.0).sqrt().to_degrees(),
+            part(|n| n.pose),
+            part(|n| n.position),
+            part(|n| n.heading),
         ));
     }
     out
@@ -212,20 +217,9 @@ pub fn run(args: OdometryArgs) -> Result<()> {
             gap.push(*t, *p);
         }
         let gap_error = absolute_error(&gap, &result.truth);
-        // NEES once per second of the gap (neighbouring samples are not independent).
-        let per_second: Vec<f64> = nees(&result)
-            .into_iter()
-            .filter(|(t, _)| in_gap(*t))
-            .scan(f64::NEG_INFINITY, |last, (t, n)| {
-                if t - *last >= 1.0 {
-                    *last = t;
-                    Some(Some(n))
-                } else {
-                    Some(None)
-                }
-            })
-            .flatten()
-            .collect();
+        // NEES once per second of the gap.
+        let in_gap_nees: Vec<_> = nees(&result).into_iter().filter(|n| in_gap(n.t_s)).collect();
+        let per_second: Vec<f64> = nees_every(&in_gap_nees, 1.0).iter().map(|n| n.pose).collect();
         let mean = per_second.iter().sum::<f64>() / per_second.len().max(1) as f64;
         let (low, high) = mean_chi_square_bounds(3, per_second.len().max(1));
         report["withheld"] = json!({
