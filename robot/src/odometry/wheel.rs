@@ -309,8 +309,7 @@ impl WheelOdometry {
             None => (used, drive, pairs, by_register),
         };
         let dt = readings.stamp.seconds_since(previous_stamp);
-        let directions = self.config.directions.clone();
-        let direction = |i: usize| directions.get(i).copied().unwrap_or(1.0);
+        let direction = |i: usize| self.config.directions.get(i).copied().unwrap_or(1.0);
         // The mean wheel speed over the interval: the angle increment over the time; for a wheel
         // not tracked, the mean of its register's speeds at the interval's two ends (the register
         // is the speed of the moment: its value at one end alone is off by half the interval's
@@ -345,7 +344,7 @@ impl WheelOdometry {
         } else {
             wheel_variance
         };
-        let wheel_variance = wheel_variance + self.traction_slip(&used, &speeds, dt);
+        let wheel_variance = wheel_variance + traction_slip(&self.drive, &mut self.traction, &used, &speeds, dt);
         let twist_covariance = drive.twist_covariance(wheel_variance.sqrt());
         let step = se2::integrate(&self.pose, &solution.twist, dt);
         self.covariance = se2::propagate_covariance(&self.covariance, &step, &twist_covariance);
@@ -367,27 +366,6 @@ impl WheelOdometry {
             bridging: pairs.len() < expected || angles.iter().flatten().any(|a| a.bridging),
             standing,
         }))
-    }
-
-    /// The variance of wheel speed (rad/s)² that slip against the floor's grip adds over a
-    /// step of `dt_s` in which the `used` wheels turned at `speeds`: the largest wheel's, as the
-    /// drive's covariance takes one spread for all wheels.
-    fn traction_slip(&mut self, used: &[usize], speeds: &[f64], dt_s: f64) -> f64 {
-        // A wheel's rim speed along its driven axis per rad/s: the length of its row's
-        // translation part is 1 / r.
-        let per_rad = |i: usize| self.drive.wheel_row(i).map(|row| row[0].hypot(row[1])).filter(|n| *n > 0.0);
-        let rims: Vec<Option<f64>> = (0..self.drive.wheel_count())
-            .map(|i| {
-                let k = used.iter().position(|&u| u == i)?;
-                Some(speeds[k] / per_rad(i)?)
-            })
-            .collect();
-        self.traction
-            .step(&rims, dt_s)
-            .iter()
-            .enumerate()
-            .map(|(i, v)| v * per_rad(i).unwrap_or(0.0).powi(2))
-            .fold(0.0, f64::max)
     }
 
     /// Keeps the wheels' state at `stamp` (a step's end) and, when the robot stands, says which
@@ -476,6 +454,27 @@ impl WheelOdometry {
             self.drive.with_wheels(tracked)
         }
     }
+}
+
+/// The variance of wheel speed (rad/s)² that slip against the floor's grip adds over a step of
+/// `dt_s` in which the `used` wheels of `drive` turned at `speeds`: the largest wheel's, as the
+/// drive's covariance takes one spread for all wheels.
+fn traction_slip(drive: &Drive, traction: &mut Traction, used: &[usize], speeds: &[f64], dt_s: f64) -> f64 {
+    // A wheel's rim speed along its driven axis per rad/s: the length of its row's translation
+    // part is 1 / r.
+    let per_rad = |i: usize| drive.wheel_row(i).map(|row| row[0].hypot(row[1])).filter(|n| *n > 0.0);
+    let rims: Vec<Option<f64>> = (0..drive.wheel_count())
+        .map(|i| {
+            let k = used.iter().position(|&u| u == i)?;
+            Some(speeds[k] / per_rad(i)?)
+        })
+        .collect();
+    traction
+        .step(&rims, dt_s)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| v * per_rad(i).unwrap_or(0.0).powi(2))
+        .fold(0.0, f64::max)
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use swarm_agent::calibration::Calibration;
 use swarm_eval::median;
-use swarm_eval::replay::{mean_chi_square_bounds, nees, nees_every, replay_calibrated, CameraModel};
+use swarm_eval::replay::{mean_chi_square_bounds, nees, nees_every, replay_calibrated, CameraModel, Nees};
 use swarm_protocols::RobotId;
 use swarm_sim::metrics::{absolute_error, relative_error, Trajectory};
 
@@ -60,9 +60,8 @@ pub fn run_robot(run: &std::path::Path, robot: Option<u32>) -> Result<RobotId> {
 
 /// Once a second: the estimate's error against the truth and its claimed σ, along and across
 /// the robot's heading (a corridor constrains only across it), and the NEES.
-fn sigma_table(result: &swarm_eval::replay::Replay) -> String {
-    let nees: std::collections::BTreeMap<u64, swarm_eval::replay::Nees> =
-        nees(result).into_iter().map(|n| ((n.t_s * 1e3).round() as u64, n)).collect();
+fn sigma_table(result: &swarm_eval::replay::Replay, nees: &[Nees]) -> String {
+    let nees: std::collections::BTreeMap<u64, &Nees> = nees.iter().map(|n| ((n.t_s * 1e3).round() as u64, n)).collect();
     let mut out = String::from(
         "t_s\tx_m\ty_m\terror_along_m\terror_across_m\terror_deg\tsigma_along_m\tsigma_across_m\tsigma_deg\t\
          nees\tnees_position\tnees_heading\n",
@@ -81,7 +80,7 @@ fn sigma_table(result: &swarm_eval::replay::Replay) -> String {
         let var_along = co * co * c[(0, 0)] + 2.0 * s * co * c[(0, 1)] + s * s * c[(1, 1)];
         let var_across = s * s * c[(0, 0)] - 2.0 * s * co * c[(0, 1)] + co * co * c[(1, 1)];
         let n = nees.get(&((t * 1e3).round() as u64));
-        let part = |f: fn(&swarm_eval::replay::Nees) -> f64| n.map_or(f64::NAN, f);
+        let part = |f: fn(&Nees) -> f64| n.map_or(f64::NAN, |n| f(n));
         out.push_str(&format!(
             "{t:.2}\t{:.4}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\t{:.5}\t{:.5}\t{:.4}\t{:.3}\t{:.3}\t{:.3}\n",
             q.x,
@@ -165,7 +164,8 @@ pub fn run(args: OdometryArgs) -> Result<()> {
         std::fs::write(&path, trajectory.to_text()).with_context(|| format!("cannot write {}", path.display()))?;
     }
     let sigma_path = args.run.join("sigma.tsv");
-    std::fs::write(&sigma_path, sigma_table(&result))
+    let nees = nees(&result);
+    std::fs::write(&sigma_path, sigma_table(&result, &nees))
         .with_context(|| format!("cannot write {}", sigma_path.display()))?;
     let scans_path = args.run.join("scans.tsv");
     std::fs::write(&scans_path, scan_table(&result))
@@ -218,7 +218,7 @@ pub fn run(args: OdometryArgs) -> Result<()> {
         }
         let gap_error = absolute_error(&gap, &result.truth);
         // NEES once per second of the gap.
-        let in_gap_nees: Vec<_> = nees(&result).into_iter().filter(|n| in_gap(n.t_s)).collect();
+        let in_gap_nees: Vec<Nees> = nees.iter().filter(|n| in_gap(n.t_s)).copied().collect();
         let per_second: Vec<f64> = nees_every(&in_gap_nees, 1.0).iter().map(|n| n.pose).collect();
         let mean = per_second.iter().sum::<f64>() / per_second.len().max(1) as f64;
         let (low, high) = mean_chi_square_bounds(3, per_second.len().max(1));
