@@ -48,8 +48,8 @@ fn a_calibration_from_the_camera_finds_the_build() {
     assert!(wheel_errors.iter().all(|e| (-4.5..0.5).contains(e)), "{wheel_errors:?}");
     assert!(mount_error.0.abs() < 4.0 && mount_error.1.abs() < 4.0 && mount_error.2.abs() < 0.4, "{mount_error:?}");
 
-    // Without the camera, the calibrated localizer holds this run's measured drift (0.049 % and
-    // 0.44°/10 m) within two and a half times.
+    // Without the camera, the calibrated localizer holds this run's measured drift (0.047 % and
+    // 0.43°/10 m) within two and a half times.
     let calibration = Calibration {
         radius_factors: factors,
         base_from_laser: found,

@@ -18,20 +18,20 @@ const LOGS: [Figures; 3] = [
     Figures {
         log: "intel-corrected.log.gz",
         scans: 910,
-        bands: [("under_1s", 59, 0.0273, 0.497), ("1_to_5s", 867, 0.0311, 0.496), ("over_5s", 908, 0.0389, 0.601)],
+        bands: [("under_1s", 59, 0.0274, 0.501), ("1_to_5s", 867, 0.0308, 0.495), ("over_5s", 908, 0.0382, 0.592)],
     },
     Figures {
         log: "aces-corrected.log.gz",
         scans: 440,
-        bands: [("under_1s", 78, 0.0357, 0.509), ("1_to_5s", 396, 0.0451, 0.329), ("over_5s", 437, 0.0516, 0.427)],
+        bands: [("under_1s", 78, 0.0359, 0.511), ("1_to_5s", 396, 0.0458, 0.339), ("over_5s", 437, 0.0532, 0.430)],
     },
     Figures {
         log: "freiburg-079-corrected.log.gz",
         scans: 4_791,
         bands: [
-            ("under_1s", 4_781, 0.0250, 0.509),
+            ("under_1s", 4_781, 0.0250, 0.508),
             ("1_to_5s", 4_787, 0.0314, 0.632),
-            ("over_5s", 4_778, 0.0400, 0.846),
+            ("over_5s", 4_778, 0.0402, 0.852),
         ],
     },
 ];

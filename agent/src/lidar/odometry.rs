@@ -101,6 +101,12 @@ pub struct LidarOdometryConfig {
     /// Scans in a row that fit badly after which the bad fit is taken as the world's (a new
     /// place, a lasting occlusion): they enter the map and the recent share follows them.
     pub misfit_run_limit: u32,
+    /// Keyframes after its first point over which a map cell takes new points; after that it
+    /// only trades its lightest point for a much heavier one ([`VoxelMap::close_cells_after`]).
+    /// A pass by a surface fills its cells; the stray single returns that keep landing in the
+    /// cells it left short of points, from everywhere the robot goes later, made the map's
+    /// heading wander by half a degree in a small arena. `None`: cells stay open.
+    pub cell_open_keyframes: Option<u64>,
     /// Normal estimation for map points.
     pub normals: NormalConfig,
     /// ICP limits.
@@ -135,6 +141,7 @@ impl Default for LidarOdometryConfig {
             heading_step_rad: 1f64.to_radians(),
             retry_from_own_motion: true,
             misfit_run_limit: 3,
+            cell_open_keyframes: Some(10),
             normals: NormalConfig::default(),
             icp: IcpConfig::default(),
         }
@@ -236,7 +243,7 @@ pub struct LidarOdometry {
 impl LidarOdometry {
     /// Odometry with an empty map.
     pub fn new(config: LidarOdometryConfig) -> Self {
-        let map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel);
+        let map = new_map(&config);
         let threshold = AdaptiveThreshold::new(config.initial_threshold_m, config.min_motion_m, config.range_max_m);
         Self {
             config,
@@ -363,7 +370,7 @@ impl LidarOdometry {
                 // The map rests on a scan taken while the robot was moving: deskew it with the
                 // motion now registered (the twist held over its revolution), found the map
                 // again, and register this scan to that. A robot that was still keeps its map.
-                let mut map = VoxelMap::new(self.config.voxel_m, self.config.max_points_per_voxel);
+                let mut map = new_map(&self.config);
                 let founding = founding.deskewed(&self.config.base_from_laser, &BodyTwist::covering(&m, dt_s));
                 insert(&mut map, &mut self.means, &self.config, &founding, &last_pose);
                 let start = registration.pose;
@@ -447,6 +454,7 @@ impl LidarOdometry {
             if self.config.map_memory_m.is_some() {
                 self.map.set_epoch(keyframe_id + 1);
             }
+            self.map.set_keyframe(keyframe_id + 1);
             self.insert(&deskewed, &pose);
             self.map.trim([pose.x, pose.y], self.config.map_radius_m);
             if let Some(memory_m) = self.config.map_memory_m {
@@ -512,6 +520,15 @@ impl LidarOdometry {
     fn insert(&mut self, deskewed: &[[f64; 2]], lidar_odom_from_base: &Pose2) {
         insert(&mut self.map, &mut self.means, &self.config, deskewed, lidar_odom_from_base);
     }
+}
+
+/// An empty map with the configured cells.
+fn new_map(config: &LidarOdometryConfig) -> VoxelMap {
+    let mut map = VoxelMap::new(config.voxel_m, config.max_points_per_voxel);
+    if let Some(open) = config.cell_open_keyframes {
+        map.close_cells_after(open);
+    }
+    map
 }
 
 /// Adds a deskewed scan seen from `lidar_odom_from_base` to `map`: cell means at the map spacing, weighed

@@ -109,6 +109,11 @@ pub struct VoxelMap {
     /// The count the points added now are seen at (the odometry counts keyframes), once
     /// [`Self::set_epoch`] has been called: until then no cell's epoch is kept up to date.
     epoch: Option<u64>,
+    /// The keyframe the points added now belong to (a cell is born at one).
+    keyframe: u64,
+    /// Keyframes after its birth over which a cell takes new points; `None`: always, while
+    /// it has room.
+    open_keyframes: Option<u64>,
 }
 
 /// One cell: its points' positions, their normals and their weights, side by side (the search
@@ -120,16 +125,19 @@ struct Cell {
     weights: Vec<f64>,
     /// The epoch a point last fell in the cell (taken or not).
     seen: u64,
+    /// The keyframe of its first point.
+    born: u64,
 }
 
 impl Cell {
-    /// Empty, with room for `capacity` points.
-    fn with_capacity(capacity: usize) -> Self {
+    /// Empty, born at `keyframe`, with room for `capacity` points.
+    fn with_capacity(capacity: usize, keyframe: u64) -> Self {
         Self {
             xy: Vec::with_capacity(capacity),
             normals: Vec::with_capacity(capacity),
             weights: Vec::with_capacity(capacity),
             seen: 0,
+            born: keyframe,
         }
     }
 
@@ -321,7 +329,26 @@ impl VoxelMap {
             index: None,
             non_finite: false,
             epoch: None,
+            keyframe: 0,
+            open_keyframes: None,
         }
+    }
+
+    /// Closes each cell `keyframes` keyframes after its first point: a closed cell takes no
+    /// more points, and, like a full one, only trades its lightest point for a much heavier
+    /// one. A surface's cells fill while the robot passes it; a cell still short of points
+    /// after that holds what few returns land there (a grazing wall's edge, mixed returns at
+    /// a depth edge), and the single returns that keep landing in it from other places, each
+    /// carrying its own viewpoint's bias, would grow a halo around the surfaces that pulls
+    /// the registration between the map's versions of them.
+    pub fn close_cells_after(&mut self, keyframes: u64) {
+        self.open_keyframes = Some(keyframes);
+    }
+
+    /// Sets the keyframe the points added from now on belong to (the clock of
+    /// [`Self::close_cells_after`]).
+    pub fn set_keyframe(&mut self, keyframe: u64) {
+        self.keyframe = keyframe;
     }
 
     /// Sets the epoch the points added from now on are seen at (a cell remembers the last epoch
@@ -407,19 +434,25 @@ impl VoxelMap {
                     continue;
                 }
             }
-            let capacity = self.max_points_per_voxel;
-            let cell = self.cells.entry(key).or_insert_with(|| Cell::with_capacity(capacity));
+            let (capacity, keyframe) = (self.max_points_per_voxel, self.keyframe);
+            let cell = self.cells.entry(key).or_insert_with(|| Cell::with_capacity(capacity, keyframe));
             cell.seen = self.epoch.unwrap_or(0);
-            if cell.len() < self.max_points_per_voxel {
+            let closed = self.open_keyframes.is_some_and(|open| keyframe >= cell.born.saturating_add(open));
+            if cell.len() < self.max_points_per_voxel && !closed {
                 cell.xy.push(xy);
                 cell.normals.push(normal(source));
                 cell.weights.push(weight);
                 relayout = true;
             } else if let Some((i, w)) = lightest(&cell.weights) {
-                // A cell filled by this call (the index is built again) or a map without an
-                // index.
+                // A cell filled by this call (the index is built again), a closed one, or a
+                // map without an index. The index's copy of a closed cell is kept in step
+                // (a cell not in it, or grown since, has no such point there to change).
                 if weight >= REPLACE_RATIO * w {
-                    cell.set(i, xy, normal(source), weight);
+                    let n = normal(source);
+                    cell.set(i, xy, n, weight);
+                    if let Some(index) = self.index.as_mut() {
+                        index.replace(key, i, xy, n, weight);
+                    }
                 }
             }
         }
@@ -568,6 +601,37 @@ mod tests {
         kept.sort_by(|a, b| a[0].total_cmp(&b[0]));
         assert_eq!(kept, vec![[0.01, 0.01], [0.02, 0.02], [2.01, 0.01]]);
         assert!(map.nearest([1.0, 0.0], 0.2).is_none(), "the search forgets it too");
+    }
+
+    #[test]
+    fn a_cell_closes_its_keyframes_after_its_first_point_and_then_only_trades_for_heavier() {
+        let mut map = VoxelMap::new(0.1, 4);
+        map.close_cells_after(2);
+        map.add([point(0.01, 0.0)]);
+        map.set_keyframe(1);
+        map.add([point(0.02, 0.0)]);
+        map.set_keyframe(2);
+        // Closed: a light point is refused, a new cell beside it is born open.
+        map.add_weighted([(point(0.03, 0.0), 1.0), (point(0.51, 0.0), 1.0)]);
+        assert_eq!(map.len(), 3);
+        map.add([point(0.52, 0.0)]);
+        assert_eq!(map.len(), 4, "the new cell is open for its own keyframes");
+        // A much heavier point takes a closed cell's lightest point's place, and the search
+        // finds it there.
+        map.add_weighted([(point(0.04, 0.0), 3.0)]);
+        assert_eq!(map.len(), 4);
+        let (found, _) = map.nearest([0.04, 0.0], 0.005).expect("the heavier point is in the index");
+        assert_eq!(found.xy, [0.04, 0.0]);
+        let mut first: Vec<f64> = map.points().filter(|p| p.xy[0] < 0.1).map(|p| p.xy[0]).collect();
+        first.sort_by(f64::total_cmp);
+        assert_eq!(first.len(), 2);
+        assert!(first.contains(&0.04) && (first.contains(&0.01) || first.contains(&0.02)), "{first:?}");
+        // Without closing, the same cell keeps filling.
+        let mut open = VoxelMap::new(0.1, 4);
+        open.add([point(0.01, 0.0)]);
+        open.set_keyframe(5);
+        open.add([point(0.03, 0.0)]);
+        assert_eq!(open.len(), 2);
     }
 
     #[test]
