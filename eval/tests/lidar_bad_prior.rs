@@ -59,7 +59,9 @@ fn worst_heading_after(
 
 /// For six places of the figure eight, two scans each, with the wheels' prior 8° off: the
 /// worst heading error after them with the guard and without it (no second search, no heading
-/// search, no retry from the LiDAR's own motion, every scan into the map).
+/// search, no retry from the LiDAR's own motion, every scan into the map, and the map's cells
+/// left open: closed cells alone keep most of the smeared scans' points out of the map, which
+/// on `ideal` brings the unguarded pose back at five places of six).
 fn guarded_and_not(profile: &str) -> Vec<(f64, f64)> {
     let scans = scans(profile, 16);
     let extra = 8f64.to_radians();
@@ -68,6 +70,7 @@ fn guarded_and_not(profile: &str) -> Vec<(f64, f64)> {
         misfit_run_limit: 0,
         heading_search_rad: 0.0,
         retry_from_own_motion: false,
+        cell_open_keyframes: None,
         ..LidarOdometryConfig::default()
     };
     [20..22, 40..42, 60..62, 80..82, 100..102, 120..122]
@@ -95,13 +98,13 @@ fn assert_comes_back(profile: &str, bound_deg: f64) {
 
 #[test]
 fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_datasheet_profile() {
-    // Measured: 6.0–16.2° without the guard at four places of six, 0.61–0.77° with it
+    // Measured: 6.0–16.2° without the guard at four places of six, 0.63–0.76° with it
     // everywhere (the profile's own heading error).
     assert_comes_back("datasheet", 1.5);
 }
 
 #[test]
 fn a_pose_carried_off_by_a_wrong_prior_comes_back_on_the_ideal_profile() {
-    // Measured: 5.4–14.9° without the guard at three places of six, 0.149–0.160° with it.
+    // Measured: 5.4–14.9° without the guard at three places of six, 0.160–0.180° with it.
     assert_comes_back("ideal", 0.35);
 }
