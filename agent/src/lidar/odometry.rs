@@ -390,6 +390,19 @@ impl LidarOdometry {
             })
         };
         let misfit = misfit_at(share_of(&registration));
+        // A search's result that lands far from the registration it would replace must fit
+        // more points by at least the recent scans' spread of the share; one nearby is taken
+        // for any gain. Between two poses that fit about as well the one nearer the prior's
+        // neighbourhood stands: a scan that sees much the map has not (a door into a new
+        // room) can pair a few more points at a wrong place.
+        let margin = self.share.map_or(0.0, |(_, variance): (f64, f64)| variance.sqrt());
+        let far_m = 3.0 * self.threshold.sigma_m();
+        let reach_m = farthest.min(self.config.range_max_m);
+        let beats = |a: &Registration, b: &Registration| {
+            let d = se2::compose(&se2::inverse(&b.pose), &a.pose);
+            let apart = d.x.hypot(d.y) + 2.0 * reach_m * (d.theta.abs() / 2.0).sin();
+            share_of(a) > share_of(b) + if apart > far_m { margin } else { 0.0 }
+        };
         if misfit && spans_time && self.config.wide_correspondence_factor > 1.0 {
             let reach = max_correspondence_m * self.config.wide_correspondence_factor;
             let start = registration.pose;
@@ -399,14 +412,14 @@ impl LidarOdometry {
                 let moved = se2::compose(&se2::inverse(&start), &fine.pose);
                 let near = moved.x.hypot(moved.y) <= max_correspondence_m
                     && moved.theta.abs() <= self.config.wide_max_turn_rad;
-                if near && share_of(&fine) > share_of(&registration) {
+                if near && beats(&fine, &registration) {
                     registration = fine;
                 }
             }
         }
         if misfit_at(share_of(&registration)) && self.config.heading_search_rad > 0.0 {
             if let Some(found) = self.search_heading(points, &guess, max_correspondence_m, kernel_m) {
-                if share_of(&found) > share_of(&registration) {
+                if beats(&found, &registration) {
                     registration = found;
                 }
             }
@@ -419,7 +432,7 @@ impl LidarOdometry {
         if let Some(own) = own.filter(|_| misfit_at(share_of(&registration))) {
             let start = se2::compose(&last_pose, &own);
             if let Ok(found) = register(points, &self.map, &start, max_correspondence_m, kernel_m, &self.config.icp) {
-                if share_of(&found) > share_of(&registration) {
+                if beats(&found, &registration) {
                     registration = found;
                 }
             }
