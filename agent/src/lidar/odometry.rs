@@ -397,11 +397,10 @@ impl LidarOdometry {
         // room) can pair a few more points at a wrong place.
         let margin = self.share.map_or(0.0, |(_, variance): (f64, f64)| variance.sqrt());
         let far_m = 3.0 * self.threshold.sigma_m();
-        let reach_m = farthest.min(self.config.range_max_m);
+        let threshold = &self.threshold;
         let beats = |a: &Registration, b: &Registration| {
-            let d = se2::compose(&se2::inverse(&b.pose), &a.pose);
-            let apart = d.x.hypot(d.y) + 2.0 * reach_m * (d.theta.abs() / 2.0).sin();
-            share_of(a) > share_of(b) + if apart > far_m { margin } else { 0.0 }
+            let far = threshold.apart_m(&b.pose, &a.pose, farthest) > far_m;
+            share_of(a) > share_of(b) + if far { margin } else { 0.0 }
         };
         if misfit && spans_time && self.config.wide_correspondence_factor > 1.0 {
             let reach = max_correspondence_m * self.config.wide_correspondence_factor;

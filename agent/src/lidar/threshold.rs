@@ -29,13 +29,19 @@ impl AdaptiveThreshold {
     /// the farthest return the scan holds (a heading error displaces points by as much as it
     /// turns at that range; capped at the configured maximum range).
     pub fn update(&mut self, predicted: &Pose2, registered: &Pose2, moved_m: f64, range_m: f64) {
-        let deviation = se2::compose(&se2::inverse(predicted), registered);
-        let range = range_m.min(self.max_range_m);
-        let error = 2.0 * range * (deviation.theta.abs() / 2.0).sin() + deviation.x.hypot(deviation.y);
+        let error = self.apart_m(predicted, registered, range_m);
         if moved_m > self.min_motion_m && error.is_finite() {
             self.sum_squares += error * error;
             self.samples += 1;
         }
+    }
+
+    /// How far apart two poses are as this threshold measures a prediction's error: the
+    /// translation plus the chord the turn sweeps at `range_m` (capped at the largest range).
+    pub fn apart_m(&self, a: &Pose2, b: &Pose2, range_m: f64) -> f64 {
+        let deviation = se2::compose(&se2::inverse(a), b);
+        let range = range_m.min(self.max_range_m);
+        2.0 * range * (deviation.theta.abs() / 2.0).sin() + deviation.x.hypot(deviation.y)
     }
 
     /// The prediction error's standard deviation, metres.
