@@ -36,7 +36,7 @@ fn closed_map_cells_hold_the_figure_eights_heading() {
         "RPE without the camera: cells closed {:.3} % {:.2}°/10 m, left open {:.3} % {:.2}°/10 m",
         closed.mean_pct, closed.mean_deg_per_10m, open.mean_pct, open.mean_deg_per_10m
     );
-    // Measured 0.043 % and 0.42°/10 m closed, 0.103 % and 1.14°/10 m open.
+    // Measured 0.038 % and 0.43°/10 m closed, 0.098 % and 1.13°/10 m open.
     assert!(closed.mean_deg_per_10m < 0.65 && closed.mean_pct < 0.07, "{closed:?}");
     assert!(open.mean_deg_per_10m > 1.8 * closed.mean_deg_per_10m, "{open:?} against {closed:?}");
 }

@@ -30,11 +30,11 @@ fn without_the_camera_the_fused_tour_is_no_worse_than_the_lidar_alone() {
         lidar.ate_rmse_m * 1e3,
         lidar.final_heading_error_deg
     );
-    // Measured (docs/ACCURACY.md): fused ATE 5.4 mm and end heading 0.049°, the LiDAR alone
+    // Measured (docs/ACCURACY.md): fused ATE 5.3 mm and end heading 0.025°, the LiDAR alone
     // 6.0 mm; with the anchor estimated the fused ATE was 29.5 mm and its heading 0.334°.
     assert!(fused.ate_rmse_m <= 1.5 * lidar.ate_rmse_m, "fused {fused:?}, LiDAR alone {lidar:?}");
     assert!(fused.ate_rmse_m <= 0.012, "{fused:?}");
-    assert!(fused.final_heading_error_deg <= 0.1, "{fused:?}");
+    assert!(fused.final_heading_error_deg <= 0.06, "{fused:?}");
 
     let (position, heading) = mean_nees(&run);
     let without = replay_configured(
@@ -49,7 +49,7 @@ fn without_the_camera_the_fused_tour_is_no_worse_than_the_lidar_alone() {
     .expect("replays");
     let (position_without, _) = mean_nees(&without);
     eprintln!("NEES once a second: position {position:.2} (without the place error {position_without:.2}), heading {heading:.2}");
-    // Measured (docs/ACCURACY.md): position 1.35, 3.65 without the place error; heading 0.22
+    // Measured (docs/ACCURACY.md): position 1.28, 3.42 without the place error; heading 0.22
     // (conservative between scans: the wheels' claim grows faster than their error).
     assert!(position > 0.5 && position < 2.5, "position NEES {position}");
     assert!(position_without > 1.8 * position, "{position_without} against {position}");

@@ -28,11 +28,13 @@ impl BodyTwist {
         Self::new(motion.x / dt_s, motion.y / dt_s, motion.theta / dt_s)
     }
 
-    fn to_vector(self) -> Vector3<f64> {
+    /// (vx, vy, ω).
+    pub fn to_vector(self) -> Vector3<f64> {
         Vector3::new(self.vx_m_s, self.vy_m_s, self.omega_rad_s)
     }
 
-    fn from_vector(v: &Vector3<f64>) -> Self {
+    /// From (vx, vy, ω).
+    pub fn from_vector(v: &Vector3<f64>) -> Self {
         Self::new(v[0], v[1], v[2])
     }
 }
@@ -256,6 +258,23 @@ impl Drive {
         }
     }
 
+    /// How the forward twist moves per unit of fractional error in each wheel's speed (a wheel
+    /// whose ground moves `1 + s` of what it turns): wheel `i`'s column of the forward map times
+    /// its speed. Empty when the count of speeds is not the drive's.
+    pub fn twist_per_wheel_fraction(&self, wheel_speeds_rad_s: &[f64]) -> Vec<Vector3<f64>> {
+        if wheel_speeds_rad_s.len() != self.wheel_count() {
+            return Vec::new();
+        }
+        wheel_speeds_rad_s
+            .iter()
+            .enumerate()
+            .map(|(i, w)| {
+                Vector3::new(self.body_from_wheel[(0, i)], self.body_from_wheel[(1, i)], self.body_from_wheel[(2, i)])
+                    * *w
+            })
+            .collect()
+    }
+
     /// Covariance of the forward twist when each wheel speed has independent noise of standard
     /// deviation `wheel_sigma_rad_s`: `J⁺ σ² J⁺ᵀ`.
     pub fn twist_covariance(&self, wheel_sigma_rad_s: f64) -> Matrix3<f64> {
@@ -286,6 +305,21 @@ impl ForwardSolution {
 #[cfg(test)]
 mod radius_tests {
     use super::*;
+
+    #[test]
+    fn a_wheels_fractional_error_moves_the_twist_by_its_column() {
+        let drive = Drive::omni4_x(0.029, 0.075).expect("valid");
+        let speeds = [3.0, -7.0, 5.5, 1.0];
+        let columns = drive.twist_per_wheel_fraction(&speeds);
+        let base = drive.forward(&speeds).expect("4 speeds").twist.to_vector();
+        for (i, column) in columns.iter().enumerate() {
+            let mut slipped = speeds;
+            slipped[i] *= 1.0 + 1e-3;
+            let moved = drive.forward(&slipped).expect("4 speeds").twist.to_vector() - base;
+            assert!((moved - column * 1e-3).norm() < 1e-12, "wheel {i}: {moved} against {}", column * 1e-3);
+        }
+        assert!(drive.twist_per_wheel_fraction(&speeds[..3]).is_empty(), "a wrong count gives nothing");
+    }
 
     #[test]
     fn a_larger_wheel_turns_slower_for_the_same_motion() {

@@ -1,7 +1,14 @@
-//! The filter's algebra: a 9-dimensional state (pose x, y, θ in the map frame; body velocity
-//! vx, vy, ω; and the anchor `map_from_lidar_odom`, where the LiDAR odometry's own frame lies in the
-//! map), predicted with wheel odometry or constant velocity, updated with absolute poses and
-//! with LiDAR poses in the LiDAR's frame.
+//! The filter's algebra: a 13-dimensional state (pose x, y, θ in the map frame; body velocity
+//! vx, vy, ω; the anchor `map_from_lidar_odom`, where the LiDAR odometry's own frame lies in the
+//! map; and the slip of up to four wheels), predicted with wheel odometry or constant velocity,
+//! updated with absolute poses and with LiDAR poses in the LiDAR's frame.
+//!
+//! A wheel's slip (its ground moving a fraction more or less than it turns) lasts: a tyre's
+//! compression and the rollers' contact change over a fraction of a second, not from one
+//! 20 ms reading to the next. Taken as white noise on each step, the variance that covers a
+//! second's error overstates a tenth of a second's several times over, which is the span the
+//! LiDAR corrects. Each wheel's slip is therefore a first-order Gauss–Markov state that the
+//! wheels' speeds map into the twist; the LiDAR's corrections estimate it.
 //!
 //! LiDAR odometry registers each scan to its local map, so its poses are anchored to that map
 //! and their errors do not chain from scan to scan. The anchor state turns such a pose into a
@@ -23,7 +30,10 @@ use swarm_robot::kinematics::BodyTwist;
 use swarm_robot::se2;
 
 /// State dimension.
-pub const N: usize = 9;
+pub const N: usize = 13;
+/// How many wheels' slip the state carries (a drive with more leaves the rest to the wheels'
+/// own covariance).
+pub const SLIP_WHEELS: usize = 4;
 /// The state vector.
 pub type State = SVector<f64, N>;
 /// The state covariance.
@@ -32,6 +42,11 @@ pub type Cov = SMatrix<f64, N, N>;
 const POSE: usize = 0;
 const VEL: usize = 3;
 const CLONE: usize = 6;
+const SLIP: usize = 9;
+
+/// Per wheel, how the twist moves per unit of that wheel's fractional slip (columns beyond the
+/// drive's wheels are zero).
+pub type SlipJacobian = SMatrix<f64, 3, SLIP_WHEELS>;
 
 /// What the filter says now.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,6 +101,11 @@ pub struct ProcessNoise {
     /// The distance driven over which that error decorrelates (m): about the range to the
     /// surfaces, over which their incidence angles change by order one. Zero: none.
     pub lidar_systematic_distance_m: f64,
+    /// Each wheel's slip as a fraction of its speed, standard deviation of the Gauss–Markov
+    /// process. Zero: no slip states (the wheels' covariance alone).
+    pub wheel_slip_sigma_fraction: f64,
+    /// Its correlation time, seconds.
+    pub wheel_slip_correlation_s: f64,
 }
 
 impl Default for ProcessNoise {
@@ -103,6 +123,8 @@ impl Default for ProcessNoise {
             lidar_systematic_sigma_m: 0.0035,
             // Indoor ranges of a few metres (a room, a corridor's walls and ends).
             lidar_systematic_distance_m: 5.0,
+            wheel_slip_sigma_fraction: 0.02,
+            wheel_slip_correlation_s: 0.5,
         }
     }
 }
@@ -140,6 +162,26 @@ impl Ekf {
         ekf
     }
 
+    /// Sets the wheels' slip to its stationary spread around zero (a filter that starts knows
+    /// nothing of the slip of the moment).
+    pub fn start_slip(&mut self, q: &ProcessNoise) {
+        let variance = q.wheel_slip_sigma_fraction.powi(2);
+        for i in SLIP..N {
+            self.p[(i, i)] = variance;
+        }
+    }
+
+    /// This filter with [`Self::start_slip`] applied.
+    pub fn with_slip(mut self, q: &ProcessNoise) -> Self {
+        self.start_slip(q);
+        self
+    }
+
+    /// Each wheel's slip estimate (fraction of its speed).
+    pub fn slip(&self) -> [f64; SLIP_WHEELS] {
+        std::array::from_fn(|i| self.x[SLIP + i])
+    }
+
     /// The pose.
     pub fn pose(&self) -> Pose2 {
         Pose2::new(self.x[0], self.x[1], self.x[2])
@@ -161,29 +203,35 @@ impl Ekf {
     }
 
     /// Moves the pose by `twist` held for `dt_s` (the wheels' measured twist with its
-    /// covariance): the velocity becomes that twist.
+    /// covariance), corrected by the slip estimate through `slip_jacobian`: the velocity becomes
+    /// that twist.
     pub fn predict_with_twist(
         &mut self,
         twist: &BodyTwist,
         twist_covariance: &Matrix3<f64>,
+        slip_jacobian: &SlipJacobian,
         dt_s: f64,
         q: &ProcessNoise,
     ) {
         if dt_s <= 0.0 {
             return;
         }
-        let step = se2::integrate(&self.pose(), twist, dt_s);
+        let corrected = twist.to_vector() + slip_jacobian * self.x.fixed_rows::<SLIP_WHEELS>(SLIP);
+        let twist = BodyTwist::from_vector(&corrected);
+        let step = se2::integrate(&self.pose(), &twist, dt_s);
         let mut f = Cov::identity();
         f.fixed_view_mut::<3, 3>(POSE, POSE).copy_from(&step.wrt_pose);
+        f.fixed_view_mut::<3, SLIP_WHEELS>(POSE, SLIP).copy_from(&(step.wrt_twist * slip_jacobian));
         // The velocity is replaced by the input.
         f.fixed_view_mut::<3, 3>(VEL, VEL).fill(0.0);
+        f.fixed_view_mut::<3, SLIP_WHEELS>(VEL, SLIP).copy_from(slip_jacobian);
         let mut g = SMatrix::<f64, N, 3>::zeros();
         g.fixed_view_mut::<3, 3>(POSE, 0).copy_from(&step.wrt_twist);
         g.fixed_view_mut::<3, 3>(VEL, 0).copy_from(&Matrix3::identity());
         self.p = f * self.p * f.transpose() + g * twist_covariance * g.transpose();
         self.add_pose_noise(dt_s, twist.vx_m_s.hypot(twist.vy_m_s) * dt_s, q);
         self.x.fixed_rows_mut::<3>(POSE).copy_from(&Vector3::new(step.pose.x, step.pose.y, step.pose.theta));
-        self.x.fixed_rows_mut::<3>(VEL).copy_from(&Vector3::new(twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s));
+        self.x.fixed_rows_mut::<3>(VEL).copy_from(&corrected);
         self.symmetrize();
     }
 
@@ -208,6 +256,7 @@ impl Ekf {
 
     /// The walks of a step of `dt_s` over which the base drove `distance_m`.
     fn add_pose_noise(&mut self, dt_s: f64, distance_m: f64, q: &ProcessNoise) {
+        self.add_slip_decay(dt_s, q);
         self.p[(0, 0)] += q.position_m2_per_s * dt_s;
         self.p[(1, 1)] += q.position_m2_per_s * dt_s;
         self.p[(2, 2)] += q.heading_rad2_per_s * dt_s;
@@ -216,6 +265,24 @@ impl Ekf {
             self.p[(7, 7)] += q.anchor_position_m2_per_s * dt_s;
             self.p[(8, 8)] += q.anchor_heading_rad2_per_s * dt_s;
             self.add_place_error(distance_m, q);
+        }
+    }
+
+    /// The Gauss–Markov step of the wheels' slip over `dt_s`: each slip keeps a fraction
+    /// φ = exp(−dt / τ) of itself, estimate and covariance, and takes (1 − φ²) σ² new.
+    fn add_slip_decay(&mut self, dt_s: f64, q: &ProcessNoise) {
+        let (sigma, tau) = (q.wheel_slip_sigma_fraction, q.wheel_slip_correlation_s);
+        if !(sigma > 0.0 && tau > 0.0 && dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let phi = (-dt_s / tau).exp();
+        for i in SLIP..N {
+            self.x[i] *= phi;
+            for j in 0..N {
+                self.p[(i, j)] *= phi;
+                self.p[(j, i)] *= phi;
+            }
+            self.p[(i, i)] += (1.0 - phi * phi) * sigma * sigma;
         }
     }
 
@@ -447,7 +514,7 @@ mod tests {
         let twist = BodyTwist { vx_m_s: 0.3, vy_m_s: 0.0, omega_rad_s: 0.0 };
         let q = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
         for _ in 0..10 {
-            ekf.predict_with_twist(&twist, &q, 0.1, &noise());
+            ekf.predict_with_twist(&twist, &q, &SlipJacobian::zeros(), 0.1, &noise());
         }
         assert!((ekf.pose().x - 0.3).abs() < 1e-12);
         assert!(ekf.p[(0, 0)] > 0.0 && ekf.p[(1, 1)] > 0.0);
@@ -476,7 +543,13 @@ mod tests {
         let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)));
         ekf.anchor(&Pose2::default());
         let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.0, omega_rad_s: 0.0 };
-        ekf.predict_with_twist(&twist, &Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2)), 1.0, &noise());
+        ekf.predict_with_twist(
+            &twist,
+            &Matrix3::from_diagonal(&Vector3::new(1e-2, 1e-2, 1e-2)),
+            &SlipJacobian::zeros(),
+            1.0,
+            &noise(),
+        );
         let r = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
         ekf.update_lidar(&Pose2::new(0.95, 0.0, 0.0), &r, 1e9, false).expect("accepted");
         // The relative motion now matches, and the absolute pose keeps the clone's uncertainty.
@@ -509,7 +582,7 @@ mod tests {
         let twist = BodyTwist { vx_m_s: 1.0, vy_m_s: 0.02, omega_rad_s: 0.0 };
         let wheels = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
         for k in 1..=100 {
-            ekf.predict_with_twist(&twist, &wheels, 0.1, &noise());
+            ekf.predict_with_twist(&twist, &wheels, &SlipJacobian::zeros(), 0.1, &noise());
             ekf.update_lidar(&Pose2::new(0.1 * f64::from(k), 0.0, 0.0), &small, 1e9, camera).expect("accepted");
         }
         ekf
@@ -547,7 +620,7 @@ mod tests {
             let r = Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-6));
             let wheels = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
             for _ in 0..100 {
-                ekf.predict_with_twist(&BodyTwist::default(), &wheels, 0.1, &still);
+                ekf.predict_with_twist(&BodyTwist::default(), &wheels, &SlipJacobian::zeros(), 0.1, &still);
                 ekf.update_lidar(&Pose2::new(0.002, 0.0, 0.0), &r, 1e9, false).expect("accepted");
             }
             ekf
@@ -572,7 +645,7 @@ mod tests {
         let wheels = Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4));
         let steps = (metres / 0.03).round() as u32;
         for k in 1..=steps {
-            ekf.predict_with_twist(&twist, &wheels, 0.1, q);
+            ekf.predict_with_twist(&twist, &wheels, &SlipJacobian::zeros(), 0.1, q);
             ekf.update_lidar(&Pose2::new(0.03 * f64::from(k), 0.0, 0.0), &small, 1e9, false).expect("accepted");
         }
         ekf.p[(0, 0)]
@@ -605,11 +678,76 @@ mod tests {
         ekf.anchor(&Pose2::default());
         let spin = BodyTwist { vx_m_s: 0.0, vy_m_s: 0.0, omega_rad_s: 1.0 };
         for _ in 0..100 {
-            ekf.predict_with_twist(&spin, &Matrix3::zeros(), 0.1, &noise());
+            ekf.predict_with_twist(&spin, &Matrix3::zeros(), &SlipJacobian::zeros(), 0.1, &noise());
         }
         // Turning on the spot changes no surface's incidence: only the anchor's walk.
         let walk = noise().anchor_position_m2_per_s * 10.0;
         assert!((ekf.p[(6, 6)] - walk).abs() < 1e-15, "{}", ekf.p[(6, 6)]);
+    }
+
+    /// Drives a four-wheel omni base along x at 0.3 m/s for 5 s, its wheels' ground moving
+    /// `1 + slip` of what they turn (the wheels report the turn), a precise LiDAR pose every
+    /// 0.1 s saying the truth; returns the RMS of the predicted heading's error over the last
+    /// 2 s just before each scan, radians (what the wheels alone carried since the last scan).
+    fn heading_error_before_scans(q: &ProcessNoise) -> (f64, f64) {
+        let drive = swarm_robot::kinematics::Drive::omni4_x(0.029, 0.075).expect("valid");
+        let speeds = drive.inverse(&BodyTwist { vx_m_s: 0.3, vy_m_s: 0.0, omega_rad_s: 0.0 });
+        let slip = [0.02, -0.01, 0.015, -0.02];
+        let ground: Vec<f64> = speeds.iter().zip(slip).map(|(w, s)| w * (1.0 + s)).collect();
+        let truth_twist = drive.forward(&ground).expect("four speeds").twist;
+        let measured = drive.forward(&speeds).expect("four speeds").twist;
+        let mut jacobian = SlipJacobian::zeros();
+        for (i, column) in drive.twist_per_wheel_fraction(&speeds).iter().enumerate() {
+            jacobian.set_column(i, column);
+        }
+        let small = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &small).with_slip(q);
+        ekf.anchor(&Pose2::default());
+        let wheels = Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-5));
+        let mut truth = Pose2::default();
+        let mut squares = Vec::new();
+        for k in 1..=250 {
+            ekf.predict_with_twist(&measured, &wheels, &jacobian, 0.02, q);
+            truth = se2::integrate(&truth, &truth_twist, 0.02).pose;
+            if k % 5 == 0 {
+                if k > 150 {
+                    squares.push(se2::wrap_angle(ekf.pose().theta - truth.theta).powi(2));
+                }
+                let lidar = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-8));
+                ekf.update_lidar(&truth, &lidar, 1e9, false).expect("accepted");
+            }
+        }
+        let rms = (squares.iter().sum::<f64>() / squares.len() as f64).sqrt();
+        (rms, (truth_twist.omega_rad_s - measured.omega_rad_s).abs() * 0.1)
+    }
+
+    #[test]
+    fn the_slip_states_learn_a_lasting_slip_from_the_lidar() {
+        let (with, _) = heading_error_before_scans(&noise());
+        let (without, carried) =
+            heading_error_before_scans(&ProcessNoise { wheel_slip_sigma_fraction: 0.0, ..noise() });
+        // Without the states, each 0.1 s between scans carries the slip's whole turn-rate error.
+        assert!((without - carried).abs() < 0.1 * carried, "{without} against {carried}");
+        // With them the LiDAR's corrections estimate the slip and the prediction carries it.
+        assert!(with < 0.25 * without, "{with} against {without}");
+    }
+
+    #[test]
+    fn the_slip_decays_to_its_spread_and_stays_out_of_a_standing_robot() {
+        let q = noise();
+        let mut ekf = Ekf::new(Stamp(0), &Pose2::default(), &Matrix3::zeros()).with_slip(&q);
+        ekf.x[SLIP] = 0.05;
+        ekf.p[(SLIP, SLIP)] = 0.0;
+        // Standing: no wheel turns, so the slip moves nothing, and it forgets itself over τ.
+        for _ in 0..50 {
+            ekf.predict_with_twist(&BodyTwist::default(), &Matrix3::zeros(), &SlipJacobian::zeros(), 0.02, &q);
+        }
+        assert_eq!(ekf.pose(), Pose2::default());
+        let phi = (-1.0 / q.wheel_slip_correlation_s).exp();
+        assert!((ekf.slip()[0] - 0.05 * phi).abs() < 1e-12, "{:?}", ekf.slip());
+        let spread = q.wheel_slip_sigma_fraction.powi(2) * (1.0 - phi * phi);
+        assert!((ekf.p[(SLIP, SLIP)] - spread).abs() < 1e-12, "{}", ekf.p[(SLIP, SLIP)]);
+        assert!((ekf.p[(SLIP + 1, SLIP + 1)] - q.wheel_slip_sigma_fraction.powi(2)).abs() < 1e-12);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 use nalgebra::{Matrix3, Vector3};
 use swarm_protocols::{Pose2, Stamp};
 
-use crate::fusion::ekf::{Ekf, Estimate, ProcessNoise};
+use crate::fusion::ekf::{Ekf, Estimate, ProcessNoise, SlipJacobian, SLIP_WHEELS};
 use crate::fusion::gate::{check_measurement, chi_square_quantile, Rejection, Rejections};
 use crate::lidar::LidarStep;
 use swarm_robot::kinematics::BodyTwist;
@@ -100,7 +100,8 @@ enum Event {
     /// The wheels' twist over `start..end`; `standing` when the wheels say the robot stands
     /// (the pose then takes no random walk: what the walk stands for, unseen motion, does not
     /// happen to a base whose wheels hold still).
-    Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64>, standing: bool },
+    /// `slip` maps each wheel's slip state into the twist.
+    Motion { start: Stamp, end: Stamp, twist: BodyTwist, covariance: Matrix3<f64>, slip: SlipJacobian, standing: bool },
     /// A LiDAR pose in the LiDAR's own frame (the first one anchors that frame), and what to
     /// widen before it is applied (after a run of refused scans).
     Lidar { stamp: Stamp, z: Pose2, covariance: Matrix3<f64>, widen: Widen },
@@ -231,6 +232,7 @@ impl Fusion {
             end: step.stamp,
             twist: step.twist,
             covariance,
+            slip: slip_jacobian(&step.twist_per_wheel_fraction),
             standing: step.standing,
         };
         self.insert(event)?;
@@ -326,7 +328,9 @@ impl Fusion {
 
     /// Starts the filter at `pose` captured at `stamp`, with no history behind it.
     fn found(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) {
-        self.base = Some(Ekf::new(stamp, pose, covariance));
+        let mut ekf = Ekf::new(stamp, pose, covariance);
+        ekf.start_slip(&self.config.process);
+        self.base = Some(ekf);
         self.events.clear();
         self.states.clear();
         self.gated_fixes = 0;
@@ -339,7 +343,7 @@ impl Fusion {
         }
         match &self.config.initial_pose {
             Some((pose, covariance)) => {
-                self.base = Some(Ekf::standing(stamp, pose, covariance));
+                self.base = Some(Ekf::standing(stamp, pose, covariance).with_slip(&self.config.process));
                 self.at_initial_pose = true;
                 Ok(())
             }
@@ -394,7 +398,7 @@ impl Fusion {
             return;
         }
         let Some((pose, covariance)) = &self.config.initial_pose else { return };
-        self.base = Some(Ekf::standing(stamp, pose, covariance));
+        self.base = Some(Ekf::standing(stamp, pose, covariance).with_slip(&self.config.process));
         self.replay_from(0);
     }
 
@@ -443,7 +447,7 @@ impl Fusion {
         let gate = if gated { self.gate } else { f64::INFINITY };
         let q = &self.config.process;
         match event {
-            Event::Motion { start, end, twist, covariance, standing } => match self.config.wheel_model {
+            Event::Motion { start, end, twist, covariance, slip, standing } => match self.config.wheel_model {
                 WheelModel::Input => {
                     if state.stamp < *start {
                         state.predict_constant_velocity(start.seconds_since(state.stamp), q);
@@ -453,7 +457,7 @@ impl Fusion {
                         let full = end.seconds_since(*start);
                         let part = end.seconds_since(state.stamp);
                         let f = (part / full).clamp(1e-9, 1.0);
-                        state.predict_with_twist(twist, &(covariance / f), part, &q.during(*standing));
+                        state.predict_with_twist(twist, &(covariance / f), slip, part, &q.during(*standing));
                         state.stamp = *end;
                     }
                     Ok(false)
@@ -496,6 +500,17 @@ impl Fusion {
     }
 }
 
+/// The slip Jacobian of a wheel step's per-wheel columns (the first [`SLIP_WHEELS`] wheels).
+fn slip_jacobian(per_wheel: &[Vector3<f64>]) -> SlipJacobian {
+    let mut j = SlipJacobian::zeros();
+    for (i, column) in per_wheel.iter().take(SLIP_WHEELS).enumerate() {
+        if column.iter().all(|v| v.is_finite()) {
+            j.set_column(i, column);
+        }
+    }
+    j
+}
+
 /// Carries `state` forward to `stamp`: along the next motion segment when it covers the gap,
 /// else at constant velocity.
 fn advance(state: &mut Ekf, stamp: Stamp, next: Option<&Event>, model: WheelModel, q: &ProcessNoise) {
@@ -503,13 +518,13 @@ fn advance(state: &mut Ekf, stamp: Stamp, next: Option<&Event>, model: WheelMode
         return;
     }
     match next {
-        Some(Event::Motion { start, end, twist, covariance, standing })
+        Some(Event::Motion { start, end, twist, covariance, slip, standing })
             if model == WheelModel::Input && *start <= state.stamp && stamp <= *end =>
         {
             let full = end.seconds_since(*start);
             let part = stamp.seconds_since(state.stamp);
             let f = (part / full).clamp(1e-9, 1.0);
-            state.predict_with_twist(twist, &(covariance / f), part, &q.during(*standing));
+            state.predict_with_twist(twist, &(covariance / f), slip, part, &q.during(*standing));
         }
         _ => state.predict_constant_velocity(stamp.seconds_since(state.stamp), q),
     }
@@ -529,6 +544,7 @@ mod tests {
             twist: BodyTwist { vx_m_s: vx, vy_m_s: 0.0, omega_rad_s: 0.0 },
             twist_covariance: Matrix3::from_diagonal(&Vector3::new(1e-4, 1e-4, 1e-4)),
             wheel_speeds_rad_s: vec![],
+            twist_per_wheel_fraction: Vec::new(),
             slip_statistic: 0.0,
             bridging: false,
             standing: false,

@@ -2,7 +2,7 @@
 //! turned into a body twist by forward kinematics, integrated exactly on SE(2), with the pose
 //! covariance grown from each wheel's angle variance and the slip statistic exposed.
 
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector3};
 use swarm_protocols::{Pose2, Stamp, WheelReadings};
 
 use crate::encoders::{Ax12Config, Ax12Unwrapper, WheelAngle};
@@ -105,6 +105,10 @@ pub struct OdometryStep {
     pub twist_covariance: Matrix3<f64>,
     /// Each wheel's speed estimate, in the drive's sense, rad/s.
     pub wheel_speeds_rad_s: Vec<f64>,
+    /// Per wheel, how the twist moves per unit of fractional error in that wheel's speed (its
+    /// ground moving `1 + s` of what it turns): a filter that carries each wheel's slip as a
+    /// state maps it into the motion with these. Zero for a wheel left out of the step.
+    pub twist_per_wheel_fraction: Vec<Vector3<f64>>,
     /// Mahalanobis size of the wheels' disagreement with any rigid motion (large: slip).
     pub slip_statistic: f64,
     /// Whether any wheel was bridging its blind zone.
@@ -351,6 +355,10 @@ impl WheelOdometry {
         self.pose = Pose2::new(step.pose.x, step.pose.y, se2::wrap_angle(step.pose.theta));
         // A wheel left out gets the speed the twist gives it.
         let implied = self.drive.inverse(&solution.twist);
+        let per_used = drive.twist_per_wheel_fraction(&speeds);
+        let twist_per_wheel_fraction = (0..expected)
+            .map(|i| used.iter().position(|&u| u == i).and_then(|k| per_used.get(k).copied()).unwrap_or_default())
+            .collect();
         self.before_start = None;
         Ok(Some(OdometryStep {
             previous_stamp,
@@ -362,6 +370,7 @@ impl WheelOdometry {
             wheel_speeds_rad_s: (0..expected)
                 .map(|i| angles[i].map_or(implied[i], |a| direction(i) * a.speed_rad_s))
                 .collect(),
+            twist_per_wheel_fraction,
             slip_statistic: solution.slip_statistic(wheel_variance.sqrt()),
             bridging: pairs.len() < expected || angles.iter().flatten().any(|a| a.bridging),
             standing,

@@ -144,6 +144,11 @@ pub struct FusionSection {
     pub lidar_systematic_sigma_m: Option<f64>,
     /// The distance driven over which that error changes, metres (default 5).
     pub lidar_systematic_distance_m: Option<f64>,
+    /// Each wheel's slip, standard deviation as a fraction of its speed (default 0.02; 0: the
+    /// filter carries no slip states). `eval/wheel_slip_fit.py` identifies it from a run.
+    pub wheel_slip_sigma_fraction: Option<f64>,
+    /// The slip's correlation time, seconds (default 0.5).
+    pub wheel_slip_correlation_s: Option<f64>,
 }
 
 /// `[task]`: the collaborative-transport task.
@@ -271,17 +276,38 @@ impl AgentFile {
             fusion.refound_after_gated_fixes = n;
         }
         let process = &mut fusion.process;
-        if let Some(sigma) = self.fusion.lidar_systematic_sigma_m {
-            if !(sigma.is_finite() && sigma >= 0.0) {
-                bail!("fusion.lidar_systematic_sigma_m must be a finite length >= 0 (0: none), got {sigma}");
-            }
-            process.lidar_systematic_sigma_m = sigma;
-        }
+        let f = &self.fusion;
+        // (key, value, default, allowed, what the key must be): zero turns each process off.
+        let processes = [
+            (
+                "fusion.lidar_systematic_sigma_m",
+                f.lidar_systematic_sigma_m,
+                process.lidar_systematic_sigma_m,
+                f64::INFINITY,
+                "a finite length >= 0",
+            ),
+            (
+                "fusion.wheel_slip_sigma_fraction",
+                f.wheel_slip_sigma_fraction,
+                process.wheel_slip_sigma_fraction,
+                1.0,
+                "a fraction in [0, 1)",
+            ),
+        ];
+        let [lidar_sigma, slip_sigma] = processes.map(|(key, value, default, below, what)| match value {
+            None => Ok(default),
+            Some(v) if v.is_finite() && v >= 0.0 && v < below => Ok(v),
+            Some(v) => bail!("{key} must be {what} (0: none), got {v}"),
+        });
+        process.lidar_systematic_sigma_m = lidar_sigma?;
+        process.wheel_slip_sigma_fraction = slip_sigma?;
         process.lidar_systematic_distance_m = positive(
             "fusion.lidar_systematic_distance_m",
-            self.fusion.lidar_systematic_distance_m,
+            f.lidar_systematic_distance_m,
             process.lidar_systematic_distance_m,
         )?;
+        process.wheel_slip_correlation_s =
+            positive("fusion.wheel_slip_correlation_s", f.wheel_slip_correlation_s, process.wheel_slip_correlation_s)?;
         Ok(config)
     }
 
@@ -482,7 +508,7 @@ mod tests {
         let nan: AgentFile = toml::from_str("start_pose = [0.0, nan, 0.0]").expect("parses");
         assert!(nan.localizer(None).is_err());
 
-        // The example shows the defaults of the wheels' grip and the LiDAR's place error.
+        // The example shows the defaults of the wheels' grip and slip and the LiDAR's place error.
         let defaults = AgentFile::default().localizer(None).expect("a localizer");
         assert_eq!(config.wheel.floor_friction, defaults.wheel.floor_friction);
         assert_eq!(config.fusion.process, defaults.fusion.process);
@@ -491,6 +517,9 @@ mod tests {
             "[robot]\nfloor_friction = nan",
             "[fusion]\nlidar_systematic_sigma_m = -0.001",
             "[fusion]\nlidar_systematic_distance_m = 0.0",
+            "[fusion]\nwheel_slip_sigma_fraction = 1.5",
+            "[fusion]\nwheel_slip_sigma_fraction = nan",
+            "[fusion]\nwheel_slip_correlation_s = 0.0",
         ] {
             let file: AgentFile = toml::from_str(bad).expect("parses");
             assert!(file.localizer(None).is_err(), "{bad} is refused");
@@ -499,6 +528,8 @@ mod tests {
             toml::from_str("[robot]\nfloor_friction = 0.0\n[fusion]\nlidar_systematic_sigma_m = 0.0").expect("parses");
         let off = off.localizer(None).expect("zero turns them off");
         assert_eq!((off.wheel.floor_friction, off.fusion.process.lidar_systematic_sigma_m), (0.0, 0.0));
+        let no_slip: AgentFile = toml::from_str("[fusion]\nwheel_slip_sigma_fraction = 0.0").expect("parses");
+        assert_eq!(no_slip.localizer(None).expect("zero turns it off").fusion.process.wheel_slip_sigma_fraction, 0.0);
     }
 
     #[test]
