@@ -57,6 +57,47 @@ fn without_the_camera_the_fused_tour_is_no_worse_than_the_lidar_alone() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The ideal lab tour of seed 2 comes through a door at 337.7 s where a scan sees much that the
+/// map has not: its first registration is right, but pairs too few points, and the searches
+/// that follow each pair a few more at a place 37 mm and 2° off. Taken, that scan enters the
+/// map and the map holds the error for the rest of the tour. A search's result that lands far
+/// from the registration it would replace must fit clearly more of the scan.
+#[test]
+fn a_search_that_lands_far_away_must_fit_clearly_better() {
+    let world_path = std::path::Path::new("../sim/worlds/lab.toml");
+    let world = swarm_sim::world::World::load(world_path).expect("the lab world loads");
+    let source = world_path.display().to_string();
+    let out = common::record_on("ideal", "lab-tour-door", world, &source, 340.0, Trajectory::Tour, 2);
+    let run = |far_sigmas: f64| {
+        let run = replay_configured(
+            &out,
+            RobotId(1),
+            None,
+            1,
+            None,
+            &|config| config.lidar.search_far_sigmas = far_sigmas,
+            &mut |_, _| {},
+        )
+        .expect("replays");
+        let lidar = absolute_error(&run.lidar_only, &run.truth).expect("samples");
+        let fused = absolute_error(&run.fixed_lag, &run.truth).expect("samples");
+        (lidar, fused)
+    };
+    let ((lidar, fused), (lidar_any, fused_any)) = (run(3.0), run(f64::INFINITY));
+    eprintln!(
+        "past the door, with the rule: LiDAR alone {:.1} mm at the end, fused ATE {:.1} mm; taking any gain: {:.1} mm, {:.1} mm",
+        lidar.final_error_m * 1e3,
+        fused.ate_rmse_m * 1e3,
+        lidar_any.final_error_m * 1e3,
+        fused_any.ate_rmse_m * 1e3
+    );
+    // Measured (docs/ACCURACY.md): with the rule the LiDAR alone ends 4.2 mm off and the fused
+    // ATE is 2.2 mm; taking any gain the LiDAR alone ends 46 mm off.
+    assert!(lidar.final_error_m < 0.01 && fused.ate_rmse_m < 0.005, "{lidar:?} {fused:?}");
+    assert!(lidar_any.final_error_m > 0.02, "the jump is no longer there to catch: {lidar_any:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// The mean NEES of the position (2 degrees of freedom) and of the heading (1), once a second.
 fn mean_nees(run: &Replay) -> (f64, f64) {
     let samples = nees_every(&nees(run), 1.0);

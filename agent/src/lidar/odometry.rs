@@ -107,6 +107,11 @@ pub struct LidarOdometryConfig {
     /// cells it left short of points, from everywhere the robot goes later, made the map's
     /// heading wander by half a degree in a small arena. `None`: cells stay open.
     pub cell_open_keyframes: Option<u64>,
+    /// A search's result (the wider one, the heading search, the retry from the LiDAR's own
+    /// motion) that lands farther than this many adaptive-threshold σ from the registration it
+    /// would replace must fit more of the scan by at least the recent share's spread; a nearby
+    /// one is taken for any gain. Infinite: every result is nearby.
+    pub search_far_sigmas: f64,
     /// Normal estimation for map points.
     pub normals: NormalConfig,
     /// ICP limits.
@@ -142,6 +147,7 @@ impl Default for LidarOdometryConfig {
             retry_from_own_motion: true,
             misfit_run_limit: 3,
             cell_open_keyframes: Some(10),
+            search_far_sigmas: 3.0,
             normals: NormalConfig::default(),
             icp: IcpConfig::default(),
         }
@@ -396,7 +402,7 @@ impl LidarOdometry {
         // neighbourhood stands: a scan that sees much the map has not (a door into a new
         // room) can pair a few more points at a wrong place.
         let margin = self.share.map_or(0.0, |(_, variance): (f64, f64)| variance.sqrt());
-        let far_m = 3.0 * self.threshold.sigma_m();
+        let far_m = self.config.search_far_sigmas * self.threshold.sigma_m();
         let threshold = &self.threshold;
         let beats = |a: &Registration, b: &Registration| {
             let far = threshold.apart_m(&b.pose, &a.pose, farthest) > far_m;

@@ -1,4 +1,4 @@
-//! What the eval tests share: a recorded run on `datasheet`.
+//! What the eval tests share: a recorded run, on `datasheet` unless a test says otherwise.
 // Each test binary uses a part of it.
 #![allow(dead_code)]
 
@@ -21,6 +21,19 @@ pub fn record_lab(name: &str, seconds: f64, trajectory: Trajectory, seed: u64) -
 /// Records `seconds` of `trajectory` in `world` (loaded from `source`) on `datasheet` with
 /// `seed`, at up to 0.3 m/s, into the test's temporary directory under `name` (emptied first).
 pub fn record_in(name: &str, world: World, source: &str, seconds: f64, trajectory: Trajectory, seed: u64) -> PathBuf {
+    record_on("datasheet", name, world, source, seconds, trajectory, seed)
+}
+
+/// [`record_in`] on the sensor profile `profile`.
+pub fn record_on(
+    profile: &str,
+    name: &str,
+    world: World,
+    source: &str,
+    seconds: f64,
+    trajectory: Trajectory,
+    seed: u64,
+) -> PathBuf {
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&out);
     let options = RecordOptions {
@@ -29,7 +42,7 @@ pub fn record_in(name: &str, world: World, source: &str, seconds: f64, trajector
         seconds,
         trajectory,
         out: out.clone(),
-        sim: Profile::load("datasheet").expect("built in").sim_config(seed),
+        sim: Profile::load(profile).expect("built in").sim_config(seed),
         robot: None,
         relation_gap_s: 10.0,
         script: ScriptConfig { max_speed_m_s: 0.3, ..ScriptConfig::default() },
