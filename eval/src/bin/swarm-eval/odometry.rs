@@ -34,6 +34,9 @@ pub struct OdometryArgs {
     /// holding them): its wheel radii and LiDAR mount replace the nominal ones.
     #[arg(long)]
     calibration: Option<PathBuf>,
+    /// The spacing of sigma.tsv's rows, seconds (0: every estimate, 50 a second).
+    #[arg(long, default_value_t = 1.0)]
+    sigma_every: f64,
 }
 
 fn parse_withhold(text: &str) -> Result<(f64, f64)> {
@@ -58,9 +61,9 @@ pub fn run_robot(run: &std::path::Path, robot: Option<u32>) -> Result<RobotId> {
     Ok(RobotId(u32::try_from(id).context("robot id out of range")?))
 }
 
-/// Once a second: the estimate's error against the truth and its claimed σ, along and across
-/// the robot's heading (a corridor constrains only across it), and the NEES.
-fn sigma_table(result: &swarm_eval::replay::Replay, nees: &[Nees]) -> String {
+/// Every `every_s` seconds: the estimate's error against the truth and its claimed σ, along and
+/// across the robot's heading (a corridor constrains only across it), and the NEES.
+fn sigma_table(result: &swarm_eval::replay::Replay, nees: &[Nees], every_s: f64) -> String {
     let nees: std::collections::BTreeMap<u64, &Nees> = nees.iter().map(|n| ((n.t_s * 1e3).round() as u64, n)).collect();
     let mut out = String::from(
         "t_s\tx_m\ty_m\terror_along_m\terror_across_m\terror_deg\tsigma_along_m\tsigma_across_m\tsigma_deg\t\
@@ -68,7 +71,7 @@ fn sigma_table(result: &swarm_eval::replay::Replay, nees: &[Nees]) -> String {
     );
     let mut last = f64::NEG_INFINITY;
     for ((t, p), c) in result.fixed_lag.samples().iter().zip(&result.fixed_lag_covariances) {
-        if *t - last < 1.0 {
+        if *t - last < every_s {
             continue;
         }
         let Some(q) = result.truth.pose_at(*t) else { continue };
@@ -140,6 +143,9 @@ pub fn run(args: OdometryArgs) -> Result<()> {
         }
         None => None,
     };
+    if !(args.sigma_every.is_finite() && args.sigma_every >= 0.0) {
+        bail!("--sigma-every needs a spacing of at least 0 seconds, got {}", args.sigma_every);
+    }
     let withheld = args.withhold.as_deref().map(parse_withhold).transpose()?;
     if withheld.is_some() && !args.ground_truth {
         bail!("--withhold only makes sense with --ground-truth");
@@ -165,7 +171,7 @@ pub fn run(args: OdometryArgs) -> Result<()> {
     }
     let sigma_path = args.run.join("sigma.tsv");
     let nees = nees(&result);
-    std::fs::write(&sigma_path, sigma_table(&result, &nees))
+    std::fs::write(&sigma_path, sigma_table(&result, &nees, args.sigma_every))
         .with_context(|| format!("cannot write {}", sigma_path.display()))?;
     let scans_path = args.run.join("scans.tsv");
     std::fs::write(&scans_path, scan_table(&result))
