@@ -162,18 +162,13 @@ impl Ekf {
         ekf
     }
 
-    /// Sets the wheels' slip to its stationary spread around zero (a filter that starts knows
-    /// nothing of the slip of the moment).
-    pub fn start_slip(&mut self, q: &ProcessNoise) {
+    /// This filter with the wheels' slip at its stationary spread around zero (a filter that
+    /// starts knows nothing of the slip of the moment).
+    pub fn with_slip(mut self, q: &ProcessNoise) -> Self {
         let variance = q.wheel_slip_sigma_fraction.powi(2);
         for i in SLIP..N {
             self.p[(i, i)] = variance;
         }
-    }
-
-    /// This filter with [`Self::start_slip`] applied.
-    pub fn with_slip(mut self, q: &ProcessNoise) -> Self {
-        self.start_slip(q);
         self
     }
 

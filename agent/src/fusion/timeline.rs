@@ -328,9 +328,7 @@ impl Fusion {
 
     /// Starts the filter at `pose` captured at `stamp`, with no history behind it.
     fn found(&mut self, stamp: Stamp, pose: &Pose2, covariance: &Matrix3<f64>) {
-        let mut ekf = Ekf::new(stamp, pose, covariance);
-        ekf.start_slip(&self.config.process);
-        self.base = Some(ekf);
+        self.base = Some(Ekf::new(stamp, pose, covariance).with_slip(&self.config.process));
         self.events.clear();
         self.states.clear();
         self.gated_fixes = 0;
