@@ -4,6 +4,7 @@
 //! the exposure, and compare with the truth at the moment each fix is stamped. Every frame is
 //! made under a camera profile: its lens, shutter, light, noise, compression and survey errors.
 
+use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -18,6 +19,7 @@ use crate::effects::SplitMix;
 use crate::gate::GateConfig;
 use crate::image::{GrayImage, Window};
 use crate::lens::TrueLens;
+use crate::marker_history::{differenced_velocity_covariance, MarkerVelocity};
 use crate::pipeline::{FramePipeline, PipelineConfig, RobotMarker};
 use crate::planar::wrap_angle;
 use crate::profile::CameraProfile;
@@ -78,6 +80,9 @@ pub struct EvalConfig {
     /// The shutter the service is told it has (`None`: the profile's, as a user configures
     /// it); an instant one shows what stamping each fix at its rows' time buys.
     pub service_shutter: Option<crate::shutter::Shutter>,
+    /// Whether the pipeline is told each marker's velocity (as a track would tell it) to undo
+    /// the rolling shutter's shear; false shows what that buys.
+    pub velocity_known: bool,
     /// Side of the robots' black squares, metres.
     pub marker_size_m: f64,
     /// Height of the robots' markers, metres.
@@ -102,6 +107,7 @@ impl EvalConfig {
             profile,
             speed_m_s: 0.0,
             service_shutter: None,
+            velocity_known: true,
             marker_size_m: 0.08,
             marker_height_m: 0.10,
             calibration_views: 24,
@@ -159,12 +165,31 @@ pub struct EvalReport {
     pub nees_bounds: [f64; 2],
     /// The heading's share (1 when honest).
     pub nees_heading_mean: f64,
+    /// The heading error's RMS, degrees (against the claims below).
+    pub heading_err_deg_rms: f64,
+    /// The part of it each robot keeps from frame to frame: RMS over the robots of their mean
+    /// heading error, degrees (a marker's own bias, which no single fit can see).
+    pub heading_bias_deg_rms: f64,
+    /// What the fixes claim of their heading, RMS of σ in degrees: from the corners' noise,
+    /// from the velocity's uncertainty through the rolling shutter's correction, and from the
+    /// set-up (registration and marker heights). Null for the baselines.
+    pub heading_claim_deg_rms: HeadingClaim,
+    /// How the robots' corner noise leans as their still fits showed it: its variance across
+    /// the corners' bisectors over its even level (1: independent and even), mean over the
+    /// robots that learnt it (null: none did, as when they move).
+    pub corner_across_ratio: Option<f64>,
+    /// The corner noise across the bisectors the fixes claimed (what their heading's claim is
+    /// built from): RMS, pixels.
+    pub corner_sigma_claimed_px_rms: f64,
     /// The detected corners' offset from where the true lens projects the marker's true
     /// corners at the fix's stamp, common to a marker's four corners, about the offset every
     /// sighting shares: RMS per axis, pixels.
     pub corner_common_px_rms: f64,
     /// What each corner has of its own beyond that common offset: RMS per axis, pixels.
     pub corner_own_px_rms: f64,
+    /// That own part split by how it moves the square (each mode's RMS in pixels per corner
+    /// coordinate: independent corner noise would give every mode the same).
+    pub corner_modes_px_rms: CornerModes,
     /// Calibration's RMS reprojection error, pixels.
     pub calibration_rms_px: f64,
     /// Calibrated focal length error, relative.
@@ -179,6 +204,52 @@ pub struct EvalReport {
     pub registration_position_err_mm: f64,
     /// Milliseconds to render one frame (median, for the record).
     pub ms_per_render_median: f64,
+}
+
+/// The corners' own errors by the way they move the marker's square.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CornerModes {
+    /// Turning it: what moves the heading.
+    pub rotation: f64,
+    /// Growing or shrinking it.
+    pub scale: f64,
+    /// Stretching or shearing it (the two symmetric, traceless linear maps).
+    pub stretch: f64,
+    /// What no linear map does (the affine fit's residual): what the service measures.
+    pub projective: f64,
+}
+
+/// Splits four corners' offsets (image pixels, canonical order) from the true corners `truth`
+/// into squared norms per mode: rotation, scale, stretch (two modes), projective (two).
+fn corner_modes(offsets: &[nalgebra::Vector2<f64>], truth: &[nalgebra::Vector2<f64>; 4]) -> [f64; 4] {
+    let centre = truth.iter().sum::<nalgebra::Vector2<f64>>() / 4.0;
+    let m: Vec<nalgebra::Vector2<f64>> = truth.iter().map(|t| t - centre).collect();
+    let common = offsets.iter().sum::<nalgebra::Vector2<f64>>() / 4.0;
+    let own: Vec<nalgebra::Vector2<f64>> = offsets.iter().map(|o| o - common).collect();
+    let norm = m.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
+    let project = |basis: &dyn Fn(&nalgebra::Vector2<f64>) -> nalgebra::Vector2<f64>| {
+        own.iter().zip(&m).map(|(o, v)| o.dot(&basis(v))).sum::<f64>() / norm
+    };
+    let rotation = project(&|v| nalgebra::Vector2::new(-v.y, v.x)).powi(2);
+    let scale = project(&|v| *v).powi(2);
+    // The own part's whole linear share, less rotation and scale, is the stretch.
+    let spread: nalgebra::Matrix2<f64> = m.iter().map(|v| v * v.transpose()).sum();
+    let moment: nalgebra::Matrix2<f64> = own.iter().zip(&m).map(|(o, v)| o * v.transpose()).sum();
+    let linear = spread.try_inverse().map_or(0.0, |inv| (moment * inv * moment.transpose()).trace());
+    let total: f64 = own.iter().map(|o| o.norm_squared()).sum();
+    let stretch = (linear - rotation - scale).max(0.0);
+    [rotation, scale, stretch / 2.0, (total - linear).max(0.0) / 2.0]
+}
+
+/// A heading claim's parts, RMS of σ in degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HeadingClaim {
+    /// From the corners' noise.
+    pub corners: f64,
+    /// From the velocity's uncertainty.
+    pub motion: f64,
+    /// From the set-up.
+    pub set_up: f64,
 }
 
 /// Why an evaluation failed.
@@ -211,6 +282,9 @@ pub fn calibration_board() -> CharucoBoard {
 
 /// First anchor id: anchors and robots share the family, so anchors sit above the robots' ids.
 pub const FIRST_ANCHOR_ID: u32 = 40;
+
+/// The evaluated frames' spacing, seconds (30 frames/s).
+const FRAME_PERIOD_S: f64 = 0.033;
 
 /// The frame the sensor makes of `scene_at(t)` (`t` seconds after the first row started
 /// exposing) under the profile: exposed through its shutter (only the boxes around the robots,
@@ -460,12 +534,10 @@ fn uniform_sigma(tolerance: f64) -> f64 {
 }
 
 impl SetUp {
-    /// The registration's spread under the survey's tolerance (none when the survey is exact).
+    /// The registration's spread under the survey's tolerance and the anchors' corner noise
+    /// (an exact survey leaves the latter).
     fn registration_spread(&self, config: &EvalConfig) -> Result<Vec<nalgebra::Isometry3<f64>>, EvalError> {
         let sigma = uniform_sigma(config.profile.survey.anchor_tolerance_m);
-        if sigma == 0.0 {
-            return Ok(Vec::new());
-        }
         let corner_sigma = PipelineConfig::default().corner_sigma_px;
         Ok(crate::registration::registration_spread(
             &self.calibration.camera,
@@ -602,6 +674,9 @@ pub fn evaluate_with_progress(
         gate: GateConfig { max_speed_m_s: f64::INFINITY, max_turn_rad_s: f64::INFINITY, ..GateConfig::default() },
         shutter: config.service_shutter.unwrap_or(profile.shutter),
         height_sigma_m: uniform_sigma(profile.survey.marker_height_tolerance_m),
+        // Nor a track to difference a velocity from: it is told below, or not at all.
+        velocity_max_gap_s: 0.0,
+        calibration_sigma_px: calibration.rms_px,
         ..PipelineConfig::default()
     };
     let eval_detector = MarkerDetector::new(&config.family, &config.detector)?;
@@ -611,6 +686,9 @@ pub fn evaluate_with_progress(
     let (mut position_errors, mut heading_errors, mut times, mut render_times, mut nees) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut nees3, mut nees_heading) = (Vec::new(), Vec::new());
+    let (mut heading_sq, mut claimed): (Vec<f64>, Vec<[f64; 4]>) = (Vec::new(), Vec::new());
+    let mut heading_by_robot: HashMap<u32, Vec<f64>> = HashMap::new();
+    let mut modes: Vec<[f64; 4]> = Vec::new();
     // Per sighting: the corners' common offset from the truth's projection, and what each
     // corner has of its own (variances per axis, px²).
     let (mut corner_common, mut corner_own) = (Vec::new(), Vec::new());
@@ -621,6 +699,7 @@ pub fn evaluate_with_progress(
     let rows = camera.height as usize;
     // The motions from their own stream, so still and moving runs place the robots alike.
     let mut rng_motion = SplitMix::new(config.seed ^ 0x0A7E_5EED_0000_0002);
+    let mut rng_velocity = SplitMix::new(config.seed ^ 0x0A7E_5EED_0000_0004);
     for index in 0..config.frames {
         progress(index, config.frames);
         let poses = arena.random_poses(config.robots, &mut rng);
@@ -645,16 +724,59 @@ pub fn evaluate_with_progress(
         if !corrupt {
             expected_intact += poses.len();
         }
-        let frame_stamp = Stamp::from_millis(index as u64 * 33);
+        let frame_stamp = Stamp::from_millis(index as u64 * (FRAME_PERIOD_S * 1e3).round() as u64);
         let started = Instant::now();
         let detections = pipeline.detector_mut().detect(&image)?;
         // (robot, pose, seconds after the frame's start it is stamped at, covariance, corners)
         type Found = (u32, Pose2, f64, Option<nalgebra::Matrix3<f64>>, [nalgebra::Vector2<f64>; 4]);
+        // Per fix of ours: the corner σ it claimed (px) and its heading variance's parts.
+        let mut claims: HashMap<u32, [f64; 4]> = HashMap::new();
+        // Each marker's velocity as a track differencing fixes a frame apart knows it: the
+        // truth's, off by an error drawn from the covariance such a track claims (the robot's
+        // acceleration over half a frame; the fixes' own noise is far smaller).
+        let velocity_covariance = differenced_velocity_covariance(FRAME_PERIOD_S, &nalgebra::Matrix3::zeros());
+        let velocities: HashMap<u32, MarkerVelocity> = robots
+            .iter()
+            .filter(|_| config.velocity_known)
+            .zip(&motions)
+            .map(|(robot, motion)| {
+                let [x, y, _] = robot.robot_from_marker;
+                let (s, c) = motion.start.theta.sin_cos();
+                let lever = nalgebra::Vector2::new(c * x - s * y, s * x + c * y);
+                let velocity = nalgebra::Vector2::new(motion.vx, motion.vy)
+                    + nalgebra::Vector2::new(-lever.y, lever.x) * motion.omega;
+                let error = nalgebra::Vector3::new(
+                    rng_velocity.normal() * velocity_covariance[(0, 0)].sqrt(),
+                    rng_velocity.normal() * velocity_covariance[(1, 1)].sqrt(),
+                    rng_velocity.normal() * velocity_covariance[(2, 2)].sqrt(),
+                );
+                let told = MarkerVelocity {
+                    velocity_m_s: velocity + error.xy(),
+                    omega_rad_s: motion.omega + error.z,
+                    covariance: velocity_covariance,
+                };
+                (robot.robot_id, told)
+            })
+            .collect();
         let found: Vec<Found> = match config.method {
             EvalMethod::Plane => pipeline
-                .observe(&detections, frame_stamp)
+                .observe_with_velocities(&detections, frame_stamp, &velocities)
                 .iter()
-                .map(|o| (o.robot_id, o.pose, o.stamp.seconds_since(frame_stamp), Some(o.covariance), o.corners_px))
+                .map(|o| {
+                    let corners = o.fit.covariance - o.fit.motion_covariance;
+                    let spread: f64 =
+                        crate::planar::canonical_corners(config.marker_size_m).iter().map(|m| m.norm_squared()).sum();
+                    claims.insert(
+                        o.robot_id,
+                        [
+                            (corners[(2, 2)] * spread).sqrt() / o.fit.metres_per_px,
+                            corners[(2, 2)],
+                            o.fit.motion_covariance[(2, 2)],
+                            o.covariance[(2, 2)] - o.fit.covariance[(2, 2)],
+                        ],
+                    );
+                    (o.robot_id, o.pose, o.stamp.seconds_since(frame_stamp), Some(o.covariance), o.corners_px)
+                })
                 .collect(),
             EvalMethod::Pnp | EvalMethod::Linear => detections
                 .iter()
@@ -684,12 +806,18 @@ pub fn evaluate_with_progress(
                 let common = offsets.iter().sum::<nalgebra::Vector2<f64>>() / 4.0;
                 corner_common.push(common);
                 corner_own.push(offsets.iter().map(|o| (o - common).norm_squared()).sum::<f64>() / 6.0);
+                modes.push(corner_modes(&offsets, &true_corners));
             }
             let error =
                 nalgebra::Vector3::new(pose.x - truth.x, pose.y - truth.y, wrap_angle(pose.theta - truth.theta));
             position_errors.push(error.xy().norm() * 1e3);
             detected_intact += usize::from(!corrupt);
             heading_errors.push(error.z.abs().to_degrees());
+            heading_sq.push(error.z * error.z);
+            heading_by_robot.entry(*robot_id).or_default().push(error.z);
+            if let Some(claim) = claims.get(robot_id) {
+                claimed.push(*claim);
+            }
             if let Some(covariance) = covariance {
                 let sigma = ((covariance[(0, 0)] + covariance[(1, 1)]) / 2.0).sqrt();
                 nees.push((error.xy().norm() / sigma).powi(2) / 2.0);
@@ -729,6 +857,20 @@ pub fn evaluate_with_progress(
         nees_mean: mean(&nees3),
         nees_bounds: chi_square_mean_bounds(3.0, nees3.len()),
         nees_heading_mean: mean(&nees_heading),
+        heading_err_deg_rms: mean(&heading_sq).sqrt().to_degrees(),
+        heading_bias_deg_rms: mean(&heading_by_robot.values().map(|e| mean(e).powi(2)).collect::<Vec<_>>())
+            .sqrt()
+            .to_degrees(),
+        heading_claim_deg_rms: {
+            let part = |k: usize| mean(&claimed.iter().map(|c| c[k]).collect::<Vec<_>>()).sqrt().to_degrees();
+            HeadingClaim { corners: part(1), motion: part(2), set_up: part(3) }
+        },
+        corner_across_ratio: {
+            let ratios: Vec<f64> =
+                robots.iter().filter_map(|r| pipeline.corner_lean(r.robot_id).and_then(|l| l.across_ratio())).collect();
+            (!ratios.is_empty()).then(|| mean(&ratios))
+        },
+        corner_sigma_claimed_px_rms: mean(&claimed.iter().map(|c| c[0] * c[0]).collect::<Vec<_>>()).sqrt(),
         corner_common_px_rms: {
             // About the offset all sightings share (a detector's pixel convention, which the
             // registration on the same detector's anchors absorbs).
@@ -741,6 +883,10 @@ pub fn evaluate_with_progress(
             }
         },
         corner_own_px_rms: mean(&corner_own).sqrt(),
+        corner_modes_px_rms: {
+            let part = |k: usize| mean(&modes.iter().map(|m| m[k]).collect::<Vec<_>>()).sqrt();
+            CornerModes { rotation: part(0), scale: part(1), stretch: part(2), projective: part(3) }
+        },
         calibration_rms_px: calibration.rms_px,
         calibration_focal_err: (camera.fx - true_camera.fx) / true_camera.fx,
         calibration_model_err_px: model_error_px(setup.renderer.lens(), &camera),
@@ -815,6 +961,7 @@ pub fn evaluate_tracking(
             ignore_height: config.ignore_height,
             shutter: config.service_shutter.unwrap_or(profile.shutter),
             height_sigma_m: uniform_sigma(profile.survey.marker_height_tolerance_m),
+            calibration_sigma_px: calibration.rms_px,
             ..PipelineConfig::default()
         },
     )
@@ -869,4 +1016,37 @@ pub fn evaluate_tracking(
         position_err_mm_median: percentile(&errors, 0.5),
         position_err_mm_p99: percentile(&errors, 0.99),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    #[test]
+    fn corner_modes_split_a_turn_a_growth_and_independent_noise() {
+        let truth =
+            [Vector2::new(10.0, 10.0), Vector2::new(30.0, 12.0), Vector2::new(28.0, 32.0), Vector2::new(8.0, 30.0)];
+        let centre = truth.iter().sum::<Vector2<f64>>() / 4.0;
+        let turned: Vec<Vector2<f64>> =
+            truth.iter().map(|t| Vector2::new(-(t - centre).y, (t - centre).x) * 0.01).collect();
+        let [rotation, scale, stretch, projective] = corner_modes(&turned, &truth);
+        assert!(rotation > 0.0 && scale < 1e-12 && stretch < 1e-12 && projective < 1e-12);
+        let grown: Vec<Vector2<f64>> = truth.iter().map(|t| (t - centre) * 0.01 + Vector2::new(0.3, -0.2)).collect();
+        let [rotation, scale, stretch, projective] = corner_modes(&grown, &truth);
+        assert!(scale > 0.0 && rotation < 1e-12 && stretch < 1e-12 && projective < 1e-12);
+        // Independent noise of σ 0.1 px: every mode near 0.1 px.
+        let mut rng = SplitMix::new(5);
+        let mut sums = [0.0; 4];
+        let draws = 4000;
+        for _ in 0..draws {
+            let noise: Vec<Vector2<f64>> = (0..4).map(|_| Vector2::new(rng.normal(), rng.normal()) * 0.1).collect();
+            for (s, m) in sums.iter_mut().zip(corner_modes(&noise, &truth)) {
+                *s += m / draws as f64;
+            }
+        }
+        for s in sums {
+            assert!((s.sqrt() - 0.1).abs() < 0.005, "{sums:?}");
+        }
+    }
 }

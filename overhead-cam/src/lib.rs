@@ -16,6 +16,7 @@ pub mod eval;
 pub mod gate;
 pub mod image;
 pub mod lens;
+pub mod marker_history;
 pub mod pipeline;
 pub mod planar;
 pub mod profile;

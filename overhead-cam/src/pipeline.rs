@@ -1,6 +1,7 @@
 //! One frame's work: detect markers (in the whole frame or in search windows), keep the robots'
-//! markers, fit each one's planar pose at its height, and gate the result. Frame and time in,
-//! robot poses and counters out; no I/O.
+//! markers, fit each one's planar pose at its height (its rolling-shutter shear undone with the
+//! marker's velocity from its last fix), claim the corner noise its recent fits show, and gate
+//! the result. Frame and time in, robot poses and counters out; no I/O.
 
 use std::collections::HashMap;
 
@@ -12,7 +13,8 @@ use crate::camera::CameraModel;
 use crate::detect::{DetectError, Detection, MarkerDetector};
 use crate::gate::{Gate, GateConfig, Verdict};
 use crate::image::{GrayImage, Window};
-use crate::planar::{fit_marker, marker_pose_from_rays, robot_pose, wrap_angle, MarkerGeometry, PlanarFit};
+use crate::marker_history::{DetectorLean, MarkerHistory, MarkerVelocity, STILL_SPEED_M_S, STILL_TURN_RAD_S};
+use crate::planar::{fit_marker, marker_pose_from_rays, robot_pose, wrap_angle, MarkerGeometry, PlanarFit, RowMotion};
 use crate::shutter::Shutter;
 
 /// Which marker a robot carries and where (the `[[robots]]` tables of the config).
@@ -68,8 +70,16 @@ pub struct DropCounters {
 /// Pipeline parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PipelineConfig {
-    /// Corner noise assumed for the covariance floor, pixels.
+    /// Corner noise per image coordinate assumed until a robot's own fits have measured it,
+    /// pixels.
     pub corner_sigma_px: f64,
+    /// The least corner noise a fix claims however well its corners agree, pixels.
+    pub corner_sigma_floor_px: f64,
+    /// The oldest last fix a marker's velocity is differenced from, seconds.
+    pub velocity_max_gap_s: f64,
+    /// How far the calibrated lens model may put a marker, pixels (σ per axis, common to its
+    /// corners): the calibration's reprojection RMS is its measure.
+    pub calibration_sigma_px: f64,
     /// The gate's limits.
     pub gate: GateConfig,
     /// Fit every marker on the floor plane (z = 0) instead of at its height: only to show what
@@ -87,6 +97,9 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             corner_sigma_px: 0.15,
+            corner_sigma_floor_px: 0.02,
+            velocity_max_gap_s: 0.2,
+            calibration_sigma_px: 0.0,
             gate: GateConfig::default(),
             ignore_height: false,
             shutter: Shutter::INSTANT,
@@ -103,6 +116,8 @@ pub struct FramePipeline {
     map_from_camera: Isometry3<f64>,
     robots: HashMap<u32, RobotMarker>,
     gates: HashMap<u32, Gate>,
+    /// Per robot: its pooled corner noise and its marker's last fix.
+    histories: HashMap<u32, MarkerHistory>,
     config: PipelineConfig,
     drops: DropCounters,
     /// Markers that belong to the arena (anchors): seen, expected, not reported.
@@ -127,6 +142,7 @@ impl FramePipeline {
             map_from_camera,
             robots: robots.iter().map(|r| (r.marker_id, *r)).collect(),
             gates: robots.iter().map(|r| (r.robot_id, Gate::new(config.gate))).collect(),
+            histories: robots.iter().map(|r| (r.robot_id, MarkerHistory::new(config.corner_sigma_px))).collect(),
             config,
             drops: DropCounters::default(),
             ignored: Vec::new(),
@@ -159,8 +175,11 @@ impl FramePipeline {
                 .ok()
                 .map(|marker| swarm_robot::se2::compose(&marker, marker_from_robot))
         };
+        // Against the same rays re-fitted under the nominal camera (no motion correction), so
+        // the differences are the set-up's alone.
+        let nominal = robot_at(&self.map_from_camera, geometry).unwrap_or(*pose);
         let difference = |other: &Pose2| {
-            nalgebra::Vector3::new(other.x - pose.x, other.y - pose.y, wrap_angle(other.theta - pose.theta))
+            nalgebra::Vector3::new(other.x - nominal.x, other.y - nominal.y, wrap_angle(other.theta - nominal.theta))
         };
         let samples: Vec<nalgebra::Vector3<f64>> =
             self.registration_spread.iter().filter_map(|m| robot_at(m, geometry)).map(|p| difference(&p)).collect();
@@ -184,6 +203,11 @@ impl FramePipeline {
     pub fn with_ignored_ids(mut self, ids: impl IntoIterator<Item = u32>) -> Self {
         self.ignored = ids.into_iter().collect();
         self
+    }
+
+    /// How robot `robot_id`'s corner noise leans, as its still fits have shown it so far.
+    pub fn corner_lean(&self, robot_id: u32) -> Option<&DetectorLean> {
+        self.histories.get(&robot_id).map(|h| h.lean())
     }
 
     /// What was dropped so far.
@@ -231,9 +255,21 @@ impl FramePipeline {
         Ok(self.observe(&detections, stamp))
     }
 
-    /// Turns detections into gated robot poses.
+    /// Turns detections into gated robot poses, each marker's velocity from its last fix.
     pub fn observe(&mut self, detections: &[Detection], stamp: Stamp) -> Vec<Observation> {
+        self.observe_with_velocities(detections, stamp, &HashMap::new())
+    }
+
+    /// [`observe`](Self::observe), with the markers' velocities known from elsewhere for the
+    /// robots in `velocities` (robot id → its marker's velocity), in place of their last fixes'.
+    pub fn observe_with_velocities(
+        &mut self,
+        detections: &[Detection],
+        stamp: Stamp,
+        velocities: &HashMap<u32, MarkerVelocity>,
+    ) -> Vec<Observation> {
         let mut out: Vec<Observation> = Vec::new();
+        let rows = self.camera.height as usize;
         for detection in detections {
             let Some(robot) = self.robots.get(&detection.id).copied() else {
                 if !self.ignored.contains(&detection.id) {
@@ -250,25 +286,67 @@ impl FramePipeline {
                 size_m: robot.size_m,
                 height_m: if self.config.ignore_height { 0.0 } else { robot.height_m },
             };
-            let Ok(fit) =
-                fit_marker(&self.camera, &self.map_from_camera, &corners, &geometry, self.config.corner_sigma_px)
+            let row = corners.iter().map(|c| c.y).sum::<f64>() / 4.0;
+            let offset_s = self.config.shutter.row_mid_s(row.max(0.0), rows);
+            let marker_stamp = Stamp(stamp.0.saturating_add((offset_s * 1e9).round() as u64));
+            let history =
+                self.histories.entry(robot.robot_id).or_insert_with(|| MarkerHistory::new(self.config.corner_sigma_px));
+            let prior = self.config.corner_sigma_px;
+            let Ok(mut fit) =
+                fit_marker(&self.camera, &self.map_from_camera, &corners, &geometry, prior, &RowMotion::NONE)
             else {
                 self.drops.bad_fit += 1;
                 continue;
             };
+            // A rolling shutter read each corner at its own row's time: undo the marker's
+            // motion over those offsets.
+            let shutter = self.config.shutter;
+            let velocity = velocities.get(&robot.robot_id).copied().or_else(|| {
+                history.velocity(
+                    marker_stamp,
+                    &fit.map_from_marker,
+                    self.config.velocity_max_gap_s,
+                    self.config.gate.max_speed_m_s,
+                )
+            });
+            let still = velocity
+                .is_some_and(|v| v.velocity_m_s.norm() < STILL_SPEED_M_S && v.omega_rad_s.abs() < STILL_TURN_RAD_S);
+            if shutter.readout_s > 0.0 {
+                if let Some(velocity) = velocity {
+                    let mid = shutter.row_start_s(row.max(0.0), rows);
+                    let motion = RowMotion {
+                        velocity_m_s: velocity.velocity_m_s,
+                        omega_rad_s: velocity.omega_rad_s,
+                        covariance: velocity.covariance,
+                        corner_dt_s: corners.map(|c| shutter.row_start_s(c.y.max(0.0), rows) - mid),
+                    };
+                    match fit_marker(&self.camera, &self.map_from_camera, &corners, &geometry, prior, &motion) {
+                        Ok(moved) => fit = moved,
+                        Err(_) => {
+                            self.drops.bad_fit += 1;
+                            continue;
+                        }
+                    }
+                }
+            }
+            let noise =
+                history.claim(fit.shape_var_px2, fit.bisector_split_px2, still, self.config.corner_sigma_floor_px);
+            fit.claim_corner_noise(&noise, geometry.size_m);
             let [x, y, theta] = robot.robot_from_marker;
             let robot_from_marker = Pose2::new(x, y, theta);
             let (pose, covariance) = robot_pose(&fit, &robot_from_marker);
             let marker_from_robot = swarm_robot::se2::inverse(&robot_from_marker);
-            let covariance =
-                covariance + self.set_up_covariance(&fit.rays_in_camera, &geometry, &marker_from_robot, &pose);
-            let row = corners.iter().map(|c| c.y).sum::<f64>() / 4.0;
-            let offset_s = self.config.shutter.row_mid_s(row.max(0.0), self.camera.height as usize);
-            let marker_stamp = Stamp(stamp.0.saturating_add((offset_s * 1e9).round() as u64));
+            let calibration = (self.config.calibration_sigma_px * fit.metres_per_px).powi(2);
+            let covariance = covariance
+                + self.set_up_covariance(&fit.rays_in_camera, &geometry, &marker_from_robot, &pose)
+                + Matrix3::from_diagonal(&nalgebra::Vector3::new(calibration, calibration, 0.0));
             let verdict = self.gates.get_mut(&robot.robot_id).map_or(Verdict::Accept, |g| g.check(marker_stamp, &pose));
             if verdict == Verdict::Jump {
                 self.drops.gated += 1;
                 continue;
+            }
+            if let Some(history) = self.histories.get_mut(&robot.robot_id) {
+                history.accept(marker_stamp, fit.map_from_marker, fit.covariance - fit.motion_covariance);
             }
             out.push(Observation {
                 robot_id: robot.robot_id,

@@ -43,27 +43,48 @@ fn aruco_poses_are_millimetre_accurate() {
 }
 
 /// A few frames under the webcam profile, robots driving at 0.3 m/s through the exposure.
-fn moving_datasheet(service_shutter: Option<overhead_cam::shutter::Shutter>) -> overhead_cam::eval::EvalReport {
+fn moving_datasheet(
+    service_shutter: Option<overhead_cam::shutter::Shutter>,
+    velocity_known: bool,
+) -> overhead_cam::eval::EvalReport {
     let datasheet = CameraProfile::load("datasheet").expect("built in");
-    let mut config = EvalConfig::standard("tag36h11".parse::<FamilySpec>().expect("family"), 4, datasheet);
+    let mut config = EvalConfig::standard("tag36h11".parse::<FamilySpec>().expect("family"), FRAMES, datasheet);
     config.calibration_views = 15;
     config.speed_m_s = 0.3;
     config.service_shutter = service_shutter;
+    config.velocity_known = velocity_known;
     evaluate(&config).expect("the pipeline runs")
 }
 
+const FRAMES: usize = 4;
+
 #[test]
 fn under_the_webcam_profile_moving_robots_are_fixed_to_millimetres_at_their_rows_time() {
-    let report = moving_datasheet(None);
+    let report = moving_datasheet(None, true);
     assert_eq!(report.detected_intact, report.expected_intact, "{report:?}");
     assert_eq!(report.misread, 0, "{report:?}");
     assert!(report.position_err_mm_median < 1.5 && report.position_err_mm_max < 3.0, "{report:?}");
     // Told a global shutter exposing at the frame's stamp, the same fixes are stamped 10-40 ms
     // early: at 0.3 m/s, millimetres off.
-    let unstamped = moving_datasheet(Some(overhead_cam::shutter::Shutter::INSTANT));
+    let unstamped = moving_datasheet(Some(overhead_cam::shutter::Shutter::INSTANT), true);
     eprintln!(
         "at the rows' time: median {:.2} mm, max {:.2} mm; at the frame's stamp: median {:.2} mm",
         report.position_err_mm_median, report.position_err_mm_max, unstamped.position_err_mm_median
     );
     assert!(unstamped.position_err_mm_median > 4.0, "{unstamped:?}");
+}
+
+#[test]
+fn the_rolling_shutters_shear_is_undone_with_the_robots_velocity() {
+    let told = moving_datasheet(None, true);
+    let untold = moving_datasheet(None, false);
+    eprintln!(
+        "heading median with the velocity {:.3} deg, without {:.3} deg",
+        told.heading_err_deg_median, untold.heading_err_deg_median
+    );
+    // Measured 0.063° told and 0.108° untold (the shear of 0.3 m/s across 30 ms of readout
+    // turns the fitted square by up to 0.15°).
+    assert!(told.heading_err_deg_median < 0.085, "{told:?}");
+    assert!(untold.heading_err_deg_median > 0.09, "{untold:?}");
+    assert!(untold.heading_err_deg_median > 1.3 * told.heading_err_deg_median);
 }

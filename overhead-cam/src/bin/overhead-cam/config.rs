@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use overhead_cam::detect::DetectorConfig;
 use overhead_cam::effects::Effects;
 use overhead_cam::gate::GateConfig;
-use overhead_cam::pipeline::RobotMarker;
+use overhead_cam::pipeline::{PipelineConfig, RobotMarker};
 use overhead_cam::registration::Anchor;
 use overhead_cam::rig::RigSpec;
 use overhead_cam::tracker::TrackerConfig;
@@ -30,9 +30,17 @@ pub struct ServiceFile {
     /// Frames per second of folder and sim sources (cameras and videos set their own).
     #[serde(default = "default_rate")]
     pub rate_hz: f64,
-    /// Corner noise the covariance assumes at least, pixels.
+    /// Corner noise the covariance assumes until each robot's own fits have measured it,
+    /// pixels (the registration's spread assumes it too).
     #[serde(default = "default_corner_sigma")]
     pub corner_sigma_px: f64,
+    /// The least corner noise a fix claims however well its corners agree, pixels.
+    #[serde(default = "default_corner_sigma_floor")]
+    pub corner_sigma_floor_px: f64,
+    /// How far the calibrated lens model may put a marker, pixels (σ per axis): the
+    /// calibration's reprojection RMS (`avg_reprojection_error` in its file).
+    #[serde(default = "default_calibration_sigma")]
+    pub calibration_sigma_px: f64,
     /// The camera's exposure and rolling-shutter readout (`[shutter]`: each marker's fix is
     /// stamped at its rows' mid-exposure); missing: a global shutter exposing for an instant.
     #[serde(default)]
@@ -147,6 +155,13 @@ fn default_rate() -> f64 {
 fn default_corner_sigma() -> f64 {
     0.15
 }
+/// A ChArUco calibration's usual reprojection RMS.
+fn default_calibration_sigma() -> f64 {
+    0.1
+}
+fn default_corner_sigma_floor() -> f64 {
+    PipelineConfig::default().corner_sigma_floor_px
+}
 /// A tape-measured survey of ±2 mm, as a uniform error's σ.
 fn default_anchor_sigma() -> f64 {
     0.0012
@@ -199,6 +214,12 @@ impl ServiceFile {
         }
         if !(self.corner_sigma_px.is_finite() && self.corner_sigma_px > 0.0) {
             bail!("corner_sigma_px must be positive, got {}", self.corner_sigma_px);
+        }
+        if !(self.calibration_sigma_px.is_finite() && self.calibration_sigma_px >= 0.0) {
+            bail!("calibration_sigma_px must be finite and not negative, got {}", self.calibration_sigma_px);
+        }
+        if !(self.corner_sigma_floor_px.is_finite() && self.corner_sigma_floor_px > 0.0) {
+            bail!("corner_sigma_floor_px must be positive, got {}", self.corner_sigma_floor_px);
         }
         if self.robots.is_empty() {
             bail!("no [[robots]]: the service has nobody to report");

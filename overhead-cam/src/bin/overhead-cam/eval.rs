@@ -49,6 +49,10 @@ pub struct EvalArgs {
     /// The robots' speed during the exposure, m/s (default: 0, still; with --tracking 0.4).
     #[arg(long)]
     speed_m_s: Option<f64>,
+    /// Do not tell the pipeline the robots' velocities (as a track would), so a rolling
+    /// shutter's shear is left in the fixes: shows what undoing it buys.
+    #[arg(long)]
+    velocity_unknown: bool,
     /// Print the JSON line only (the default prints it too, after a summary on stderr).
     #[arg(long)]
     json: bool,
@@ -66,6 +70,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     config.robots = args.robots;
     config.seed = args.seed;
     config.ignore_height = args.ignore_height;
+    config.velocity_known = !args.velocity_unknown;
     config.method = args.method;
     config.detector.decimation = args.decimation;
     config.detector.threads = args.threads;

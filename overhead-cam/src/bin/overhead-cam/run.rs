@@ -371,24 +371,23 @@ fn process(
     let _ = ready.send((registration.rms_px, registration.anchors));
     let config = PipelineConfig {
         corner_sigma_px: file.corner_sigma_px,
+        corner_sigma_floor_px: file.corner_sigma_floor_px,
+        calibration_sigma_px: file.calibration_sigma_px,
         gate: file.gate(),
         ignore_height: false,
         shutter: file.shutter,
         height_sigma_m: file.height_sigma_m,
+        ..PipelineConfig::default()
     };
-    // An exact survey (a simulated arena) adds nothing.
-    let spread = if file.anchor_sigma_m > 0.0 {
-        overhead_cam::registration::registration_spread(
-            &camera,
-            &observations,
-            file.anchor_sigma_m,
-            file.corner_sigma_px,
-            overhead_cam::registration::SPREAD_SAMPLES,
-            1,
-        )?
-    } else {
-        Vec::new()
-    };
+    // Even an exact survey (a simulated arena) leaves the anchors' corner noise in the pose.
+    let spread = overhead_cam::registration::registration_spread(
+        &camera,
+        &observations,
+        file.anchor_sigma_m,
+        file.corner_sigma_px,
+        overhead_cam::registration::SPREAD_SAMPLES,
+        1,
+    )?;
     let pipeline = FramePipeline::new(detector, camera, registration.map_from_camera, &file.robots, config)
         .with_ignored_ids(file.anchors.iter().map(|a| a.id))
         .with_registration_spread(spread);
