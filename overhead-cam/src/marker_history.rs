@@ -125,41 +125,57 @@ impl MarkerHistory {
         }
     }
 
-    /// The corner noise to claim for a fit whose corners show `shape_var_px2` of their own
-    /// (and `split_px2` along and across their bisectors), never below `floor_px`; the fit
-    /// then joins the pool (clipped at the outlier ratio, so one broken fit moves the pool
-    /// little while a lasting change is followed) and, when the marker is `still`, the lean.
-    /// Once the lean is known, the part of the level its still fits showed leans as theirs did
-    /// (never less across than even) and what the marker shows beyond it (its motion's blur)
-    /// is taken as even.
-    pub fn claim(&mut self, shape_var_px2: f64, split_px2: [f64; 2], still: bool, floor_px: f64) -> CornerNoise {
-        if still {
-            self.lean.observe(split_px2, shape_var_px2);
-        }
-        let lean = Some(&self.lean);
+    /// The corner noise to claim for a fit whose corners show `shape_var_px2` of their own,
+    /// never below `floor_px`: the pool's, or the fit's own when its variance is beyond the
+    /// outlier ratio. Once the lean is known, the part of the level its still fits showed
+    /// leans as theirs did (never less across than even) and what the marker shows beyond it
+    /// (its motion's blur) is taken as even.
+    pub fn claim(&self, shape_var_px2: f64, floor_px: f64) -> CornerNoise {
         let floor = floor_px * floor_px;
-        let level = if !shape_var_px2.is_finite() || shape_var_px2 < 0.0 {
-            self.var_px2
-        } else {
-            let pooled = self.var_px2;
-            let claim = if shape_var_px2 > OUTLIER_RATIO * pooled { shape_var_px2 } else { pooled };
-            self.weight = (self.weight + 1.0).min(POOL_FITS);
-            self.var_px2 += (shape_var_px2.min(OUTLIER_RATIO * pooled) - self.var_px2) / self.weight;
-            claim
-        };
+        let level = if self.is_outlier(shape_var_px2) { shape_var_px2 } else { self.var_px2 };
         // A lean below even is not trusted: corners placed by fitting lines to the edges
         // (AprilTag's) are correlated in ways the independent-corner split reads as one.
-        let across = match lean.and_then(|l| l.across_ratio().map(|ratio| (ratio.max(1.0), l.level_px2()))) {
-            Some((ratio, anchors)) if level <= anchors => level * ratio,
-            Some((ratio, anchors)) => anchors * ratio + (level - anchors),
+        let across = match self.lean.across_ratio().map(|ratio| (ratio.max(1.0), self.lean.level_px2())) {
+            Some((ratio, still)) if level <= still => level * ratio,
+            Some((ratio, still)) => still * ratio + (level - still),
             None => level,
         };
         CornerNoise { position_var_px2: level.max(floor), across_var_px2: across.max(floor) }
     }
 
+    /// Takes an accepted fit into the pool (its variance clipped at the outlier ratio, so one
+    /// broken fit moves the pool little while a lasting change is followed) and, when the
+    /// marker is `still` and the fit no outlier, into the lean (`split_px2`: its similarity
+    /// residual along and across the bisectors).
+    pub fn learn(&mut self, shape_var_px2: f64, split_px2: [f64; 2], still: bool) {
+        if !(shape_var_px2.is_finite() && shape_var_px2 >= 0.0) {
+            return;
+        }
+        if still && !self.is_outlier(shape_var_px2) {
+            self.lean.observe(split_px2, shape_var_px2);
+        }
+        let pooled = self.var_px2;
+        self.weight = (self.weight + 1.0).min(POOL_FITS);
+        self.var_px2 += (shape_var_px2.min(OUTLIER_RATIO * pooled) - self.var_px2) / self.weight;
+    }
+
+    /// Whether a fit's corners disagree beyond what the pool allows.
+    fn is_outlier(&self, shape_var_px2: f64) -> bool {
+        shape_var_px2.is_finite() && shape_var_px2 > OUTLIER_RATIO * self.var_px2
+    }
+
     /// The marker's velocity from its last fix to a fix `pose` at `stamp`, when the last is
-    /// at most `max_gap_s` old and the motion no faster than `max_speed_m_s`.
-    pub fn velocity(&self, stamp: Stamp, pose: &Pose2, max_gap_s: f64, max_speed_m_s: f64) -> Option<MarkerVelocity> {
+    /// at most `max_gap_s` old and the motion no faster than `max_speed_m_s` nor turning
+    /// faster than `max_turn_rad_s`. (`pose` is the uncorrected fit: the shear turns it by a
+    /// few milliradians, which over a frame's gap moves the correction by micrometres.)
+    pub fn velocity(
+        &self,
+        stamp: Stamp,
+        pose: &Pose2,
+        max_gap_s: f64,
+        max_speed_m_s: f64,
+        max_turn_rad_s: f64,
+    ) -> Option<MarkerVelocity> {
         let (last_stamp, last_pose, last_covariance) = self.last?;
         let gap = stamp.seconds_since(last_stamp);
         if !(gap > 1e-4 && gap <= max_gap_s) {
@@ -169,9 +185,13 @@ impl MarkerHistory {
         if velocity.norm().partial_cmp(&max_speed_m_s).is_none_or(|o| o.is_gt()) {
             return None;
         }
+        let omega = wrap_angle(pose.theta - last_pose.theta) / gap;
+        if omega.abs().partial_cmp(&max_turn_rad_s).is_none_or(|o| o.is_gt()) {
+            return None;
+        }
         Some(MarkerVelocity {
             velocity_m_s: velocity,
-            omega_rad_s: wrap_angle(pose.theta - last_pose.theta) / gap,
+            omega_rad_s: omega,
             covariance: differenced_velocity_covariance(gap, &last_covariance),
         })
     }
@@ -192,8 +212,15 @@ mod tests {
     use super::*;
     use crate::effects::SplitMix;
 
+    /// Claims for a fit, then takes it in, as the pipeline does with an accepted fit.
+    fn step(history: &mut MarkerHistory, shape: f64, split: [f64; 2], still: bool, floor: f64) -> CornerNoise {
+        let claim = history.claim(shape, floor);
+        history.learn(shape, split, still);
+        claim
+    }
+
     #[test]
-    fn the_pool_finds_the_corners_noise_from_four_degrees_of_freedom_a_fit() {
+    fn the_pool_finds_the_corners_noise_from_two_degrees_of_freedom_a_fit() {
         // Each fit's shape variance is σ²·χ²(2)/2; the pool starts from a prior of 0.15 px.
         let mut rng = SplitMix::new(3);
         let mut history = MarkerHistory::new(0.15);
@@ -201,7 +228,7 @@ mod tests {
         let mut claims = Vec::new();
         for _ in 0..400 {
             let shape: f64 = (0..2).map(|_| (rng.normal() * sigma).powi(2)).sum::<f64>() / 2.0;
-            claims.push(history.claim(shape, [0.0; 2], false, 0.01).position_var_px2.sqrt());
+            claims.push(step(&mut history, shape, [0.0; 2], false, 0.01).position_var_px2.sqrt());
         }
         assert!(claims[0] > 0.12, "the first fits lean on the prior: {}", claims[0]);
         let late = &claims[200..];
@@ -215,41 +242,42 @@ mod tests {
     fn a_broken_fit_is_claimed_at_its_own_residual_and_barely_moves_the_pool() {
         let mut history = MarkerHistory::new(0.05);
         for _ in 0..60 {
-            history.claim(0.0025, [0.0; 2], false, 0.01);
+            step(&mut history, 0.0025, [0.0; 2], false, 0.01);
         }
         assert!(
-            (history.claim(4.0, [0.0; 2], false, 0.01).position_var_px2 - 4.0).abs() < 1e-9,
-            "a corner 2 px off claims 2 px"
+            (step(&mut history, 4.0, [0.0; 2], false, 0.01).position_var_px2 - 4.0).abs() < 1e-9,
+            "a fit beyond the ratio claims its own"
         );
-        assert!((history.claim(0.0025, [0.0; 2], false, 0.01).position_var_px2.sqrt() - 0.05).abs() < 0.05 * 0.1);
+        assert!((step(&mut history, 0.0025, [0.0; 2], false, 0.01).position_var_px2.sqrt() - 0.05).abs() < 0.05 * 0.1);
         // The floor holds when the corners agree exactly.
         let mut exact = MarkerHistory::new(0.05);
         for _ in 0..100 {
-            exact.claim(0.0, [0.0; 2], false, 0.02);
+            step(&mut exact, 0.0, [0.0; 2], false, 0.02);
         }
-        let floored = exact.claim(0.0, [0.0; 2], false, 0.02);
+        let floored = step(&mut exact, 0.0, [0.0; 2], false, 0.02);
         assert!(
             (floored.position_var_px2.sqrt() - 0.02).abs() < 1e-12
                 && floored.across_var_px2 == floored.position_var_px2
         );
-        assert!(exact.claim(f64::NAN, [0.0; 2], false, 0.02).position_var_px2 >= 0.0004);
+        assert!(step(&mut exact, f64::NAN, [0.0; 2], false, 0.02).position_var_px2 >= 0.0004);
     }
 
     #[test]
     fn the_velocity_comes_from_the_last_fix_when_it_is_recent_and_plausible() {
         let mut history = MarkerHistory::new(0.05);
         let at = |ms: u64| Stamp::from_millis(ms);
-        assert!(history.velocity(at(0), &Pose2::default(), 0.2, 1.0).is_none(), "no fix yet");
+        assert!(history.velocity(at(0), &Pose2::default(), 0.2, 1.0, 6.0).is_none(), "no fix yet");
         let covariance = Matrix3::from_diagonal(&Vector3::new(1e-8, 1e-8, 1e-6));
         history.accept(at(1000), Pose2::new(0.0, 0.0, 0.0), covariance);
-        let v = history.velocity(at(1050), &Pose2::new(0.015, -0.005, 0.05), 0.2, 1.0).expect("recent");
+        let v = history.velocity(at(1050), &Pose2::new(0.015, -0.005, 0.05), 0.2, 1.0, 6.0).expect("recent");
         assert!((v.velocity_m_s - Vector2::new(0.3, -0.1)).norm() < 1e-9 && (v.omega_rad_s - 1.0).abs() < 1e-9);
         // σ of the speed: the fixes' noise over the gap and the acceleration over half of it.
         let expected = (2.0 * 1e-8 / 0.0025 + (ACCELERATION_M_S2 * 0.025f64).powi(2)).sqrt();
         assert!((v.covariance[(0, 0)].sqrt() - expected).abs() < 1e-9);
-        assert!(history.velocity(at(1300), &Pose2::default(), 0.2, 1.0).is_none(), "too old");
-        assert!(history.velocity(at(1050), &Pose2::new(0.1, 0.0, 0.0), 0.2, 1.0).is_none(), "2 m/s: a jump");
-        assert!(history.velocity(at(900), &Pose2::default(), 0.2, 1.0).is_none(), "from the past");
+        assert!(history.velocity(at(1300), &Pose2::default(), 0.2, 1.0, 6.0).is_none(), "too old");
+        assert!(history.velocity(at(1050), &Pose2::new(0.1, 0.0, 0.0), 0.2, 1.0, 6.0).is_none(), "2 m/s: a jump");
+        assert!(history.velocity(at(1050), &Pose2::new(0.0, 0.0, 0.5), 0.2, 1.0, 6.0).is_none(), "10 rad/s: a jump");
+        assert!(history.velocity(at(900), &Pose2::default(), 0.2, 1.0, 6.0).is_none(), "from the past");
     }
 
     #[test]
@@ -259,27 +287,32 @@ mod tests {
         // residual shows the mean, 0.00865.
         let split = [1.5 * 0.0004 + 0.5 * 0.0169, 0.5 * 0.0004 + 1.5 * 0.0169];
         let mut history = MarkerHistory::new(0.093);
-        let moving = history.claim(0.00865, split, false, 0.01);
+        let moving = step(&mut history, 0.00865, split, false, 0.01);
         assert!((moving.across_var_px2 - moving.position_var_px2).abs() < 1e-12, "no lean learnt while moving");
-        for _ in 0..7 {
-            history.claim(0.00865, split, true, 0.01);
+        for _ in 0..8 {
+            step(&mut history, 0.00865, split, true, 0.01);
         }
-        let claim = history.claim(0.00865, split, true, 0.01);
+        let claim = step(&mut history, 0.00865, split, true, 0.01);
         assert!((claim.across_var_px2 - 0.0169).abs() < 2e-5 && (claim.position_var_px2 - 0.00865).abs() < 2e-5);
         // Blurred, the marker's extra 0.02 px² is even: across grows by it, not by the ratio.
         for _ in 0..600 {
-            history.claim(0.00865 + 0.02, [0.0; 2], false, 0.01);
+            step(&mut history, 0.00865 + 0.02, [0.0; 2], false, 0.01);
         }
-        let claim = history.claim(0.00865 + 0.02, [0.0; 2], false, 0.01);
+        let claim = step(&mut history, 0.00865 + 0.02, [0.0; 2], false, 0.01);
         assert!((claim.across_var_px2 - (0.0169 + 0.02)).abs() < 2e-4, "{claim:?}");
         // A split that reads less across than along claims even, not less.
         let mut even = MarkerHistory::new(0.093);
         for _ in 0..20 {
-            even.claim(0.00865, [split[1], split[0]], true, 0.01);
+            step(&mut even, 0.00865, [split[1], split[0]], true, 0.01);
         }
-        let claim = even.claim(0.00865, [split[1], split[0]], true, 0.01);
+        let claim = step(&mut even, 0.00865, [split[1], split[0]], true, 0.01);
         assert!((claim.across_var_px2 - claim.position_var_px2).abs() < 1e-12, "{claim:?}");
-        // Broken fits do not enter the lean.
+        // A still fit with a broken corner claims its own residual and leaves the lean be.
+        let before = history.lean().across_ratio();
+        let broken = step(&mut history, 0.5, [3.0, 0.1], true, 0.01);
+        assert!((broken.position_var_px2 - 0.5).abs() < 1e-12);
+        assert_eq!(history.lean().across_ratio(), before);
+        // Nor do non-finite fits enter it.
         let mut lean = DetectorLean::default();
         for _ in 0..10 {
             lean.observe(split, 0.00865);

@@ -307,6 +307,7 @@ impl FramePipeline {
                     &fit.map_from_marker,
                     self.config.velocity_max_gap_s,
                     self.config.gate.max_speed_m_s,
+                    self.config.gate.max_turn_rad_s,
                 )
             });
             let still = velocity
@@ -329,8 +330,7 @@ impl FramePipeline {
                     }
                 }
             }
-            let noise =
-                history.claim(fit.shape_var_px2, fit.bisector_split_px2, still, self.config.corner_sigma_floor_px);
+            let noise = history.claim(fit.shape_var_px2, self.config.corner_sigma_floor_px);
             fit.claim_corner_noise(&noise, geometry.size_m);
             let [x, y, theta] = robot.robot_from_marker;
             let robot_from_marker = Pose2::new(x, y, theta);
@@ -345,7 +345,9 @@ impl FramePipeline {
                 self.drops.gated += 1;
                 continue;
             }
+            // Only an accepted fix teaches the history: a jump (a misread, a carry) does not.
             if let Some(history) = self.histories.get_mut(&robot.robot_id) {
+                history.learn(fit.shape_var_px2, fit.bisector_split_px2, still);
                 history.accept(marker_stamp, fit.map_from_marker, fit.covariance - fit.motion_covariance);
             }
             out.push(Observation {
@@ -439,5 +441,30 @@ mod tests {
             assert!((late - expected).abs() < 1e-6, "y {y}: {late} s against {expected}");
         }
         assert!(seen(&mut p, -0.5).0 > seen(&mut p, 0.5).0 + 0.01);
+    }
+
+    #[test]
+    fn a_jump_the_gate_refuses_teaches_the_history_nothing() {
+        let robot = RobotMarker { robot_id: 3, marker_id: 3, size_m: 0.08, height_m: 0.1, robot_from_marker: [0.0; 3] };
+        let mut p = pipeline(PipelineConfig::default());
+        p.robots.insert(3, robot);
+        p.gates.insert(3, Gate::new(p.config.gate));
+        p.histories.insert(3, MarkerHistory::new(p.config.corner_sigma_px));
+        let detection = |c: [Vector2<f64>; 4]| Detection {
+            family: "tag36h11".into(),
+            id: 3,
+            corners: [c[3], c[2], c[1], c[0]].map(|v| [v.x, v.y]),
+            quality: None,
+        };
+        let pooled = |p: &FramePipeline| p.histories[&3].claim(0.0, 0.0).position_var_px2;
+        assert_eq!(p.observe(&[detection(corners(&p, 0.0, 0.0))], Stamp::from_millis(1000)).len(), 1);
+        let after_first = pooled(&p);
+        assert!(after_first < 0.15 * 0.15, "an exact fit lowers the pool: {after_first}");
+        // 0.5 m away 33 ms later, with a corner 2 px off: refused, and the pool keeps its value.
+        let mut far = corners(&p, 0.5, 0.0);
+        far[0].x += 2.0;
+        assert!(p.observe(&[detection(far)], Stamp::from_millis(1033)).is_empty());
+        assert_eq!(p.drops().gated, 1);
+        assert_eq!(pooled(&p), after_first);
     }
 }
